@@ -1,0 +1,49 @@
+# stationd: stereo laser-line inspection station.
+cmake_minimum_required(VERSION 3.25)
+project(stationd VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(STATION_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(STATION_WITH_ARAVIS "Build the Aravis (GigE Vision / USB3 Vision) camera backend" ON)
+option(STATION_WITH_V4L2 "Build the V4L2 camera backend" ON)
+option(STATION_WITH_GPIOD "Build the libgpiod laser backend" ON)
+option(STATION_BUILD_TESTS "Build the tests" ON)
+option(STATION_BUILD_BENCH "Build the benchmarks" ON)
+
+# Warnings and sanitizers go on an interface target that every project target links, not on
+# global flags, so that imported third-party targets keep their own settings.
+add_library(station_options INTERFACE)
+add_library(station::options ALIAS station_options)
+target_compile_options(station_options INTERFACE -Wall -Wextra -Wpedantic)
+target_include_directories(station_options INTERFACE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(station_options INTERFACE STATION_VERSION="${PROJECT_VERSION}")
+if(STATION_SANITIZE)
+  target_compile_options(station_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  target_link_options(station_options INTERFACE -fsanitize=address,undefined)
+endif()
+
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Ceres 2 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+add_subdirectory(calib)
+add_subdirectory(daemon)
+
+if(STATION_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(STATION_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

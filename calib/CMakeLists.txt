@@ -1,0 +1,17 @@
+# station::calib: camera models, DLT, decomposition, refinement, stereo rig, target, files.
+add_library(station_calib
+  camera.cpp
+  decompose.cpp
+  distortion.cpp
+  dlt.cpp
+  paper_rig.cpp
+  refine.cpp
+  stereo.cpp
+  target.cpp
+  triangulate.cpp
+)
+add_library(station::calib ALIAS station_calib)
+target_link_libraries(station_calib
+  PUBLIC station::options Eigen3::Eigen Ceres::ceres opencv_core
+  PRIVATE opencv_calib3d
+)

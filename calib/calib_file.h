@@ -1,0 +1,49 @@
+// The calibration file (DESIGN.md): YAML written with cv::FileStorage, saved atomically.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "calib/camera.h"
+#include "calib/refine.h"
+#include "calib/stereo.h"
+
+namespace station::calib {
+
+// One camera as the file stores it: the model plus how well it was estimated.
+struct CameraRecord {
+  Camera camera;  // name, image size, intrinsics, distortion model and coefficients, R, t
+  ParameterStd std;
+  double rms_px = 0.0;
+  int n_points = 0;
+};
+
+struct CalibrationData {
+  std::vector<CameraRecord> cameras;  // one (a single camera) or two ("left", "right")
+  // Present when there are two cameras: the right camera relative to the left.
+  std::optional<RigGeometry> rig;
+  double epipolar_rms_px = 0.0;
+  std::string target_id;
+  std::string created;           // ISO 8601 UTC, set by save_calibration if empty
+  std::string software_version;  // set by save_calibration if empty
+
+  // The camera with that name; nullptr if absent.
+  const CameraRecord* find(const std::string& name) const;
+};
+
+CameraRecord make_record(const CameraCalibration& c);
+CalibrationData make_calibration_data(const CameraCalibration& c, const std::string& target_id);
+CalibrationData make_calibration_data(const StereoCalibration& s, const std::string& target_id);
+
+// Writes the file atomically: a temporary file in the same directory, fsync, the previous file
+// (if any) kept as `<path>.bak`, rename over `path`, fsync of the directory.
+// Throws CalibError naming the path on any I/O failure; the old file is then left untouched.
+void save_calibration(const std::string& path, const CalibrationData& data);
+
+// Reads and validates every field. Throws CalibError naming the file and the field for a missing
+// file, bad YAML, a missing field, a wrong type or size, a non-finite number, an R that is not a
+// rotation, an unknown distortion model, a non-positive focal length or image size.
+CalibrationData load_calibration(const std::string& path);
+
+}  // namespace station::calib

@@ -1,0 +1,292 @@
+// Ceres refinement of intrinsics, distortion and pose, with covariance and outlier report.
+#include "calib/refine.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include "calib/decompose.h"
+#include "calib/error.h"
+
+namespace station::calib {
+
+std::optional<LossKind> parse_loss(std::string_view name) {
+  if (name == "none") return LossKind::kNone;
+  if (name == "huber") return LossKind::kHuber;
+  if (name == "cauchy") return LossKind::kCauchy;
+  return std::nullopt;
+}
+
+std::string_view to_string(LossKind loss) {
+  switch (loss) {
+    case LossKind::kNone:
+      return "none";
+    case LossKind::kHuber:
+      return "huber";
+    case LossKind::kCauchy:
+      return "cauchy";
+  }
+  return "none";
+}
+
+namespace {
+
+// Reprojection residual of one world point (Ceres examples, snavely_reprojection_error.h).
+struct ReprojectionError {
+  ReprojectionError(const Eigen::Vector3d& X, const Eigen::Vector2d& observed,
+                    DistortionModel model, bool equal_focal)
+      : X_(X), observed_(observed), model_(model), equal_focal_(equal_focal) {}
+
+  template <typename T>
+  bool operator()(const T* intr, const T* dist, const T* rotation, const T* t, T* residual) const {
+    const T Xw[3] = {T(X_.x()), T(X_.y()), T(X_.z())};
+    T pc[3];
+    ceres::AngleAxisRotatePoint(rotation, Xw, pc);
+    pc[0] += t[0];
+    pc[1] += t[1];
+    pc[2] += t[2];
+    const T k[kIntrinsicCount] = {intr[kFx], equal_focal_ ? intr[kFx] : intr[kFy], intr[kSkew],
+                                  intr[kCx], intr[kCy]};
+    T u, v;
+    if (!camera_to_pixel(model_, k, dist, pc, &u, &v)) return false;
+    residual[0] = u - T(observed_.x());
+    residual[1] = v - T(observed_.y());
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector3d& X, const Eigen::Vector2d& observed,
+                                     DistortionModel model, bool equal_focal) {
+    return new ceres::AutoDiffCostFunction<ReprojectionError, 2, kIntrinsicCount, 5, 3, 3>(
+        new ReprojectionError(X, observed, model, equal_focal));
+  }
+
+  Eigen::Vector3d X_;
+  Eigen::Vector2d observed_;
+  DistortionModel model_;
+  bool equal_focal_;
+};
+
+// Indices (into the 5-vector) of the distortion terms the options leave free.
+std::vector<int> free_distortion_indices(const RefineOptions& options) {
+  const auto names = distortion_term_names(options.model);
+  std::vector<int> free;
+  for (const auto& term : options.terms) {
+    const auto it = std::find(names.begin(), names.end(), term);
+    free.push_back(static_cast<int>(it - names.begin()));
+  }
+  std::sort(free.begin(), free.end());
+  return free;
+}
+
+}  // namespace
+
+void validate_options(const RefineOptions& options) {
+  const auto names = distortion_term_names(options.model);
+  std::vector<std::string> seen;
+  for (const auto& term : options.terms) {
+    if (std::find(names.begin(), names.end(), term) == names.end()) {
+      std::ostringstream os;
+      os << "distortion term '" << term << "' does not exist in the '" << to_string(options.model)
+         << "' model; ";
+      if (names.empty()) {
+        os << "the model has no terms, give none";
+      } else {
+        os << "choose from";
+        for (const auto& n : names) os << " " << n;
+      }
+      throw CalibError(os.str());
+    }
+    if (std::find(seen.begin(), seen.end(), term) != seen.end()) {
+      throw CalibError("distortion term '" + term + "' is given twice; name each term once");
+    }
+    seen.push_back(term);
+  }
+  if (!(options.loss_scale_px > 0.0) || !std::isfinite(options.loss_scale_px)) {
+    throw CalibError("robust loss scale must be a positive number of pixels");
+  }
+  if (options.max_iterations < 1) throw CalibError("max iterations must be at least 1");
+  if (!(options.outlier_sigma > 0.0)) throw CalibError("outlier threshold must be positive");
+}
+
+CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
+                                const Point2List& image, const RefineOptions& options) {
+  validate_options(options);
+  validate_correspondences(world, image, initial.name.c_str());
+
+  auto intr = initial.intrinsics.as_array();
+  DistortionCoeffs dist{};
+  const std::vector<int> free_dist = free_distortion_indices(options);
+  if (initial.model == options.model) {
+    for (int i : free_dist) dist[i] = initial.dist[i];
+  }
+  if (options.fix_skew) intr[kSkew] = 0.0;
+  if (options.equal_focal) intr[kFy] = intr[kFx] = 0.5 * (intr[kFx] + intr[kFy]);
+  Eigen::Vector3d rotation;
+  ceres::RotationMatrixToAngleAxis(ceres::ColumnMajorAdapter3x3(initial.pose.R.data()),
+                                   rotation.data());
+  Eigen::Vector3d t = initial.pose.t;
+
+  ceres::Problem problem;
+  ceres::LossFunction* loss = nullptr;
+  for (size_t i = 0; i < world.size(); ++i) {
+    if (options.loss == LossKind::kHuber) loss = new ceres::HuberLoss(options.loss_scale_px);
+    if (options.loss == LossKind::kCauchy) loss = new ceres::CauchyLoss(options.loss_scale_px);
+    problem.AddResidualBlock(
+        ReprojectionError::Create(world[i], image[i], options.model, options.equal_focal), loss,
+        intr.data(), dist.data(), rotation.data(), t.data());
+  }
+
+  std::vector<int> fixed_intr;
+  if (options.equal_focal) fixed_intr.push_back(kFy);
+  if (options.fix_skew) fixed_intr.push_back(kSkew);
+  if (options.fix_principal_point) {
+    fixed_intr.push_back(kCx);
+    fixed_intr.push_back(kCy);
+  }
+  if (!fixed_intr.empty()) {
+    problem.SetManifold(intr.data(), new ceres::SubsetManifold(kIntrinsicCount, fixed_intr));
+  }
+  std::vector<int> fixed_dist;
+  for (int i = 0; i < 5; ++i) {
+    if (std::find(free_dist.begin(), free_dist.end(), i) == free_dist.end()) fixed_dist.push_back(i);
+  }
+  const bool dist_constant = free_dist.empty();
+  if (dist_constant) {
+    problem.SetParameterBlockConstant(dist.data());
+  } else if (!fixed_dist.empty()) {
+    problem.SetManifold(dist.data(), new ceres::SubsetManifold(5, fixed_dist));
+  }
+
+  ceres::Solver::Options solver_options;
+  solver_options.linear_solver_type = ceres::DENSE_QR;
+  solver_options.max_num_iterations = options.max_iterations;
+  solver_options.function_tolerance = 1e-15;
+  solver_options.gradient_tolerance = 1e-15;
+  solver_options.parameter_tolerance = 1e-14;
+  solver_options.num_threads = 1;
+  solver_options.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(solver_options, &problem, &summary);
+  if (!summary.IsSolutionUsable()) {
+    throw CalibError(initial.name + ": refinement failed (" + summary.message +
+                     "); check the correspondences and the distortion model");
+  }
+
+  CameraCalibration result;
+  result.initial = initial;
+  result.iterations = static_cast<int>(summary.iterations.size());
+  result.converged = summary.termination_type == ceres::CONVERGENCE;
+  if (options.equal_focal) intr[kFy] = intr[kFx];
+  Camera& cam = result.camera;
+  cam.name = initial.name;
+  cam.image_size = initial.image_size;
+  cam.intrinsics = Intrinsics{intr[kFx], intr[kFy], intr[kSkew], intr[kCx], intr[kCy]};
+  cam.model = options.model;
+  cam.dist = dist;
+  ceres::AngleAxisToRotationMatrix(rotation.data(), ceres::ColumnMajorAdapter3x3(cam.pose.R.data()));
+  cam.pose.t = t;
+
+  // Residuals, RMS and the per-coordinate sigma.
+  const int n = static_cast<int>(world.size());
+  result.n_points = n;
+  result.n_parameters = 6 + kIntrinsicCount - static_cast<int>(fixed_intr.size()) +
+                        static_cast<int>(free_dist.size());
+  double ssr = 0.0;
+  result.residuals.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const auto p = cam.project(world[i]);
+    if (!p) {
+      throw CalibError(cam.name + ": point " + std::to_string(i) +
+                       " does not project after refinement (behind the camera or outside the "
+                       "distortion model's range); check that point");
+    }
+    result.residuals[i] = *p - image[i];
+    ssr += result.residuals[i].squaredNorm();
+  }
+  result.rms_px = std::sqrt(ssr / n);
+  const int dof = 2 * n - result.n_parameters;
+  result.sigma_px = dof > 0 ? std::sqrt(ssr / dof) : std::numeric_limits<double>::quiet_NaN();
+
+  // Outliers against a robust RMS (from the median residual length, Rayleigh-distributed for
+  // Gaussian noise: median = sigma sqrt(2 ln 2), RMS = sigma sqrt(2)), so that the outliers
+  // themselves do not hide by inflating the threshold.
+  std::vector<double> lengths(n);
+  for (int i = 0; i < n; ++i) lengths[i] = result.residuals[i].norm();
+  std::vector<double> sorted = lengths;
+  std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.end());
+  const double robust_rms = sorted[n / 2] / std::sqrt(std::log(2.0));
+  for (int i = 0; i < n; ++i) {
+    if (lengths[i] > options.outlier_sigma * robust_rms && lengths[i] > 1e-9) {
+      result.outliers.push_back(i);
+    }
+  }
+
+  // Covariance of the parameters, scaled by the residual variance.
+  ceres::Covariance::Options cov_options;
+  cov_options.algorithm_type = ceres::DENSE_SVD;
+  cov_options.num_threads = 1;
+  ceres::Covariance covariance(cov_options);
+  std::vector<std::pair<const double*, const double*>> blocks = {
+      {intr.data(), intr.data()}, {rotation.data(), rotation.data()}, {t.data(), t.data()}};
+  if (!dist_constant) blocks.emplace_back(dist.data(), dist.data());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  ParameterStd& sd = result.std;
+  if (dof > 0 && covariance.Compute(blocks, &problem)) {
+    const double s2 = ssr / dof;
+    double ci[kIntrinsicCount * kIntrinsicCount];
+    double c3[9];
+    double cd[25];
+    covariance.GetCovarianceBlock(intr.data(), intr.data(), ci);
+    auto sq = [s2](double var) { return std::sqrt(std::max(var, 0.0) * s2); };
+    sd.fx = sq(ci[kFx * 6]);
+    sd.fy = options.equal_focal ? sd.fx : sq(ci[kFy * 6]);
+    sd.skew = sq(ci[kSkew * 6]);
+    sd.cx = sq(ci[kCx * 6]);
+    sd.cy = sq(ci[kCy * 6]);
+    covariance.GetCovarianceBlock(rotation.data(), rotation.data(), c3);
+    for (int i = 0; i < 3; ++i) sd.rotation[i] = sq(c3[i * 4]);
+    covariance.GetCovarianceBlock(t.data(), t.data(), c3);
+    for (int i = 0; i < 3; ++i) sd.t[i] = sq(c3[i * 4]);
+    if (!dist_constant) {
+      covariance.GetCovarianceBlock(dist.data(), dist.data(), cd);
+      for (int i = 0; i < 5; ++i) sd.dist[i] = sq(cd[i * 6]);
+    }
+    result.covariance_ok = true;
+  } else {
+    sd.fx = sd.fy = sd.skew = sd.cx = sd.cy = nan;
+    sd.dist.fill(nan);
+    sd.rotation.setConstant(nan);
+    sd.t.setConstant(nan);
+  }
+  return result;
+}
+
+CameraCalibration calibrate_camera(const Point3List& world, const Point2List& image,
+                                   ImageSize image_size, const RefineOptions& options,
+                                   const std::string& name) {
+  validate_options(options);
+  validate_correspondences(world, image, name.c_str());
+  const ProjectionMatrix P = estimate_projection_dlt(world, image, options.dlt);
+  const Decomposition d = decompose_projection(P);
+  Camera initial;
+  initial.name = name;
+  initial.image_size = image_size;
+  initial.intrinsics = d.intrinsics;
+  initial.model = options.model;
+  initial.pose = d.pose;
+  // Points must lie in front of the camera: a DLT solution behind it means the data is mirrored.
+  for (size_t i = 0; i < world.size(); ++i) {
+    if (!(initial.pose.to_camera(world[i]).z() > 0.0)) {
+      throw CalibError(name + ": point " + std::to_string(i) +
+                       " lies behind the camera of the linear solution; the correspondences are "
+                       "inconsistent (mirrored axes or mixed-up points)");
+    }
+  }
+  return refine_camera(initial, world, image, options);
+}
+
+}  // namespace station::calib

@@ -1,0 +1,69 @@
+// Non-linear refinement of one camera by reprojection error (paper sec. 2.3, done with Ceres).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calib/camera.h"
+#include "calib/dlt.h"
+
+namespace station::calib {
+
+enum class LossKind { kNone, kHuber, kCauchy };
+std::optional<LossKind> parse_loss(std::string_view name);
+std::string_view to_string(LossKind loss);
+
+struct RefineOptions {
+  DistortionModel model = DistortionModel::kBrown;
+  // Distortion terms to estimate, by name (k1 k2 for paper; any of k1 k2 p1 p2 k3 for brown).
+  // The others stay at zero.
+  std::vector<std::string> terms = {"k1", "k2"};
+  bool fix_skew = false;             // skew = 0
+  bool equal_focal = false;          // fy = fx
+  bool fix_principal_point = false;  // cx, cy stay at their start values
+  LossKind loss = LossKind::kNone;
+  double loss_scale_px = 1.0;  // where the robust loss starts to bend, in pixels
+  int max_iterations = 200;
+  double outlier_sigma = 3.0;  // residuals past this many robust RMS are reported as outliers
+  DltMethod dlt = DltMethod::kNormalized;
+};
+
+// Throws CalibError if a term is unknown for the model or given twice.
+void validate_options(const RefineOptions& options);
+
+// Standard deviations of the estimated parameters (zero for a fixed one). NaN where the
+// covariance could not be computed (rank-deficient problem).
+struct ParameterStd {
+  double fx = 0, fy = 0, skew = 0, cx = 0, cy = 0;
+  DistortionCoeffs dist{};
+  Eigen::Vector3d rotation = Eigen::Vector3d::Zero();  // angle-axis, rad
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();         // mm
+};
+
+struct CameraCalibration {
+  Camera camera;
+  Camera initial;  // the linear (DLT) estimate the refinement started from
+  int n_points = 0;
+  double rms_px = 0.0;  // sqrt(mean |residual|^2), as OpenCV reports it
+  double sigma_px = 0.0;  // per-coordinate residual sigma, sqrt(SSR / (2n - parameters))
+  int n_parameters = 0;   // free parameters estimated
+  std::vector<Eigen::Vector2d> residuals;  // projected minus observed, px, per point
+  std::vector<int> outliers;               // indices of points past outlier_sigma
+  ParameterStd std;
+  bool covariance_ok = false;
+  int iterations = 0;
+  bool converged = false;
+};
+
+// Refines every parameter that the options leave free, from `initial`.
+CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
+                                const Point2List& image, const RefineOptions& options);
+
+// The whole chain for one camera: validate, DLT, decomposition, refinement.
+CameraCalibration calibrate_camera(const Point3List& world, const Point2List& image,
+                                   ImageSize image_size, const RefineOptions& options,
+                                   const std::string& name = "camera");
+
+}  // namespace station::calib
