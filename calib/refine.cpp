@@ -35,6 +35,11 @@ std::string_view to_string(LossKind loss) {
 
 namespace {
 
+// The paper's coefficients are ~1e-9 px^-2 and their Jacobian columns ~1e8 times larger than
+// those of the other parameters; the solver and the covariance see them in units of 1e-6 px^-2
+// so that J^T J stays well conditioned.
+constexpr double kPaperScale = 1e-6;
+
 // Reprojection residual of one world point (Ceres examples, snavely_reprojection_error.h).
 struct ReprojectionError {
   ReprojectionError(const Eigen::Vector3d& X, const Eigen::Vector2d& observed,
@@ -51,8 +56,13 @@ struct ReprojectionError {
     pc[2] += t[2];
     const T k[kIntrinsicCount] = {intr[kFx], equal_focal_ ? intr[kFx] : intr[kFy], intr[kSkew],
                                   intr[kCx], intr[kCy]};
+    T d[5] = {dist[0], dist[1], dist[2], dist[3], dist[4]};
+    if (model_ == DistortionModel::kPaper) {
+      d[0] *= T(kPaperScale);
+      d[1] *= T(kPaperScale);
+    }
     T u, v;
-    if (!camera_to_pixel(model_, k, dist, pc, &u, &v)) return false;
+    if (!camera_to_pixel(model_, k, d, pc, &u, &v)) return false;
     residual[0] = u - T(observed_.x());
     residual[1] = v - T(observed_.y());
     return true;
@@ -120,8 +130,9 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
   auto intr = initial.intrinsics.as_array();
   DistortionCoeffs dist{};
   const std::vector<int> free_dist = free_distortion_indices(options);
+  const double dist_scale = options.model == DistortionModel::kPaper ? kPaperScale : 1.0;
   if (initial.model == options.model) {
-    for (int i : free_dist) dist[i] = initial.dist[i];
+    for (int i : free_dist) dist[i] = initial.dist[i] / dist_scale;
   }
   if (options.fix_skew) intr[kSkew] = 0.0;
   if (options.equal_focal) intr[kFy] = intr[kFx] = 0.5 * (intr[kFx] + intr[kFy]);
@@ -186,7 +197,7 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
   cam.image_size = initial.image_size;
   cam.intrinsics = Intrinsics{intr[kFx], intr[kFy], intr[kSkew], intr[kCx], intr[kCy]};
   cam.model = options.model;
-  cam.dist = dist;
+  for (int i = 0; i < 5; ++i) cam.dist[i] = dist[i] * dist_scale;
   ceres::AngleAxisToRotationMatrix(rotation.data(), ceres::ColumnMajorAdapter3x3(cam.pose.R.data()));
   cam.pose.t = t;
 
@@ -253,7 +264,7 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
     for (int i = 0; i < 3; ++i) sd.t[i] = sq(c3[i * 4]);
     if (!dist_constant) {
       covariance.GetCovarianceBlock(dist.data(), dist.data(), cd);
-      for (int i = 0; i < 5; ++i) sd.dist[i] = sq(cd[i * 6]);
+      for (int i = 0; i < 5; ++i) sd.dist[i] = sq(cd[i * 6]) * dist_scale;
     }
     result.covariance_ok = true;
   } else {

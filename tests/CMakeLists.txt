@@ -1,1 +1,30 @@
-add_subdirectory(calib)
+# Tests: one GoogleTest executable per tests/<module>/test_*.cpp, registered with CTest.
+include(GoogleTest)
+
+# station_add_tests(<dir> <libraries...>): every test_*.cpp in <dir> becomes an executable.
+function(station_add_tests dir)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/test_*.cpp)
+  set(targets)
+  foreach(source IN LISTS sources)
+    get_filename_component(name ${source} NAME_WE)
+    set(target ${dir}_${name})
+    add_executable(${target} ${source})
+    target_link_libraries(${target} PRIVATE ${ARGN} GTest::gtest GTest::gmock GTest::gtest_main)
+    target_compile_definitions(${target} PRIVATE
+      STATION_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+      STATION_BINARY_DIR="${PROJECT_BINARY_DIR}")
+    gtest_discover_tests(${target} TEST_PREFIX "${dir}." DISCOVERY_TIMEOUT 60
+      PROPERTIES TIMEOUT 600)
+    list(APPEND targets ${target})
+  endforeach()
+  set(station_test_targets ${targets} PARENT_SCOPE)
+endfunction()
+
+station_add_tests(calib station::calib opencv_calib3d)
+if(TARGET stationctl)
+  # The daemon tests run the stationctl binary (STATION_BINARY_DIR/daemon/stationctl).
+  station_add_tests(daemon station::calib nlohmann_json::nlohmann_json)
+  foreach(t IN LISTS station_test_targets)
+    add_dependencies(${t} stationctl)
+  endforeach()
+endif()

@@ -1,0 +1,152 @@
+// Distortion models: brown against OpenCV, paper round trip, project/undistort inverses.
+#include <random>
+
+#include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+
+#include "calib/camera.h"
+#include "calib/paper_rig.h"
+#include "tests/calib/synthetic.h"
+
+namespace station::calib {
+namespace {
+
+constexpr double kTolPx = 1e-9;
+
+Camera opencv_like_brown() {
+  Camera c = testing::brown_camera();
+  c.intrinsics.skew = 0.0;  // cv::projectPoints ignores K(0,1)
+  c.dist = {-0.21, 0.09, 0.0012, -0.0008, -0.015};
+  return c;
+}
+
+TEST(Brown, ProjectMatchesOpenCvOn1000RandomPoints) {
+  const Camera cam = opencv_like_brown();
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> xy(-0.45, 0.45), z(400.0, 900.0);
+  std::vector<cv::Point3d> obj;
+  std::vector<Eigen::Vector3d> pc;
+  for (int i = 0; i < 1000; ++i) {
+    const double Z = z(rng);
+    pc.emplace_back(xy(rng) * Z, xy(rng) * Z, Z);
+    obj.emplace_back(pc.back().x(), pc.back().y(), pc.back().z());
+  }
+  const cv::Matx33d K(cam.intrinsics.fx, 0, cam.intrinsics.cx, 0, cam.intrinsics.fy,
+                      cam.intrinsics.cy, 0, 0, 1);
+  const std::vector<double> D(cam.dist.begin(), cam.dist.end());
+  std::vector<cv::Point2d> cv_px;
+  cv::projectPoints(obj, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, cv_px);
+  Camera ident = cam;
+  ident.pose = Pose{};
+  double worst = 0.0;
+  for (int i = 0; i < 1000; ++i) {
+    const auto p = ident.project(pc[i]);
+    ASSERT_TRUE(p.has_value());
+    worst = std::max(worst, (p.value() - Eigen::Vector2d(cv_px[i].x, cv_px[i].y)).norm());
+  }
+  EXPECT_LT(worst, kTolPx);
+}
+
+TEST(Brown, UndistortMatchesOpenCvOn1000RandomPixels) {
+  const Camera cam = opencv_like_brown();
+  std::mt19937_64 rng(2);
+  std::uniform_real_distribution<double> u(0.0, 1280.0), v(0.0, 1024.0);
+  std::vector<cv::Point2d> px;
+  for (int i = 0; i < 1000; ++i) px.emplace_back(u(rng), v(rng));
+  const cv::Matx33d K(cam.intrinsics.fx, 0, cam.intrinsics.cx, 0, cam.intrinsics.fy,
+                      cam.intrinsics.cy, 0, 0, 1);
+  const std::vector<double> D(cam.dist.begin(), cam.dist.end());
+  // OpenCV's iteration converges to the same point when given enough iterations.
+  std::vector<cv::Point2d> cv_norm;
+  cv::undistortPoints(px, cv_norm, K, D, cv::noArray(), cv::noArray(),
+                      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 1000,
+                                       1e-15));
+  double worst_px = 0.0;
+  for (int i = 0; i < 1000; ++i) {
+    const auto n = cam.undistort({px[i].x, px[i].y});
+    ASSERT_TRUE(n.has_value());
+    // Compare in pixel units: the normalised difference times the focal length.
+    const Eigen::Vector2d d = n.value() - Eigen::Vector2d(cv_norm[i].x, cv_norm[i].y);
+    worst_px = std::max(worst_px, std::hypot(d.x() * cam.intrinsics.fx, d.y() * cam.intrinsics.fy));
+  }
+  EXPECT_LT(worst_px, kTolPx);
+}
+
+// project(undistort(p)) == p over the whole 1280 x 1024 image, for a model.
+double worst_round_trip_px(const Camera& cam) {
+  Camera ident = cam;
+  ident.pose = Pose{};
+  double worst = 0.0;
+  for (double v = 0.0; v <= 1024.0; v += 16.0) {
+    for (double u = 0.0; u <= 1280.0; u += 16.0) {
+      const auto n = ident.undistort({u, v});
+      EXPECT_TRUE(n.has_value()) << u << "," << v;
+      if (!n) continue;
+      const auto p = ident.project(Eigen::Vector3d(n->x(), n->y(), 1.0) * 600.0);
+      EXPECT_TRUE(p.has_value()) << u << "," << v;
+      if (!p) continue;
+      worst = std::max(worst, (p.value() - Eigen::Vector2d(u, v)).norm());
+    }
+  }
+  return worst;
+}
+
+TEST(Paper, RoundTripOverWholeImage) {
+  const StereoRig rig = paper_rig();
+  EXPECT_LT(worst_round_trip_px(rig.left), kTolPx);
+  EXPECT_LT(worst_round_trip_px(rig.right), kTolPx);
+  // Ten times the published distortion is still exact.
+  Camera strong = rig.left;
+  strong.dist = {-1.3228e-8, 2.2160e-8, 0, 0, 0};
+  EXPECT_LT(worst_round_trip_px(strong), kTolPx);
+}
+
+TEST(Brown, RoundTripOverWholeImage) {
+  EXPECT_LT(worst_round_trip_px(testing::brown_camera()), kTolPx);
+  EXPECT_LT(worst_round_trip_px(opencv_like_brown()), kTolPx);
+}
+
+TEST(None, RoundTripWithSkew) {
+  Camera cam = paper_rig().left;
+  cam.model = DistortionModel::kNone;
+  EXPECT_LT(worst_round_trip_px(cam), kTolPx);
+}
+
+TEST(Paper, MatchesTheClosedFormUndistortion) {
+  // The measured pixel maps to the ideal one by x - u0 = (x^ - u0)(1 + k1 d^2) (paper sec. 2.2).
+  Camera cam = paper_rig().left;
+  cam.pose = Pose{};
+  const Eigen::Vector2d measured(1200.0, 80.0);
+  const double a = measured.x() - cam.intrinsics.cx, b = measured.y() - cam.intrinsics.cy;
+  const double d2 = a * a + b * b;
+  const Eigen::Vector2d ideal(cam.intrinsics.cx + a * (1 + cam.dist[0] * d2),
+                              cam.intrinsics.cy + b * (1 + cam.dist[1] * d2));
+  const auto got = cam.undistort_pixel(measured);
+  ASSERT_TRUE(got.has_value());
+  EXPECT_LT((got.value() - ideal).norm(), 1e-9);
+}
+
+TEST(Camera, BehindTheCameraDoesNotProject) {
+  Camera cam = paper_rig().left;
+  cam.pose = Pose{};
+  EXPECT_FALSE(cam.project({0.0, 0.0, -10.0}).has_value());
+  EXPECT_FALSE(cam.project({0.0, 0.0, 0.0}).has_value());
+}
+
+TEST(Camera, NonFinitePixelDoesNotUndistort) {
+  const Camera cam = testing::brown_camera();
+  EXPECT_FALSE(cam.undistort({std::nan(""), 3.0}).has_value());
+}
+
+TEST(Names, ParseAndPrint) {
+  for (auto m : {DistortionModel::kNone, DistortionModel::kPaper, DistortionModel::kBrown}) {
+    EXPECT_EQ(parse_distortion_model(to_string(m)), m);
+  }
+  EXPECT_FALSE(parse_distortion_model("fisheye").has_value());
+  EXPECT_EQ(distortion_size(DistortionModel::kBrown), 5);
+  EXPECT_EQ(distortion_size(DistortionModel::kPaper), 2);
+  EXPECT_EQ(distortion_size(DistortionModel::kNone), 0);
+}
+
+}  // namespace
+}  // namespace station::calib
