@@ -1,1 +1,3 @@
-
+# Google Benchmark programs: they measure and print, they do not pass or fail.
+add_executable(bench_calibrate bench_calibrate.cpp)
+target_link_libraries(bench_calibrate PRIVATE station::sim benchmark::benchmark)
