@@ -1,5 +1,6 @@
 # station::calib: camera models, DLT, decomposition, refinement, stereo rig, target, files.
 add_library(station_calib
+  calib_file.cpp
   camera.cpp
   decompose.cpp
   distortion.cpp
