@@ -1,3 +1,7 @@
 # Google Benchmark programs: they measure and print, they do not pass or fail.
 add_executable(bench_calibrate bench_calibrate.cpp)
 target_link_libraries(bench_calibrate PRIVATE station::sim benchmark::benchmark)
+if(TARGET station_drivers)
+  add_executable(bench_capture bench_capture.cpp)
+  target_link_libraries(bench_capture PRIVATE station::drivers benchmark::benchmark)
+endif()

@@ -21,6 +21,9 @@ function(station_add_tests dir)
 endfunction()
 
 station_add_tests(calib station::calib opencv_calib3d)
+if(TARGET station_drivers)
+  station_add_tests(drivers station::drivers)
+endif()
 if(TARGET stationctl)
   # The daemon tests run the stationctl binary (STATION_BINARY_DIR/daemon/stationctl).
   station_add_tests(daemon station::calib nlohmann_json::nlohmann_json)
