@@ -2,6 +2,7 @@
 add_library(station_calib
   calib_file.cpp
   camera.cpp
+  correspondence_csv.cpp
   decompose.cpp
   distortion.cpp
   dlt.cpp

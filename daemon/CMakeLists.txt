@@ -1,1 +1,10 @@
-
+# daemon/: stationctl (the offline and maintenance tool); stationd joins it later.
+add_executable(stationctl
+  cmd_calibrate.cpp
+  cmd_triangulate.cpp
+  report.cpp
+  stationctl_main.cpp
+)
+target_link_libraries(stationctl PRIVATE
+  station::calib CLI11::CLI11 nlohmann_json::nlohmann_json station::options)
+install(TARGETS stationctl)

@@ -1,0 +1,266 @@
+// `stationctl calibrate --points CSV`: reads correspondences, calibrates, reports, saves.
+#include "daemon/cmd_calibrate.h"
+
+#include <algorithm>
+#include <cctype>
+#include <charconv>
+#include <cmath>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "calib/calib_file.h"
+#include "calib/correspondence_csv.h"
+#include "calib/error.h"
+#include "calib/refine.h"
+#include "calib/stereo.h"
+#include "daemon/report.h"
+
+namespace station::daemon {
+
+namespace {
+
+struct CalibrateArgs {
+  std::string points;
+  std::string model = "brown";
+  std::string terms;
+  bool terms_given = false;
+  bool fix_skew = false;
+  bool equal_focal = false;
+  std::string loss = "none";
+  double loss_scale_px = 1.0;
+  std::string image_size;
+  std::string target_id;
+  std::string out;
+  bool json = false;
+};
+
+std::string lowercase(std::string_view s) {
+  std::string r(s);
+  std::transform(r.begin(), r.end(), r.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return r;
+}
+
+std::string trim(std::string_view s) {
+  const size_t first = s.find_first_not_of(" \t");
+  if (first == std::string_view::npos) return {};
+  return std::string(s.substr(first, s.find_last_not_of(" \t") - first + 1));
+}
+
+// "k1,k2" -> {"k1", "k2"}; "" and "none" mean no terms. Which names exist is
+// calib::validate_options's business.
+std::vector<std::string> parse_terms(const std::string& text) {
+  const std::string all = lowercase(trim(text));
+  if (all.empty() || all == "none") return {};
+  std::vector<std::string> terms;
+  size_t start = 0;
+  while (true) {
+    const size_t comma = all.find(',', start);
+    const std::string term = trim(std::string_view(all).substr(
+        start, comma == std::string::npos ? std::string::npos : comma - start));
+    if (term.empty()) {
+      throw UsageError("--terms '" + text +
+                       "' has an empty term; give names separated by commas, e.g. --terms k1,k2");
+    }
+    terms.push_back(term);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return terms;
+}
+
+std::vector<std::string> default_terms(calib::DistortionModel model) {
+  if (model == calib::DistortionModel::kNone) return {};
+  return {"k1", "k2"};
+}
+
+// "1280x1024" -> {1280, 1024}. Every character must belong to one of the two numbers.
+calib::ImageSize parse_image_size(const std::string& text) {
+  const std::string bad = "--image-size '" + text +
+                          "' is not WxH; give the image width and height in pixels, e.g. "
+                          "--image-size 1280x1024";
+  const size_t x = text.find_first_of("xX");
+  if (x == std::string::npos) throw UsageError(bad);
+  auto parse_int = [&](std::string_view s) {
+    int v = 0;
+    const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (s.empty() || ec != std::errc() || ptr != s.data() + s.size()) throw UsageError(bad);
+    return v;
+  };
+  const std::string_view all = text;
+  const int w = parse_int(all.substr(0, x));
+  const int h = parse_int(all.substr(x + 1));
+  // A generous bound that still catches a typo such as an extra digit.
+  constexpr int kMaxSide = 65536;
+  if (w <= 0 || h <= 0 || w > kMaxSide || h > kMaxSide) {
+    throw UsageError("--image-size '" + text + "': width and height must be between 1 and " +
+                     std::to_string(kMaxSide) + " pixels");
+  }
+  return {w, h};
+}
+
+// Calibration errors name points by index; add the CSV line so that the row can be found.
+std::string with_lines(const std::string& message, const std::vector<int>& lines) {
+  const std::string_view text = message;
+  auto ends_with = [&](size_t end, std::string_view word) {
+    return end >= word.size() && text.substr(end - word.size(), word.size()) == word;
+  };
+  auto is_digit = [&](size_t i) { return std::isdigit(static_cast<unsigned char>(text[i])); };
+  auto is_word = [&](size_t i) { return std::isalnum(static_cast<unsigned char>(text[i])); };
+  std::string result;
+  bool pair_open = false;  // after "points N": " and M" names a point too
+  size_t i = 0;
+  while (i < text.size()) {
+    if (!is_digit(i) || (i > 0 && is_word(i - 1))) {
+      result += text[i++];
+      continue;
+    }
+    size_t j = i;
+    while (j < text.size() && is_digit(j)) ++j;
+    const bool whole = j == text.size() ||
+                       !(is_word(j) || (text[j] == '.' && j + 1 < text.size() && is_digit(j + 1)));
+    const bool plural = ends_with(i, "points ");
+    const bool names_point =
+        ends_with(i, "point ") || plural || (pair_open && ends_with(i, " and "));
+    result.append(text.substr(i, j - i));
+    // Nine digits at most, so that the index fits an int.
+    if (whole && names_point && j - i <= 9) {
+      const int index = std::stoi(std::string(text.substr(i, j - i)));
+      if (index < static_cast<int>(lines.size())) {
+        result += " (line " + std::to_string(lines[index]) + ")";
+      }
+    }
+    pair_open = whole && plural;
+    i = j;
+  }
+  return result;
+}
+
+calib::RefineOptions refine_options(const CalibrateArgs& a) {
+  calib::RefineOptions o;
+  const auto model = calib::parse_distortion_model(lowercase(a.model));
+  if (!model) {
+    throw UsageError("--model: unknown distortion model '" + a.model +
+                     "'; choose paper, brown or none");
+  }
+  o.model = *model;
+  o.terms = a.terms_given ? parse_terms(a.terms) : default_terms(o.model);
+  o.fix_skew = a.fix_skew;
+  o.equal_focal = a.equal_focal;
+  const auto loss = calib::parse_loss(lowercase(a.loss));
+  if (!loss)
+    throw UsageError("--loss: unknown loss '" + a.loss + "'; choose none, huber or cauchy");
+  o.loss = *loss;
+  if (!(a.loss_scale_px > 0.0) || !std::isfinite(a.loss_scale_px)) {
+    throw UsageError("--loss-scale must be a positive number of pixels, e.g. --loss-scale 1.5");
+  }
+  o.loss_scale_px = a.loss_scale_px;
+  try {
+    calib::validate_options(o);
+  } catch (const calib::CalibError& e) {
+    // The loss scale is checked above, so what is left is about the distortion terms.
+    throw UsageError(std::string("--terms: ") + e.what());
+  }
+  return o;
+}
+
+int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) {
+  // Options first: a typo in an option should not wait for a slow calibration to be reported.
+  const calib::RefineOptions options = refine_options(a);
+  const calib::ImageSize size =
+      a.image_size.empty() ? calib::ImageSize{0, 0} : parse_image_size(a.image_size);
+
+  const calib::Correspondences c = calib::read_correspondence_csv(a.points);
+  CalibrationReport report;
+  report.points_file = a.points;
+  report.line_numbers = c.line_numbers;
+  report.options = options;
+  report.target_id = a.target_id;
+  std::optional<calib::StereoCalibration> stereo;
+  try {
+    if (c.stereo()) {
+      stereo = calib::calibrate_stereo(c.world, c.image[0], c.image[1], size, size, options);
+      report.cameras = {stereo->left, stereo->right};
+      report.rig = stereo->geometry;
+      report.epipolar_rms_px = stereo->epipolar_rms_px;
+    } else {
+      report.cameras = {calib::calibrate_camera(c.world, c.image[0], size, options, "camera")};
+    }
+  } catch (const calib::CalibError& e) {
+    throw calib::CalibError(a.points + ": " + with_lines(e.what(), c.line_numbers));
+  }
+
+  if (!a.out.empty()) {
+    calib::save_calibration(
+        a.out, stereo ? calib::make_calibration_data(*stereo, a.target_id)
+                      : calib::make_calibration_data(report.cameras.front(), a.target_id));
+    report.saved_to = a.out;
+  }
+
+  if (a.json) {
+    // Replace, not throw, on bytes that are not UTF-8 (a path or target id can hold any).
+    out << calibration_json(report).dump(-1, ' ', false,
+                                         nlohmann::ordered_json::error_handler_t::replace)
+        << "\n";
+  } else {
+    print_calibration_text(out, report);
+    for (const auto& note : calibration_notes(report)) err << "stationctl: note: " << note << "\n";
+  }
+  out.flush();
+  return kExitOk;
+}
+
+}  // namespace
+
+Command add_calibrate_command(CLI::App& parent) {
+  auto args = std::make_shared<CalibrateArgs>();
+  CLI::App* app = parent.add_subcommand(
+      "calibrate",
+      "Calibrate one camera or a stereo pair from a CSV of target points and their pixels");
+  app->footer(
+      "CSV layouts (header line optional): X,Y,Z,u,v for one camera, X,Y,Z,uL,vL,uR,vR for a\n"
+      "stereo pair; X,Y,Z in target mm, u,v in pixels. Blank lines and # comments are allowed.\n"
+      "Exit status: 0 done, 2 bad options or data, 1 unexpected failure.");
+  app->add_option("--points", args->points, "correspondence CSV file")
+      ->required()
+      ->type_name("FILE.csv");
+  app->add_option("--model", args->model, "distortion model: paper, brown or none")
+      ->capture_default_str()
+      ->type_name("MODEL");
+  CLI::Option* terms =
+      app->add_option("--terms", args->terms,
+                      "distortion terms to estimate, comma separated (brown: k1 k2 p1 p2 k3, "
+                      "paper: k1 k2); \"\" or none for none [default: k1,k2, none for --model "
+                      "none]")
+          ->type_name("LIST");
+  app->add_flag("--fix-skew", args->fix_skew, "keep the skew at 0");
+  app->add_flag("--equal-focal", args->equal_focal, "estimate one focal length, fy = fx");
+  app->add_option("--loss", args->loss, "robust loss: none, huber or cauchy")
+      ->capture_default_str()
+      ->type_name("LOSS");
+  app->add_option("--loss-scale", args->loss_scale_px,
+                  "residual (px) where the robust loss starts to bend")
+      ->capture_default_str()
+      ->type_name("PX");
+  app->add_option("--image-size", args->image_size,
+                  "image size of the camera(s) in pixels, recorded in the file [default: unknown]")
+      ->type_name("WxH");
+  app->add_option("--target-id", args->target_id, "id of the target, recorded in the file")
+      ->type_name("ID");
+  app->add_option("--out", args->out,
+                  "write the calibration file (atomically, the previous one kept as .bak)")
+      ->type_name("calib.yaml");
+  app->add_flag("--json", args->json, "print one JSON object instead of the report");
+  return {app, [args, terms](std::ostream& out, std::ostream& err) {
+            args->terms_given = terms->count() > 0;
+            return run_calibrate(*args, out, err);
+          }};
+}
+
+}  // namespace station::daemon

@@ -1,0 +1,288 @@
+// JSON and text output of a calibration run.
+#include "daemon/report.h"
+
+#include <cmath>
+#include <cstdarg>
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+namespace station::daemon {
+
+namespace {
+
+using json = nlohmann::ordered_json;
+
+// printf-style formatting: GCC 12's libstdc++ has no <format>, and iostream manipulators make
+// aligned tables unreadable.
+__attribute__((format(printf, 1, 2))) std::string format(const char* fmt, ...) {
+  va_list args;
+  va_start(args, fmt);
+  va_list again;
+  va_copy(again, args);  // a second pass for output longer than the buffer
+  char buffer[256];
+  const int n = std::vsnprintf(buffer, sizeof buffer, fmt, args);
+  va_end(args);
+  std::string s;
+  if (n >= 0 && static_cast<size_t>(n) < sizeof buffer) {
+    s.assign(buffer, static_cast<size_t>(n));
+  } else if (n >= 0) {
+    s.resize(static_cast<size_t>(n) + 1);
+    std::vsnprintf(s.data(), s.size(), fmt, again);
+    s.resize(static_cast<size_t>(n));
+  }
+  va_end(again);
+  return s;
+}
+
+json vector_json(const Eigen::Vector3d& v) {
+  return json::array({json_number(v.x()), json_number(v.y()), json_number(v.z())});
+}
+
+json matrix_json(const Eigen::Matrix3d& m) {
+  json rows = json::array();
+  for (int r = 0; r < 3; ++r) rows.push_back(vector_json(m.row(r).transpose()));
+  return rows;
+}
+
+json dist_json(const calib::DistortionCoeffs& dist, calib::DistortionModel model) {
+  json a = json::array();
+  for (int i = 0; i < calib::distortion_size(model); ++i) a.push_back(json_number(dist[i]));
+  return a;
+}
+
+int line_of(const std::vector<int>& lines, int index) {
+  return index >= 0 && index < static_cast<int>(lines.size()) ? lines[index] : 0;
+}
+
+json camera_json(const calib::CameraCalibration& c, const std::vector<int>& lines) {
+  const calib::Camera& cam = c.camera;
+  const calib::Intrinsics& k = cam.intrinsics;
+  json j;
+  j["name"] = cam.name;
+  j["image_size"] = json::array({cam.image_size.width, cam.image_size.height});
+  j["model"] = std::string(calib::to_string(cam.model));
+  j["dist_terms"] = calib::distortion_term_names(cam.model);
+  j["fx"] = json_number(k.fx);
+  j["fy"] = json_number(k.fy);
+  j["skew"] = json_number(k.skew);
+  j["cx"] = json_number(k.cx);
+  j["cy"] = json_number(k.cy);
+  j["dist"] = dist_json(cam.dist, cam.model);
+  j["R"] = matrix_json(cam.pose.R);
+  j["t"] = vector_json(cam.pose.t);
+  j["center"] = vector_json(cam.pose.center());
+  j["rms_px"] = json_number(c.rms_px);
+  j["sigma_px"] = json_number(c.sigma_px);
+  j["n_points"] = c.n_points;
+  j["n_parameters"] = c.n_parameters;
+  j["converged"] = c.converged;
+  j["iterations"] = c.iterations;
+  j["covariance_ok"] = c.covariance_ok;
+  const calib::ParameterStd& s = c.std;
+  j["std"] = {{"fx", json_number(s.fx)},
+              {"fy", json_number(s.fy)},
+              {"skew", json_number(s.skew)},
+              {"cx", json_number(s.cx)},
+              {"cy", json_number(s.cy)},
+              {"dist", dist_json(s.dist, cam.model)},
+              {"rotation_rad", vector_json(s.rotation)},
+              {"t_mm", vector_json(s.t)}};
+  json outliers = json::array();
+  for (int i : c.outliers) {
+    const double r = i < static_cast<int>(c.residuals.size()) ? c.residuals[i].norm() : NAN;
+    outliers.push_back(
+        {{"index", i}, {"line", line_of(lines, i)}, {"residual_px", json_number(r)}});
+  }
+  j["outliers"] = outliers;
+  return j;
+}
+
+// How a parameter entered the refinement, for the text report.
+enum class ParamState { kFree, kFixed, kEqualsFx };
+
+void print_param(std::ostream& out, const char* name, const std::string& value, double sd,
+                 const std::string& sd_text, ParamState state, const char* unit) {
+  out << format("  %-12s %16s", name, value.c_str());
+  switch (state) {
+    case ParamState::kFree:
+      out << (std::isfinite(sd) ? " ± " + sd_text : std::string(" ± n/a"));
+      break;
+    case ParamState::kFixed:
+      out << " (fixed)";
+      break;
+    case ParamState::kEqualsFx:
+      out << " (= fx)";
+      break;
+  }
+  out << (*unit != '\0' ? std::string(" ") + unit : std::string()) << "\n";
+}
+
+std::string vector_text(const Eigen::Vector3d& v, const char* fmt) {
+  return "[" + format(fmt, v.x()) + ", " + format(fmt, v.y()) + ", " + format(fmt, v.z()) + "]";
+}
+
+void print_matrix(std::ostream& out, const char* name, const Eigen::Matrix3d& m) {
+  for (int r = 0; r < 3; ++r) {
+    out << format("  %-12s [%10.6f %10.6f %10.6f]\n", r == 0 ? name : "", m(r, 0), m(r, 1),
+                  m(r, 2));
+  }
+}
+
+std::string join_terms(const std::vector<std::string>& terms) {
+  if (terms.empty()) return "no terms";
+  std::string s;
+  for (const auto& t : terms) s += (s.empty() ? "" : " ") + t;
+  return s;
+}
+
+void print_camera(std::ostream& out, const calib::CameraCalibration& c,
+                  const calib::RefineOptions& o, const std::vector<int>& lines) {
+  const calib::Camera& cam = c.camera;
+  const calib::Intrinsics& k = cam.intrinsics;
+  const calib::ParameterStd& s = c.std;
+  out << "camera " << cam.name << "\n";
+  if (cam.image_size.empty()) {
+    out << "  image size   unknown (0x0)\n";
+  } else {
+    out << format("  image size   %d x %d px\n", cam.image_size.width, cam.image_size.height);
+  }
+  auto px = [](double v) { return format("%.4f", v); };
+  auto sd = [](double v) { return format("%#.2g", v); };
+  const ParamState free = ParamState::kFree;
+  print_param(out, "fx", px(k.fx), s.fx, sd(s.fx), free, "px");
+  print_param(out, "fy", px(k.fy), s.fy, sd(s.fy), o.equal_focal ? ParamState::kEqualsFx : free,
+              "px");
+  print_param(out, "skew", px(k.skew), s.skew, sd(s.skew), o.fix_skew ? ParamState::kFixed : free,
+              "px");
+  const ParamState pp = o.fix_principal_point ? ParamState::kFixed : free;
+  print_param(out, "cx", px(k.cx), s.cx, sd(s.cx), pp, "px");
+  print_param(out, "cy", px(k.cy), s.cy, sd(s.cy), pp, "px");
+  const auto names = calib::distortion_term_names(cam.model);
+  for (size_t i = 0; i < names.size(); ++i) {
+    bool estimated = false;
+    for (const auto& t : o.terms) estimated = estimated || t == names[i];
+    print_param(out, names[i].c_str(), format("%.6e", cam.dist[i]), s.dist[i], sd(s.dist[i]),
+                estimated ? free : ParamState::kFixed, "");
+  }
+  print_matrix(out, "R", cam.pose.R);
+  const char* axes[] = {"tx", "ty", "tz"};
+  for (int i = 0; i < 3; ++i) {
+    print_param(out, axes[i], px(cam.pose.t[i]), s.t[i], sd(s.t[i]), free, "mm");
+  }
+  const Eigen::Vector3d rot_mrad = 1e3 * s.rotation;
+  out << "  rotation sd  "
+      << (rot_mrad.allFinite() ? vector_text(rot_mrad, "%#.2g") + " mrad (angle-axis)" : "n/a")
+      << "\n";
+  out << "  centre       " << vector_text(cam.pose.center(), "%.3f") << " mm (world)\n";
+  out << format(
+      "  RMS error    %.4f px over %d points; sigma %.4f px per coordinate, "
+      "%d parameters\n",
+      c.rms_px, c.n_points, c.sigma_px, c.n_parameters);
+  if (!c.covariance_ok) {
+    out << "  std devs     unavailable (the problem is rank-deficient; fix more parameters)\n";
+  }
+  out << format("  refinement   %s after %d iterations\n",
+                c.converged ? "converged" : "did NOT converge", c.iterations);
+  if (c.outliers.empty()) {
+    out << format("  outliers     none past %g x robust RMS\n", o.outlier_sigma);
+  } else {
+    out << format("  outliers     %zu past %g x robust RMS:\n", c.outliers.size(), o.outlier_sigma);
+    for (int i : c.outliers) {
+      const Eigen::Vector2d r = c.residuals.at(i);
+      out << format("    point %4d (line %d)  %.3f px  (du %+.3f, dv %+.3f)\n", i,
+                    line_of(lines, i), r.norm(), r.x(), r.y());
+    }
+  }
+}
+
+}  // namespace
+
+json json_number(double value) { return std::isfinite(value) ? json(value) : json(nullptr); }
+
+json calibration_json(const CalibrationReport& report) {
+  json j;
+  json cameras = json::array();
+  for (const auto& c : report.cameras) cameras.push_back(camera_json(c, report.line_numbers));
+  j["cameras"] = cameras;
+  if (report.rig) {
+    const calib::RigGeometry& g = *report.rig;
+    j["stereo"] = {{"baseline_mm", json_number(g.baseline_mm)},
+                   {"R", matrix_json(g.R)},
+                   {"t", vector_json(g.t)},
+                   {"convergence_deg", json_number(g.convergence_deg)},
+                   {"epipolar_rms_px", json_number(report.epipolar_rms_px)}};
+  }
+  j["points_file"] = report.points_file;
+  j["target_id"] = report.target_id;
+  j["saved_to"] = report.saved_to.empty() ? json(nullptr) : json(report.saved_to);
+  const calib::RefineOptions& o = report.options;
+  j["options"] = {{"model", std::string(calib::to_string(o.model))},
+                  {"terms", o.terms},
+                  {"fix_skew", o.fix_skew},
+                  {"equal_focal", o.equal_focal},
+                  {"loss", std::string(calib::to_string(o.loss))},
+                  {"loss_scale_px", json_number(o.loss_scale_px)},
+                  {"outlier_sigma", json_number(o.outlier_sigma)}};
+  return j;
+}
+
+void print_calibration_text(std::ostream& out, const CalibrationReport& report) {
+  const calib::RefineOptions& o = report.options;
+  std::string names;
+  for (const auto& c : report.cameras) names += (names.empty() ? "" : ", ") + c.camera.name;
+  const int n_points = report.cameras.empty() ? 0 : report.cameras.front().n_points;
+  out << "calibration of " << (report.rig ? "a stereo pair (" + names + ")" : "one camera")
+      << " from " << report.points_file << ", " << n_points << " points\n";
+  if (!report.target_id.empty()) out << "target       " << report.target_id << "\n";
+  out << "model        " << calib::to_string(o.model) << ", estimating " << join_terms(o.terms)
+      << "; skew " << (o.fix_skew ? "fixed at 0" : "free") << "; "
+      << (o.equal_focal ? "fy = fx" : "fx, fy free") << "; loss " << calib::to_string(o.loss);
+  if (o.loss != calib::LossKind::kNone) out << format(" (scale %g px)", o.loss_scale_px);
+  out << "\n\n";
+  for (const auto& c : report.cameras) {
+    print_camera(out, c, o, report.line_numbers);
+    out << "\n";
+  }
+  if (report.rig) {
+    const calib::RigGeometry& g = *report.rig;
+    out << "rig (right camera relative to left)\n";
+    out << format("  baseline     %.4f mm\n", g.baseline_mm);
+    out << format("  convergence  %.3f deg between the optical axes\n", g.convergence_deg);
+    print_matrix(out, "R", g.R);
+    out << "  t            " << vector_text(g.t, "%.4f") << " mm\n";
+    out << format("  epipolar RMS %.4f px\n\n", report.epipolar_rms_px);
+  }
+  if (!report.saved_to.empty()) out << "saved        " << report.saved_to << "\n";
+}
+
+std::vector<std::string> calibration_notes(const CalibrationReport& report) {
+  std::vector<std::string> notes;
+  if (!report.cameras.empty() && report.cameras.front().camera.image_size.empty()) {
+    notes.push_back(
+        "no --image-size given: the image size is recorded as 0x0 (unknown); give "
+        "--image-size WxH, e.g. 1280x1024");
+  }
+  for (const auto& c : report.cameras) {
+    if (!c.outliers.empty()) {
+      std::string which;
+      for (int i : c.outliers) {
+        which += (which.empty() ? "" : ", ") + std::to_string(i) + " (line " +
+                 std::to_string(line_of(report.line_numbers, i)) + ")";
+      }
+      const bool one = c.outliers.size() == 1;
+      notes.push_back("camera " + c.camera.name + ": " + std::to_string(c.outliers.size()) +
+                      (one ? " outlier, point " : " outliers, points ") + which +
+                      "; check those rows of " + report.points_file +
+                      ", or give --loss huber to reduce their weight");
+    }
+    if (!c.converged) {
+      notes.push_back("camera " + c.camera.name + ": the refinement did not converge in " +
+                      std::to_string(c.iterations) +
+                      " iterations; check the points and the distortion model");
+    }
+  }
+  return notes;
+}
+
+}  // namespace station::daemon

@@ -1,0 +1,79 @@
+// stationctl: the maintenance and offline tool of the station; one file per subcommand.
+#include <exception>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "calib/error.h"
+#include "daemon/cmd_calibrate.h"
+#include "daemon/cmd_triangulate.h"
+#include "daemon/command.h"
+
+namespace {
+
+using station::daemon::kExitFailure;
+using station::daemon::kExitUsage;
+
+int run(int argc, char** argv) {
+  CLI::App app{"stationctl: calibrate, triangulate and (later) talk to stationd", "stationctl"};
+  app.set_version_flag("--version", STATION_VERSION);
+  app.require_subcommand(1);
+  app.footer("Run 'stationctl <command> --help' for a command's options.");
+  const std::vector<station::daemon::Command> commands = {
+      station::daemon::add_calibrate_command(app),
+      station::daemon::add_triangulate_command(app),
+  };
+
+  // CLI11 reports an unknown command as "a subcommand is required"; name it instead.
+  if (argc > 1 && argv[1][0] != '-') {
+    std::string names;
+    bool known = false;
+    for (const auto& command : commands) {
+      known = known || command.app->get_name() == argv[1];
+      names += (names.empty() ? "" : ", ") + command.app->get_name();
+    }
+    if (!known) {
+      std::cerr << "stationctl: unknown command '" << argv[1] << "'; choose one of " << names
+                << " (see stationctl --help)\n";
+      return kExitUsage;
+    }
+  }
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version arrive as "errors" with exit code 0; CLI11 prints them to stdout.
+    if (e.get_exit_code() == 0) return app.exit(e);
+    // Scripts rely on 2 for every usage error, whatever CLI11's own code for it is.
+    std::cerr << "stationctl: " << e.what() << " (see stationctl --help)\n";
+    return kExitUsage;
+  }
+
+  for (const auto& command : commands) {
+    if (command.app->parsed()) return command.run(std::cout, std::cerr);
+  }
+  std::cerr << "stationctl: no command given (see stationctl --help)\n";
+  return kExitUsage;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const station::calib::CalibError& e) {
+    std::cerr << "stationctl: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const station::daemon::UsageError& e) {
+    std::cerr << "stationctl: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const std::exception& e) {
+    std::cerr << "stationctl: unexpected error: " << e.what() << "\n";
+    return kExitFailure;
+  } catch (...) {
+    std::cerr << "stationctl: unexpected error of unknown type\n";
+    return kExitFailure;
+  }
+}
