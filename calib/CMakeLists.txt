@@ -3,6 +3,7 @@ add_library(station_calib
   calib_file.cpp
   camera.cpp
   correspondence_csv.cpp
+  cross_validation.cpp
   decompose.cpp
   distortion.cpp
   dlt.cpp

@@ -16,6 +16,7 @@
 
 #include "calib/calib_file.h"
 #include "calib/correspondence_csv.h"
+#include "calib/cross_validation.h"
 #include "calib/error.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
@@ -38,6 +39,7 @@ struct CalibrateArgs {
   std::string target_id;
   std::string out;
   bool json = false;
+  bool loo = false;
 };
 
 std::string lowercase(std::string_view s) {
@@ -195,6 +197,7 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   } catch (const calib::CalibError& e) {
     throw calib::CalibError(a.points + ": " + with_lines(e.what(), c.line_numbers));
   }
+  if (a.loo) report.loo = calib::leave_one_out(c.world, c.image, size, options);
 
   if (!a.out.empty()) {
     calib::save_calibration(
@@ -256,6 +259,9 @@ Command add_calibrate_command(CLI::App& parent) {
   app->add_option("--out", args->out,
                   "write the calibration file (atomically, the previous one kept as .bak)")
       ->type_name("calib.yaml");
+  app->add_flag("--loo", args->loo,
+                "leave-one-out cross-validation: each point predicted by a calibration without "
+                "it (px per camera; mm triangulated for a pair)");
   app->add_flag("--json", args->json, "print one JSON object instead of the report");
   return {app, [args, terms](std::ostream& out, std::ostream& err) {
             args->terms_given = terms->count() > 0;

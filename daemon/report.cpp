@@ -88,13 +88,17 @@ json camera_json(const calib::CameraCalibration& c, const std::vector<int>& line
               {"dist", dist_json(s.dist, cam.model)},
               {"rotation_rad", vector_json(s.rotation)},
               {"t_mm", vector_json(s.t)}};
+  // "outliers" lists point indices (DESIGN's contract); "outlier_details" says where and how far.
   json outliers = json::array();
+  json details = json::array();
   for (int i : c.outliers) {
     const double r = i < static_cast<int>(c.residuals.size()) ? c.residuals[i].norm() : NAN;
-    outliers.push_back(
+    outliers.push_back(i);
+    details.push_back(
         {{"index", i}, {"line", line_of(lines, i)}, {"residual_px", json_number(r)}});
   }
   j["outliers"] = outliers;
+  j["outlier_details"] = details;
   return j;
 }
 
@@ -213,6 +217,20 @@ json calibration_json(const CalibrationReport& report) {
                    {"convergence_deg", json_number(g.convergence_deg)},
                    {"epipolar_rms_px", json_number(report.epipolar_rms_px)}};
   }
+  if (report.loo) {
+    const calib::LeaveOneOut& l = *report.loo;
+    json rms_px = json::array();
+    for (double v : l.rms_px) rms_px.push_back(json_number(v));
+    json loo = {{"rms_px", rms_px}, {"failed", l.failed}};
+    if (!l.error_mm.empty()) {
+      json per_point = json::array();
+      for (double v : l.error_mm) per_point.push_back(json_number(v));
+      loo["rms_mm"] = json_number(l.rms_mm);
+      loo["max_mm"] = json_number(l.max_mm);
+      loo["error_mm"] = per_point;
+    }
+    j["leave_one_out"] = loo;
+  }
   j["points_file"] = report.points_file;
   j["target_id"] = report.target_id;
   j["saved_to"] = report.saved_to.empty() ? json(nullptr) : json(report.saved_to);
@@ -252,6 +270,19 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
     print_matrix(out, "R", g.R);
     out << "  t            " << vector_text(g.t, "%.4f") << " mm\n";
     out << format("  epipolar RMS %.4f px\n\n", report.epipolar_rms_px);
+  }
+  if (report.loo) {
+    const calib::LeaveOneOut& l = *report.loo;
+    out << "leave-one-out (each point predicted by a calibration without it)\n";
+    for (size_t c = 0; c < l.rms_px.size() && c < report.cameras.size(); ++c) {
+      out << format("  %-12s %.4f px RMS reprojection\n", report.cameras[c].camera.name.c_str(),
+                    l.rms_px[c]);
+    }
+    if (!l.error_mm.empty()) {
+      out << format("  triangulated %.4f mm RMS, %.4f mm worst\n", l.rms_mm, l.max_mm);
+    }
+    if (l.failed > 0) out << format("  %d calibrations failed without their point\n", l.failed);
+    out << "\n";
   }
   if (!report.saved_to.empty()) out << "saved        " << report.saved_to << "\n";
 }

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "calib/cross_validation.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
 
@@ -23,6 +24,7 @@ struct CalibrationReport {
   double epipolar_rms_px = 0.0;
   std::string target_id;
   std::string saved_to;  // the calibration file written, empty if none
+  std::optional<calib::LeaveOneOut> loo;  // with --loo
 };
 
 // The --json form: {"cameras": [...], "stereo": {...}} (stereo only for a pair), plus the inputs.

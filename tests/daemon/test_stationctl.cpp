@@ -299,7 +299,9 @@ TEST_F(Stationctl, TextReportAndOutlierNote) {
   ASSERT_EQ(j.status, 0) << j.err;
   const json out = parse_json(j);
   ASSERT_EQ(out["cameras"][0]["outliers"].size(), 1u);
-  const json& o = out["cameras"][0]["outliers"][0];
+  EXPECT_EQ(out["cameras"][0]["outliers"][0], 17);
+  ASSERT_EQ(out["cameras"][0]["outlier_details"].size(), 1u);
+  const json& o = out["cameras"][0]["outlier_details"][0];
   EXPECT_EQ(o["index"], 17);
   EXPECT_EQ(o["line"], 19);
   EXPECT_NEAR(o["residual_px"].get<double>(), 5.0, 0.5);
@@ -542,3 +544,50 @@ TEST_F(Stationctl, HelpAndVersion) {
 
 }  // namespace
 }  // namespace station::daemon
+
+namespace station {
+namespace {
+
+// --loo: each point predicted by a calibration without it. With 0.1 px RMS noise on the paper rig
+// the leave-one-out reprojection error is about the noise (0.1 px) and the triangulated error
+// about 0.1 mm (1.3 mm of depth per px of disparity at 600 mm).
+TEST(StationctlLoo, StereoLeaveOneOutFigures) {
+  const std::string dir = ::testing::TempDir() + "/stationctl_loo";
+  std::filesystem::create_directories(dir);
+  const std::string csv = dir + "/points.csv";
+  {
+    std::ofstream f(csv);
+    const calib::StereoRig rig = calib::paper_rig();
+    std::mt19937_64 rng(4);
+    std::normal_distribution<double> n(0.0, 0.1 / std::sqrt(2.0));
+    f.precision(17);
+    for (const auto& X : calib::paper_target().points()) {
+      const auto l = rig.left.project(X).value(), r = rig.right.project(X).value();
+      f << X.x() << ',' << X.y() << ',' << X.z() << ',' << l.x() + n(rng) << ',' << l.y() + n(rng)
+        << ',' << r.x() + n(rng) << ',' << r.y() + n(rng) << '\n';
+    }
+  }
+  const std::string cmd = std::string(STATION_BINARY_DIR) + "/daemon/stationctl calibrate --points '" +
+                          csv + "' --model paper --loo --json 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string text;
+  char buf[4096];
+  while (size_t k = fread(buf, 1, sizeof buf, p)) text.append(buf, k);
+  ASSERT_EQ(pclose(p), 0);
+  const auto j = nlohmann::json::parse(text);
+  const auto& loo = j.at("leave_one_out");
+  ASSERT_EQ(loo.at("rms_px").size(), 2u);
+  for (const auto& v : loo.at("rms_px")) {
+    EXPECT_GT(v.get<double>(), 0.08);
+    EXPECT_LT(v.get<double>(), 0.13);
+  }
+  EXPECT_GT(loo.at("rms_mm").get<double>(), 0.03);
+  EXPECT_LT(loo.at("rms_mm").get<double>(), 0.15);
+  EXPECT_EQ(loo.at("error_mm").size(), 120u);
+  EXPECT_EQ(loo.at("failed"), 0);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace station
