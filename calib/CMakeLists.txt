@@ -11,6 +11,7 @@ add_library(station_calib
   refine.cpp
   stereo.cpp
   target.cpp
+  target_file.cpp
   triangulate.cpp
 )
 add_library(station::calib ALIAS station_calib)

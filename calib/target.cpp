@@ -42,6 +42,10 @@ Target paper_target(TargetFeature feature) {
   TargetPlane wall = floor;
   wall.name = "wall";
   wall.axis_v = Eigen::Vector3d::UnitZ();
+  // With identical grids the two planes are swapped by a 180-degree rotation about the bisector of
+  // the fold, and no fit to one image can tell which plane is which. Rows starting 10 mm further
+  // from the fold on the wall than on the floor break that symmetry (see calib/target_detect.h).
+  wall.first_offset_mm = {30.0, 30.0};
   t.planes = {floor, wall};
   return t;
 }

@@ -1,0 +1,230 @@
+// Target file reading, validation and writing with cv::FileStorage.
+#include "calib/target_file.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <set>
+#include <system_error>
+#include <utility>
+
+#include <Eigen/Dense>
+#include <opencv2/core.hpp>
+
+#include "calib/error.h"
+
+namespace station::calib {
+
+std::string_view to_string(TargetFeature feature) {
+  switch (feature) {
+    case TargetFeature::kDots:
+      return "dots";
+    case TargetFeature::kCorners:
+      return "corners";
+  }
+  return "dots";
+}
+
+std::optional<TargetFeature> parse_target_feature(std::string_view name) {
+  if (name == "dots") return TargetFeature::kDots;
+  if (name == "corners") return TargetFeature::kCorners;
+  return std::nullopt;
+}
+
+namespace {
+
+[[noreturn]] void fail(const std::string& where, const std::string& field,
+                       const std::string& what) {
+  throw CalibError(where + ": " + field + ": " + what);
+}
+
+std::string format_number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.9g", v);
+  return buf;
+}
+
+void check_finite(const std::string& where, const std::string& field, double v) {
+  if (!std::isfinite(v)) fail(where, field, "not a finite number");
+}
+
+void check_vector(const std::string& where, const std::string& field, const Eigen::VectorXd& v) {
+  for (int i = 0; i < v.size(); ++i) check_finite(where, field, v[i]);
+}
+
+void validate_plane(const TargetPlane& p, const std::string& where, const std::string& prefix) {
+  if (p.name.empty()) fail(where, prefix + ".name", "empty; give each plane a name");
+  check_vector(where, prefix + ".origin", p.origin);
+  check_vector(where, prefix + ".axis_u", p.axis_u);
+  check_vector(where, prefix + ".axis_v", p.axis_v);
+  check_vector(where, prefix + ".first_offset_mm", p.first_offset_mm);
+  check_finite(where, prefix + ".pitch_mm", p.pitch_mm);
+  for (const auto& [name, axis] : {std::pair{"axis_u", p.axis_u}, std::pair{"axis_v", p.axis_v}}) {
+    if (std::abs(axis.norm() - 1.0) > kTargetAxisTolerance) {
+      fail(where, prefix + "." + name,
+           "not a unit vector (norm " + format_number(axis.norm()) +
+               "); give a unit vector to within " + format_number(kTargetAxisTolerance));
+    }
+  }
+  const double dot = p.axis_u.dot(p.axis_v);
+  if (std::abs(dot) > kTargetAxisTolerance) {
+    fail(where, prefix + ".axis_v",
+         "not perpendicular to axis_u (dot product " + format_number(dot) +
+             "); the plane's axes must be orthonormal");
+  }
+  if (p.rows < 1) fail(where, prefix + ".rows", "must be at least 1");
+  if (p.columns < 1) fail(where, prefix + ".columns", "must be at least 1");
+  if (!(p.pitch_mm > 0.0)) fail(where, prefix + ".pitch_mm", "must be positive");
+}
+
+// Typed readers: each names the field it failed on.
+cv::FileNode require(const cv::FileNode& parent, const char* key, const std::string& where,
+                     const std::string& field) {
+  const cv::FileNode node = parent[key];
+  if (node.empty() || node.isNone()) fail(where, field, "missing");
+  return node;
+}
+
+double read_real(const cv::FileNode& node, const std::string& where, const std::string& field) {
+  if (!node.isReal() && !node.isInt()) fail(where, field, "not a number");
+  const double v = node.real();
+  check_finite(where, field, v);
+  return v;
+}
+
+int read_int(const cv::FileNode& node, const std::string& where, const std::string& field) {
+  if (!node.isInt()) fail(where, field, "not an integer");
+  return static_cast<int>(node);
+}
+
+std::string read_string(const cv::FileNode& node, const std::string& where,
+                        const std::string& field) {
+  if (!node.isString()) fail(where, field, "not a string");
+  return node.string();
+}
+
+Eigen::VectorXd read_vector(const cv::FileNode& node, int size, const std::string& where,
+                            const std::string& field) {
+  if (!node.isSeq() || static_cast<int>(node.size()) != size) {
+    fail(where, field, "must be a sequence of " + std::to_string(size) + " numbers");
+  }
+  Eigen::VectorXd v(size);
+  for (int i = 0; i < size; ++i) {
+    v[i] = read_real(node[i], where, field + "[" + std::to_string(i) + "]");
+  }
+  return v;
+}
+
+}  // namespace
+
+void validate_target(const Target& target, const std::string& where) {
+  if (target.id.empty()) fail(where, "id", "empty; give the target an id");
+  if (target.planes.empty()) fail(where, "planes", "no plane; a target needs at least one");
+  std::set<std::string> names;
+  double min_pitch = INFINITY;
+  for (size_t i = 0; i < target.planes.size(); ++i) {
+    const std::string prefix = "planes[" + std::to_string(i) + "]";
+    validate_plane(target.planes[i], where, prefix);
+    if (!names.insert(target.planes[i].name).second) {
+      fail(where, prefix + ".name", "'" + target.planes[i].name + "' is used twice");
+    }
+    min_pitch = std::min(min_pitch, target.planes[i].pitch_mm);
+  }
+  if (target.feature == TargetFeature::kDots) {
+    check_finite(where, "dot_diameter_mm", target.dot_diameter_mm);
+    if (!(target.dot_diameter_mm > 0.0) || !(target.dot_diameter_mm < min_pitch)) {
+      fail(where, "dot_diameter_mm",
+           "must be positive and smaller than the pitch (" + format_number(min_pitch) + " mm)");
+    }
+  }
+}
+
+void save_target(const std::string& path, const Target& target) {
+  validate_target(target, path);
+  std::error_code ec;
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  if (!parent.empty() && !std::filesystem::is_directory(parent, ec)) {
+    throw CalibError(path + ": the directory does not exist; create it first");
+  }
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML)) {
+      throw CalibError(path + ": cannot open for writing; check the directory and permissions");
+    }
+    fs << "id" << target.id;
+    fs << "feature" << std::string(to_string(target.feature));
+    if (target.feature == TargetFeature::kDots) fs << "dot_diameter_mm" << target.dot_diameter_mm;
+    fs << "planes"
+       << "[";
+    for (const auto& p : target.planes) {
+      fs << "{";
+      fs << "name" << p.name;
+      fs << "origin"
+         << "[:" << p.origin.x() << p.origin.y() << p.origin.z() << "]";
+      fs << "axis_u"
+         << "[:" << p.axis_u.x() << p.axis_u.y() << p.axis_u.z() << "]";
+      fs << "axis_v"
+         << "[:" << p.axis_v.x() << p.axis_v.y() << p.axis_v.z() << "]";
+      fs << "rows" << p.rows << "columns" << p.columns << "pitch_mm" << p.pitch_mm;
+      fs << "first_offset_mm"
+         << "[:" << p.first_offset_mm.x() << p.first_offset_mm.y() << "]";
+      fs << "}";
+    }
+    fs << "]";
+    fs.release();
+  } catch (const cv::Exception& e) {
+    throw CalibError(path + ": cannot write the target file: " + e.msg);
+  }
+}
+
+Target load_target(const std::string& path) {
+  // Checked first so that OpenCV does not log its own error beside ours.
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw CalibError(path + ": no such target file; check the path");
+  }
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path, cv::FileStorage::READ)) {
+      throw CalibError(path + ": cannot open the target file; check the path");
+    }
+  } catch (const cv::Exception& e) {
+    throw CalibError(path + ": not a valid YAML target file: " + e.msg);
+  }
+  const cv::FileNode root = fs.root();
+  Target t;
+  t.id = read_string(require(root, "id", path, "id"), path, "id");
+  const std::string feature =
+      read_string(require(root, "feature", path, "feature"), path, "feature");
+  const auto parsed = parse_target_feature(feature);
+  if (!parsed) fail(path, "feature", "'" + feature + "' is not dots or corners");
+  t.feature = *parsed;
+  if (t.feature == TargetFeature::kDots) {
+    t.dot_diameter_mm = read_real(require(root, "dot_diameter_mm", path, "dot_diameter_mm"), path,
+                                  "dot_diameter_mm");
+  }
+  const cv::FileNode planes = require(root, "planes", path, "planes");
+  if (!planes.isSeq()) fail(path, "planes", "must be a sequence of plane maps");
+  for (int i = 0; i < static_cast<int>(planes.size()); ++i) {
+    const std::string prefix = "planes[" + std::to_string(i) + "]";
+    const cv::FileNode n = planes[i];
+    if (!n.isMap()) fail(path, prefix, "must be a map");
+    auto field = [&](const char* key) { return require(n, key, path, prefix + "." + key); };
+    auto name = [&](const char* key) { return prefix + "." + key; };
+    TargetPlane p;
+    p.name = read_string(field("name"), path, name("name"));
+    p.origin = read_vector(field("origin"), 3, path, name("origin"));
+    p.axis_u = read_vector(field("axis_u"), 3, path, name("axis_u"));
+    p.axis_v = read_vector(field("axis_v"), 3, path, name("axis_v"));
+    p.rows = read_int(field("rows"), path, name("rows"));
+    p.columns = read_int(field("columns"), path, name("columns"));
+    p.pitch_mm = read_real(field("pitch_mm"), path, name("pitch_mm"));
+    p.first_offset_mm = read_vector(field("first_offset_mm"), 2, path, name("first_offset_mm"));
+    t.planes.push_back(p);
+  }
+  validate_target(t, path);
+  return t;
+}
+
+}  // namespace station::calib

@@ -1,0 +1,118 @@
+// Ray casting of the cylindrical part and its laser stripe.
+#include "sim/scene_cylinder.h"
+
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include <Eigen/Geometry>
+
+namespace station::sim {
+
+CylinderSceneParams default_cylinder_scene(double diameter_mm, double laser_tilt_deg) {
+  CylinderSceneParams p;
+  p.part.diameter_mm = diameter_mm;
+  return tilt_laser(p, laser_tilt_deg);
+}
+
+CylinderSceneParams tilt_laser(const CylinderSceneParams& scene, double tilt_deg) {
+  CylinderSceneParams out = scene;
+  const Eigen::Vector3d n = scene.laser.normal.normalized();
+  Eigen::Vector3d ray = scene.part.axis_point - scene.laser.source;
+  ray -= ray.dot(n) * n;
+  const Eigen::AngleAxisd roll(tilt_deg * std::numbers::pi / 180.0, ray.normalized());
+  out.laser.normal = (roll * n).normalized();
+  out.laser_tilt_deg = scene.laser_tilt_deg + tilt_deg;
+  return out;
+}
+
+CylinderScene::CylinderScene(const CylinderSceneParams& params)
+    : params_(params),
+      axis_(params.part.axis_direction.normalized()),
+      radius_(0.5 * params.part.diameter_mm),
+      half_length_(0.5 * params.part.length_mm),
+      half_width_(0.5 * params.laser.width_mm) {
+  params_.part.axis_direction = axis_;
+  params_.laser.normal.normalize();
+}
+
+float CylinderScene::laser_at(const Ray& ray, double t, const Eigen::Vector3d& n,
+                              double psf_sigma_px, float* offset) const {
+  const LaserSheet& L = params_.laser;
+  const Eigen::Vector3d X = ray.origin + t * ray.direction;
+  const Eigen::Vector3d to_source = L.source - X;
+  const double dist = to_source.norm();
+  const double cos_incidence = n.dot(to_source) / dist;
+  if (!(cos_incidence > 0.0)) {
+    *offset = std::numeric_limits<float>::infinity();
+    return 0.0f;
+  }
+  const double amplitude = L.peak_e_per_us * cos_incidence * L.reference_distance_mm / dist;
+  const double d = (X - L.source).dot(L.normal);  // mm from the central plane
+  // Image gradient of d: a ray differential moves the hit point within the tangent plane by
+  // t (dr - r (n . dr) / (n . r)) (Igehy 1999, sec. 3.1).
+  const double rn = ray.direction.dot(n);
+  const auto moved = [&](const Eigen::Vector3d& dr) {
+    return L.normal.dot(t * (dr - ray.direction * (n.dot(dr) / rn)));
+  };
+  const double grad = rn != 0.0 ? std::hypot(moved(ray.ddir_du), moved(ray.ddir_dv)) : 0.0;
+  if (!(grad > 0.0) || !std::isfinite(grad)) {
+    // No footprint: the sharp sheet.
+    const double off = d / half_width_;
+    *offset = static_cast<float>(off);
+    return static_cast<float>(amplitude * std::exp(-2.0 * off * off));
+  }
+  const double sigma_line = 0.5 * half_width_ / grad;  // px; the 1/e^2 half-width is 2 sigma
+  const double sigma = std::sqrt(sigma_line * sigma_line + psf_sigma_px * psf_sigma_px);
+  const double x = d / grad;  // px from the stripe's centre, across it
+  *offset = static_cast<float>(x / (2.0 * sigma));
+  return static_cast<float>(amplitude * sigma_line / sigma *
+                            std::exp(-0.5 * x * x / (sigma * sigma)));
+}
+
+RaySample CylinderScene::trace(const Ray& ray, double psf_sigma_px) const {
+  const Eigen::Vector3d& origin = ray.origin;
+  const Eigen::Vector3d& direction = ray.direction;
+  RaySample s;
+  const Eigen::Vector3d oa = origin - params_.part.axis_point;
+  const double da = direction.dot(axis_);
+  const double oaa = oa.dot(axis_);
+  const Eigen::Vector3d dp = direction - da * axis_;  // components across the axis
+  const Eigen::Vector3d op = oa - oaa * axis_;
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+  // Side: |op + t dp| = r, the nearer root (the far one is the inside of the back wall).
+  const double a2 = dp.squaredNorm();
+  if (a2 > 0.0) {
+    const double b = op.dot(dp);
+    const double disc = b * b - a2 * (op.squaredNorm() - radius_ * radius_);
+    if (disc >= 0.0) {
+      const double t = (-b - std::sqrt(disc)) / a2;
+      if (t > 0.0 && std::abs(oaa + t * da) <= half_length_) {
+        s.t = t;
+        s.region = kCylinderSurface;
+        normal = (op + t * dp) / radius_;
+      }
+    }
+  }
+  // End caps.
+  if (da != 0.0) {
+    for (const double side : {-1.0, 1.0}) {
+      const double t = (side * half_length_ - oaa) / da;
+      if (!(t > 0.0) || t >= s.t) continue;
+      if ((op + t * dp).squaredNorm() > radius_ * radius_) continue;
+      s.t = t;
+      s.region = kCylinderCap;
+      normal = side * axis_;
+    }
+  }
+  if (s.region == kCylinderBackground) {
+    s.ambient = static_cast<float>(params_.look.background_e_per_us);
+    return s;
+  }
+  s.ambient = static_cast<float>(s.region == kCylinderSurface ? params_.look.surface_e_per_us
+                                                              : params_.look.cap_e_per_us);
+  s.laser = laser_at(ray, s.t, normal, psf_sigma_px, &s.laser_offset);
+  return s;
+}
+
+}  // namespace station::sim

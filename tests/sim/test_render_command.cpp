@@ -1,0 +1,243 @@
+// `station-sim render`: the files it writes, their ground truth and calibration, and its errors.
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <numbers>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "calib/calib_file.h"
+#include "calib/stereo.h"
+#include "calib/target_file.h"
+#include "sim/error.h"
+#include "sim/render_command.h"
+#include "sim/rig_file.h"
+#include "tests/sim/file_util.h"
+
+namespace station::sim {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+nlohmann::json read_json(const std::string& path) {
+  return nlohmann::json::parse(testing::read_text(path));
+}
+
+Eigen::Vector2d uv(const nlohmann::json& j) { return {j[0].get<double>(), j[1].get<double>()}; }
+Eigen::Vector3d xyz(const nlohmann::json& j) {
+  return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
+}
+
+// The calibration file holds the rig's cameras exactly (17 significant digits).
+void expect_calibration_is_the_rig(const std::string& path, const SimRig& rig) {
+  const calib::CalibrationData data = calib::load_calibration(path);
+  ASSERT_EQ(data.cameras.size(), 2u);
+  for (int k = 0; k < 2; ++k) {
+    const calib::Camera& got = data.cameras[k].camera;
+    const calib::Camera& want = k == 0 ? rig.left.camera : rig.right.camera;
+    EXPECT_EQ(got.name, k == 0 ? "left" : "right");
+    EXPECT_EQ(got.image_size.width, want.image_size.width);
+    EXPECT_EQ(got.image_size.height, want.image_size.height);
+    EXPECT_EQ(got.model, want.model);
+    EXPECT_LT((got.intrinsics.matrix() - want.intrinsics.matrix()).norm(), 1e-12);
+    for (int i = 0; i < calib::distortion_size(want.model); ++i) {
+      EXPECT_EQ(got.dist[i], want.dist[i]);
+    }
+    EXPECT_LT((got.pose.R - want.pose.R).norm(), 1e-15);
+    EXPECT_LT((got.pose.t - want.pose.t).norm(), 1e-12);
+    EXPECT_EQ(data.cameras[k].rms_px, 0.0);
+  }
+  ASSERT_TRUE(data.rig.has_value());
+  const calib::RigGeometry g = calib::rig_geometry(rig.left.camera, rig.right.camera);
+  EXPECT_NEAR(data.rig->baseline_mm, g.baseline_mm, 1e-9);
+  EXPECT_LT((data.rig->R - g.R).norm(), 1e-12);
+}
+
+TEST(RenderCommand, TargetWritesImagesTruthCalibrationAndTarget) {
+  const TempDir dir("cmd-target");
+  RenderRequest r;
+  r.scene = SceneKind::kTarget;
+  r.out_dir = dir.file("out");
+  const RenderReport report = run_render(r);
+  EXPECT_EQ(report.files.size(), 5u);
+  EXPECT_EQ(report.left_points, 120);
+  EXPECT_EQ(report.right_points, 120);
+  for (const char* name : {"left.png", "right.png"}) {
+    const cv::Mat image = cv::imread(dir.file(std::string("out/") + name), cv::IMREAD_UNCHANGED);
+    EXPECT_EQ(image.type(), CV_8UC1);
+    EXPECT_EQ(image.cols, 1280);
+    EXPECT_EQ(image.rows, 1024);
+  }
+  const SimRig rig = default_rig();
+  expect_calibration_is_the_rig(dir.file("out/calib.yaml"), rig);
+  const calib::Target target = calib::load_target(dir.file("out/target.yaml"));
+  EXPECT_EQ(target.points(), calib::paper_target().points());
+
+  const nlohmann::json truth = read_json(dir.file("out/truth.json"));
+  EXPECT_EQ(truth["scene"], "target");
+  EXPECT_EQ(truth["target"]["id"], target.id);
+  EXPECT_EQ(truth["rig"]["left"]["sensor"]["bit_depth"], 8);
+  EXPECT_EQ(truth["noise"]["noise_scale"], 1.0);
+  ASSERT_EQ(truth["points"].size(), 120u);
+  const auto points = target.points();
+  for (const auto& p : truth["points"]) {
+    const int id = p["id"];
+    const Eigen::Vector3d X(p["X"].get<double>(), p["Y"].get<double>(), p["Z"].get<double>());
+    EXPECT_EQ(X, points[id]);
+    EXPECT_TRUE(p["plane"] == "floor" || p["plane"] == "wall");
+    EXPECT_LT((uv(p["left"]) - *rig.left.camera.project(X)).norm(), 1e-9);
+    EXPECT_LT((uv(p["right"]) - *rig.right.camera.project(X)).norm(), 1e-9);
+    // The area centroid of the dot's image: a few hundredths of a pixel from the centre.
+    EXPECT_LT((uv(p["left_centroid"]) - uv(p["left"])).norm(), 0.1);
+  }
+}
+
+TEST(RenderCommand, CylinderWritesOnAndOffFramesAndTheStripe) {
+  const TempDir dir("cmd-cylinder");
+  RenderRequest r;
+  r.scene = SceneKind::kCylinder;
+  r.diameter_mm = 80.0;
+  r.laser_tilt_deg = 10.0;
+  r.out_dir = dir.file("out");
+  const RenderReport report = run_render(r);
+  EXPECT_EQ(report.files.size(), 6u);
+  for (const char* name : {"left.png", "right.png", "left_off.png", "right_off.png"}) {
+    EXPECT_TRUE(std::filesystem::exists(dir.file(std::string("out/") + name))) << name;
+  }
+  const SimRig rig = default_rig();
+  expect_calibration_is_the_rig(dir.file("out/calib.yaml"), rig);
+  const nlohmann::json truth = read_json(dir.file("out/truth.json"));
+  EXPECT_EQ(truth["scene"], "cylinder");
+  EXPECT_EQ(truth["diameter_mm"], 80.0);
+  EXPECT_EQ(truth["laser_plane"]["tilt_deg"], 10.0);
+  EXPECT_NEAR(truth["section"]["major_axis_mm"].get<double>(),
+              80.0 / std::cos(10.0 * std::numbers::pi / 180.0), 1e-9);
+  EXPECT_GT(truth["lit_arc_deg"].get<double>(), 120.0);
+  const auto& left = truth["stripe"]["left"];
+  const auto& right = truth["stripe"]["right"];
+  const auto& pts = truth["points_3d"];
+  ASSERT_GT(pts.size(), 1000u);
+  ASSERT_EQ(left.size(), pts.size());
+  ASSERT_EQ(right.size(), pts.size());
+  const Eigen::Vector3d a = xyz(truth["axis"]["direction"]);
+  const Eigen::Vector3d A = xyz(truth["axis"]["point"]);
+  const Eigen::Vector3d n = xyz(truth["laser_plane"]["normal"]);
+  const Eigen::Vector3d S = xyz(truth["laser_plane"]["point"]);
+  for (size_t i = 0; i < pts.size(); i += 50) {
+    const Eigen::Vector3d X = xyz(pts[i]);
+    EXPECT_NEAR(((X - A) - (X - A).dot(a) * a).norm(), 40.0, 1e-9);
+    EXPECT_NEAR((X - S).dot(n), 0.0, 1e-9);
+    EXPECT_LT((uv(left[i]) - *rig.left.camera.project(X)).norm(), 1e-9);
+    EXPECT_LT((uv(right[i]) - *rig.right.camera.project(X)).norm(), 1e-9);
+  }
+}
+
+TEST(RenderCommand, SameSeedSameBytes) {
+  const TempDir dir("cmd-seed");
+  RenderRequest r;
+  r.scene = SceneKind::kCylinder;
+  for (const char* sub : {"a", "b", "c"}) {
+    r.out_dir = dir.file(sub);
+    r.seed = std::string(sub) == "c" ? 2 : 1;
+    run_render(r);
+  }
+  for (const char* name : {"left.png", "right_off.png", "truth.json"}) {
+    const std::string a = testing::read_text(dir.file(std::string("a/") + name));
+    EXPECT_EQ(a, testing::read_text(dir.file(std::string("b/") + name))) << name;
+    if (std::string(name) != "truth.json") {
+      EXPECT_NE(a, testing::read_text(dir.file(std::string("c/") + name))) << name;
+    }
+  }
+}
+
+TEST(RenderCommand, RigFileChoosesCamerasAndSensors) {
+  const TempDir dir("cmd-rig");
+  SimRig rig = default_rig();
+  rig.id = "sixteen";
+  rig.left.sensor.bit_depth = 16;
+  rig.left.camera.model = calib::DistortionModel::kBrown;
+  rig.left.camera.dist = {-0.1, 0.02, 0.0, 0.0, 0.0};
+  save_rig(dir.file("rig.yaml"), rig);
+  RenderRequest r;
+  r.rig_path = dir.file("rig.yaml");
+  r.variant = calib::TargetFeature::kCorners;
+  r.out_dir = dir.file("out");
+  run_render(r);
+  EXPECT_EQ(cv::imread(dir.file("out/left.png"), cv::IMREAD_UNCHANGED).type(), CV_16UC1);
+  EXPECT_EQ(cv::imread(dir.file("out/right.png"), cv::IMREAD_UNCHANGED).type(), CV_8UC1);
+  expect_calibration_is_the_rig(dir.file("out/calib.yaml"), rig);
+  const nlohmann::json truth = read_json(dir.file("out/truth.json"));
+  EXPECT_EQ(truth["rig"]["id"], "sixteen");
+  EXPECT_EQ(truth["target"]["feature"], "corners");
+  EXPECT_FALSE(truth["points"][0].contains("left_centroid"));
+}
+
+TEST(RenderCommand, BadRequestsAreSimErrors) {
+  const TempDir dir("cmd-errors");
+  RenderRequest r;
+  r.out_dir = dir.file("out");
+  r.noise_scale = -1.0;
+  EXPECT_THROW(run_render(r), SimError);
+  r.noise_scale = 1.0;
+  r.diameter_mm = 0.0;
+  r.scene = SceneKind::kCylinder;
+  EXPECT_THROW(run_render(r), SimError);
+  testing::write_text(dir.file("plain-file"), "x");
+  r.diameter_mm = 100.0;
+  r.out_dir = dir.file("plain-file/out");
+  try {
+    run_render(r);
+    ADD_FAILURE() << "an output directory below a file was accepted";
+  } catch (const SimError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("plain-file/out"));
+  }
+}
+
+// The command line itself, when the station-sim binary has been built beside the tests.
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    binary_ = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
+    if (!std::filesystem::exists(binary_)) GTEST_SKIP() << binary_ << " is not built";
+  }
+  int run(const std::string& args, const std::string& err_file) const {
+    const std::string cmd = binary_ + " " + args + " >/dev/null 2>" + err_file;
+    const int status = std::system(cmd.c_str());
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+  std::string binary_;
+};
+
+TEST_F(Cli, ExitCodesAndMessages) {
+  const TempDir dir("cli");
+  const std::string err = dir.file("stderr");
+  EXPECT_EQ(run("render --scene cylinder --noise-scale 0 --out " + dir.file("ok"), err), 0);
+  EXPECT_TRUE(std::filesystem::exists(dir.file("ok/left_off.png")));
+  EXPECT_EQ(run("render --scene sphere --out " + dir.file("x"), err), 2);
+  EXPECT_EQ(run("render --scene target --variant rings --out " + dir.file("x"), err), 2);
+  EXPECT_EQ(run("render --scene target", err), 2);
+  EXPECT_EQ(run("render --scene cylinder --laser-tilt-deg 80 --out " + dir.file("x"), err), 2);
+  EXPECT_EQ(run("render --scene target --rig " + dir.file("absent.yaml") + " --out x", err), 2);
+  testing::write_text(dir.file("file"), "x");
+  EXPECT_EQ(run("render --scene target --out " + dir.file("file/out"), err), 2);
+  EXPECT_THAT(testing::read_text(err), HasSubstr("cannot create the output directory"));
+  testing::write_text(dir.file("rig.yaml"), "%YAML:1.0\n---\nformat: stationd-sim-rig\n");
+  EXPECT_EQ(
+      run("render --scene target --rig " + dir.file("rig.yaml") + " --out " + dir.file("y"), err),
+      2);
+  EXPECT_THAT(testing::read_text(err), HasSubstr("format_version"));
+  // The older subcommands still work.
+  EXPECT_EQ(run("points --out " + dir.file("points.csv"), err), 0);
+  EXPECT_EQ(run("rig --out " + dir.file("default-rig.yaml"), err), 0);
+  EXPECT_NO_THROW(load_rig(dir.file("default-rig.yaml")));
+}
+
+}  // namespace
+}  // namespace station::sim

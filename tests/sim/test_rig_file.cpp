@@ -1,0 +1,128 @@
+// The rig file: round trip of the default and edited rigs, and the errors of a bad file.
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "sim/error.h"
+#include "sim/rig_file.h"
+#include "tests/sim/file_util.h"
+
+namespace station::sim {
+namespace {
+
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+void expect_same(const SimCamera& a, const SimCamera& b) {
+  EXPECT_EQ(a.camera.name, b.camera.name);
+  EXPECT_EQ(a.camera.image_size.width, b.camera.image_size.width);
+  EXPECT_EQ(a.camera.image_size.height, b.camera.image_size.height);
+  EXPECT_EQ(a.camera.intrinsics.matrix(), b.camera.intrinsics.matrix());
+  EXPECT_EQ(a.camera.model, b.camera.model);
+  for (int i = 0; i < calib::distortion_size(a.camera.model); ++i) {
+    EXPECT_EQ(a.camera.dist[i], b.camera.dist[i]);
+  }
+  EXPECT_EQ(a.camera.pose.R, b.camera.pose.R);
+  EXPECT_EQ(a.camera.pose.t, b.camera.pose.t);
+  EXPECT_EQ(a.sensor.bit_depth, b.sensor.bit_depth);
+  EXPECT_EQ(a.sensor.exposure_us, b.sensor.exposure_us);
+  EXPECT_EQ(a.sensor.full_well_e, b.sensor.full_well_e);
+  EXPECT_EQ(a.sensor.read_noise_dn, b.sensor.read_noise_dn);
+  EXPECT_EQ(a.sensor.psf_sigma_px, b.sensor.psf_sigma_px);
+  EXPECT_EQ(a.sensor.gain, b.sensor.gain);
+}
+
+TEST(RigFile, DefaultIsThePaperRig) {
+  const SimRig rig = default_rig();
+  const calib::StereoRig paper = calib::paper_rig();
+  EXPECT_EQ(rig.left.camera.intrinsics.matrix(), paper.left.intrinsics.matrix());
+  EXPECT_EQ(rig.right.camera.pose.R, paper.right.pose.R);
+  EXPECT_EQ(rig.left.camera.model, calib::DistortionModel::kPaper);
+  EXPECT_EQ(rig.left.camera.image_size.width, 1280);
+  EXPECT_EQ(rig.left.camera.image_size.height, 1024);
+  EXPECT_EQ(rig.left.sensor.bit_depth, 8);
+  EXPECT_NO_THROW(validate_rig(rig, "default"));
+}
+
+TEST(RigFile, RoundTripsExactly) {
+  const TempDir dir("rig-roundtrip");
+  SimRig rig = default_rig();
+  save_rig(dir.file("paper.yaml"), rig);
+  SimRig back = load_rig(dir.file("paper.yaml"));
+  EXPECT_EQ(back.id, rig.id);
+  expect_same(back.left, rig.left);
+  expect_same(back.right, rig.right);
+  // Every model, 16 bits, another sensor.
+  rig.id = "bench";
+  rig.left.camera.model = calib::DistortionModel::kBrown;
+  rig.left.camera.dist = {-0.2, 0.05, 1e-3, -2e-4, 0.01};
+  rig.right.camera.model = calib::DistortionModel::kNone;
+  rig.right.camera.dist = {};
+  rig.right.sensor = {16, 250.0, 20000.0, 12.5, 1.1, 2.0};
+  save_rig(dir.file("bench.yaml"), rig);
+  back = load_rig(dir.file("bench.yaml"));
+  expect_same(back.left, rig.left);
+  expect_same(back.right, rig.right);
+}
+
+void expect_error(const std::string& from, const std::string& to, const std::string& field,
+                  const std::string& problem) {
+  const TempDir dir("rig-error");
+  save_rig(dir.file("good.yaml"), default_rig());
+  const std::string path = dir.file("bad.yaml");
+  testing::write_text(path,
+                      testing::replace_first(testing::read_text(dir.file("good.yaml")), from, to));
+  try {
+    load_rig(path);
+    ADD_FAILURE() << "no error for " << field << " (" << to << ")";
+  } catch (const SimError& e) {
+    EXPECT_THAT(e.what(), AllOf(HasSubstr(path), HasSubstr(field), HasSubstr(problem)));
+  }
+}
+
+TEST(RigFile, ErrorsNameTheFileAndTheField) {
+  expect_error("format: stationd-sim-rig", "format: stationd-calibration", "format",
+               "is not stationd-sim-rig");
+  expect_error("format_version: 1", "format_version: 7", "format_version", "not supported");
+  expect_error("id: paper-rig\n", "", "id", "missing");
+  expect_error("   bit_depth: 8", "   bit_depth: 12", "left.bit_depth", "8 or 16");
+  expect_error("   bit_depth: 8", "   bit_depth: eight", "left.bit_depth", "not an integer");
+  expect_error("   exposure_us: 1000.", "   exposure_us: .nan", "left.exposure_us", "finite");
+  expect_error("   exposure_us: 1000.", "   exposure_us: 0", "left.exposure_us", "positive");
+  expect_error("   full_well_e: 10000.", "   full_well_e: -1", "left.full_well_e", "positive");
+  expect_error("   read_noise_dn: 2.", "   read_noise_dn: -2", "left.read_noise_dn", "negative");
+  expect_error("   psf_sigma_px: 6.9999999999999996e-01", "   psf_sigma_px: 25",
+               "left.psf_sigma_px", "[0, 20]");
+  expect_error("   gain: 1.\n", "", "left.gain", "missing");
+  expect_error("   distortion_model: paper", "   distortion_model: fisheye",
+               "left.distortion_model", "not paper, brown or none");
+  expect_error("   distortion_model: paper", "   distortion_model: brown",
+               "left.distortion_coefficients", "5 entries");
+  expect_error("   image_size: [ 1280, 1024 ]", "   image_size: [ 0, 1024 ]", "left.image_size",
+               "[1, 16384]");
+  expect_error("   image_size: [ 1280, 1024 ]", "   image_size: 1280", "left.image_size",
+               "[width, height]");
+  // Not a rotation: the first entry of the left R scaled.
+  expect_error("data: [ 1.3570530582141377e-01", "data: [ 2.3570530582141377e-01", "left.R",
+               "not a rotation");
+  expect_error("      data: [ 1.6708614000000000e+03", "      data: [ -1.6708614000000000e+03",
+               "left.camera_matrix", "positive");
+  expect_error("      rows: 3\n      cols: 1", "      rows: 2\n      cols: 1", "left.t", "3x1");
+  expect_error("right:", "left_again:", "right", "missing");
+}
+
+TEST(RigFile, FileErrors) {
+  const TempDir dir("rig-file-errors");
+  EXPECT_THROW(load_rig(dir.file("absent.yaml")), SimError);
+  testing::write_text(dir.file("bad.yaml"), "%YAML:1.0\n---\nleft: {unclosed\n");
+  EXPECT_THROW(load_rig(dir.file("bad.yaml")), SimError);
+  EXPECT_THROW(save_rig(dir.file("no-such-dir/rig.yaml"), default_rig()), SimError);
+  SimRig rig = default_rig();
+  rig.right.sensor.gain = 0.0;
+  EXPECT_THROW(save_rig(dir.file("zero-gain.yaml"), rig), SimError);
+}
+
+}  // namespace
+}  // namespace station::sim
