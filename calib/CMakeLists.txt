@@ -5,17 +5,21 @@ add_library(station_calib
   correspondence_csv.cpp
   cross_validation.cpp
   decompose.cpp
+  detect_corners.cpp
+  detect_dots.cpp
   distortion.cpp
   dlt.cpp
   paper_rig.cpp
+  perspective_bias.cpp
   refine.cpp
   stereo.cpp
   target.cpp
+  target_detect.cpp
   target_file.cpp
   triangulate.cpp
 )
 add_library(station::calib ALIAS station_calib)
 target_link_libraries(station_calib
   PUBLIC station::options Eigen3::Eigen Ceres::ceres opencv_core
-  PRIVATE opencv_calib3d
+  PRIVATE opencv_calib3d opencv_imgproc opencv_imgcodecs
 )

@@ -20,7 +20,11 @@ function(station_add_tests dir)
   set(station_test_targets ${targets} PARENT_SCOPE)
 endfunction()
 
-station_add_tests(calib station::calib opencv_calib3d)
+station_add_tests(calib station::calib opencv_calib3d nlohmann_json::nlohmann_json)
+# The image-based calibration tests render their images with the station-sim tool.
+foreach(t IN LISTS station_test_targets)
+  add_dependencies(${t} station-sim)
+endforeach()
 station_add_tests(sim station::sim)
 foreach(t IN LISTS station_test_targets)
   add_dependencies(${t} station-sim)
