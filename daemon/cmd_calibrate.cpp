@@ -2,6 +2,7 @@
 #include "daemon/cmd_calibrate.h"
 
 #include <algorithm>
+#include <filesystem>
 #include <cctype>
 #include <charconv>
 #include <cmath>
@@ -20,6 +21,8 @@
 #include "calib/error.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
+#include "calib/target_detect.h"
+#include "calib/target_file.h"
 #include "daemon/report.h"
 
 namespace station::daemon {
@@ -28,6 +31,9 @@ namespace {
 
 struct CalibrateArgs {
   std::string points;
+  std::vector<std::string> images;  // left, right
+  std::string target;
+  std::string report_dir;
   std::string model = "brown";
   std::string terms;
   bool terms_given = false;
@@ -172,12 +178,106 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
   return o;
 }
 
+// Prints the report in the form asked for.
+int print_report(const CalibrationReport& report, bool as_json, std::ostream& out,
+                 std::ostream& err) {
+  if (as_json) {
+    // Replace, not throw, on bytes that are not UTF-8 (a path or target id can hold any).
+    out << calibration_json(report).dump(-1, ' ', false,
+                                         nlohmann::ordered_json::error_handler_t::replace)
+        << "\n";
+  } else {
+    print_calibration_text(out, report);
+    for (const auto& note : calibration_notes(report)) err << "stationctl: note: " << note << "\n";
+  }
+  out.flush();
+  return kExitOk;
+}
+
+// `--images L R --target T`: detect the target in both images, calibrate the pair (with the
+// dots' perspective-bias correction), write overlays into --report DIR, save.
+int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& options,
+                         std::ostream& out, std::ostream& err) {
+  if (a.images.size() != 2) {
+    throw UsageError("--images takes two files, the left and the right image");
+  }
+  if (a.target.empty()) {
+    throw UsageError("--images needs --target T.yaml, the target file the images show");
+  }
+  if (!a.points.empty()) throw UsageError("give either --points or --images, not both");
+  if (!a.image_size.empty()) {
+    throw UsageError("--image-size does not go with --images: the size is read from the images");
+  }
+  const calib::Target target = calib::load_target(a.target);
+  const cv::Mat left = calib::load_target_image(a.images[0]);
+  const cv::Mat right = calib::load_target_image(a.images[1]);
+  if (!a.report_dir.empty()) std::filesystem::create_directories(a.report_dir);
+  calib::StereoImageCalibration s;
+  try {
+    s = calib::calibrate_from_images(left, right, target, options);
+  } catch (const calib::TargetDetectionError& e) {
+    std::string where;
+    if (!e.overlay().empty()) {
+      const std::string dir = a.report_dir.empty() ? "." : a.report_dir;
+      const bool is_left = std::string_view(e.what()).rfind("left", 0) == 0;
+      const std::string path = dir + (is_left ? "/left_detection.png" : "/right_detection.png");
+      try {
+        calib::save_overlay(path, e.overlay());
+        where = "; what was found is drawn in " + path;
+      } catch (const calib::CalibError&) {
+        where = "";
+      }
+    }
+    throw calib::CalibError(std::string(e.what()) + where);
+  }
+  CalibrationReport report;
+  report.points_file = a.images[0] + " " + a.images[1];
+  report.line_numbers = s.ids;
+  report.point_key = "id";
+  report.options = options;
+  report.target_id = a.target_id.empty() ? target.id : a.target_id;
+  report.cameras = {s.stereo.left, s.stereo.right};
+  report.rig = s.stereo.geometry;
+  report.epipolar_rms_px = s.stereo.epipolar_rms_px;
+  if (a.loo) {
+    const calib::Point3List world = s.left.world(target);
+    report.loo = calib::leave_one_out(world, {s.left.image(), s.right.image()},
+                                      s.stereo.left.camera.image_size, options);
+  }
+  if (!a.report_dir.empty()) {
+    // Residual vectors drawn 100 times longer: a technician sees at a glance whether the
+    // calibration is good (short, random arrows) or not (long or systematic ones).
+    calib::save_overlay(a.report_dir + "/left_overlay.png",
+                        calib::draw_detection_overlay(left, s.left, target,
+                                                      s.stereo.left.camera, 100.0));
+    calib::save_overlay(a.report_dir + "/right_overlay.png",
+                        calib::draw_detection_overlay(right, s.right, target,
+                                                      s.stereo.right.camera, 100.0));
+  }
+  if (!a.out.empty()) {
+    calib::save_calibration(a.out, calib::make_calibration_data(s.stereo, report.target_id));
+    report.saved_to = a.out;
+  }
+  if (!a.json) {
+    out << "detected     " << s.ids.size() << " of " << target.point_count()
+        << " target points in both images";
+    if (target.feature == calib::TargetFeature::kDots) {
+      out << "; dot centres corrected for perspective (largest " << s.max_bias_px << " px, "
+          << s.bias_iterations << " recalibrations)";
+    }
+    out << "\n";
+    if (!a.report_dir.empty()) out << "report       " << a.report_dir << "/{left,right}_overlay.png\n";
+  }
+  return print_report(report, a.json, out, err);
+}
+
 int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) {
   // Options first: a typo in an option should not wait for a slow calibration to be reported.
   const calib::RefineOptions options = refine_options(a);
   const calib::ImageSize size =
       a.image_size.empty() ? calib::ImageSize{0, 0} : parse_image_size(a.image_size);
 
+  if (!a.images.empty()) return run_calibrate_images(a, options, out, err);
   const calib::Correspondences c = calib::read_correspondence_csv(a.points);
   CalibrationReport report;
   report.points_file = a.points;
@@ -206,17 +306,7 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
     report.saved_to = a.out;
   }
 
-  if (a.json) {
-    // Replace, not throw, on bytes that are not UTF-8 (a path or target id can hold any).
-    out << calibration_json(report).dump(-1, ' ', false,
-                                         nlohmann::ordered_json::error_handler_t::replace)
-        << "\n";
-  } else {
-    print_calibration_text(out, report);
-    for (const auto& note : calibration_notes(report)) err << "stationctl: note: " << note << "\n";
-  }
-  out.flush();
-  return kExitOk;
+  return print_report(report, a.json, out, err);
 }
 
 }  // namespace
@@ -230,9 +320,18 @@ Command add_calibrate_command(CLI::App& parent) {
       "CSV layouts (header line optional): X,Y,Z,u,v for one camera, X,Y,Z,uL,vL,uR,vR for a\n"
       "stereo pair; X,Y,Z in target mm, u,v in pixels. Blank lines and # comments are allowed.\n"
       "Exit status: 0 done, 2 bad options or data, 1 unexpected failure.");
-  app->add_option("--points", args->points, "correspondence CSV file")
-      ->required()
-      ->type_name("FILE.csv");
+  CLI::Option* points =
+      app->add_option("--points", args->points, "correspondence CSV file")->type_name("FILE.csv");
+  CLI::Option* images =
+      app->add_option("--images", args->images, "the left and the right image of the target")
+          ->expected(2)
+          ->type_name("L.png R.png");
+  points->excludes(images);
+  app->add_option("--target", args->target, "target file (YAML) shown in the images")
+      ->type_name("T.yaml");
+  app->add_option("--report", args->report_dir,
+                  "with --images: write per-camera overlays (points, ids, residuals x100)")
+      ->type_name("DIR");
   app->add_option("--model", args->model, "distortion model: paper, brown or none")
       ->capture_default_str()
       ->type_name("MODEL");
@@ -263,7 +362,10 @@ Command add_calibrate_command(CLI::App& parent) {
                 "leave-one-out cross-validation: each point predicted by a calibration without "
                 "it (px per camera; mm triangulated for a pair)");
   app->add_flag("--json", args->json, "print one JSON object instead of the report");
-  return {app, [args, terms](std::ostream& out, std::ostream& err) {
+  return {app, [args, terms, points, images](std::ostream& out, std::ostream& err) {
+            if (points->count() == 0 && images->count() == 0) {
+              throw UsageError("calibrate needs --points FILE.csv or --images L.png R.png");
+            }
             args->terms_given = terms->count() > 0;
             return run_calibrate(*args, out, err);
           }};

@@ -55,7 +55,8 @@ int line_of(const std::vector<int>& lines, int index) {
   return index >= 0 && index < static_cast<int>(lines.size()) ? lines[index] : 0;
 }
 
-json camera_json(const calib::CameraCalibration& c, const std::vector<int>& lines) {
+json camera_json(const calib::CameraCalibration& c, const std::vector<int>& lines,
+                 const std::string& key) {
   const calib::Camera& cam = c.camera;
   const calib::Intrinsics& k = cam.intrinsics;
   json j;
@@ -95,7 +96,7 @@ json camera_json(const calib::CameraCalibration& c, const std::vector<int>& line
     const double r = i < static_cast<int>(c.residuals.size()) ? c.residuals[i].norm() : NAN;
     outliers.push_back(i);
     details.push_back(
-        {{"index", i}, {"line", line_of(lines, i)}, {"residual_px", json_number(r)}});
+        {{"index", i}, {key, line_of(lines, i)}, {"residual_px", json_number(r)}});
   }
   j["outliers"] = outliers;
   j["outlier_details"] = details;
@@ -141,7 +142,8 @@ std::string join_terms(const std::vector<std::string>& terms) {
 }
 
 void print_camera(std::ostream& out, const calib::CameraCalibration& c,
-                  const calib::RefineOptions& o, const std::vector<int>& lines) {
+                  const calib::RefineOptions& o, const std::vector<int>& lines,
+                  const std::string& key) {
   const calib::Camera& cam = c.camera;
   const calib::Intrinsics& k = cam.intrinsics;
   const calib::ParameterStd& s = c.std;
@@ -194,7 +196,7 @@ void print_camera(std::ostream& out, const calib::CameraCalibration& c,
     out << format("  outliers     %zu past %g x robust RMS:\n", c.outliers.size(), o.outlier_sigma);
     for (int i : c.outliers) {
       const Eigen::Vector2d r = c.residuals.at(i);
-      out << format("    point %4d (line %d)  %.3f px  (du %+.3f, dv %+.3f)\n", i,
+      out << format("    point %4d (%s %d)  %.3f px  (du %+.3f, dv %+.3f)\n", i, key.c_str(),
                     line_of(lines, i), r.norm(), r.x(), r.y());
     }
   }
@@ -207,7 +209,7 @@ json json_number(double value) { return std::isfinite(value) ? json(value) : jso
 json calibration_json(const CalibrationReport& report) {
   json j;
   json cameras = json::array();
-  for (const auto& c : report.cameras) cameras.push_back(camera_json(c, report.line_numbers));
+  for (const auto& c : report.cameras) cameras.push_back(camera_json(c, report.line_numbers, report.point_key));
   j["cameras"] = cameras;
   if (report.rig) {
     const calib::RigGeometry& g = *report.rig;
@@ -259,7 +261,7 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
   if (o.loss != calib::LossKind::kNone) out << format(" (scale %g px)", o.loss_scale_px);
   out << "\n\n";
   for (const auto& c : report.cameras) {
-    print_camera(out, c, o, report.line_numbers);
+    print_camera(out, c, o, report.line_numbers, report.point_key);
     out << "\n";
   }
   if (report.rig) {
@@ -298,7 +300,7 @@ std::vector<std::string> calibration_notes(const CalibrationReport& report) {
     if (!c.outliers.empty()) {
       std::string which;
       for (int i : c.outliers) {
-        which += (which.empty() ? "" : ", ") + std::to_string(i) + " (line " +
+        which += (which.empty() ? "" : ", ") + std::to_string(i) + " (" + report.point_key + " " +
                  std::to_string(line_of(report.line_numbers, i)) + ")";
       }
       const bool one = c.outliers.size() == 1;

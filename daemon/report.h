@@ -17,7 +17,8 @@ namespace station::daemon {
 // Everything a report says about one calibration run.
 struct CalibrationReport {
   std::string points_file;
-  std::vector<int> line_numbers;  // CSV line of each point, to point at an outlier's row
+  std::vector<int> line_numbers;  // CSV line (or target point id) of each point
+  std::string point_key = "line";  // what line_numbers hold: "line" (CSV) or "id" (images)
   calib::RefineOptions options;
   std::vector<calib::CameraCalibration> cameras;  // "camera", or "left" and "right"
   std::optional<calib::RigGeometry> rig;          // for a stereo pair
