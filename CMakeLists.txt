@@ -36,6 +36,7 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 
 add_subdirectory(calib)
+add_subdirectory(measure)
 add_subdirectory(drivers)
 add_subdirectory(sim)
 add_subdirectory(daemon)

@@ -7,3 +7,6 @@ if(TARGET station_drivers)
 endif()
 add_executable(bench_render bench_render.cpp)
 target_link_libraries(bench_render PRIVATE station::sim benchmark::benchmark)
+
+add_executable(bench_measure bench_measure.cpp)
+target_link_libraries(bench_measure PRIVATE station::measure benchmark::benchmark)

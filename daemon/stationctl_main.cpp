@@ -7,6 +7,8 @@
 #include <CLI/CLI.hpp>
 
 #include "calib/error.h"
+#include "daemon/cmd_measure.h"
+#include "measure/error.h"
 #include "daemon/cmd_calibrate.h"
 #include "daemon/cmd_triangulate.h"
 #include "daemon/command.h"
@@ -24,6 +26,7 @@ int run(int argc, char** argv) {
   const std::vector<station::daemon::Command> commands = {
       station::daemon::add_calibrate_command(app),
       station::daemon::add_triangulate_command(app),
+      station::daemon::add_measure_command(app),
   };
 
   // CLI11 reports an unknown command as "a subcommand is required"; name it instead.
@@ -64,6 +67,9 @@ int main(int argc, char** argv) {
   try {
     return run(argc, argv);
   } catch (const station::calib::CalibError& e) {
+    std::cerr << "stationctl: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const station::measure::MeasureError& e) {
     std::cerr << "stationctl: " << e.what() << "\n";
     return kExitUsage;
   } catch (const station::daemon::UsageError& e) {

@@ -1,0 +1,218 @@
+// Measurement speed: one measurement from four 1280 x 1024 frames, and its stages apart.
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+#include "calib/paper_rig.h"
+#include "measure/cylinder_section.h"
+#include "measure/fit.h"
+#include "measure/pairing.h"
+#include "measure/pipeline.h"
+#include "measure/stripe_columns.h"
+#include "measure/stripe_steger.h"
+#include "measure/triangulate_pairs.h"
+
+namespace {
+
+using namespace station;
+using namespace station::measure;
+
+// The scene of tests/measure/test_pipeline.cpp: the paper rig, a 101.417 mm cylinder along world
+// Y, a laser plane tilted 10 degrees, 140 degrees of lit arc; 8-bit frames with a 3 px stripe of
+// 180 DN over a structured ambient and 2 DN of noise.
+struct Scene {
+  calib::StereoRig rig = calib::paper_rig();
+  Cylinder cylinder{{60.0, 0.0, 55.0}, Eigen::Vector3d::UnitY(), 0.5 * 101.417};
+  cv::Mat left, right, left_off, right_off;
+
+  Scene() {
+    Plane laser;
+    laser.point = {60.0, 140.0, 55.0};
+    laser.normal = Eigen::AngleAxisd(10.0 * std::numbers::pi / 180.0, Eigen::Vector3d::UnitZ()) *
+                   Eigen::Vector3d::UnitY();
+    const SectionEllipse section = *cylinder_plane_section(cylinder, laser);
+    const Eigen::Vector3d cameras = 0.5 * (rig.left.pose.center() + rig.right.pose.center());
+    const double tc = section.parameter_facing(cameras - section.centre);
+    const double half = 70.0 * std::numbers::pi / 180.0;
+    cv::Mat ambient(1024, 1280, CV_64F);
+    for (int y = 0; y < ambient.rows; ++y) {
+      for (int x = 0; x < ambient.cols; ++x) {
+        ambient.at<double>(y, x) = 35.0 + 15.0 * std::sin(x / 37.0) * std::cos(y / 53.0);
+      }
+    }
+    int seed = 1;
+    for (const auto* cam : {&rig.left, &rig.right}) {
+      std::vector<Eigen::Vector2d> line;
+      for (int i = 0; i <= 3000; ++i) {
+        line.push_back(cam->project(section.point(tc - half + 2.0 * half * i / 3000)).value());
+      }
+      cv::Mat light = ambient.clone();
+      paint(light, line);
+      (cam == &rig.left ? left : right) = quantise(light, seed++);
+      (cam == &rig.left ? left_off : right_off) = quantise(ambient, seed++);
+    }
+  }
+
+  static void paint(cv::Mat& light, const std::vector<Eigen::Vector2d>& line) {
+    constexpr int kMargin = 8;
+    for (size_t i = 1; i < line.size(); ++i) {
+      const Eigen::Vector2d a = line[i - 1], d = line[i] - line[i - 1];
+      const int x0 = static_cast<int>(std::min(a.x(), line[i].x())) - kMargin;
+      const int y0 = static_cast<int>(std::min(a.y(), line[i].y())) - kMargin;
+      const int x1 = static_cast<int>(std::max(a.x(), line[i].x())) + kMargin;
+      const int y1 = static_cast<int>(std::max(a.y(), line[i].y())) + kMargin;
+      for (int y = y0; y <= y1; ++y) {
+        for (int x = x0; x <= x1; ++x) {
+          const Eigen::Vector2d p(x, y);
+          const double t = std::clamp((p - a).dot(d) / d.squaredNorm(), 0.0, 1.0);
+          const double dist = (p - a - t * d).norm();
+          // 1/e^2 width 3 px; max over segments, i.e. the distance to the polyline.
+          double& v = light.at<double>(y, x);
+          v = std::max(v, 35.0 + 180.0 * std::exp(-2.0 * dist * dist / 2.25));
+        }
+      }
+    }
+  }
+
+  static cv::Mat quantise(const cv::Mat& light, int seed) {
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> n(0.0, 2.0);
+    cv::Mat out(light.size(), CV_8U);
+    for (int y = 0; y < light.rows; ++y) {
+      for (int x = 0; x < light.cols; ++x) {
+        out.at<unsigned char>(y, x) =
+            cv::saturate_cast<unsigned char>(std::lround(light.at<double>(y, x) + n(rng)));
+      }
+    }
+    return out;
+  }
+};
+
+const Scene& scene() {
+  static const Scene s;
+  return s;
+}
+
+StripeMethod method_of(int64_t i) { return i == 0 ? StripeMethod::kSteger : StripeMethod::kRows; }
+FitModel model_of(int64_t i) {
+  return i == 0 ? FitModel::kEllipse : (i == 1 ? FitModel::kCircleAxis : FitModel::kCylinder);
+}
+
+PipelineOptions options(int64_t method, int64_t model) {
+  PipelineOptions o;
+  o.stripe.method = method_of(method);
+  o.model = model_of(model);
+  o.fit.axis_direction = scene().cylinder.direction;
+  return o;
+}
+
+// The whole measurement: four frames in, a result out. Counters: the stages' mean times (ms).
+void BM_MeasurePair(benchmark::State& state) {
+  const Scene& s = scene();
+  Pipeline pipeline(options(state.range(0), state.range(1)));
+  StageTimings sum;
+  Result r;
+  for (auto _ : state) {
+    r = pipeline.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off);
+    benchmark::DoNotOptimize(r);
+    sum.stripe_left_ms += r.timings.stripe_left_ms + r.timings.stripe_right_ms;
+    sum.pairing_ms += r.timings.pairing_ms;
+    sum.triangulation_ms += r.timings.triangulation_ms;
+    sum.fit_ms += r.timings.fit_ms;
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["stripes_ms"] = sum.stripe_left_ms / n;
+  state.counters["pairing_ms"] = sum.pairing_ms / n;
+  state.counters["triang_ms"] = sum.triangulation_ms / n;
+  state.counters["fit_ms"] = sum.fit_ms / n;
+  state.counters["points"] = r.n_points;
+  state.SetLabel(std::string(to_string(method_of(state.range(0)))) + " " + r.model +
+                 (r.valid() ? "" : " INVALID: " + r.reason));
+}
+BENCHMARK(BM_MeasurePair)
+    ->ArgNames({"stripe", "model"})
+    ->Args({0, 0})
+    ->Args({0, 1})
+    ->Args({0, 2})
+    ->Args({1, 0})
+    ->Args({1, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+// The stripe stage alone: both images, laser-off frames subtracted.
+void BM_Stripes(benchmark::State& state) {
+  const Scene& s = scene();
+  StripeOptions o;
+  o.method = method_of(state.range(0));
+  StegerExtractor steger(o.method == StripeMethod::kSteger ? o : StripeOptions{});
+  StripeOptions rows = o;
+  rows.method = StripeMethod::kRows;
+  ColumnExtractor columns(rows);
+  Polylines left, right;
+  for (auto _ : state) {
+    if (o.method == StripeMethod::kSteger) {
+      steger.extract(s.left, s.left_off, &left);
+      steger.extract(s.right, s.right_off, &right);
+    } else {
+      columns.extract(s.left, s.left_off, &left);
+      columns.extract(s.right, s.right_off, &right);
+    }
+    benchmark::DoNotOptimize(left);
+  }
+  state.counters["points"] = left.total_points() + right.total_points();
+  state.SetLabel(std::string(to_string(o.method)));
+}
+BENCHMARK(BM_Stripes)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
+// Pairing and triangulation of the Steger stripes.
+void BM_PairAndTriangulate(benchmark::State& state) {
+  const Scene& s = scene();
+  StegerExtractor steger{StripeOptions{}};
+  Polylines left, right;
+  steger.extract(s.left, s.left_off, &left);
+  steger.extract(s.right, s.right_off, &right);
+  StereoPairer pairer(s.rig.left, s.rig.right, PairingOptions{});
+  std::vector<StripePair> pairs;
+  std::vector<Eigen::Vector3d> points;
+  TriangulationOptions t;
+  t.method = state.range(0) == 0 ? calib::TriangulationMethod::kOptimal
+                                 : calib::TriangulationMethod::kLinear;
+  for (auto _ : state) {
+    pairer.pair(left, right, &pairs);
+    triangulate_pairs(s.rig.left, s.rig.right, pairs, t, &points);
+    benchmark::DoNotOptimize(points);
+  }
+  state.counters["points"] = static_cast<double>(points.size());
+  state.SetLabel(state.range(0) == 0 ? "optimal" : "linear");
+}
+BENCHMARK(BM_PairAndTriangulate)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
+// The fit stage alone, on the points of the Steger pipeline.
+void BM_Fit(benchmark::State& state) {
+  const Scene& s = scene();
+  Pipeline pipeline(options(0, 1));
+  pipeline.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off);
+  const std::vector<calib::Point3List> profiles = {pipeline.points()};
+  FitOptions o;
+  o.axis_direction = s.cylinder.direction;
+  const FitModel model = model_of(state.range(0));
+  FitResult r;
+  for (auto _ : state) {
+    r = fit_profiles(model, profiles, o);
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["points"] = r.n_points;
+  state.counters["iterations"] = r.iterations;
+  state.SetLabel(std::string(to_string(model)));
+}
+BENCHMARK(BM_Fit)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();

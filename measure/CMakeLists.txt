@@ -1,0 +1,21 @@
+# station::measure: laser stripe to diameter (stripe centres, pairing, triangulation, fits).
+add_library(station_measure
+  cylinder_section.cpp
+  fit.cpp
+  fit_circle_axis.cpp
+  fit_cylinder.cpp
+  fit_ellipse.cpp
+  pairing.cpp
+  pipeline.cpp
+  plane.cpp
+  result.cpp
+  stripe.cpp
+  stripe_columns.cpp
+  stripe_steger.cpp
+  triangulate_pairs.cpp
+)
+add_library(station::measure ALIAS station_measure)
+target_link_libraries(station_measure
+  PUBLIC station::calib station::options opencv_core opencv_imgproc Ceres::ceres
+         nlohmann_json::nlohmann_json
+)

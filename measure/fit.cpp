@@ -1,0 +1,267 @@
+// Fit model names, options, dispatch and the helpers shared by the three fits.
+#include "measure/fit.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "measure/error.h"
+#include "measure/fit_circle_axis.h"
+#include "measure/fit_cylinder.h"
+#include "measure/fit_detail.h"
+#include "measure/fit_ellipse.h"
+
+namespace station::measure {
+
+std::string_view to_string(FitModel model) {
+  switch (model) {
+    case FitModel::kEllipse:
+      return "ellipse";
+    case FitModel::kCircleAxis:
+      return "circle-axis";
+    case FitModel::kCylinder:
+      return "cylinder";
+  }
+  return "ellipse";
+}
+
+std::optional<FitModel> parse_fit_model(std::string_view name) {
+  if (name == "ellipse") return FitModel::kEllipse;
+  if (name == "circle-axis") return FitModel::kCircleAxis;
+  if (name == "cylinder") return FitModel::kCylinder;
+  return std::nullopt;
+}
+
+void validate(const FitOptions& o) {
+  auto fail = [](const char* field, const char* what) {
+    throw MeasureError(std::string("fit option ") + field + " " + what);
+  };
+  if (!(o.loss_scale_sigmas > 0.0)) fail("loss_scale_sigmas", "must be positive");
+  if (!(o.min_loss_scale_mm > 0.0)) fail("min_loss_scale_mm", "must be positive");
+  if (o.min_points < 6) fail("min_points", "must be at least 6 (a cylinder has 5 parameters)");
+  if (!(o.min_arc_deg >= 0.0 && o.min_arc_deg < 360.0)) fail("min_arc_deg", "must be in [0, 360)");
+  if (o.max_iterations < 1) fail("max_iterations", "must be at least 1");
+  if (!(o.outlier_sigmas > 0.0)) fail("outlier_sigmas", "must be positive");
+  for (const auto* v : {&o.axis_direction, &o.laser_plane_normal}) {
+    if (v->has_value() && !((*v)->allFinite() && (*v)->norm() > 1e-12)) {
+      fail(v == &o.axis_direction ? "axis_direction" : "laser_plane_normal",
+           "must be a finite, non-zero vector");
+    }
+  }
+}
+
+FitResult fit_profiles(FitModel model, std::span<const calib::Point3List> profiles,
+                       const FitOptions& options) {
+  validate(options);
+  switch (model) {
+    case FitModel::kEllipse:
+      if (profiles.size() != 1) {
+        return detail::invalid_result(model,
+                                      "the ellipse model fits exactly one profile (one laser "
+                                      "plane); use cylinder for several",
+                                      0);
+      }
+      return fit_ellipse(profiles[0], options);
+    case FitModel::kCircleAxis: {
+      if (!options.axis_direction) {
+        return detail::invalid_result(
+            model, "the circle-axis model needs the axis direction; configure it or use ellipse",
+            0);
+      }
+      calib::Point3List all;
+      for (const auto& p : profiles) all.insert(all.end(), p.begin(), p.end());
+      return fit_circle_axis(all, *options.axis_direction, options);
+    }
+    case FitModel::kCylinder:
+      return fit_cylinder(profiles, options);
+  }
+  return detail::invalid_result(model, "unknown model", 0);
+}
+
+FitResult fit_by_name(std::string_view model, std::span<const calib::Point3List> profiles,
+                      const FitOptions& options) {
+  const auto m = parse_fit_model(model);
+  if (!m) {
+    throw MeasureError("unknown fit model '" + std::string(model) +
+                       "'; choose ellipse, circle-axis or cylinder");
+  }
+  return fit_profiles(*m, profiles, options);
+}
+
+namespace detail {
+
+double robust_sigma(std::span<const double> residuals) {
+  if (residuals.empty()) return 0.0;
+  std::vector<double> v(residuals.begin(), residuals.end());
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  const double median = v[mid];
+  for (auto& x : v) x = std::abs(x - median);
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  return 1.4826 * v[mid];
+}
+
+ceres::LossFunction* make_loss(calib::LossKind kind, double scale) {
+  switch (kind) {
+    case calib::LossKind::kNone:
+      return nullptr;
+    case calib::LossKind::kHuber:
+      return new ceres::HuberLoss(scale);
+    case calib::LossKind::kCauchy:
+      return new ceres::CauchyLoss(scale);
+  }
+  return nullptr;
+}
+
+SharedLoss::SharedLoss(calib::LossKind kind, double scale) : kind_(kind) {
+  if (kind_ != calib::LossKind::kNone) {
+    wrapper_ = std::make_unique<ceres::LossFunctionWrapper>(make_loss(kind_, scale),
+                                                            ceres::TAKE_OWNERSHIP);
+  }
+}
+
+void SharedLoss::set_scale(double scale) {
+  if (wrapper_) wrapper_->Reset(make_loss(kind_, scale), ceres::TAKE_OWNERSHIP);
+}
+
+ceres::Problem::Options problem_options() {
+  ceres::Problem::Options o;
+  o.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  o.disable_all_safety_checks = true;
+  return o;
+}
+
+double loss_scale(const FitOptions& options, double sigma) {
+  return std::max(options.loss_scale_sigmas * sigma, options.min_loss_scale_mm);
+}
+
+ceres::Solver::Options solver_options(const FitOptions& options) {
+  ceres::Solver::Options o;
+  o.linear_solver_type = ceres::DENSE_QR;
+  o.max_num_iterations = options.max_iterations;
+  // Relative tolerances of 1e-10 settle a 100 mm diameter to about 1e-7 mm, far below any noise;
+  // tighter ones only add iterations that wander at rounding level.
+  o.function_tolerance = 1e-10;
+  o.gradient_tolerance = 1e-12;
+  o.parameter_tolerance = 1e-10;
+  o.num_threads = 1;
+  o.logging_type = ceres::SILENT;
+  o.minimizer_progress_to_stdout = false;
+  return o;
+}
+
+bool block_covariance(ceres::Problem* problem, double* block, int size, bool pseudo_inverse,
+                      Eigen::MatrixXd* covariance) {
+  ceres::Covariance::Options o;
+  o.algorithm_type = ceres::DENSE_SVD;
+  o.num_threads = 1;
+  if (pseudo_inverse) {
+    o.null_space_rank = -1;
+    o.min_reciprocal_condition_number = 1e-12;
+  }
+  ceres::Covariance cov(o);
+  const std::vector<std::pair<const double*, const double*>> blocks = {{block, block}};
+  if (!cov.Compute(blocks, problem)) return false;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(size, size);
+  if (!cov.GetCovarianceBlock(block, block, c.data())) return false;
+  *covariance = c;
+  return covariance->allFinite();
+}
+
+double arc_span_deg(std::vector<double>* angles) {
+  if (angles->size() < 2) return 0.0;
+  for (auto& a : *angles) {
+    a = std::fmod(a, 2.0 * std::numbers::pi);
+    if (a < 0.0) a += 2.0 * std::numbers::pi;
+  }
+  std::sort(angles->begin(), angles->end());
+  double gap = angles->front() + 2.0 * std::numbers::pi - angles->back();
+  for (size_t i = 1; i < angles->size(); ++i) gap = std::max(gap, (*angles)[i] - (*angles)[i - 1]);
+  return (2.0 * std::numbers::pi - gap) * 180.0 / std::numbers::pi;
+}
+
+std::string check_points(std::span<const Eigen::Vector3d> points, int min_points) {
+  if (static_cast<int>(points.size()) < min_points) {
+    std::ostringstream os;
+    os << "too few points: " << points.size() << " < " << min_points
+       << " (is the stripe seen by both cameras?)";
+    return os.str();
+  }
+  for (const auto& p : points) {
+    if (!p.allFinite()) return "a point is not finite (NaN or infinite coordinates)";
+  }
+  return {};
+}
+
+double correlation_time(std::span<const double> series) {
+  const int n = static_cast<int>(series.size());
+  if (n < 8) return 1.0;
+  double mean = 0.0;
+  for (double v : series) mean += v;
+  mean /= n;
+  double var = 0.0;
+  for (double v : series) var += (v - mean) * (v - mean);
+  if (!(var > 0.0)) return 1.0;
+  auto rho = [&](int k) {
+    double c = 0.0;
+    for (int i = 0; i + k < n; ++i) c += (series[i] - mean) * (series[i + k] - mean);
+    return c / var;
+  };
+  // tau = -1 + 2 sum_m G_m, G_m = rho(2m) + rho(2m + 1), while positive and non-increasing.
+  double tau = -1.0;
+  double previous = std::numeric_limits<double>::infinity();
+  for (int m = 0; 2 * m + 1 < std::min(n / 4, 200); ++m) {
+    double g = rho(2 * m) + rho(2 * m + 1);
+    if (g <= 0.0) break;
+    g = std::min(g, previous);
+    previous = g;
+    tau += 2.0 * g;
+  }
+  return std::max(1.0, tau);
+}
+
+double diameter_uncertainty(double variance, const FitResult& result, const FitOptions& options) {
+  const double factor = options.correlated_residuals ? std::sqrt(result.correlation_time) : 1.0;
+  return 2.0 * std::sqrt(std::max(variance, 0.0)) * result.sigma_mm * factor;
+}
+
+void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,
+                       const FitOptions& options, FitResult* result) {
+  result->correlation_time = correlation_time(residuals);
+  const int n = static_cast<int>(residuals.size());
+  double ss = 0.0;
+  for (double r : residuals) ss += r * r;
+  result->n_points = n;
+  result->n_parameters = n_parameters;
+  result->rms_mm = n > 0 ? std::sqrt(ss / n) : std::nan("");
+  // SSR as the robust fit sees it: 2 * cost (the squared residuals for the inliers).
+  result->sigma_mm = n > n_parameters ? std::sqrt(2.0 * cost / (n - n_parameters)) : std::nan("");
+  const double sigma = robust_sigma(residuals);
+  int outliers = 0;
+  for (double r : residuals) outliers += std::abs(r) > options.outlier_sigmas * sigma && sigma > 0;
+  result->n_outliers = outliers;
+}
+
+FitResult invalid_result(FitModel model, std::string reason, int n_points) {
+  FitResult r;
+  r.model = model;
+  r.valid = false;
+  r.reason = std::move(reason);
+  r.n_points = n_points;
+  return r;
+}
+
+void to_plane(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& origin,
+              const Eigen::Vector3d& e1, const Eigen::Vector3d& e2,
+              std::vector<Eigen::Vector2d>* out) {
+  out->clear();
+  for (const auto& p : points) {
+    const Eigen::Vector3d d = p - origin;
+    out->emplace_back(d.dot(e1), d.dot(e2));
+  }
+}
+
+}  // namespace detail
+
+}  // namespace station::measure

@@ -1,0 +1,104 @@
+// Section fits of the triangulated stripe: shared options and result, and choice by name.
+#pragma once
+
+#include <limits>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+
+#include <Eigen/Core>
+
+#include "calib/dlt.h"
+#include "calib/refine.h"
+#include "measure/cylinder_section.h"
+
+namespace station::measure {
+
+// The three models (docs/measurement.md compares them):
+//  - kEllipse: the seed paper's method (sec. 4.2): the laser plane cuts the cylinder in an
+//    ellipse, whose minor axis is the diameter. Needs nothing but the points, and is the least
+//    precise on a partial arc: all five ellipse parameters come from the same arc.
+//  - kCircleAxis: the axis direction is known (the fixture holds the part): the points are
+//    projected along it onto a plane normal to it, where they lie on a circle of the part's
+//    radius. Three parameters instead of five, and far tighter (NOTES.md, last section).
+//  - kCylinder: axis and radius fitted jointly to one or more profiles, for when the axis is not
+//    known; with several profiles along the part it also measures the axis.
+enum class FitModel { kEllipse, kCircleAxis, kCylinder };
+std::string_view to_string(FitModel model);  // "ellipse", "circle-axis", "cylinder"
+std::optional<FitModel> parse_fit_model(std::string_view name);
+
+struct FitOptions {
+  // Robust loss of the geometric fit; it bends at loss_scale_sigmas robust sigmas, the sigma
+  // being 1.4826 times the median absolute deviation of the residuals of the initial fit (and
+  // again of the first robust fit), never below min_loss_scale_mm.
+  calib::LossKind loss = calib::LossKind::kHuber;
+  double loss_scale_sigmas = 2.0;
+  double min_loss_scale_mm = 1e-4;
+  // Fewer points than this, or a lit arc narrower than this, give an invalid result.
+  int min_points = 30;
+  double min_arc_deg = 20.0;
+  int max_iterations = 100;
+  // Residuals past this many robust sigmas are counted as outliers (they stay in the fit, with
+  // the robust loss's small weight).
+  double outlier_sigmas = 3.0;
+  // circle-axis: the axis direction (world), required. cylinder: an optional start.
+  std::optional<Eigen::Vector3d> axis_direction;
+  // cylinder: an optional start point on the axis.
+  std::optional<Eigen::Vector3d> axis_point;
+  // The laser plane's normal, for the major axis of circle-axis and cylinder fits; without it the
+  // plane is fitted to the points.
+  std::optional<Eigen::Vector3d> laser_plane_normal;
+  // Points come in order along the stripe, and neighbours' errors may be correlated (smoothing
+  // in the stripe detector, laser speckle): the covariance of independent residuals is then too
+  // optimistic. With this on, the uncertainty is scaled by sqrt(tau), tau >= 1 the integrated
+  // autocorrelation time of the residuals in point order (C. J. Geyer, "Practical Markov chain
+  // Monte Carlo", Statistical Science 7(4), 1992: the initial monotone positive sequence).
+  bool correlated_residuals = true;
+};
+
+// Throws MeasureError naming the field if an option is out of range.
+void validate(const FitOptions& options);
+
+struct FitResult {
+  FitModel model = FitModel::kEllipse;
+  bool valid = false;
+  std::string reason;  // why not valid; empty if valid
+  double diameter_mm = std::numeric_limits<double>::quiet_NaN();
+  // Standard uncertainty of the diameter: the fit's covariance scaled by the residual variance
+  // SSR / (n - p) (and by the residuals' correlation time, see FitOptions).
+  double uncertainty_mm = std::numeric_limits<double>::quiet_NaN();
+  // Major axis of the section ellipse in the laser plane: 2a for the ellipse; the diameter over
+  // the cosine of the angle between the laser plane's normal and the axis otherwise.
+  double major_axis_mm = std::numeric_limits<double>::quiet_NaN();
+  int n_points = 0;    // points in the fit
+  int n_outliers = 0;  // past outlier_sigmas
+  int n_parameters = 0;
+  double rms_mm = std::numeric_limits<double>::quiet_NaN();    // of the orthogonal residuals
+  double sigma_mm = std::numeric_limits<double>::quiet_NaN();  // sqrt(SSR / (n - p))
+  // Integrated autocorrelation time of the residuals (1 for independent ones): the uncertainty
+  // includes a factor sqrt(correlation_time) when options.correlated_residuals is on.
+  double correlation_time = 1.0;
+  // Angular extent of the points around the fitted centre or axis (360 minus the widest gap).
+  double arc_deg = std::numeric_limits<double>::quiet_NaN();
+  // Geometry of the fit: a point on the axis (the section centre for ellipse and, with a laser
+  // plane, circle-axis), the axis direction (unit; for the ellipse, one of the two axes its shape
+  // implies, the other mirrored about the plane normal), the laser plane's normal.
+  Eigen::Vector3d centre = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  Eigen::Vector3d axis_direction =
+      Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  Eigen::Vector3d plane_normal =
+      Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  std::optional<SectionEllipse> section;  // the fitted section, where one is defined
+  int iterations = 0;
+};
+
+// Fits one model. ellipse takes exactly one profile; circle-axis and cylinder take one or more.
+FitResult fit_profiles(FitModel model, std::span<const calib::Point3List> profiles,
+                       const FitOptions& options);
+
+// The same by the model's name; throws MeasureError naming the choices for an unknown one.
+FitResult fit_by_name(std::string_view model, std::span<const calib::Point3List> profiles,
+                      const FitOptions& options);
+
+}  // namespace station::measure

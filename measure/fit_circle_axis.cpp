@@ -1,0 +1,182 @@
+// Circle fit across a known axis: Kasa start, Ceres geometric refinement.
+#include "measure/fit_circle_axis.h"
+
+#include <cmath>
+#include <sstream>
+#include <vector>
+
+#include <ceres/ceres.h>
+#include <Eigen/Dense>
+
+#include "measure/cylinder_section.h"
+#include "measure/fit_detail.h"
+#include "measure/plane.h"
+
+namespace station::measure {
+
+namespace {
+
+// Geometric distance of a plane point to the circle (cx, cy, r).
+struct CircleDistance {
+  explicit CircleDistance(const Eigen::Vector2d& p) : x_(p.x()), y_(p.y()) {}
+
+  template <typename T>
+  bool operator()(const T* c, T* residual) const {
+    using std::sqrt;
+    const T dx = T(x_) - c[0];
+    const T dy = T(y_) - c[1];
+    residual[0] = sqrt(dx * dx + dy * dy) - c[2];
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector2d& p) {
+    return new ceres::AutoDiffCostFunction<CircleDistance, 1, 3>(new CircleDistance(p));
+  }
+
+  double x_, y_;
+};
+
+std::vector<double> circle_residuals(std::span<const Eigen::Vector2d> pts, const double* c) {
+  std::vector<double> r(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) CircleDistance{pts[i]}(c, &r[i]);
+  return r;
+}
+
+double circle_arc_deg(std::span<const Eigen::Vector2d> pts, const double* c) {
+  std::vector<double> angles(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) {
+    angles[i] = std::atan2(pts[i].y() - c[1], pts[i].x() - c[0]);
+  }
+  return detail::arc_span_deg(&angles);
+}
+
+}  // namespace
+
+std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points) {
+  const int n = static_cast<int>(points.size());
+  if (n < 3) return std::nullopt;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& p : points) mean += p;
+  mean /= n;
+  double ms = 0.0;
+  for (const auto& p : points) ms += (p - mean).squaredNorm();
+  if (!(ms > 0.0)) return std::nullopt;
+  const double k = std::sqrt(n / ms);
+  Eigen::Matrix3d AtA = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d Atb = Eigen::Vector3d::Zero();
+  for (const auto& p : points) {
+    const Eigen::Vector2d q = k * (p - mean);
+    const Eigen::Vector3d a(q.x(), q.y(), 1.0);
+    AtA += a * a.transpose();
+    Atb -= a * q.squaredNorm();
+  }
+  const Eigen::FullPivLU<Eigen::Matrix3d> lu(AtA);
+  if (!lu.isInvertible() || lu.rcond() < 1e-14) return std::nullopt;
+  const Eigen::Vector3d def = lu.solve(Atb);
+  const Eigen::Vector2d centre(-0.5 * def(0), -0.5 * def(1));
+  const double r2 = centre.squaredNorm() - def(2);
+  if (!(r2 > 0.0) || !std::isfinite(r2)) return std::nullopt;
+  return Circle2d{mean + centre / k, std::sqrt(r2) / k};
+}
+
+FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
+                          const Eigen::Vector3d& axis_direction, const FitOptions& options) {
+  validate(options);
+  const FitModel model = FitModel::kCircleAxis;
+  const int n = static_cast<int>(points.size());
+  if (auto why = detail::check_points(points, options.min_points); !why.empty()) {
+    return detail::invalid_result(model, why, n);
+  }
+  if (!(axis_direction.allFinite() && axis_direction.norm() > 1e-12)) {
+    return detail::invalid_result(model, "the axis direction is zero or not finite", n);
+  }
+  const Eigen::Vector3d d = axis_direction.normalized();
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& p : points) centroid += p;
+  centroid /= n;
+  const Plane across{centroid, d};
+  Eigen::Vector3d e1, e2;
+  across.basis(&e1, &e2);
+  std::vector<Eigen::Vector2d> pts;
+  detail::to_plane(points, centroid, e1, e2, &pts);
+  const auto start = fit_circle_kasa(pts);
+  if (!start) {
+    return detail::invalid_result(model, "points are collinear across the axis: no circle fits", n);
+  }
+  double c[3] = {start->centre.x(), start->centre.y(), start->radius};
+
+  FitResult result;
+  result.model = model;
+  std::vector<double> residuals = circle_residuals(pts, c);
+  double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
+  double cost = 0.0;
+  Eigen::MatrixXd cov;
+  bool cov_ok = false;
+  detail::SharedLoss loss(options.loss, scale);
+  ceres::Problem problem(detail::problem_options());
+  for (const auto& p : pts) problem.AddResidualBlock(CircleDistance::Create(p), loss.get(), c);
+  problem.SetParameterLowerBound(c, 2, 1e-9);
+  // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  for (int round = 0; round < 2; ++round) {
+    if (round == 1) loss.set_scale(scale);
+    ceres::Solver::Summary summary;
+    ceres::Solve(detail::solver_options(options), &problem, &summary);
+    if (!summary.IsSolutionUsable()) {
+      return detail::invalid_result(model, "the circle fit failed: " + summary.message, n);
+    }
+    result.iterations += static_cast<int>(summary.iterations.size());
+    cost = summary.final_cost;
+    residuals = circle_residuals(pts, c);
+    const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
+    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    scale = next;
+    if (!last) continue;
+    if (circle_arc_deg(pts, c) >= options.min_arc_deg) {
+      cov_ok = detail::block_covariance(&problem, c, 3, false, &cov);
+    }
+    break;
+  }
+  detail::finish_statistics(residuals, cost, 3, options, &result);
+
+  result.arc_deg = circle_arc_deg(pts, c);
+  result.diameter_mm = 2.0 * c[2];
+  result.uncertainty_mm =
+      cov_ok ? detail::diameter_uncertainty(cov(2, 2), result, options) : std::nan("");
+  const Eigen::Vector3d axis_point = centroid + c[0] * e1 + c[1] * e2;
+  result.axis_direction = d;
+  result.centre = axis_point;
+
+  // The section in the laser plane: its normal as configured, else fitted to the points.
+  std::optional<Eigen::Vector3d> normal = options.laser_plane_normal;
+  if (!normal) {
+    const PlaneFit plane = fit_plane_robust(points);
+    if (plane.valid && plane.spread_mm(1) >= 5.0 * plane.spread_mm(2)) normal = plane.plane.normal;
+  }
+  result.major_axis_mm = result.diameter_mm;
+  if (normal) {
+    const Plane laser{centroid, normal->normalized()};
+    result.plane_normal = laser.normal;
+    if (const auto s = cylinder_plane_section(Cylinder{axis_point, d, c[2]}, laser)) {
+      result.section = *s;
+      result.centre = s->centre;
+      result.major_axis_mm = 2.0 * s->semi_major_mm;
+    }
+  }
+
+  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
+    result.reason = "the circle fit gave no finite diameter";
+  } else if (result.arc_deg < options.min_arc_deg) {
+    std::ostringstream os;
+    os.precision(3);
+    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
+       << " deg around the axis";
+    result.reason = os.str();
+  } else if (!cov_ok || !std::isfinite(result.uncertainty_mm)) {
+    result.reason = "the circle fit's covariance could not be computed (degenerate points)";
+  }
+  result.valid = result.reason.empty();
+  return result;
+}
+
+}  // namespace station::measure

@@ -1,0 +1,290 @@
+// Cylinder fit: minimal axis parametrisation, several starts, Ceres, covariance.
+#include "measure/fit_cylinder.h"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <vector>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+
+#include "measure/cylinder_section.h"
+#include "measure/fit_circle_axis.h"
+#include "measure/fit_detail.h"
+#include "measure/fit_ellipse.h"
+#include "measure/plane.h"
+
+namespace station::measure {
+
+namespace {
+
+// Distance of a point (given in the chart's frame) to the cylinder (alpha, beta, px, py, r).
+struct CylinderDistance {
+  explicit CylinderDistance(const Eigen::Vector3d& local) : x_(local) {}
+
+  template <typename T>
+  bool operator()(const T* q, T* residual) const {
+    using std::sqrt;
+    const T tilt[3] = {q[0], q[1], T(0.0)};
+    const T z[3] = {T(0.0), T(0.0), T(1.0)};
+    const T shift[3] = {q[2], q[3], T(0.0)};
+    T d[3], p[3];
+    ceres::AngleAxisRotatePoint(tilt, z, d);
+    ceres::AngleAxisRotatePoint(tilt, shift, p);
+    const T w[3] = {T(x_.x()) - p[0], T(x_.y()) - p[1], T(x_.z()) - p[2]};
+    T c[3];
+    ceres::CrossProduct(w, d, c);
+    residual[0] = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) - q[4];
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector3d& local) {
+    return new ceres::AutoDiffCostFunction<CylinderDistance, 1, 5>(new CylinderDistance(local));
+  }
+
+  Eigen::Vector3d x_;
+};
+
+struct Chart {
+  Eigen::Matrix3d R0;  // columns: e1, e2, start direction
+  Eigen::Vector3d c0;
+};
+
+struct Solution {
+  bool ok = false;
+  std::string message;
+  Chart chart;
+  double q[5] = {0, 0, 0, 0, 0};
+  double cost = 0.0;
+  double ssr = 0.0;  // unweighted, to compare starts
+  int iterations = 0;
+  std::vector<double> residuals;
+  Eigen::MatrixXd cov;
+  bool cov_ok = false;
+};
+
+std::vector<double> cylinder_residuals(std::span<const Eigen::Vector3d> local, const double* q) {
+  std::vector<double> r(local.size());
+  for (size_t i = 0; i < local.size(); ++i) CylinderDistance{local[i]}(q, &r[i]);
+  return r;
+}
+
+// Angular extent of the (chart-frame) points around the chart's axis.
+double cylinder_arc_deg(std::span<const Eigen::Vector3d> local, const double* q) {
+  const Eigen::Matrix3d R =
+      Eigen::AngleAxisd(std::hypot(q[0], q[1]), std::hypot(q[0], q[1]) > 0.0
+                                                    ? Eigen::Vector3d(q[0], q[1], 0.0).normalized()
+                                                    : Eigen::Vector3d::UnitX())
+          .toRotationMatrix();
+  const Eigen::Vector3d p = R * Eigen::Vector3d(q[2], q[3], 0.0);
+  std::vector<double> angles(local.size());
+  for (size_t i = 0; i < local.size(); ++i) {
+    // In the frame of the tilted axis: the angle of the point around its z.
+    const Eigen::Vector3d w = R.transpose() * (local[i] - p);
+    angles[i] = std::atan2(w.y(), w.x());
+  }
+  return detail::arc_span_deg(&angles);
+}
+
+// Axis and radius of a chart's parameters, in world coordinates.
+void axis_of(const Chart& chart, const double* q, Eigen::Vector3d* point, Eigen::Vector3d* dir) {
+  const double tilt[3] = {q[0], q[1], 0.0};
+  const double z[3] = {0.0, 0.0, 1.0};
+  const double shift[3] = {q[2], q[3], 0.0};
+  double d[3], p[3];
+  ceres::AngleAxisRotatePoint(tilt, z, d);
+  ceres::AngleAxisRotatePoint(tilt, shift, p);
+  *dir = (chart.R0 * Eigen::Vector3d(d[0], d[1], d[2])).normalized();
+  *point = chart.c0 + chart.R0 * Eigen::Vector3d(p[0], p[1], p[2]);
+}
+
+Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& centroid,
+                    const Eigen::Vector3d& direction, const std::optional<Eigen::Vector3d>& point,
+                    const FitOptions& options) {
+  Solution s;
+  const Eigen::Vector3d d = direction.normalized();
+  const Plane across{centroid, d};
+  Eigen::Vector3d e1, e2;
+  across.basis(&e1, &e2);
+  std::vector<Eigen::Vector2d> pts;
+  detail::to_plane(points, centroid, e1, e2, &pts);
+  const auto circle = fit_circle_kasa(pts);
+  if (!circle) {
+    s.message = "no circle across the start axis";
+    return s;
+  }
+  s.chart.R0.col(0) = e1;
+  s.chart.R0.col(1) = e2;
+  s.chart.R0.col(2) = d;
+  s.chart.c0 = centroid + circle->centre.x() * e1 + circle->centre.y() * e2;
+  if (point) s.chart.c0 = *point - (*point - centroid).dot(d) * d;
+  s.q[4] = circle->radius;
+  std::vector<Eigen::Vector3d> local(points.size());
+  for (size_t i = 0; i < points.size(); ++i) {
+    local[i] = s.chart.R0.transpose() * (points[i] - s.chart.c0);
+  }
+  std::vector<double> residuals = cylinder_residuals(local, s.q);
+  double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
+  detail::SharedLoss loss(options.loss, scale);
+  ceres::Problem problem(detail::problem_options());
+  for (const auto& x : local)
+    problem.AddResidualBlock(CylinderDistance::Create(x), loss.get(), s.q);
+  problem.SetParameterLowerBound(s.q, 4, 1e-9);
+  // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  for (int round = 0; round < 2; ++round) {
+    if (round == 1) loss.set_scale(scale);
+    ceres::Solver::Summary summary;
+    ceres::Solve(detail::solver_options(options), &problem, &summary);
+    if (!summary.IsSolutionUsable()) {
+      s.message = "the cylinder fit failed: " + summary.message;
+      return s;
+    }
+    s.iterations += static_cast<int>(summary.iterations.size());
+    s.cost = summary.final_cost;
+    residuals = cylinder_residuals(local, s.q);
+    const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
+    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    scale = next;
+    if (!last) continue;
+    if (cylinder_arc_deg(local, s.q) >= options.min_arc_deg) {
+      s.cov_ok = detail::block_covariance(&problem, s.q, 5, false, &s.cov);
+    }
+    break;
+  }
+  s.residuals = residuals;
+  s.ssr = 0.0;
+  for (double r : residuals) s.ssr += r * r;
+  s.ok = true;
+  return s;
+}
+
+}  // namespace
+
+FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOptions& options) {
+  validate(options);
+  const FitModel model = FitModel::kCylinder;
+  calib::Point3List all;
+  int largest = -1;
+  for (size_t k = 0; k < profiles.size(); ++k) {
+    all.insert(all.end(), profiles[k].begin(), profiles[k].end());
+    if (largest < 0 || profiles[k].size() > profiles[largest].size()) largest = static_cast<int>(k);
+  }
+  const int n = static_cast<int>(all.size());
+  if (auto why = detail::check_points(all, options.min_points); !why.empty()) {
+    return detail::invalid_result(model, why, n);
+  }
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& p : all) centroid += p;
+  centroid /= n;
+
+  // Starting directions.
+  std::vector<Eigen::Vector3d> starts;
+  if (options.axis_direction) {
+    starts.push_back(options.axis_direction->normalized());
+  } else {
+    FitOptions ellipse_options = options;
+    ellipse_options.min_arc_deg = 0.0;
+    const FitResult e = fit_ellipse(profiles[largest], ellipse_options);
+    if (e.section) {
+      const double lean =
+          std::acos(std::clamp(e.section->semi_minor_mm / e.section->semi_major_mm, 0.0, 1.0));
+      const Eigen::Vector3d n_plane = e.plane_normal;
+      const Eigen::Vector3d m = e.section->major_direction;
+      starts.push_back(n_plane);
+      starts.push_back(std::cos(lean) * n_plane + std::sin(lean) * m);
+      starts.push_back(std::cos(lean) * n_plane - std::sin(lean) * m);
+    } else {
+      const PlaneFit plane = fit_plane_robust(profiles[largest]);
+      if (plane.valid) starts.push_back(plane.plane.normal);
+    }
+    if (profiles.size() >= 2) {
+      const FitResult first = fit_ellipse(profiles.front(), ellipse_options);
+      const FitResult last = fit_ellipse(profiles.back(), ellipse_options);
+      if (first.section && last.section) {
+        const Eigen::Vector3d dc = last.section->centre - first.section->centre;
+        if (dc.norm() > 1.0) starts.push_back(dc.normalized());
+      }
+    }
+  }
+  if (starts.empty()) {
+    return detail::invalid_result(model, "points are collinear: no start for the cylinder's axis",
+                                  n);
+  }
+
+  Solution best;
+  std::string last_message;
+  for (const auto& d : starts) {
+    Solution s = solve_from(all, centroid, d, options.axis_point, options);
+    if (!s.ok) {
+      last_message = s.message;
+      continue;
+    }
+    if (!best.ok || s.ssr < best.ssr) best = std::move(s);
+  }
+  if (!best.ok) return detail::invalid_result(model, last_message, n);
+
+  FitResult result;
+  result.model = model;
+  result.iterations = best.iterations;
+  detail::finish_statistics(best.residuals, best.cost, 5, options, &result);
+  Eigen::Vector3d axis_point, axis;
+  axis_of(best.chart, best.q, &axis_point, &axis);
+  // The point of the axis nearest the points' centroid.
+  axis_point += (centroid - axis_point).dot(axis) * axis;
+  const double r = best.q[4];
+  result.diameter_mm = 2.0 * r;
+  result.uncertainty_mm =
+      best.cov_ok ? detail::diameter_uncertainty(best.cov(4, 4), result, options) : std::nan("");
+  result.axis_direction = axis;
+  result.centre = axis_point;
+
+  const Plane across{axis_point, axis};
+  Eigen::Vector3d f1, f2;
+  across.basis(&f1, &f2);
+  std::vector<double> angles(all.size());
+  for (size_t i = 0; i < all.size(); ++i) {
+    const Eigen::Vector3d w = all[i] - axis_point;
+    angles[i] = std::atan2(w.dot(f2), w.dot(f1));
+  }
+  result.arc_deg = detail::arc_span_deg(&angles);
+
+  std::optional<Eigen::Vector3d> normal = options.laser_plane_normal;
+  Eigen::Vector3d plane_point = centroid;
+  const PlaneFit plane = fit_plane_robust(profiles[largest]);
+  if (plane.valid) plane_point = plane.plane.point;
+  if (!normal && plane.valid && plane.spread_mm(1) >= 5.0 * plane.spread_mm(2)) {
+    normal = plane.plane.normal;
+  }
+  result.major_axis_mm = result.diameter_mm;
+  if (normal) {
+    const Plane laser{plane_point, normal->normalized()};
+    result.plane_normal = laser.normal;
+    if (const auto s = cylinder_plane_section(Cylinder{axis_point, axis, r}, laser)) {
+      result.section = *s;
+      result.centre = s->centre;
+      result.major_axis_mm = 2.0 * s->semi_major_mm;
+    }
+  }
+
+  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
+    result.reason = "the cylinder fit gave no finite diameter";
+  } else if (result.arc_deg < options.min_arc_deg) {
+    std::ostringstream os;
+    os.precision(3);
+    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
+       << " deg around the axis";
+    result.reason = os.str();
+  } else if (!best.cov_ok || !std::isfinite(result.uncertainty_mm)) {
+    result.reason =
+        "the cylinder fit's covariance could not be computed: the profiles do not determine the "
+        "axis (a single profile normal to the axis); use circle-axis or more profiles";
+  }
+  result.valid = result.reason.empty();
+  return result;
+}
+
+}  // namespace station::measure

@@ -1,0 +1,86 @@
+// Internal helpers of the fits (robust scale, losses, covariance, arcs); not for other modules.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <ceres/ceres.h>
+#include <Eigen/Core>
+
+#include "measure/fit.h"
+
+namespace station::measure::detail {
+
+// Scalar part of a double or a Ceres Jet.
+inline double scalar(double v) { return v; }
+template <typename T, int N>
+double scalar(const ceres::Jet<T, N>& v) {
+  return v.a;
+}
+
+// 1.4826 times the median absolute deviation from the median: sigma for Gaussian residuals.
+double robust_sigma(std::span<const double> residuals);
+
+// A new loss (the caller owns it), or nullptr for none.
+ceres::LossFunction* make_loss(calib::LossKind kind, double scale);
+
+// One robust loss shared by all residual blocks of a fit, whose scale changes between the two
+// rounds without rebuilding the problem. Declare it before the ceres::Problem that uses it.
+class SharedLoss {
+ public:
+  SharedLoss(calib::LossKind kind, double scale);
+  ceres::LossFunction* get() { return wrapper_.get(); }  // nullptr for kNone
+  void set_scale(double scale);
+
+ private:
+  calib::LossKind kind_;
+  std::unique_ptr<ceres::LossFunctionWrapper> wrapper_;
+};
+
+// Problem options of the fits: the shared loss is not owned by the problem, and Ceres' input
+// checks are off (the points are checked before).
+ceres::Problem::Options problem_options();
+
+// The loss scale of the options for residuals with this robust sigma.
+double loss_scale(const FitOptions& options, double sigma);
+
+// Solver settings shared by the fits: dense QR for a handful of parameters, tight tolerances,
+// single-threaded and silent.
+ceres::Solver::Options solver_options(const FitOptions& options);
+
+// Covariance of one parameter block, (J^T J)^-1 as ceres::Covariance returns it (unscaled).
+// `pseudo_inverse` drops null-space directions instead of failing (for the ellipse's angle,
+// undefined on a circle). False if the covariance cannot be computed.
+bool block_covariance(ceres::Problem* problem, double* block, int size, bool pseudo_inverse,
+                      Eigen::MatrixXd* covariance);
+
+// Angular extent of a set of angles (radians): 360 degrees minus the widest gap between them.
+double arc_span_deg(std::vector<double>* angles);
+
+// The uncertainty of a parameter 2 * sqrt(variance) * sigma, with the correlation time if the
+// options ask for it: the diameter's from its radius-like parameter's unscaled variance.
+double diameter_uncertainty(double variance, const FitResult& result, const FitOptions& options);
+
+// Common input checks; the reason is empty when the points can be fitted.
+std::string check_points(std::span<const Eigen::Vector3d> points, int min_points);
+
+// Geyer's initial monotone positive sequence estimate of the integrated autocorrelation time of
+// a series, at least 1.
+double correlation_time(std::span<const double> series);
+
+// Fills rms, sigma, correlation time and outlier count from the final residuals (in point order)
+// and the robust cost.
+void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,
+                       const FitOptions& options, FitResult* result);
+
+FitResult invalid_result(FitModel model, std::string reason, int n_points);
+
+// Plane coordinates of 3D points: (X - origin) . e1, (X - origin) . e2.
+void to_plane(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& origin,
+              const Eigen::Vector3d& e1, const Eigen::Vector3d& e2,
+              std::vector<Eigen::Vector2d>* out);
+
+}  // namespace station::measure::detail

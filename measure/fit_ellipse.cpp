@@ -1,0 +1,328 @@
+// Ellipse fit of a planar profile: Halir-Flusser start, Ceres orthogonal-distance refinement.
+#include "measure/fit_ellipse.h"
+
+#include <cmath>
+#include <numbers>
+#include <sstream>
+#include <vector>
+
+#include <ceres/ceres.h>
+#include <Eigen/Dense>
+
+#include "measure/fit_circle_axis.h"
+#include "measure/fit_detail.h"
+#include "measure/plane.h"
+
+namespace station::measure {
+
+namespace {
+
+// Signed orthogonal distance of a plane point to the ellipse (cx, cy, a, b, angle), positive
+// outside. The nearest point's parameter is found in double precision and then held fixed: at
+// the nearest point the distance is stationary in it, so the derivative with respect to the
+// ellipse is exact without differentiating the search (the envelope theorem), and the residual
+// needs no per-point parameter block.
+struct EllipseDistance {
+  explicit EllipseDistance(const Eigen::Vector2d& p) : x_(p.x()), y_(p.y()) {}
+
+  template <typename T>
+  bool operator()(const T* e, T* residual) const {
+    using std::cos;
+    using std::sin;
+    const T c = cos(e[4]);
+    const T s = sin(e[4]);
+    const T dx = T(x_) - e[0];
+    const T dy = T(y_) - e[1];
+    const T u = c * dx + s * dy;
+    const T v = -s * dx + c * dy;
+    const double a = detail::scalar(e[2]);
+    const double b = detail::scalar(e[3]);
+    double ct, st;
+    ellipse_foot_point(detail::scalar(u), detail::scalar(v), a, b, &ct, &st);
+    // Outward unit normal at the foot.
+    const double nx = b * ct;
+    const double ny = a * st;
+    const double norm = std::sqrt(nx * nx + ny * ny);
+    residual[0] = ((u - e[2] * ct) * nx + (v - e[3] * st) * ny) / norm;
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Eigen::Vector2d& p) {
+    return new ceres::AutoDiffCostFunction<EllipseDistance, 1, 5>(new EllipseDistance(p));
+  }
+
+  double x_, y_;
+};
+
+std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) {
+  const double A = q(0), B = q(1), C = q(2), D = q(3), E = q(4), F = q(5);
+  const double det = 4.0 * A * C - B * B;
+  if (!(std::abs(det) > 1e-300) || det < 0.0) return std::nullopt;
+  const double x0 = (B * E - 2.0 * C * D) / det;
+  const double y0 = (B * D - 2.0 * A * E) / det;
+  const double f0 = A * x0 * x0 + B * x0 * y0 + C * y0 * y0 + D * x0 + E * y0 + F;
+  Eigen::Matrix2d Q;
+  Q << A, 0.5 * B, 0.5 * B, C;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(Q);
+  const double l0 = eig.eigenvalues()(0);
+  const double l1 = eig.eigenvalues()(1);
+  const double s0 = -f0 / l0;
+  const double s1 = -f0 / l1;
+  if (!(s0 > 0.0 && s1 > 0.0)) return std::nullopt;
+  Ellipse2d e;
+  e.centre = {x0, y0};
+  // The larger semi-axis goes with the eigenvalue of smaller magnitude.
+  const int major = std::abs(l0) < std::abs(l1) ? 0 : 1;
+  const Eigen::Vector2d v = eig.eigenvectors().col(major);
+  e.a = std::sqrt(major == 0 ? s0 : s1);
+  e.b = std::sqrt(major == 0 ? s1 : s0);
+  e.angle = std::atan2(v.y(), v.x());
+  return e;
+}
+
+std::vector<double> ellipse_residuals(std::span<const Eigen::Vector2d> pts, const double* e) {
+  std::vector<double> r(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) EllipseDistance{pts[i]}(e, &r[i]);
+  return r;
+}
+
+// Angular extent of the points: the ellipse's parameter is the angle around the cylinder's axis.
+double ellipse_arc_deg(std::span<const Eigen::Vector2d> pts, const double* e) {
+  std::vector<double> angles(pts.size());
+  const double c = std::cos(e[4]);
+  const double s = std::sin(e[4]);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const Eigen::Vector2d d = pts[i] - Eigen::Vector2d(e[0], e[1]);
+    angles[i] = ellipse_foot_parameter(c * d.x() + s * d.y(), -s * d.x() + c * d.y(), e[2], e[3]);
+  }
+  return detail::arc_span_deg(&angles);
+}
+
+}  // namespace
+
+void ellipse_foot_point(double u, double v, double a, double b, double* cos_t, double* sin_t) {
+  // Start at the angle atan2(a v, b u), exact for a circle, carried as (cos t, sin t).
+  double c = b * u;
+  double s = a * v;
+  double norm = std::sqrt(c * c + s * s);
+  if (norm > 0.0) {
+    c /= norm;
+    s /= norm;
+  } else {
+    c = 1.0;
+    s = 0.0;
+  }
+  const double d = a * a - b * b;
+  for (int it = 0; it < 30; ++it) {
+    // d/dt of half the squared distance is -g; g' < 0 at the minimum.
+    const double g = d * s * c - u * a * s + v * b * c;
+    const double dg = d * (c * c - s * s) - u * a * c - v * b * s;
+    if (dg == 0.0) break;
+    const double step = g / dg;  // t -= step
+    // Rotate (cos t, sin t) by -step; a short series is exact to rounding for small steps.
+    double cs, sn;
+    if (std::abs(step) > 1e-2) {
+      cs = std::cos(step);
+      sn = std::sin(step);
+    } else {
+      const double step2 = step * step;
+      cs = 1.0 - 0.5 * step2 * (1.0 - step2 / 12.0);
+      sn = step * (1.0 - step2 / 6.0 * (1.0 - step2 / 20.0));
+    }
+    // A rotation keeps the pair on the unit circle (the series to ~step^6); it is renormalised
+    // once at the end.
+    const double c2 = c * cs + s * sn;
+    const double s2 = s * cs - c * sn;
+    c = c2;
+    s = s2;
+    // Quadratic convergence: one more step after one under 1e-9 is below rounding.
+    if (std::abs(step) < 1e-9) {
+      const double g2 = d * s * c - u * a * s + v * b * c;
+      const double dg2 = d * (c * c - s * s) - u * a * c - v * b * s;
+      if (dg2 != 0.0) {
+        const double last = g2 / dg2;
+        const double c3 = c + last * s;
+        const double s3 = s - last * c;
+        c = c3;
+        s = s3;
+      }
+      break;
+    }
+  }
+  norm = std::sqrt(c * c + s * s);
+  *cos_t = c / norm;
+  *sin_t = s / norm;
+}
+
+double ellipse_foot_parameter(double u, double v, double a, double b) {
+  double c, s;
+  ellipse_foot_point(u, v, a, b, &c, &s);
+  return std::atan2(s, c);
+}
+
+std::optional<Ellipse2d> fit_ellipse_direct(std::span<const Eigen::Vector2d> points) {
+  const int n = static_cast<int>(points.size());
+  if (n < 5) return std::nullopt;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& p : points) mean += p;
+  mean /= n;
+  double ms = 0.0;
+  for (const auto& p : points) ms += (p - mean).squaredNorm();
+  if (!(ms > 0.0)) return std::nullopt;
+  const double k = std::sqrt(2.0 * n / ms);  // scaled so the RMS distance is sqrt(2)
+  // Halir & Flusser: the design matrix split into its quadratic part D1 and linear part D2, and
+  // the scatter matrices S1 = D1'D1, S2 = D1'D2, S3 = D2'D2.
+  Eigen::Matrix3d S1 = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d S2 = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d S3 = Eigen::Matrix3d::Zero();
+  for (const auto& p : points) {
+    const double x = k * (p.x() - mean.x());
+    const double y = k * (p.y() - mean.y());
+    const Eigen::Vector3d d1(x * x, x * y, y * y);
+    const Eigen::Vector3d d2(x, y, 1.0);
+    S1 += d1 * d1.transpose();
+    S2 += d1 * d2.transpose();
+    S3 += d2 * d2.transpose();
+  }
+  const Eigen::FullPivLU<Eigen::Matrix3d> lu(S3);
+  if (!lu.isInvertible()) return std::nullopt;
+  const Eigen::Matrix3d T = -lu.solve(S2.transpose());
+  const Eigen::Matrix3d M = S1 + S2 * T;
+  // Premultiplied by the inverse of the constraint matrix C1 = [[0 0 2], [0 -1 0], [2 0 0]].
+  Eigen::Matrix3d Mc;
+  Mc.row(0) = 0.5 * M.row(2);
+  Mc.row(1) = -M.row(1);
+  Mc.row(2) = 0.5 * M.row(0);
+  const Eigen::EigenSolver<Eigen::Matrix3d> es(Mc);
+  int best = -1;
+  for (int i = 0; i < 3; ++i) {
+    const Eigen::Vector3d v = es.eigenvectors().col(i).real();
+    if (4.0 * v(0) * v(2) - v(1) * v(1) > 0.0) {
+      best = i;
+      break;
+    }
+  }
+  if (best < 0) return std::nullopt;
+  const Eigen::Vector3d a1 = es.eigenvectors().col(best).real();
+  Eigen::Matrix<double, 6, 1> q;
+  q << a1, T * a1;
+  auto e = conic_to_ellipse(q);
+  if (!e) return std::nullopt;
+  e->centre = mean + e->centre / k;
+  e->a /= k;
+  e->b /= k;
+  return e;
+}
+
+FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions& options) {
+  validate(options);
+  const FitModel model = FitModel::kEllipse;
+  const int n = static_cast<int>(points.size());
+  if (auto why = detail::check_points(points, options.min_points); !why.empty()) {
+    return detail::invalid_result(model, why, n);
+  }
+  const PlaneFit plane = fit_plane_robust(points);
+  // A curve bends in its plane by much more than the points scatter out of it; collinear points
+  // (or a straight stripe) spread along one direction only.
+  if (!plane.valid || plane.spread_mm(1) < 5.0 * plane.spread_mm(2)) {
+    std::ostringstream os;
+    os << "points are collinear (spread across the line " << plane.spread_mm(1)
+       << " mm, out of the plane " << plane.spread_mm(2) << " mm): no curve to fit";
+    return detail::invalid_result(model, os.str(), n);
+  }
+  Eigen::Vector3d e1, e2;
+  plane.plane.basis(&e1, &e2);
+  std::vector<Eigen::Vector2d> pts;
+  detail::to_plane(points, plane.plane.point, e1, e2, &pts);
+
+  std::optional<Ellipse2d> start = fit_ellipse_direct(pts);
+  if (!start) {
+    // On a short noisy arc the direct fit can return no ellipse; a circle starts as well.
+    if (const auto c = fit_circle_kasa(pts))
+      start = Ellipse2d{c->centre, c->radius, c->radius, 0.0};
+  }
+  if (!start) return detail::invalid_result(model, "no ellipse fits the points", n);
+  double e[5] = {start->centre.x(), start->centre.y(), start->a, start->b, start->angle};
+
+  FitResult result;
+  result.model = model;
+  std::vector<double> residuals = ellipse_residuals(pts, e);
+  double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
+  double cost = 0.0;
+  Eigen::MatrixXd cov;
+  bool cov_ok = false;
+  detail::SharedLoss loss(options.loss, scale);
+  ceres::Problem problem(detail::problem_options());
+  for (const auto& p : pts) problem.AddResidualBlock(EllipseDistance::Create(p), loss.get(), e);
+  problem.SetParameterLowerBound(e, 2, 1e-9);
+  problem.SetParameterLowerBound(e, 3, 1e-9);
+  // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  for (int round = 0; round < 2; ++round) {
+    if (round == 1) loss.set_scale(scale);
+    ceres::Solver::Summary summary;
+    ceres::Solve(detail::solver_options(options), &problem, &summary);
+    if (!summary.IsSolutionUsable()) {
+      return detail::invalid_result(model, "the ellipse fit failed: " + summary.message, n);
+    }
+    result.iterations += static_cast<int>(summary.iterations.size());
+    cost = summary.final_cost;
+    residuals = ellipse_residuals(pts, e);
+    const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
+    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    scale = next;
+    if (!last) continue;
+    if (ellipse_arc_deg(pts, e) >= options.min_arc_deg) {
+      // The angle of a circle is undefined; the pseudo-inverse leaves it out, and the semi-axes
+      // are independent of it there. (Skipped for an arc too short to be valid anyway.)
+      cov_ok = detail::block_covariance(&problem, e, 5, true, &cov);
+    }
+    break;
+  }
+  detail::finish_statistics(residuals, cost, 5, options, &result);
+
+  const int minor = e[3] <= e[2] ? 3 : 2;
+  const int major = 5 - minor;
+  const double a = e[major];
+  const double b = e[minor];
+  const double angle = e[4] + (major == 3 ? 0.5 * std::numbers::pi : 0.0);
+  result.arc_deg = ellipse_arc_deg(pts, e);
+  result.diameter_mm = 2.0 * b;
+  result.major_axis_mm = 2.0 * a;
+  result.uncertainty_mm =
+      cov_ok ? detail::diameter_uncertainty(cov(minor, minor), result, options) : std::nan("");
+
+  SectionEllipse s;
+  s.centre = plane.plane.point + e[0] * e1 + e[1] * e2;
+  s.major_direction = (std::cos(angle) * e1 + std::sin(angle) * e2).normalized();
+  s.minor_direction = plane.plane.normal.cross(s.major_direction).normalized();
+  s.semi_major_mm = a;
+  s.semi_minor_mm = b;
+  // The cylinder's axis leans from the plane normal towards the major axis by acos(b / a); the
+  // sign of the lean is not observable from one section.
+  const double lean = std::acos(std::clamp(b / a, 0.0, 1.0));
+  const Eigen::Vector3d axis =
+      (std::cos(lean) * plane.plane.normal + std::sin(lean) * s.major_direction).normalized();
+  const Eigen::Vector3d radial0 = s.major_direction - s.major_direction.dot(axis) * axis;
+  s.radial0 = radial0.norm() > 1e-12 ? radial0.normalized() : s.major_direction;
+  result.section = s;
+  result.centre = s.centre;
+  result.axis_direction = axis;
+  result.plane_normal = plane.plane.normal;
+
+  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
+    result.reason = "the ellipse fit gave no finite diameter";
+  } else if (result.arc_deg < options.min_arc_deg) {
+    std::ostringstream os;
+    os.precision(3);
+    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
+       << " deg around the centre";
+    result.reason = os.str();
+  } else if (!cov_ok || !std::isfinite(result.uncertainty_mm)) {
+    result.reason = "the ellipse fit's covariance could not be computed (degenerate points)";
+  }
+  result.valid = result.reason.empty();
+  return result;
+}
+
+}  // namespace station::measure

@@ -1,0 +1,202 @@
+// Epipolar pairing of left stripe points with the right stripe polylines.
+#include "measure/pairing.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+
+#include "calib/stereo.h"
+#include "measure/error.h"
+
+namespace station::measure {
+
+namespace {
+
+// An angle of the pencil is defined modulo pi (a line has no direction): wrap into [-pi/2, pi/2)
+// around the reference.
+double wrap_half_turn(double a) {
+  a = std::fmod(a + 0.5 * std::numbers::pi, std::numbers::pi);
+  if (a < 0.0) a += std::numbers::pi;
+  return a - 0.5 * std::numbers::pi;
+}
+
+}  // namespace
+
+void validate(const PairingOptions& o) {
+  if (!(o.max_gap_px > 0.0)) throw MeasureError("pairing option max_gap_px must be positive");
+  if (!(o.min_crossing_angle_deg >= 0.0 && o.min_crossing_angle_deg < 90.0)) {
+    throw MeasureError("pairing option min_crossing_angle_deg must be in [0, 90)");
+  }
+  if (o.max_pairs < 0) throw MeasureError("pairing option max_pairs must not be negative");
+}
+
+StereoPairer::StereoPairer(const calib::Camera& left, const calib::Camera& right,
+                           const PairingOptions& options)
+    : left_(left), right_(right), options_(options) {
+  validate(options_);
+  F_ = calib::fundamental_matrix(left_, right_);
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(F_, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  u0_ = svd.matrixU().col(0);
+  u1_ = svd.matrixU().col(1);
+  v0_ = svd.matrixV().col(0);
+  v1_ = svd.matrixV().col(1);
+  s0_ = svd.singularValues()(0);
+  s1_ = svd.singularValues()(1);
+  if (!(s1_ > 1e-12 * s0_)) {
+    throw MeasureError(
+        "pairing: the fundamental matrix of the calibration has rank < 2 (the two cameras "
+        "coincide); recalibrate the rig");
+  }
+  const Eigen::Vector3d e = svd.matrixU().col(2);  // right epipole
+  const double w = right_.image_size.empty() ? 4096.0 : right_.image_size.width;
+  const double h = right_.image_size.empty() ? 4096.0 : right_.image_size.height;
+  if (std::abs(e.z()) > 1e-12) {
+    const double ex = e.x() / e.z();
+    const double ey = e.y() / e.z();
+    const double margin = 0.25 * std::max(w, h);
+    epipole_in_view_ = ex > -margin && ex < w + margin && ey > -margin && ey < h + margin;
+  }
+  reference_angle_ = 0.0;
+  reference_angle_ = point_angle(Eigen::Vector2d(0.5 * w, 0.5 * h));
+}
+
+double StereoPairer::line_angle(const Eigen::Vector3d& x) const {
+  // F x = s0 (v0 . x) u0 + s1 (v1 . x) u1: the line's coordinates in the pencil's basis.
+  return wrap_half_turn(std::atan2(s1_ * v1_.dot(x), s0_ * v0_.dot(x)) - reference_angle_);
+}
+
+double StereoPairer::point_angle(const Eigen::Vector2d& q) const {
+  // The pencil's line c0 u0 + c1 u1 through q: c0 (u0 . q) + c1 (u1 . q) = 0.
+  const Eigen::Vector3d qh = q.homogeneous();
+  return wrap_half_turn(std::atan2(-u0_.dot(qh), u1_.dot(qh)) - reference_angle_);
+}
+
+void StereoPairer::pair(const Polylines& left, const Polylines& right,
+                        std::vector<StripePair>* out) {
+  out->clear();
+  stats_ = PairingStats{};
+  // Right stripe: undistort, take each point's pencil angle, split into monotonic runs.
+  right_points_.clear();
+  runs_.clear();
+  for (int l = 0; l < right.size(); ++l) {
+    const auto line = right[l];
+    const int base = static_cast<int>(right_points_.size());
+    for (const auto& p : line) {
+      RightPoint rp;
+      rp.distorted = Eigen::Vector2d(p.x, p.y);
+      const auto ideal = right_.undistort_pixel(rp.distorted);
+      rp.ok = ideal.has_value();
+      rp.ideal = ideal.value_or(Eigen::Vector2d::Zero());
+      rp.angle = rp.ok ? point_angle(rp.ideal) : 0.0;
+      right_points_.push_back(rp);
+    }
+    const int end = static_cast<int>(right_points_.size());
+    int first = base;
+    while (first + 1 < end) {
+      // A run is broken by a point that cannot be undistorted, or where the angle turns.
+      if (!right_points_[first].ok || !right_points_[first + 1].ok) {
+        ++first;
+        continue;
+      }
+      const bool increasing = right_points_[first + 1].angle >= right_points_[first].angle;
+      int last = first + 1;
+      while (last + 1 < end && right_points_[last + 1].ok &&
+             ((right_points_[last + 1].angle >= right_points_[last].angle) == increasing)) {
+        ++last;
+      }
+      const double a = right_points_[first].angle;
+      const double b = right_points_[last].angle;
+      runs_.push_back({first, last, std::min(a, b), std::max(a, b), increasing});
+      first = last;  // the turning point starts the next run
+    }
+  }
+
+  const int n_left = left.total_points();
+  const int stride = options_.max_pairs > 0
+                         ? std::max(1, (n_left + options_.max_pairs - 1) / options_.max_pairs)
+                         : 1;
+  const double min_sin = std::sin(options_.min_crossing_angle_deg * std::numbers::pi / 180.0);
+  const auto all_left = left.all_points();
+  for (int i = 0; i < n_left; i += stride) {
+    ++stats_.left_points;
+    const Eigen::Vector2d pl(all_left[i].x, all_left[i].y);
+    const auto ideal = left_.undistort_pixel(pl);
+    if (!ideal) {
+      ++stats_.undistort_failed;
+      continue;
+    }
+    const Eigen::Vector3d xl = ideal->homogeneous();
+    Eigen::Vector3d line = F_ * xl;
+    line /= line.head<2>().norm();
+    const double angle = line_angle(xl);
+    int crossings = 0;
+    int segment = -1;
+    auto test_segment = [&](int k) {
+      const double sa = line.dot(right_points_[k].ideal.homogeneous());
+      const double sb = line.dot(right_points_[k + 1].ideal.homogeneous());
+      if ((sa <= 0.0 && sb > 0.0) || (sa > 0.0 && sb <= 0.0)) {
+        ++crossings;
+        segment = k;
+      }
+    };
+    if (epipole_in_view_) {
+      for (const auto& run : runs_) {
+        for (int k = run.first; k < run.last; ++k) test_segment(k);
+      }
+    } else {
+      for (const auto& run : runs_) {
+        if (angle < run.lo || angle > run.hi) continue;
+        // Binary search for the segment whose angle interval holds the line's angle.
+        int lo = run.first;
+        int hi = run.last;
+        while (hi - lo > 1) {
+          const int mid = (lo + hi) / 2;
+          const bool before = run.increasing ? right_points_[mid].angle <= angle
+                                             : right_points_[mid].angle >= angle;
+          (before ? lo : hi) = mid;
+        }
+        test_segment(lo);
+      }
+    }
+    if (crossings == 0) {
+      ++stats_.no_crossing;
+      continue;
+    }
+    if (crossings > 1) {
+      ++stats_.ambiguous;
+      continue;
+    }
+    const RightPoint& a = right_points_[segment];
+    const RightPoint& b = right_points_[segment + 1];
+    const Eigen::Vector2d d = b.ideal - a.ideal;
+    const double length = d.norm();
+    if (length > options_.max_gap_px) {
+      ++stats_.gap;
+      continue;
+    }
+    if (std::abs(line.head<2>().dot(d)) < min_sin * length) {
+      ++stats_.tangent;
+      continue;
+    }
+    const double sa = line.dot(a.ideal.homogeneous());
+    const double sb = line.dot(b.ideal.homogeneous());
+    const double t = sa / (sa - sb);
+    out->push_back({pl, a.distorted + t * (b.distorted - a.distorted)});
+  }
+  stats_.pairs = static_cast<int>(out->size());
+}
+
+std::vector<StripePair> pair_stripes(const calib::Camera& left, const calib::Camera& right,
+                                     const Polylines& left_stripes, const Polylines& right_stripes,
+                                     const PairingOptions& options, PairingStats* stats) {
+  StereoPairer pairer(left, right, options);
+  std::vector<StripePair> out;
+  pairer.pair(left_stripes, right_stripes, &out);
+  if (stats) *stats = pairer.stats();
+  return out;
+}
+
+}  // namespace station::measure

@@ -1,0 +1,111 @@
+// The measurement pipeline: two frames (and their laser-off frames) to a diameter and a decision.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "calib/camera.h"
+#include "calib/dlt.h"
+#include "measure/fit.h"
+#include "measure/pairing.h"
+#include "measure/result.h"
+#include "measure/stripe.h"
+#include "measure/triangulate_pairs.h"
+
+namespace station::measure {
+
+class StegerExtractor;
+class ColumnExtractor;
+
+struct PipelineOptions {
+  StripeOptions stripe;
+  PairingOptions pairing;
+  TriangulationOptions triangulation;
+  FitModel model = FitModel::kEllipse;
+  // fit.min_points is also the least number of stereo pairs; fit.axis_direction is required for
+  // circle-axis.
+  FitOptions fit;
+  Tolerance tolerance;
+};
+
+// Throws MeasureError naming the field for an option out of range, and for circle-axis without
+// an axis direction.
+void validate(const PipelineOptions& options);
+
+// Per-stage counts of the last measurement, for diagnosis.
+struct PipelineStats {
+  StripeStats left_stripe;
+  StripeStats right_stripe;
+  PairingStats pairing;
+  TriangulationStats triangulation;
+};
+
+// One measurement: stripe centres in both images (after subtracting the laser-off frames),
+// epipolar pairs, triangulation, the section fit and the decision. The object owns every buffer
+// of the chain and reuses it, so that measurements in a loop do not grow the heap; keep one per
+// station (it is not thread-safe; use one per thread).
+//
+// The result is `invalid` with a reason, and no diameter, when: an image does not match its
+// calibration, no stripe is found, a stripe is found in one image only, fewer than
+// options.fit.min_points points survive pairing and triangulation, or the fit is degenerate
+// (an arc under options.fit.min_arc_deg, collinear points).
+class Pipeline {
+ public:
+  explicit Pipeline(const PipelineOptions& options = {});
+  ~Pipeline();
+  Pipeline(const Pipeline&) = delete;
+  Pipeline& operator=(const Pipeline&) = delete;
+
+  // Images: one channel, 8U, 16U or 32F; the laser-off frames may be empty. measurement_id
+  // counts from 1 per Pipeline; captured_at is the time of the call (set it, and cycle_time_ms,
+  // from the trigger when that is known) and part_id is left empty for the caller.
+  Result measure_pair(const calib::Camera& left, const calib::Camera& right,
+                      const cv::Mat& left_image, const cv::Mat& right_image,
+                      const cv::Mat& left_off = cv::Mat(), const cv::Mat& right_off = cv::Mat());
+
+  // Allocates and touches the buffers for frames of this size and type (CV_8U, CV_16U or
+  // CV_32F) ahead of the first measurement, which is otherwise slower by the page faults of a few
+  // tens of megabytes (Steger's derivative images). Call once at start-up.
+  void prepare(cv::Size image_size, int type = CV_8U);
+
+  const PipelineOptions& options() const { return options_; }
+
+  // Intermediate results of the last measurement (overlays, snapshots, tests).
+  const Polylines& left_stripes() const { return left_lines_; }
+  const Polylines& right_stripes() const { return right_lines_; }
+  const std::vector<StripePair>& pairs() const { return pairs_; }
+  const calib::Point3List& points() const { return points_; }
+  const FitResult& fit() const { return fit_; }
+  const PipelineStats& stats() const { return stats_; }
+  const StageTimings& timings() const { return timings_; }
+
+ private:
+  void extract(const cv::Mat& image, const cv::Mat& off, Polylines* out, StripeStats* stats);
+  Result run(const calib::Camera& left, const calib::Camera& right, const cv::Mat& left_image,
+             const cv::Mat& right_image, const cv::Mat& left_off, const cv::Mat& right_off);
+
+  PipelineOptions options_;
+  std::unique_ptr<StegerExtractor> steger_;
+  std::unique_ptr<ColumnExtractor> columns_;
+  std::unique_ptr<StereoPairer> pairer_;
+  calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
+  Polylines left_lines_;
+  Polylines right_lines_;
+  std::vector<StripePair> pairs_;
+  calib::Point3List points_;
+  std::vector<calib::Point3List> profiles_;
+  FitResult fit_;
+  PipelineStats stats_;
+  StageTimings timings_;
+  std::uint64_t next_id_ = 1;
+};
+
+// One-shot convenience (a fresh Pipeline per call).
+Result measure_pair(const calib::Camera& left, const calib::Camera& right,
+                    const cv::Mat& left_image, const cv::Mat& right_image,
+                    const cv::Mat& left_off = cv::Mat(), const cv::Mat& right_off = cv::Mat(),
+                    const PipelineOptions& options = {});
+
+}  // namespace station::measure

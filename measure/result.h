@@ -1,0 +1,82 @@
+// The measurement result of DESIGN.md: diameter, uncertainty, decision, and its JSON form.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include <nlohmann/json_fwd.hpp>
+
+namespace station::measure {
+
+enum class Decision { kPass, kFailLow, kFailHigh, kInvalid };
+std::string_view to_string(Decision decision);  // "pass", "fail-low", "fail-high", "invalid"
+std::optional<Decision> parse_decision(std::string_view name);
+
+// The part's specification: it passes when |diameter - nominal| <= tolerance.
+struct Tolerance {
+  double nominal_mm = std::numeric_limits<double>::quiet_NaN();
+  double tolerance_mm = std::numeric_limits<double>::quiet_NaN();
+  // Without a nominal and a tolerance every valid measurement passes.
+  bool configured() const;
+};
+
+// Throws MeasureError for a negative or non-finite tolerance, or a tolerance without a nominal.
+void validate(const Tolerance& tolerance);
+
+// pass, fail-low (below nominal - tolerance) or fail-high (above nominal + tolerance); invalid
+// for a non-finite diameter.
+Decision decide(double diameter_mm, const Tolerance& tolerance);
+
+// Wall-clock time of each stage of one measurement, milliseconds.
+struct StageTimings {
+  double stripe_left_ms = 0.0;
+  double stripe_right_ms = 0.0;
+  double pairing_ms = 0.0;
+  double triangulation_ms = 0.0;
+  double fit_ms = 0.0;
+  double total_ms = 0.0;
+};
+
+struct Result {
+  static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  double diameter_mm = kNaN;
+  double uncertainty_mm = kNaN;  // standard uncertainty (1 sigma) of the diameter
+  double major_axis_mm = kNaN;   // of the section ellipse in the laser plane
+  std::string model;             // "ellipse", "circle-axis" or "cylinder"
+  int n_points = 0;              // 3D points in the fit
+  double rms_fit_mm = kNaN;      // RMS orthogonal residual of the fit
+  double arc_deg = kNaN;         // lit arc around the axis
+  Decision decision = Decision::kInvalid;
+  std::string reason;  // why invalid; empty otherwise
+  std::uint64_t measurement_id = 0;
+  std::string part_id;
+  std::chrono::system_clock::time_point captured_at{};   // the frames' time (the trigger)
+  std::chrono::system_clock::time_point completed_at{};  // when the result was ready
+  double cycle_time_ms = 0.0;                            // captured_at to completed_at
+  double nominal_mm = kNaN;
+  double tolerance_mm = kNaN;
+  StageTimings timings;
+
+  bool valid() const { return decision != Decision::kInvalid; }
+};
+
+// An invalid result: the reason set, every measured number NaN (never one that looks valid).
+Result invalid_result(std::string reason);
+
+// JSON with the keys diameter_mm, uncertainty_mm, major_axis_mm, model, n_points, rms_fit_mm,
+// arc_deg, decision, reason, measurement_id, part_id, captured_at, completed_at (ISO 8601 UTC
+// with microseconds), cycle_time_ms, nominal_mm, tolerance_mm and timings_ms. NaN is null.
+// nlohmann's ADL hooks: `nlohmann::json j = result;`, `j.get<Result>()`.
+void to_json(nlohmann::json& j, const Result& result);
+// Throws MeasureError naming the key for a missing or mistyped field; timings are optional.
+void from_json(const nlohmann::json& j, Result& result);
+
+// "2024-05-01T12:00:00.123456Z" and back; parse throws MeasureError on a malformed string.
+std::string format_timestamp(std::chrono::system_clock::time_point t);
+std::chrono::system_clock::time_point parse_timestamp(std::string_view text);
+
+}  // namespace station::measure

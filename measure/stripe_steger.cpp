@@ -1,0 +1,494 @@
+// Steger's line detector: tiled Gaussian derivatives, Taylor-expansion centres, linking.
+#include "measure/stripe_steger.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include <opencv2/imgproc.hpp>
+
+namespace station::measure {
+
+namespace {
+
+constexpr int kTile = TileMask::kTile;
+constexpr int kTableSteps = 1024;
+enum Derivative { kR = 0, kRx, kRy, kRxx, kRxy, kRyy };
+
+// Steger's discrete scale space uses the Gaussian integrated over each pixel and its
+// derivatives, so that the kernels stay exact for small sigma. `order` 0, 1, 2. Returned as
+// correlation kernels (what cv::sepFilter2D applies): k_corr(m) = k_conv(-m).
+cv::Mat integrated_gaussian_kernel(double sigma, int radius, int order) {
+  auto phi = [sigma](double x) {
+    return std::exp(-0.5 * x * x / (sigma * sigma)) / (std::sqrt(2.0 * std::numbers::pi) * sigma);
+  };
+  auto Phi = [sigma](double x) { return 0.5 * std::erfc(-x / (sigma * std::numbers::sqrt2)); };
+  auto dphi = [&](double x) { return -x / (sigma * sigma) * phi(x); };
+  cv::Mat k(2 * radius + 1, 1, CV_32F);
+  double sum = 0.0;
+  for (int m = -radius; m <= radius; ++m) {
+    const double n = -m;  // correlation index m reads the convolution kernel at -m
+    double v = 0.0;
+    if (order == 0) v = Phi(n + 0.5) - Phi(n - 0.5);
+    if (order == 1) v = phi(n + 0.5) - phi(n - 0.5);
+    if (order == 2) v = dphi(n + 0.5) - dphi(n - 0.5);
+    k.at<float>(m + radius) = static_cast<float>(v);
+    sum += v;
+  }
+  if (order == 0) k /= sum;  // truncation: keep a flat image flat
+  return k;
+}
+
+// Lanczos-3 weights for a sample at fractional offset t in [0, 1): taps at -2..3. The six
+// sin(pi x) are +-sin(pi t) and the six sin(pi x / 3) follow from one sincos by angle addition.
+void lanczos_weights(double t, double w[6]) {
+  // cos and sin of pi k / 3 for the taps k = -2..3.
+  static constexpr double kCos[6] = {-0.5, 0.5, 1.0, 0.5, -0.5, -1.0};
+  static constexpr double kSin[6] = {-0.8660254037844386, -0.8660254037844386, 0.0,
+                                     0.8660254037844386,  0.8660254037844386,  0.0};
+  const double sin_t = std::sin(std::numbers::pi * t);
+  const double sin_t3 = std::sin(std::numbers::pi * t / 3.0);
+  const double cos_t3 = std::cos(std::numbers::pi * t / 3.0);
+  double sum = 0.0;
+  for (int i = 0; i < 6; ++i) {
+    const int k = i - 2;
+    const double x = t - k;
+    double v = 1.0;
+    if (std::abs(x) > 1e-9) {
+      // sin(pi (t - k)) = (-1)^k sin(pi t); sin(pi (t - k) / 3) by angle addition.
+      const double s1 = (k % 2 == 0 ? 1.0 : -1.0) * sin_t;
+      const double s3 = sin_t3 * kCos[i] - cos_t3 * kSin[i];
+      v = 3.0 * s1 * s3 / (std::numbers::pi * std::numbers::pi * x * x);
+    }
+    w[i] = v;
+    sum += v;
+  }
+  for (int i = 0; i < 6; ++i) w[i] /= sum;
+}
+
+struct Sampler {
+  const cv::Mat* images;
+  int width, height;
+  const std::vector<double>* table;  // lanczos_weights at kTableSteps + 1 offsets, 6 per offset
+
+  // Lanczos weights at t in [0, 1) by linear interpolation in the table (error ~1e-7).
+  void weights(double t, double w[6]) const {
+    const double u = t * kTableSteps;
+    const int i = std::min(static_cast<int>(u), kTableSteps - 1);
+    const double f = u - i;
+    const double* a = table->data() + 6 * i;
+    for (int k = 0; k < 6; ++k) w[k] = a[k] + f * (a[k + 6] - a[k]);
+  }
+
+  // Images first .. first + count - 1 into out[first ..].
+  void sample(double x, double y, double out[6], int first = 0, int count = 6) const {
+    const int x0 = static_cast<int>(std::floor(x));
+    const int y0 = static_cast<int>(std::floor(y));
+    double wx[6], wy[6];
+    weights(x - x0, wx);
+    weights(y - y0, wy);
+    int xs[6], ys[6];
+    for (int i = 0; i < 6; ++i) {
+      xs[i] = std::clamp(x0 - 2 + i, 0, width - 1);
+      ys[i] = std::clamp(y0 - 2 + i, 0, height - 1);
+    }
+    for (int k = first; k < first + count; ++k) {
+      double acc = 0.0;
+      for (int j = 0; j < 6; ++j) {
+        const float* row = images[k].ptr<float>(ys[j]);
+        double line = 0.0;
+        for (int i = 0; i < 6; ++i) line += wx[i] * row[xs[i]];
+        acc += wy[j] * line;
+      }
+      out[k] = acc;
+    }
+  }
+};
+
+// Principal direction of the Hessian for a bright line: the eigenvector of its most negative
+// eigenvalue, which must also be the one of largest magnitude (Steger 1998).
+bool line_normal(double rxx, double rxy, double ryy, double* lambda, double* nx, double* ny) {
+  const double half_trace = 0.5 * (rxx + ryy);
+  const double disc = std::sqrt(0.25 * (rxx - ryy) * (rxx - ryy) + rxy * rxy);
+  const double l1 = half_trace - disc;  // most negative
+  const double l2 = half_trace + disc;
+  if (!(l1 < 0.0) || std::abs(l1) < std::abs(l2)) return false;
+  // (rxy, l1 - rxx) and (l1 - ryy, rxy) both span the eigenvector; take the larger.
+  double ax = rxy, ay = l1 - rxx;
+  double bx = l1 - ryy, by = rxy;
+  double vx, vy;
+  if (ax * ax + ay * ay >= bx * bx + by * by) {
+    vx = ax;
+    vy = ay;
+  } else {
+    vx = bx;
+    vy = by;
+  }
+  const double norm = std::sqrt(vx * vx + vy * vy);
+  if (norm < 1e-30) {
+    // Isotropic curvature in x and y with no cross term: rxx == ryy < 0 is a blob, not a line.
+    return false;
+  }
+  *lambda = l1;
+  *nx = vx / norm;
+  *ny = vy / norm;
+  return true;
+}
+
+}  // namespace
+
+StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(options) {
+  validate(options_);
+  sigma_stripe_ = options_.width_px / 4.0;
+  sigma_ = options_.sigma_px > 0.0 ? options_.sigma_px
+                                   : std::max(options_.width_px / (2.0 * std::sqrt(3.0)), 1.0);
+  radius_ = static_cast<int>(std::ceil(3.5 * sigma_));
+  for (int order = 0; order < 3; ++order) {
+    kernels_[order] = integrated_gaussian_kernel(sigma_, radius_, order);
+  }
+  lanczos_table_.resize(6 * (kTableSteps + 1));
+  for (int i = 0; i <= kTableSteps; ++i) {
+    lanczos_weights(static_cast<double>(i) / kTableSteps, lanczos_table_.data() + 6 * i);
+  }
+  // A Gaussian profile of peak C and sigma s, smoothed by sigma, has -C s / (s^2 + sigma^2)^1.5
+  // as its second derivative at the centre: the contrast thresholds in that unit.
+  const double st2 = sigma_stripe_ * sigma_stripe_ + sigma_ * sigma_;
+  expected_st2_ = st2;
+  // refine() reads up to 0.6 px (Newton) + 3 px (Lanczos taps) from a candidate's pixel, and the
+  // floor at the side distance (+ rounding).
+  margin_px_ = static_cast<int>(std::ceil(std::max(4.0, side_px() + 1.5)));
+  const double scale = sigma_stripe_ / (st2 * std::sqrt(st2));
+  low_threshold_ = options_.min_contrast_dn * scale;
+  high_threshold_ = options_.start_contrast_dn * scale;
+}
+
+void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, Polylines* out) {
+  validate_images(image, background);
+  const cv::Rect roi = effective_roi(options_, image.size());
+  out->clear();
+  stats_ = StripeStats{};
+  const cv::Mat bg = background.empty() ? cv::Mat() : background(roi);
+  subtract_background_exact(image(roi), bg, &diff_);
+
+  ensure_buffers(roi.size());
+  compute_tiles(diff_);
+
+  candidates_.clear();
+  for (int ty = 0; ty < tiles_y_; ++ty) {
+    for (int tx = 0; tx < tiles_x_; ++tx) {
+      if (!active_[ty * tiles_x_ + tx]) continue;
+      find_candidates(cv::Rect(tx * kTile, ty * kTile, kTile, kTile) &
+                      cv::Rect(0, 0, buffer_size_.width, buffer_size_.height));
+    }
+  }
+  stats_.candidates = static_cast<int>(candidates_.size());
+  for (int i = 0; i < stats_.candidates; ++i) {
+    index_.at<int>(candidates_[i].py, candidates_[i].px) = i;
+  }
+  link(out, roi.tl());
+  for (const auto& c : candidates_) index_.at<int>(c.py, c.px) = -1;
+  cleaner_.clean(options_, out, &stats_);
+  correct_curvature_bias(out);
+}
+
+// Smoothing a curved ridge moves its maximum towards the centre of curvature: a thin ring of
+// radius R blurred by a Gaussian of variance v peaks at R - v / (2R) (the blurred ring's profile
+// goes as exp(-(r - R)^2 / 2v) / sqrt(r)). Here v = sigma^2 + 1/6: the filter and the boxes of the
+// integrated kernel and of the pixel, 1/12 each; measured on rendered rings, the rule holds to
+// about 1%. In a rig that sees the laser plane at a grazing angle a few thousandths of a pixel
+// matter (docs/measurement.md), so each point is moved back by v * kappa / 2, the curvature taken
+// from a quadratic fitted to the polyline around it.
+void StegerExtractor::correct_curvature_bias(Polylines* lines) {
+  const double v = sigma_ * sigma_ + 1.0 / 6.0;
+  for (int l = 0; l < lines->size(); ++l) {
+    auto line = (*lines)[l];
+    shifts_.assign(line.size(), {0.0, 0.0});
+    for (int i = 0; i < static_cast<int>(line.size()); ++i) {
+      LocalQuadratic q;
+      if (!fit_local_quadratic(line, i, options_.smooth_half_window, true, &q)) continue;
+      const double slope2 = 1.0 + q.c1 * q.c1;
+      const double kappa = 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
+      // Unit normal of the fitted curve at s = 0, in the frame (u, v) and then in the image.
+      const double nu = -q.c1 / std::sqrt(slope2);
+      const double nv = 1.0 / std::sqrt(slope2);
+      const double nx = nu * q.ux - nv * q.uy;
+      const double ny = nu * q.uy + nv * q.ux;
+      const double shift = -0.5 * v * kappa;  // away from the centre of curvature
+      shifts_[i] = {shift * nx, shift * ny};
+    }
+    for (size_t i = 0; i < line.size(); ++i) {
+      line[i].x += shifts_[i].first;
+      line[i].y += shifts_[i].second;
+    }
+  }
+}
+
+void StegerExtractor::ensure_buffers(cv::Size roi_size) {
+  if (buffer_size_ == roi_size) return;
+  buffer_size_ = roi_size;
+  for (auto& d : deriv_) d.create(buffer_size_, CV_32F);
+  index_.create(buffer_size_, CV_32S);
+  index_.setTo(-1);
+}
+
+void StegerExtractor::prepare(cv::Size image_size, int type) {
+  const cv::Rect roi = effective_roi(options_, image_size);
+  ensure_buffers(roi.size());
+  for (auto& d : deriv_) d.setTo(0.0f);  // first touch of the pages
+  tmp_.create(roi.height, roi.width, CV_32F);
+  tmp_.setTo(0.0f);
+  diff_.create(roi.size(), type);
+  diff_.setTo(0);
+  candidates_.reserve(16384);
+  order_.reserve(16384);
+  used_.reserve(16384);
+  forward_.reserve(8192);
+  backward_.reserve(8192);
+}
+
+void StegerExtractor::compute_tiles(const cv::Mat& diff) {
+  const int w = diff.cols;
+  const int h = diff.rows;
+  tiles_x_ = (w + kTile - 1) / kTile;
+  tiles_y_ = (h + kTile - 1) / kTile;
+  tiles_.compute(diff, options_.min_contrast_dn);
+  active_.resize(tiles_x_ * tiles_y_);
+  for (int ty = 0; ty < tiles_y_; ++ty) {
+    for (int tx = 0; tx < tiles_x_; ++tx) active_[ty * tiles_x_ + tx] = tiles_.active(tx, ty);
+  }
+  // Filter runs of active tiles at once, a run continuing down through the bands while the next
+  // band has a run over the same tiles (a steep stripe). The derivatives are needed margin_px_
+  // beyond the tiles (interpolation taps, the Newton steps, the floor samples); the input
+  // carries the kernel's radius on top, so everything written is exact, overlaps included, and
+  // BORDER_ISOLATED keeps pixels outside the ROI unread.
+  runs_.clear();
+  for (int ty = 0; ty < tiles_y_; ++ty) {
+    int tx = 0;
+    while (tx < tiles_x_) {
+      if (!active_[ty * tiles_x_ + tx]) {
+        ++tx;
+        continue;
+      }
+      const int start = tx;
+      while (tx < tiles_x_ && active_[ty * tiles_x_ + tx]) ++tx;
+      bool merged = false;
+      for (auto& r : runs_) {
+        if (r.x0 == start && r.x1 == tx && r.y1 == ty) {
+          r.y1 = ty + 1;
+          merged = true;
+          break;
+        }
+      }
+      if (!merged) runs_.push_back({start, tx, ty, ty + 1});
+    }
+  }
+  static constexpr int kKernelX[6] = {0, 1, 0, 2, 1, 0};
+  static constexpr int kKernelY[6] = {0, 0, 1, 0, 1, 2};
+  const cv::Rect all(0, 0, w, h);
+  // One scratch buffer of the largest size, filtered into through views of each run's size, so
+  // that it is not reallocated from run to run.
+  tmp_.create(h, w, CV_32F);
+  for (const auto& r : runs_) {
+    const cv::Rect run =
+        cv::Rect(r.x0 * kTile - margin_px_, r.y0 * kTile - margin_px_,
+                 (r.x1 - r.x0) * kTile + 2 * margin_px_, (r.y1 - r.y0) * kTile + 2 * margin_px_) &
+        all;
+    const cv::Rect expanded = cv::Rect(run.x - radius_, run.y - radius_, run.width + 2 * radius_,
+                                       run.height + 2 * radius_) &
+                              all;
+    const cv::Rect inner(run.x - expanded.x, run.y - expanded.y, run.width, run.height);
+    cv::Mat filtered = tmp_(cv::Rect(0, 0, expanded.width, expanded.height));
+    for (int k = 0; k < 6; ++k) {
+      cv::sepFilter2D(diff(expanded), filtered, CV_32F, kernels_[kKernelX[k]],
+                      kernels_[kKernelY[k]], cv::Point(-1, -1), 0.0,
+                      cv::BORDER_REPLICATE | cv::BORDER_ISOLATED);
+      filtered(inner).copyTo(deriv_[k](run));
+    }
+  }
+}
+
+void StegerExtractor::find_candidates(const cv::Rect& tile) {
+  for (int y = tile.y; y < tile.y + tile.height; ++y) {
+    const float* rxx = deriv_[kRxx].ptr<float>(y);
+    const float* rxy = deriv_[kRxy].ptr<float>(y);
+    const float* ryy = deriv_[kRyy].ptr<float>(y);
+    for (int x = tile.x; x < tile.x + tile.width; ++x) {
+      // Cheap rejection first: the most negative eigenvalue is at least min(rxx, ryy) - |rxy|
+      // (Gershgorin), so below the threshold there it cannot reach it.
+      if (-(std::min(rxx[x], ryy[x]) - std::abs(rxy[x])) < low_threshold_) continue;
+      Candidate c;
+      if (refine(x, y, &c)) candidates_.push_back(c);
+    }
+  }
+}
+
+bool StegerExtractor::refine(int px, int py, Candidate* c) const {
+  const Sampler sampler{deriv_, buffer_size_.width, buffer_size_.height, &lanczos_table_};
+  double d[6];
+  for (int k = 0; k < 6; ++k) d[k] = deriv_[k].at<float>(py, px);
+  double lambda, nx, ny;
+  if (!line_normal(d[kRxx], d[kRxy], d[kRyy], &lambda, &nx, &ny)) return false;
+  if (-lambda < low_threshold_) return false;
+  // Steger's test: the Taylor expansion's extremum along the normal lies in this pixel. A margin
+  // of 0.15 px lets the refined position decide cases that the single step gets wrong (it
+  // overshoots by up to a tenth of a pixel near the pixel's border).
+  double t = -(d[kRx] * nx + d[kRy] * ny) / lambda;
+  if (std::abs(t * nx) > 0.65 || std::abs(t * ny) > 0.65) return false;
+  double x = px + t * nx;
+  double y = py + t * ny;
+  for (int iteration = 0; iteration < 4; ++iteration) {
+    sampler.sample(x, y, d, kRx, 5);  // the smoothed image itself is needed only at the end
+    if (!line_normal(d[kRxx], d[kRxy], d[kRyy], &lambda, &nx, &ny)) return false;
+    t = -(d[kRx] * nx + d[kRy] * ny) / lambda;
+    x += t * nx;
+    y += t * ny;
+    // Newton converges quadratically here (error e -> ~e^2 / 2): after a step under 2e-3 px the
+    // next would be ~1e-6 px.
+    if (std::abs(t) < 2e-3) break;
+    // Clearly another pixel's point: that pixel finds it.
+    if (std::abs(x - px) > 0.6 || std::abs(y - py) > 0.6) return false;
+  }
+  // One point per pixel: it must fall into this pixel's square. A centre on the border between
+  // two pixels may be found from both (rounding); link() keeps one of such twins.
+  constexpr double kHalf = 0.5 + 1e-3;  // above the convergence error of the Newton steps
+  if (!(std::abs(x - px) <= kHalf && std::abs(y - py) <= kHalf)) return false;
+  // The last step was under 2e-3 px: its Hessian stands for the point's.
+  if (-lambda < low_threshold_) return false;
+  sampler.sample(x, y, d, kR, 1);
+  // Width and peak from the Gaussian-profile model: r0 = C s / st, r'' = -r0 / st^2 with
+  // st^2 = s^2 + sigma^2 + 1/6 (the pixel's and the integrated kernel's box, 1/12 each). r0 is
+  // taken over the local floor, the lower smoothed level on either side of the stripe.
+  const double side = side_px();
+  auto smoothed_at = [this](double sx, double sy) {
+    const int ix = std::clamp(static_cast<int>(std::lround(sx)), 0, buffer_size_.width - 1);
+    const int iy = std::clamp(static_cast<int>(std::lround(sy)), 0, buffer_size_.height - 1);
+    return static_cast<double>(deriv_[kR].at<float>(iy, ix));
+  };
+  // The floor changes slowly: the nearest pixels on either side will do.
+  const double floor = std::max(0.0, std::min(smoothed_at(x + side * nx, y + side * ny),
+                                              smoothed_at(x - side * nx, y - side * ny)));
+  const double r0 = std::max(d[kR] - floor, 1e-9);
+  constexpr double kBoxes = 1.0 / 6.0;
+  const double st2 = std::max(r0 / -lambda, sigma_ * sigma_ + kBoxes);
+  const double s2 = std::max(st2 - sigma_ * sigma_ - kBoxes, 0.0625);
+  c->x = x;
+  c->y = y;
+  c->nx = nx;
+  c->ny = ny;
+  c->strength = -lambda;
+  c->amplitude = r0 * std::sqrt(st2 / s2);
+  c->width = 4.0 * std::sqrt(s2);
+  c->px = px;
+  c->py = py;
+  return true;
+}
+
+// Follows the line from candidate `start` in direction (dx, dy), appending the indices it links
+// to forward_. Steger 1998: of the three pixels in the direction of the line, take the unused line
+// point that minimises the distance plus the change of direction.
+int StegerExtractor::follow(int start, double dx, double dy) {
+  static constexpr int kOffsets[8][2] = {{1, 0},  {1, 1},   {0, 1},  {-1, 1},
+                                         {-1, 0}, {-1, -1}, {0, -1}, {1, -1}};
+  constexpr double kMaxTurn = std::numbers::pi / 3.0;
+  int cur = start;
+  int count = 0;
+  while (true) {
+    const Candidate& cc = candidates_[cur];
+    const double angle = std::atan2(dy, dx);
+    const int octant = static_cast<int>(std::lround(angle / (std::numbers::pi / 4.0)) + 8) % 8;
+    int best = -1;
+    double best_cost = 0.0;
+    double best_dx = 0.0, best_dy = 0.0;
+    for (int k = -1; k <= 1; ++k) {
+      const int o = (octant + k + 8) % 8;
+      const int x = cc.px + kOffsets[o][0];
+      const int y = cc.py + kOffsets[o][1];
+      if (x < 0 || y < 0 || x >= buffer_size_.width || y >= buffer_size_.height) continue;
+      const int j = index_.at<int>(y, x);
+      if (j < 0 || used_[j]) continue;
+      const Candidate& cj = candidates_[j];
+      double jx = -cj.ny;
+      double jy = cj.nx;
+      if (jx * dx + jy * dy < 0.0) {
+        jx = -jx;
+        jy = -jy;
+      }
+      const double turn = std::acos(std::clamp(jx * dx + jy * dy, -1.0, 1.0));
+      if (turn > kMaxTurn) continue;
+      const double cost = std::hypot(cj.x - cc.x, cj.y - cc.y) + turn;
+      if (best < 0 || cost < best_cost) {
+        best = j;
+        best_cost = cost;
+        best_dx = jx;
+        best_dy = jy;
+      }
+    }
+    if (best < 0) return count;
+    used_[best] = 1;
+    forward_.push_back(best);
+    ++count;
+    cur = best;
+    dx = best_dx;
+    dy = best_dy;
+  }
+}
+
+void StegerExtractor::link(Polylines* out, const cv::Point& offset) {
+  const int n = static_cast<int>(candidates_.size());
+  order_.resize(n);
+  for (int i = 0; i < n; ++i) order_[i] = i;
+  std::sort(order_.begin(), order_.end(),
+            [this](int a, int b) { return candidates_[a].strength > candidates_[b].strength; });
+  used_.assign(n, 0);
+  // Twins: the same centre found from two neighbouring pixels. The weaker is not linked.
+  for (int i = 0; i < n; ++i) {
+    const Candidate& c = candidates_[i];
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int x = c.px + dx;
+        const int y = c.py + dy;
+        if ((dx == 0 && dy == 0) || x < 0 || y < 0 || x >= buffer_size_.width ||
+            y >= buffer_size_.height) {
+          continue;
+        }
+        const int j = index_.at<int>(y, x);
+        if (j < 0 || used_[j]) continue;
+        const Candidate& o = candidates_[j];
+        if (std::hypot(o.x - c.x, o.y - c.y) < 0.05 &&
+            (o.strength < c.strength || (o.strength == c.strength && j > i))) {
+          used_[j] = 1;
+        }
+      }
+    }
+  }
+  auto emit = [&](int i) {
+    const Candidate& c = candidates_[i];
+    out->push_back({c.x + offset.x, c.y + offset.y, c.amplitude, c.width});
+  };
+  for (int start : order_) {
+    if (used_[start]) continue;
+    const Candidate& c = candidates_[start];
+    if (c.strength < high_threshold_) break;  // sorted: no later point can start a line
+    used_[start] = 1;
+    forward_.clear();
+    follow(start, -c.ny, c.nx);
+    backward_.assign(forward_.begin(), forward_.end());
+    forward_.clear();
+    follow(start, c.ny, -c.nx);
+    ++stats_.linked_polylines;
+    out->begin_polyline();
+    for (auto it = backward_.rbegin(); it != backward_.rend(); ++it) emit(*it);
+    emit(start);
+    for (int i : forward_) emit(i);
+  }
+}
+
+Polylines extract_stripes_steger(const cv::Mat& image, const cv::Mat& background,
+                                 const StripeOptions& options) {
+  StegerExtractor extractor(options);
+  Polylines out;
+  extractor.extract(image, background, &out);
+  return out;
+}
+
+}  // namespace station::measure

@@ -1,0 +1,96 @@
+// Steger's sub-pixel line detector for laser stripes of any direction (Steger 1998).
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "measure/stripe.h"
+
+namespace station::measure {
+
+// C. Steger, "An unbiased detector of curvilinear structures", IEEE PAMI 20(2), 1998: the stripe
+// centre is where the first directional derivative across the line vanishes, found from the
+// second-order Taylor expansion of the Gaussian-smoothed image along the Hessian's principal
+// direction; line points are then linked into polylines by Steger's linking rules. The centre is
+// refined by Newton steps on Lanczos-interpolated derivatives (no pixel locking), and the
+// smoothing's pull towards the centre of curvature is corrected.
+//
+// Derivatives are computed only in 32 x 32 px tiles that contain light above min_contrast_dn
+// (and their neighbours), so a stripe costs in proportion to its length, not to the image.
+// The object keeps its buffers: reuse it from frame to frame.
+class StegerExtractor {
+ public:
+  explicit StegerExtractor(const StripeOptions& options);
+
+  // `image`: laser on; `background`: laser off, or empty. One channel, 8U, 16U or 32F, same size
+  // and type. The polylines come back in full-image pixel coordinates, longest first.
+  void extract(const cv::Mat& image, const cv::Mat& background, Polylines* out);
+
+  // Allocates and touches every buffer for images of this size and type (CV_8U, CV_16U or
+  // CV_32F), so that the first frame is as fast as the next ones.
+  void prepare(cv::Size image_size, int type);
+
+  const StripeStats& stats() const { return stats_; }
+  const StripeOptions& options() const { return options_; }
+  double sigma_px() const { return sigma_; }
+
+ private:
+  struct Candidate {
+    double x, y;       // sub-pixel centre, ROI coordinates
+    double nx, ny;     // unit normal across the line
+    double strength;   // -(second derivative across the line)
+    double amplitude;  // estimated peak over the background, DN
+    double width;      // estimated 1/e^2 full width, px
+    int px, py;        // the pixel it lies in
+  };
+
+  void ensure_buffers(cv::Size roi_size);
+  void compute_tiles(const cv::Mat& diff);
+  void find_candidates(const cv::Rect& tile);
+  bool refine(int px, int py, Candidate* c) const;
+  void link(Polylines* out, const cv::Point& offset);
+  int follow(int start, double dx, double dy);
+  void correct_curvature_bias(Polylines* lines);
+
+  StripeOptions options_;
+  double sigma_ = 1.0;
+  int radius_ = 4;
+  double low_threshold_ = 0.0;  // on -(second derivative)
+  double high_threshold_ = 0.0;
+  double sigma_stripe_ = 0.75;  // expected profile sigma, width_px / 4
+  double expected_st2_ = 1.5;   // its variance after smoothing
+  int margin_px_ = 4;           // derivatives are computed this far around the active tiles
+  // Distance across the stripe at which its floor is read.
+  double side_px() const { return std::max(3.0, 2.5 * std::sqrt(expected_st2_)); }
+  cv::Mat kernels_[3];  // integrated Gaussian and its first two derivatives, correlation
+  std::vector<double> lanczos_table_;  // interpolation weights, tabulated over the sub-pixel offset
+
+  cv::Mat diff_;      // background-subtracted ROI
+  cv::Mat deriv_[6];  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles only
+  cv::Mat tmp_;
+  TileMask tiles_;
+  cv::Mat index_;  // candidate index per pixel, -1 elsewhere (reset after each frame)
+  cv::Size buffer_size_;
+  std::vector<char> active_;
+  struct Run {
+    int x0, x1, y0, y1;  // tiles [x0, x1) x [y0, y1)
+  };
+  std::vector<Run> runs_;
+  int tiles_x_ = 0;
+  int tiles_y_ = 0;
+  std::vector<Candidate> candidates_;
+  std::vector<int> order_;
+  std::vector<char> used_;
+  std::vector<int> forward_;
+  std::vector<int> backward_;
+  std::vector<std::pair<double, double>> shifts_;
+  PolylineCleaner cleaner_;
+  StripeStats stats_;
+};
+
+// One-shot convenience: a fresh extractor per call.
+Polylines extract_stripes_steger(const cv::Mat& image, const cv::Mat& background,
+                                 const StripeOptions& options);
+
+}  // namespace station::measure

@@ -1,0 +1,35 @@
+// Triangulation of stripe pairs with calib::triangulate (the code behind stationctl triangulate).
+#pragma once
+
+#include <span>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "calib/camera.h"
+#include "calib/triangulate.h"
+#include "measure/pairing.h"
+
+namespace station::measure {
+
+struct TriangulationOptions {
+  calib::TriangulationMethod method = calib::TriangulationMethod::kOptimal;
+  // Pairs whose triangulated point reprojects further than this from either observation are
+  // dropped (a mismatch the epipolar pairing could not see, or a point behind a camera).
+  double max_reprojection_px = 1.0;
+};
+
+struct TriangulationStats {
+  int pairs = 0;
+  int invalid = 0;   // undistortion failed, parallel rays or behind a camera
+  int rejected = 0;  // past max_reprojection_px
+  int points = 0;
+  double rms_reprojection_px = 0.0;  // over the points kept, both images
+};
+
+// World points (mm) of the pairs, in order; `points` is cleared first.
+void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
+                       std::span<const StripePair> pairs, const TriangulationOptions& options,
+                       std::vector<Eigen::Vector3d>* points, TriangulationStats* stats = nullptr);
+
+}  // namespace station::measure

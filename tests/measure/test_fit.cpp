@@ -1,0 +1,342 @@
+// Section fits on synthetic 3D arcs: exactness, uncertainty against scatter, degenerate inputs.
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <Eigen/Geometry>
+
+#include "measure/cylinder_section.h"
+#include "measure/error.h"
+#include "measure/fit.h"
+#include "measure/fit_circle_axis.h"
+#include "measure/fit_cylinder.h"
+#include "measure/fit_ellipse.h"
+
+namespace station::measure {
+namespace {
+
+// Scenario (NOTES.md, last section): the paper's cylinder, diameter 101.417 mm, cut by a laser
+// plane tilted 0 to 30 degrees from the axis normal; 300 points on a 140-degree lit arc; 3D
+// Gaussian noise of 0.01 mm per coordinate.
+constexpr double kDiameterMm = 101.417;
+constexpr double kArcDeg = 140.0;
+constexpr int kPoints = 300;
+constexpr double kNoiseMm = 0.01;
+// Limits.
+constexpr double kNoiseFreeMm = 1e-6;       // diameter and major axis without noise
+constexpr double kUncertaintyRatio = 0.30;  // |reported / scatter - 1| over the seeds
+constexpr int kSeeds = 60;
+
+const double kDeg = std::numbers::pi / 180.0;
+
+struct Section {
+  Cylinder cylinder;
+  Plane plane;
+  SectionEllipse ellipse;
+};
+
+// An axis in a general direction (not along a world axis), and a laser plane whose normal leans
+// from it by `tilt_deg`.
+Section make_section(double tilt_deg, double offset_along_axis_mm = 0.0) {
+  Section s;
+  s.cylinder.direction = Eigen::Vector3d(0.2, 0.95, -0.1).normalized();
+  s.cylinder.point = {60.0, 10.0, 55.0};
+  s.cylinder.radius_mm = 0.5 * kDiameterMm;
+  const Eigen::Vector3d lean_axis =
+      s.cylinder.direction.cross(Eigen::Vector3d::UnitZ()).normalized();
+  s.plane.normal = Eigen::AngleAxisd(tilt_deg * kDeg, lean_axis) * s.cylinder.direction;
+  s.plane.point = s.cylinder.point + (120.0 + offset_along_axis_mm) * s.cylinder.direction;
+  s.ellipse = *cylinder_plane_section(s.cylinder, s.plane);
+  return s;
+}
+
+calib::Point3List arc_points(const Section& s, double noise_mm, std::uint64_t seed,
+                             double arc_deg = kArcDeg, int n = kPoints, double centre_deg = 30.0) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  calib::Point3List out;
+  for (int i = 0; i < n; ++i) {
+    const double t = (centre_deg + arc_deg * (i / (n - 1.0) - 0.5)) * kDeg;
+    out.push_back(s.ellipse.point(t) + noise_mm * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+  }
+  return out;
+}
+
+FitOptions options_with_axis(const Section& s) {
+  FitOptions o;
+  o.axis_direction = s.cylinder.direction;
+  return o;
+}
+
+TEST(Direct, HalirFlusserIsExactOnAnEllipse) {
+  std::vector<Eigen::Vector2d> pts;
+  for (int i = 0; i < 50; ++i) {
+    const double t = (10.0 + 2.5 * i) * kDeg;
+    const double u = 80.0 * std::cos(t), v = 45.0 * std::sin(t);
+    pts.emplace_back(300.0 + std::cos(0.4) * u - std::sin(0.4) * v,
+                     -20.0 + std::sin(0.4) * u + std::cos(0.4) * v);
+  }
+  const auto e = fit_ellipse_direct(pts);
+  ASSERT_TRUE(e.has_value());
+  EXPECT_NEAR(e->centre.x(), 300.0, 1e-8);
+  EXPECT_NEAR(e->centre.y(), -20.0, 1e-8);
+  EXPECT_NEAR(e->a, 80.0, 1e-8);
+  EXPECT_NEAR(e->b, 45.0, 1e-8);
+  EXPECT_NEAR(std::remainder(e->angle - 0.4, std::numbers::pi), 0.0, 1e-10);
+  const auto c = fit_circle_kasa(std::vector<Eigen::Vector2d>{{1, 0}, {0, 1}, {-1, 0}, {0, -1.0}});
+  ASSERT_TRUE(c.has_value());
+  EXPECT_NEAR(c->radius, 1.0, 1e-12);
+}
+
+TEST(Direct, FootParameterIsTheNearestPoint) {
+  const double a = 60.0, b = 50.0;
+  for (double t : {0.1, 1.0, 2.0, 3.0, -1.3}) {
+    for (double off : {-0.5, 0.0, 0.7}) {
+      // A point `off` along the normal from parameter t.
+      const Eigen::Vector2d n = Eigen::Vector2d(b * std::cos(t), a * std::sin(t)).normalized();
+      const Eigen::Vector2d p = Eigen::Vector2d(a * std::cos(t), b * std::sin(t)) + off * n;
+      EXPECT_NEAR(
+          std::remainder(ellipse_foot_parameter(p.x(), p.y(), a, b) - t, 2 * std::numbers::pi), 0.0,
+          1e-12);
+    }
+  }
+}
+
+class NoiseFree : public ::testing::TestWithParam<double> {};
+
+TEST_P(NoiseFree, EllipseAndCircleAxisAreExact) {
+  const double tilt = GetParam();
+  const Section s = make_section(tilt);
+  const auto pts = arc_points(s, 0.0, 1);
+  const double major = kDiameterMm / std::cos(tilt * kDeg);
+  const FitResult e = fit_ellipse(pts, FitOptions{});
+  ASSERT_TRUE(e.valid) << e.reason;
+  EXPECT_NEAR(e.diameter_mm, kDiameterMm, kNoiseFreeMm);
+  EXPECT_NEAR(e.major_axis_mm, major, kNoiseFreeMm);
+  EXPECT_NEAR(e.arc_deg, kArcDeg, 1e-6);
+  EXPECT_LT(e.rms_mm, kNoiseFreeMm);
+  EXPECT_LT(e.uncertainty_mm, kNoiseFreeMm);
+  EXPECT_EQ(e.n_points, kPoints);
+  EXPECT_LT((e.centre - s.ellipse.centre).norm(), 1e-6);
+
+  const FitResult c = fit_circle_axis(pts, s.cylinder.direction, FitOptions{});
+  ASSERT_TRUE(c.valid) << c.reason;
+  EXPECT_NEAR(c.diameter_mm, kDiameterMm, kNoiseFreeMm);
+  EXPECT_NEAR(c.major_axis_mm, major, kNoiseFreeMm);  // laser plane fitted to the points
+  EXPECT_NEAR(c.arc_deg, kArcDeg, 1e-6);
+  EXPECT_LT(c.uncertainty_mm, kNoiseFreeMm);
+  EXPECT_LT((c.centre - s.ellipse.centre).norm(), 1e-6);
+  if (tilt > 0.0) {
+    // The ellipse's shape gives the axis up to the mirror image about the plane normal.
+    const double angle =
+        std::acos(std::min(1.0, std::abs(e.axis_direction.dot(s.cylinder.direction))));
+    const Eigen::Vector3d mirrored =
+        2.0 * e.plane_normal.dot(s.cylinder.direction) * e.plane_normal - s.cylinder.direction;
+    const double mirror = std::acos(std::min(1.0, std::abs(e.axis_direction.dot(mirrored))));
+    EXPECT_LT(std::min(angle, mirror), 1e-6);
+  }
+}
+
+std::string tilt_name(const ::testing::TestParamInfo<double>& info) {
+  return "tilt" + std::to_string(static_cast<int>(info.param)) + "deg";
+}
+
+INSTANTIATE_TEST_SUITE_P(Tilts, NoiseFree, ::testing::Values(0.0, 5.0, 10.0, 20.0, 30.0),
+                         tilt_name);
+
+struct Scatter {
+  double mean = 0.0, sd = 0.0, reported = 0.0;
+};
+
+template <typename Fit>
+Scatter scatter(const Section& s, Fit fit) {
+  std::vector<double> d;
+  double reported = 0.0;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    const FitResult r = fit(arc_points(s, kNoiseMm, 1000 + seed));
+    EXPECT_TRUE(r.valid) << r.reason;
+    d.push_back(r.diameter_mm);
+    reported += r.uncertainty_mm;
+  }
+  Scatter out;
+  for (double x : d) out.mean += x;
+  out.mean /= d.size();
+  for (double x : d) out.sd += (x - out.mean) * (x - out.mean);
+  out.sd = std::sqrt(out.sd / (d.size() - 1));
+  out.reported = reported / d.size();
+  return out;
+}
+
+class Noisy : public ::testing::TestWithParam<double> {};
+
+TEST_P(Noisy, UncertaintyMatchesTheScatterAndCircleAxisIsTighter) {
+  const double tilt = GetParam();
+  const Section s = make_section(tilt);
+  const Scatter e = scatter(s, [](const calib::Point3List& p) { return fit_ellipse(p, {}); });
+  const Scatter c = scatter(
+      s, [&](const calib::Point3List& p) { return fit_circle_axis(p, s.cylinder.direction, {}); });
+  std::printf(
+      "tilt %4.1f deg: ellipse  sd %.4f mm, reported %.4f mm, bias %+.4f mm\n"
+      "               circle-axis sd %.4f mm, reported %.4f mm, bias %+.4f mm (%d seeds)\n",
+      tilt, e.sd, e.reported, e.mean - kDiameterMm, c.sd, c.reported, c.mean - kDiameterMm, kSeeds);
+  EXPECT_NEAR(c.reported / c.sd, 1.0, kUncertaintyRatio);
+  EXPECT_NEAR(e.reported / e.sd, 1.0, kUncertaintyRatio);
+  // Both unbiased within 4 standard errors of the mean.
+  EXPECT_LT(std::abs(c.mean - kDiameterMm), 4.0 * c.sd / std::sqrt(kSeeds));
+  EXPECT_LT(std::abs(e.mean - kDiameterMm), 4.0 * e.sd / std::sqrt(kSeeds));
+  // Much tighter: at least 4 times on a 140-degree arc.
+  EXPECT_LT(4.0 * c.sd, e.sd);
+}
+
+INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_name);
+
+TEST(Cylinder, RecoversAxisAndRadiusFromTwoProfiles) {
+  // Two laser planes 60 mm apart along the part, both tilted 20 degrees.
+  const Section a = make_section(20.0, -30.0);
+  const Section b = make_section(20.0, 30.0);
+  for (double noise : {0.0, kNoiseMm}) {
+    const std::vector<calib::Point3List> profiles = {arc_points(a, noise, 3),
+                                                     arc_points(b, noise, 4)};
+    const FitResult r = fit_cylinder(profiles, FitOptions{});
+    ASSERT_TRUE(r.valid) << r.reason;
+    const double angle_deg =
+        std::acos(std::min(1.0, std::abs(r.axis_direction.dot(a.cylinder.direction)))) / kDeg;
+    // The axis point lies on the true axis.
+    const Eigen::Vector3d w = r.centre - a.cylinder.point;
+    const double off_axis = (w - w.dot(a.cylinder.direction) * a.cylinder.direction).norm();
+    std::printf(
+        "cylinder, noise %.3f mm: diameter %+.2e mm (uncertainty %.4f mm), axis %.4f deg, "
+        "%.4f mm off\n",
+        noise, r.diameter_mm - kDiameterMm, r.uncertainty_mm, angle_deg, off_axis);
+    if (noise == 0.0) {
+      EXPECT_NEAR(r.diameter_mm, kDiameterMm, kNoiseFreeMm);
+      EXPECT_LT(angle_deg, 1e-6);
+      EXPECT_LT(off_axis, 1e-6);
+      EXPECT_NEAR(r.major_axis_mm, kDiameterMm / std::cos(20.0 * kDeg), kNoiseFreeMm);
+    } else {
+      EXPECT_NEAR(r.diameter_mm, kDiameterMm, 4.0 * r.uncertainty_mm);
+      EXPECT_LT(r.uncertainty_mm, 0.02);
+      EXPECT_LT(angle_deg, 0.05);
+      EXPECT_LT(off_axis, 0.1);
+    }
+    EXPECT_EQ(r.n_points, 2 * kPoints);
+  }
+}
+
+TEST(Cylinder, OneTiltedProfileAndAStartGuess) {
+  const Section s = make_section(25.0);
+  const std::vector<calib::Point3List> one = {arc_points(s, 0.0, 1)};
+  const FitResult free = fit_cylinder(one, FitOptions{});
+  ASSERT_TRUE(free.valid) << free.reason;
+  EXPECT_NEAR(free.diameter_mm, kDiameterMm, kNoiseFreeMm);
+  // A guess 5 degrees off converges to the true axis.
+  FitOptions o;
+  o.axis_direction = Eigen::AngleAxisd(5.0 * kDeg, Eigen::Vector3d::UnitZ()) * s.cylinder.direction;
+  const FitResult guided = fit_cylinder(one, o);
+  ASSERT_TRUE(guided.valid) << guided.reason;
+  EXPECT_NEAR(guided.diameter_mm, kDiameterMm, kNoiseFreeMm);
+  EXPECT_LT(std::acos(std::min(1.0, std::abs(guided.axis_direction.dot(s.cylinder.direction)))),
+            1e-6);
+}
+
+TEST(Robust, OutliersAreDownWeighted) {
+  // 5% of the points pushed 0.5 to 2 mm off the surface (spatter, a reflection's mismatch).
+  const Section s = make_section(10.0);
+  auto pts = arc_points(s, kNoiseMm, 9);
+  std::mt19937_64 rng(2);
+  std::uniform_real_distribution<double> off(0.5, 2.0);
+  for (int i = 7; i < kPoints; i += 20)
+    pts[i] += off(rng) * (pts[i] - s.ellipse.centre).normalized();
+  for (auto loss : {calib::LossKind::kHuber, calib::LossKind::kCauchy}) {
+    FitOptions o = options_with_axis(s);
+    o.loss = loss;
+    const FitResult r = fit_circle_axis(pts, s.cylinder.direction, o);
+    ASSERT_TRUE(r.valid) << r.reason;
+    EXPECT_NEAR(r.diameter_mm, kDiameterMm, 0.01);
+    EXPECT_GE(r.n_outliers, 15);
+    const FitResult e = fit_ellipse(pts, o);
+    ASSERT_TRUE(e.valid) << e.reason;
+    EXPECT_NEAR(e.diameter_mm, kDiameterMm, 0.1);
+  }
+  FitOptions plain = options_with_axis(s);
+  plain.loss = calib::LossKind::kNone;
+  const FitResult r = fit_circle_axis(pts, s.cylinder.direction, plain);
+  FitOptions huber = options_with_axis(s);
+  const FitResult h = fit_circle_axis(pts, s.cylinder.direction, huber);
+  EXPECT_LT(std::abs(h.diameter_mm - kDiameterMm), std::abs(r.diameter_mm - kDiameterMm));
+}
+
+TEST(Degenerate, InvalidWithAReason) {
+  const Section s = make_section(10.0);
+  const FitOptions o = options_with_axis(s);
+  auto expect_invalid = [](const FitResult& r, const std::string& words) {
+    EXPECT_FALSE(r.valid);
+    EXPECT_NE(r.reason.find(words), std::string::npos) << r.reason;
+  };
+  // Too few points.
+  const auto few = arc_points(s, kNoiseMm, 1, kArcDeg, 20);
+  expect_invalid(fit_ellipse(few, o), "too few points");
+  expect_invalid(fit_circle_axis(few, s.cylinder.direction, o), "too few points");
+  expect_invalid(fit_cylinder(std::vector<calib::Point3List>{few}, o), "too few points");
+  // A 10-degree arc.
+  const auto short_arc = arc_points(s, kNoiseMm, 1, 10.0, 100);
+  expect_invalid(fit_ellipse(short_arc, o), "degenerate arc");
+  expect_invalid(fit_circle_axis(short_arc, s.cylinder.direction, o), "degenerate arc");
+  // Collinear points (a flat part), with and without noise.
+  for (double noise : {0.0, kNoiseMm}) {
+    calib::Point3List line;
+    std::mt19937_64 rng(1);
+    std::normal_distribution<double> g(0.0, noise);
+    for (int i = 0; i < 100; ++i) {
+      line.push_back(Eigen::Vector3d(i * 0.5, 2.0 * i * 0.5, 3.0) +
+                     Eigen::Vector3d(g(rng), g(rng), g(rng)));
+    }
+    const FitResult e = fit_ellipse(line, o);
+    EXPECT_FALSE(e.valid);
+    EXPECT_TRUE(e.reason.find("collinear") != std::string::npos ||
+                e.reason.find("degenerate arc") != std::string::npos)
+        << e.reason;
+    const FitResult c = fit_circle_axis(line, Eigen::Vector3d::UnitZ(), o);
+    EXPECT_FALSE(c.valid);
+    EXPECT_TRUE(c.reason.find("collinear") != std::string::npos ||
+                c.reason.find("degenerate arc") != std::string::npos)
+        << c.reason;
+  }
+  // A NaN point.
+  auto bad = arc_points(s, 0.0, 1);
+  bad[5].x() = std::nan("");
+  expect_invalid(fit_ellipse(bad, o), "not finite");
+  // Never a number that looks valid.
+  const FitResult r = fit_ellipse(few, o);
+  EXPECT_TRUE(std::isnan(r.diameter_mm));
+}
+
+TEST(ByName, DispatchesAndRejectsUnknownNames) {
+  const Section s = make_section(15.0);
+  const std::vector<calib::Point3List> one = {arc_points(s, 0.0, 1)};
+  FitOptions o;
+  EXPECT_NEAR(fit_by_name("ellipse", one, o).diameter_mm, kDiameterMm, kNoiseFreeMm);
+  EXPECT_NEAR(fit_by_name("cylinder", one, o).diameter_mm, kDiameterMm, kNoiseFreeMm);
+  // circle-axis without an axis: invalid with the fix in the reason.
+  const FitResult no_axis = fit_by_name("circle-axis", one, o);
+  EXPECT_FALSE(no_axis.valid);
+  EXPECT_NE(no_axis.reason.find("axis direction"), std::string::npos);
+  o.axis_direction = s.cylinder.direction;
+  EXPECT_NEAR(fit_by_name("circle-axis", one, o).diameter_mm, kDiameterMm, kNoiseFreeMm);
+  EXPECT_EQ(fit_by_name("circle-axis", one, o).model, FitModel::kCircleAxis);
+  EXPECT_THROW(fit_by_name("circle", one, o), MeasureError);
+  // The ellipse fits one profile only.
+  const std::vector<calib::Point3List> two = {one[0], one[0]};
+  EXPECT_FALSE(fit_by_name("ellipse", two, o).valid);
+  // Bad options are errors.
+  FitOptions bad;
+  bad.min_points = 2;
+  EXPECT_THROW(fit_ellipse(one[0], bad), MeasureError);
+  EXPECT_EQ(to_string(FitModel::kCircleAxis), "circle-axis");
+  EXPECT_EQ(parse_fit_model("cylinder"), FitModel::kCylinder);
+}
+
+}  // namespace
+}  // namespace station::measure

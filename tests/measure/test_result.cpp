@@ -1,0 +1,135 @@
+// The measurement result: decision against the tolerance, JSON form, timestamps.
+#include <chrono>
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "measure/error.h"
+#include "measure/result.h"
+
+namespace station::measure {
+namespace {
+
+TEST(Decision, StandardMeaningOfTheTolerance) {
+  const Tolerance t{101.417, 0.020};
+  EXPECT_EQ(decide(101.417, t), Decision::kPass);
+  EXPECT_EQ(decide(101.437, t), Decision::kPass);  // |d - nominal| <= tolerance passes
+  EXPECT_EQ(decide(101.397, t), Decision::kPass);
+  EXPECT_EQ(decide(101.4371, t), Decision::kFailHigh);
+  EXPECT_EQ(decide(101.3969, t), Decision::kFailLow);
+  EXPECT_EQ(decide(std::nan(""), t), Decision::kInvalid);
+  EXPECT_EQ(decide(INFINITY, t), Decision::kInvalid);
+  // Without a specification every valid measurement passes.
+  EXPECT_EQ(decide(12.0, Tolerance{}), Decision::kPass);
+  EXPECT_FALSE(Tolerance{}.configured());
+}
+
+TEST(Decision, NamesAndBadTolerances) {
+  for (Decision d :
+       {Decision::kPass, Decision::kFailLow, Decision::kFailHigh, Decision::kInvalid}) {
+    EXPECT_EQ(parse_decision(to_string(d)), d);
+  }
+  EXPECT_EQ(to_string(Decision::kFailLow), "fail-low");
+  EXPECT_FALSE(parse_decision("ok").has_value());
+  EXPECT_THROW(validate(Tolerance{101.0, -0.1}), MeasureError);
+  EXPECT_THROW(validate(Tolerance{101.0, std::nan("")}), MeasureError);
+  EXPECT_THROW(validate(Tolerance{-1.0, 0.1}), MeasureError);
+  EXPECT_NO_THROW(validate(Tolerance{}));
+  EXPECT_NO_THROW(validate(Tolerance{101.0, 0.0}));
+}
+
+Result sample() {
+  Result r;
+  r.diameter_mm = 101.4185;
+  r.uncertainty_mm = 0.0047;
+  r.major_axis_mm = 102.98;
+  r.model = "circle-axis";
+  r.n_points = 307;
+  r.rms_fit_mm = 0.0116;
+  r.arc_deg = 137.4;
+  r.decision = Decision::kPass;
+  r.measurement_id = 42;
+  r.part_id = "P-2024-0001";
+  r.captured_at =
+      std::chrono::system_clock::time_point(std::chrono::microseconds(1714564800123456));
+  r.completed_at = r.captured_at + std::chrono::microseconds(2500);
+  r.cycle_time_ms = 2.5;
+  r.nominal_mm = 101.4;
+  r.tolerance_mm = 0.05;
+  r.timings.stripe_left_ms = 0.7;
+  r.timings.total_ms = 2.4;
+  return r;
+}
+
+TEST(Json, KeysAndRoundTrip) {
+  const Result r = sample();
+  const nlohmann::json j = r;
+  for (const char* key :
+       {"diameter_mm", "uncertainty_mm", "major_axis_mm", "model", "n_points", "rms_fit_mm",
+        "arc_deg", "decision", "reason", "measurement_id", "part_id", "captured_at", "completed_at",
+        "cycle_time_ms", "nominal_mm", "tolerance_mm", "timings_ms"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
+  EXPECT_EQ(j.at("decision"), "pass");
+  EXPECT_EQ(j.at("captured_at"), "2024-05-01T12:00:00.123456Z");
+  const Result back = nlohmann::json::parse(j.dump()).get<Result>();
+  EXPECT_EQ(back.diameter_mm, r.diameter_mm);
+  EXPECT_EQ(back.uncertainty_mm, r.uncertainty_mm);
+  EXPECT_EQ(back.model, r.model);
+  EXPECT_EQ(back.n_points, r.n_points);
+  EXPECT_EQ(back.decision, r.decision);
+  EXPECT_EQ(back.measurement_id, r.measurement_id);
+  EXPECT_EQ(back.part_id, r.part_id);
+  EXPECT_EQ(back.captured_at, r.captured_at);
+  EXPECT_EQ(back.completed_at, r.completed_at);
+  EXPECT_EQ(back.timings.stripe_left_ms, r.timings.stripe_left_ms);
+}
+
+TEST(Json, InvalidResultsCarryNullsAndTheReason) {
+  const Result r = invalid_result("laser stripe found in the left image only");
+  const nlohmann::json j = r;
+  EXPECT_TRUE(j.at("diameter_mm").is_null());
+  EXPECT_TRUE(j.at("uncertainty_mm").is_null());
+  EXPECT_EQ(j.at("decision"), "invalid");
+  EXPECT_EQ(j.at("reason"), "laser stripe found in the left image only");
+  const Result back = j.get<Result>();
+  EXPECT_TRUE(std::isnan(back.diameter_mm));
+  EXPECT_FALSE(back.valid());
+}
+
+TEST(Json, MalformedInputNamesTheKey) {
+  nlohmann::json j = sample();
+  j.erase("decision");
+  try {
+    j.get<Result>();
+    FAIL() << "no exception";
+  } catch (const MeasureError& e) {
+    EXPECT_NE(std::string(e.what()).find("'decision'"), std::string::npos) << e.what();
+  }
+  j = sample();
+  j["decision"] = "maybe";
+  EXPECT_THROW(j.get<Result>(), MeasureError);
+  j = sample();
+  j["diameter_mm"] = "101.4";
+  EXPECT_THROW(j.get<Result>(), MeasureError);
+  j = sample();
+  j["captured_at"] = "yesterday";
+  EXPECT_THROW(j.get<Result>(), MeasureError);
+  EXPECT_THROW(nlohmann::json::array().get<Result>(), MeasureError);
+}
+
+TEST(Timestamps, FormatAndParse) {
+  using namespace std::chrono;
+  const auto t = system_clock::time_point(microseconds(1714564800000001));
+  EXPECT_EQ(format_timestamp(t), "2024-05-01T12:00:00.000001Z");
+  EXPECT_EQ(parse_timestamp("2024-05-01T12:00:00.000001Z"), t);
+  EXPECT_EQ(parse_timestamp("2024-05-01T12:00:00Z"), t - microseconds(1));
+  EXPECT_EQ(parse_timestamp("2024-05-01T12:00:00.5Z"), t + microseconds(499999));
+  EXPECT_THROW(parse_timestamp("2024-05-01 12:00:00"), MeasureError);
+  EXPECT_THROW(parse_timestamp("2024-05-01T12:00:00+02:00"), MeasureError);
+  EXPECT_EQ(format_timestamp(system_clock::time_point{}), "1970-01-01T00:00:00.000000Z");
+}
+
+}  // namespace
+}  // namespace station::measure

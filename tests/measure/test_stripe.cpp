@@ -1,0 +1,507 @@
+// Stripe centres on analytic images: straight, curved and saturated stripes, specks, ROI, ambient.
+#include <cmath>
+#include <functional>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "measure/error.h"
+#include "measure/stripe.h"
+#include "measure/stripe_columns.h"
+#include "measure/stripe_steger.h"
+
+namespace station::measure {
+namespace {
+
+// The scenario of every test unless it says otherwise: a Gaussian stripe of 1/e^2 full width
+// 3 px, 200 DN at its peak over a 20 DN floor, 2 DN of Gaussian noise, quantised to 8 bits.
+constexpr double kWidthPx = 3.0;
+constexpr double kPeakDn = 180.0;  // over the floor
+constexpr double kFloorDn = 20.0;
+constexpr double kNoiseDn = 2.0;
+// Centre accuracy required at that noise: RMS distance to the analytic centreline.
+constexpr double kMaxRmsPx = 0.05;
+
+struct P2 {
+  double x, y;
+};
+
+double segment_distance(const P2& p, const P2& a, const P2& b) {
+  const double dx = b.x - a.x, dy = b.y - a.y;
+  const double l2 = dx * dx + dy * dy;
+  double t = l2 > 0 ? ((p.x - a.x) * dx + (p.y - a.y) * dy) / l2 : 0.0;
+  t = std::clamp(t, 0.0, 1.0);
+  return std::hypot(p.x - a.x - t * dx, p.y - a.y - t * dy);
+}
+
+double polyline_distance(const P2& p, const std::vector<P2>& line) {
+  double best = 1e300;
+  for (size_t i = 1; i < line.size(); ++i)
+    best = std::min(best, segment_distance(p, line[i - 1], line[i]));
+  return best;
+}
+
+// Paints peak * exp(-2 d^2 / w0^2) (w0 = half the 1/e^2 width, d the distance to the polyline)
+// onto `light`, integrated over each pixel with 4 x 4 samples.
+void paint_stripe(cv::Mat& light, const std::vector<P2>& line, double peak, double width_px) {
+  const double w0 = 0.5 * width_px;
+  const int margin = static_cast<int>(std::ceil(2.5 * width_px)) + 1;
+  cv::Mat dist(light.rows * 4, light.cols * 4, CV_64F, cv::Scalar(1e9));
+  for (size_t i = 1; i < line.size(); ++i) {
+    const P2& a = line[i - 1];
+    const P2& b = line[i];
+    const int x0 = std::max(0, static_cast<int>(std::floor(std::min(a.x, b.x))) - margin);
+    const int x1 =
+        std::min(light.cols - 1, static_cast<int>(std::ceil(std::max(a.x, b.x))) + margin);
+    const int y0 = std::max(0, static_cast<int>(std::floor(std::min(a.y, b.y))) - margin);
+    const int y1 =
+        std::min(light.rows - 1, static_cast<int>(std::ceil(std::max(a.y, b.y))) + margin);
+    for (int y = y0; y <= y1; ++y) {
+      for (int x = x0; x <= x1; ++x) {
+        for (int sy = 0; sy < 4; ++sy) {
+          for (int sx = 0; sx < 4; ++sx) {
+            const P2 p{x - 0.375 + 0.25 * sx, y - 0.375 + 0.25 * sy};
+            double& d = dist.at<double>(4 * y + sy, 4 * x + sx);
+            d = std::min(d, segment_distance(p, a, b));
+          }
+        }
+      }
+    }
+  }
+  for (int y = 0; y < light.rows; ++y) {
+    for (int x = 0; x < light.cols; ++x) {
+      double sum = 0.0;
+      for (int s = 0; s < 16; ++s) {
+        const double d = dist.at<double>(4 * y + s / 4, 4 * x + s % 4);
+        sum += std::exp(-2.0 * d * d / (w0 * w0));
+      }
+      light.at<double>(y, x) += peak * sum / 16.0;
+    }
+  }
+}
+
+// Floor + light + noise, rounded and clipped to 8 bits.
+cv::Mat quantise(const cv::Mat& light, double noise_dn, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0.0, noise_dn);
+  cv::Mat out(light.size(), CV_8U);
+  for (int y = 0; y < light.rows; ++y) {
+    for (int x = 0; x < light.cols; ++x) {
+      out.at<unsigned char>(y, x) =
+          cv::saturate_cast<unsigned char>(std::lround(light.at<double>(y, x) + n(rng)));
+    }
+  }
+  return out;
+}
+
+cv::Mat floor_image(cv::Size size) { return cv::Mat(size, CV_64F, cv::Scalar(kFloorDn)); }
+
+std::vector<P2> straight_line(P2 centre, double angle_deg, double length) {
+  const double a = angle_deg * std::numbers::pi / 180.0;
+  const P2 d{std::cos(a) * 0.5 * length, std::sin(a) * 0.5 * length};
+  return {{centre.x - d.x, centre.y - d.y}, {centre.x + d.x, centre.y + d.y}};
+}
+
+// Dense samples of an arc of the ellipse centre c, semi-axes (a, b), rotated by phi.
+std::vector<P2> ellipse_arc(P2 c, double a, double b, double phi_deg, double t0_deg,
+                            double t1_deg) {
+  std::vector<P2> out;
+  const double phi = phi_deg * std::numbers::pi / 180.0;
+  const int n = 4000;
+  for (int i = 0; i <= n; ++i) {
+    const double t = (t0_deg + (t1_deg - t0_deg) * i / n) * std::numbers::pi / 180.0;
+    const double u = a * std::cos(t), v = b * std::sin(t);
+    out.push_back(
+        {c.x + std::cos(phi) * u - std::sin(phi) * v, c.y + std::sin(phi) * u + std::cos(phi) * v});
+  }
+  return out;
+}
+
+bool near_end(const StripePoint& p, const std::vector<P2>& truth, double margin = 4.0) {
+  return std::hypot(p.x - truth.front().x, p.y - truth.front().y) < margin ||
+         std::hypot(p.x - truth.back().x, p.y - truth.back().y) < margin;
+}
+
+struct Accuracy {
+  double rms_px = 0.0;
+  double max_px = 0.0;
+  int points = 0;  // compared (away from the ends)
+  int polylines = 0;
+};
+
+// RMS distance of the extracted points to the true centreline, leaving out points within
+// `end_margin` px of the centreline's ends (the stripe's rounded caps).
+Accuracy accuracy(const Polylines& lines, const std::vector<P2>& truth, double end_margin = 4.0) {
+  Accuracy acc;
+  acc.polylines = lines.size();
+  double sum = 0.0;
+  for (const auto& p : lines.all_points()) {
+    const P2 q{p.x, p.y};
+    if (near_end(p, truth, end_margin)) continue;
+    const double d = polyline_distance(q, truth);
+    sum += d * d;
+    acc.max_px = std::max(acc.max_px, d);
+    ++acc.points;
+  }
+  acc.rms_px = acc.points > 0 ? std::sqrt(sum / acc.points) : 1e9;
+  return acc;
+}
+
+Polylines extract(const cv::Mat& image, const StripeOptions& o, const cv::Mat& off = cv::Mat()) {
+  if (o.method == StripeMethod::kSteger) return extract_stripes_steger(image, off, o);
+  return extract_stripes_columns(image, off, o);
+}
+
+StripeOptions options_for(StripeMethod m) {
+  StripeOptions o;
+  o.method = m;
+  o.width_px = kWidthPx;
+  return o;
+}
+
+const cv::Size kSize(400, 300);
+
+std::string method_name(const ::testing::TestParamInfo<StripeMethod>& info) {
+  return std::string(to_string(info.param));
+}
+
+std::string method_angle_name(
+    const ::testing::TestParamInfo<std::tuple<StripeMethod, double>>& info) {
+  const double angle = std::get<1>(info.param);
+  return std::string(to_string(std::get<0>(info.param))) + "_" + (angle < 0 ? "minus" : "") +
+         std::to_string(static_cast<int>(std::lround(std::abs(angle)))) + "deg";
+}
+
+// Pixel locking: the noise-free bias of the centre as a function of the stripe's sub-pixel
+// position. Limit: 0.003 px at every phase, for every method.
+constexpr double kMaxPhaseBiasPx = 0.003;
+
+class PixelLocking : public ::testing::TestWithParam<StripeMethod> {};
+
+TEST_P(PixelLocking, NoiseFreeBiasOverSubPixelPhases) {
+  const StripeMethod method = GetParam();
+  double worst = 0.0;
+  for (int i = 0; i <= 10; ++i) {
+    const double phase = 0.05 * i;
+    // A horizontal stripe (vertical for kRows) at row 50 + phase, pixel-integrated, no floor.
+    cv::Mat light(100, 100, CV_64F, cv::Scalar(0.0));
+    const bool vertical = method == StripeMethod::kRows;
+    const std::vector<P2> line =
+        vertical ? std::vector<P2>{{50.0 + phase, -10.0}, {50.0 + phase, 110.0}}
+                 : std::vector<P2>{{-10.0, 50.0 + phase}, {110.0, 50.0 + phase}};
+    paint_stripe(light, line, kPeakDn, kWidthPx);
+    cv::Mat img;
+    light.convertTo(img, CV_32F);
+    StripeOptions o = options_for(method);
+    const Polylines lines = extract(img, o);
+    ASSERT_EQ(lines.size(), 1) << "phase " << phase;
+    double mean = 0.0;
+    for (const auto& p : lines.all_points()) mean += (vertical ? p.x : p.y) - 50.0 - phase;
+    mean /= lines.total_points();
+    EXPECT_LT(std::abs(mean), kMaxPhaseBiasPx) << "phase " << phase;
+    worst = std::max(worst, std::abs(mean));
+  }
+  std::printf("%s: worst noise-free bias over sub-pixel phases %.5f px\n",
+              std::string(to_string(method)).c_str(), worst);
+}
+
+INSTANTIATE_TEST_SUITE_P(All, PixelLocking,
+                         ::testing::Values(StripeMethod::kSteger, StripeMethod::kColumns,
+                                           StripeMethod::kRows),
+                         method_name);
+
+class StraightStripe : public ::testing::TestWithParam<std::tuple<StripeMethod, double>> {};
+
+TEST_P(StraightStripe, CentreWithinLimit) {
+  const auto [method, angle] = GetParam();
+  const auto truth = straight_line({200.3, 150.6}, angle, 220.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  double worst = 0.0;
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    const Polylines lines = extract(quantise(light, kNoiseDn, seed), options_for(method));
+    const Accuracy acc = accuracy(lines, truth);
+    EXPECT_EQ(acc.polylines, 1) << "seed " << seed;
+    EXPECT_GT(acc.points, 150) << "seed " << seed;
+    EXPECT_LT(acc.rms_px, kMaxRmsPx) << "seed " << seed;
+    worst = std::max(worst, acc.rms_px);
+    // Width and peak estimates (pixel integration widens the profile a little).
+    for (const auto& p : lines.all_points()) {
+      if (near_end(p, truth, 6.0)) continue;
+      EXPECT_NEAR(p.width, kWidthPx, 1.2);
+      EXPECT_NEAR(p.strength, kPeakDn, 40.0);
+    }
+  }
+  RecordProperty("worst_rms_px", std::to_string(worst));
+  std::printf("%s %5.1f deg: worst centre RMS %.4f px\n", std::string(to_string(method)).c_str(),
+              angle, worst);
+}
+
+INSTANTIATE_TEST_SUITE_P(Steger, StraightStripe,
+                         ::testing::Combine(::testing::Values(StripeMethod::kSteger),
+                                            ::testing::Values(0.0, 10.0, 30.0, 45.0, 60.0, 80.0,
+                                                              90.0, 135.0)),
+                         method_angle_name);
+INSTANTIATE_TEST_SUITE_P(Columns, StraightStripe,
+                         ::testing::Combine(::testing::Values(StripeMethod::kColumns),
+                                            ::testing::Values(0.0, 10.0, -25.0)),
+                         method_angle_name);
+INSTANTIATE_TEST_SUITE_P(Rows, StraightStripe,
+                         ::testing::Combine(::testing::Values(StripeMethod::kRows),
+                                            ::testing::Values(90.0, 80.0, 65.0)),
+                         method_angle_name);
+
+TEST(CurvedStripe, EllipseArcCentreWithinLimit) {
+  // An arc of an ellipse with semi-axes 170 x 100 px: the radius of curvature goes down to 59 px.
+  const auto truth = ellipse_arc({200.0, 150.0}, 170.0, 100.0, 12.0, 200.0, 330.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  const cv::Mat img = quantise(light, kNoiseDn, 7);
+  const Accuracy acc = accuracy(extract(img, options_for(StripeMethod::kSteger)), truth);
+  EXPECT_EQ(acc.polylines, 1);
+  EXPECT_GT(acc.points, 250);
+  EXPECT_LT(acc.rms_px, kMaxRmsPx);
+  std::printf("steger ellipse arc: centre RMS %.4f px, max %.4f px, %d points\n", acc.rms_px,
+              acc.max_px, acc.points);
+}
+
+TEST(CurvedStripe, RingsAreCentredWithoutTheSmoothingBias) {
+  // Gaussian smoothing pulls a curved ridge towards its centre by (sigma^2 + 1/6) / (2 R): 0.012
+  // px at R = 50 px for sigma = 1. After the correction the noise-free mean radial error must
+  // stay under 0.002 px from R = 30 px up, for the automatic sigma and a wider one.
+  for (double sigma : {0.0, 1.5}) {
+    for (double radius : {30.0, 60.0, 150.0}) {
+      const int size = static_cast<int>(2 * radius + 40);
+      const P2 c{size / 2.0 + 0.31, size / 2.0 + 0.17};
+      std::vector<P2> ring;
+      for (int i = 0; i <= 2000; ++i) {
+        const double t = 2.0 * std::numbers::pi * i / 2000;
+        ring.push_back({c.x + radius * std::cos(t), c.y + radius * std::sin(t)});
+      }
+      cv::Mat light(size, size, CV_64F, cv::Scalar(0.0));
+      paint_stripe(light, ring, kPeakDn, kWidthPx);
+      cv::Mat img;
+      light.convertTo(img, CV_32F);
+      StripeOptions o = options_for(StripeMethod::kSteger);
+      o.sigma_px = sigma;
+      const Polylines lines = extract(img, o);
+      ASSERT_GE(lines.size(), 1);
+      double mean = 0.0;
+      for (const auto& p : lines.all_points()) mean += std::hypot(p.x - c.x, p.y - c.y) - radius;
+      mean /= lines.total_points();
+      EXPECT_LT(std::abs(mean), 0.002) << "sigma " << sigma << " R " << radius;
+    }
+  }
+}
+
+TEST(CurvedStripe, FlatArcWithColumns) {
+  // A flat arc (slope within 30 degrees of the rows) suits the column method.
+  const auto truth = ellipse_arc({200.0, 40.0}, 180.0, 200.0, 0.0, 60.0, 120.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  const Accuracy acc =
+      accuracy(extract(quantise(light, kNoiseDn, 8), options_for(StripeMethod::kColumns)), truth);
+  EXPECT_EQ(acc.polylines, 1);
+  EXPECT_GT(acc.points, 150);
+  EXPECT_LT(acc.rms_px, kMaxRmsPx);
+  std::printf("columns flat arc: centre RMS %.4f px\n", acc.rms_px);
+}
+
+class SaturatedStripe : public ::testing::TestWithParam<StripeMethod> {};
+
+TEST_P(SaturatedStripe, CentredWithoutBias) {
+  // Peak 3.5 times the 8-bit range: a clipped plateau about 2.5 px wide.
+  const StripeMethod method = GetParam();
+  const double angle =
+      method == StripeMethod::kRows ? 75.0 : (method == StripeMethod::kColumns ? 12.0 : 33.0);
+  const auto truth = straight_line({200.4, 150.2}, angle, 220.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, 900.0, kWidthPx);
+  const cv::Mat img = quantise(light, kNoiseDn, 11);
+  int saturated = 0;
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) saturated += img.at<unsigned char>(y, x) == 255;
+  }
+  ASSERT_GT(saturated, 300);  // the scenario really is saturated
+  const Polylines lines = extract(img, options_for(method));
+  const Accuracy acc = accuracy(lines, truth);
+  EXPECT_EQ(acc.polylines, 1);
+  EXPECT_GT(acc.points, 150);
+  EXPECT_LT(acc.rms_px, kMaxRmsPx);
+  // No bias: the mean signed offset across the line is far below the limit.
+  const double a = angle * std::numbers::pi / 180.0;
+  double mean = 0.0;
+  for (const auto& p : lines.all_points()) {
+    mean += -(p.x - 200.4) * std::sin(a) + (p.y - 150.2) * std::cos(a);
+  }
+  mean /= lines.total_points();
+  EXPECT_LT(std::abs(mean), 0.02);
+  std::printf("%s saturated: centre RMS %.4f px, mean offset %.4f px\n",
+              std::string(to_string(method)).c_str(), acc.rms_px, mean);
+}
+
+INSTANTIATE_TEST_SUITE_P(All, SaturatedStripe,
+                         ::testing::Values(StripeMethod::kSteger, StripeMethod::kColumns,
+                                           StripeMethod::kRows),
+                         method_name);
+
+TEST(Rejection, SpecksAndAShortReflectionAreDropped) {
+  const auto truth = ellipse_arc({200.0, 150.0}, 160.0, 110.0, 0.0, 200.0, 320.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  // A short spurious reflection (15 px) and 25 bright specks of 1 to 3 px.
+  const auto reflection = straight_line({120.0, 230.0}, 20.0, 15.0);
+  paint_stripe(light, reflection, 150.0, kWidthPx);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> ux(10, 390), uy(10, 290), ur(0.5, 1.5);
+  std::vector<P2> specks;
+  while (specks.size() < 25) {
+    const P2 s{ux(rng), uy(rng)};
+    if (polyline_distance(s, truth) < 12.0) continue;
+    specks.push_back(s);
+    const double r = ur(rng);
+    for (int y = static_cast<int>(s.y) - 3; y <= static_cast<int>(s.y) + 3; ++y) {
+      for (int x = static_cast<int>(s.x) - 3; x <= static_cast<int>(s.x) + 3; ++x) {
+        const double d2 = (x - s.x) * (x - s.x) + (y - s.y) * (y - s.y);
+        light.at<double>(y, x) += 220.0 * std::exp(-d2 / (r * r));
+      }
+    }
+  }
+  const cv::Mat img = quantise(light, kNoiseDn, 5);
+  for (StripeMethod m : {StripeMethod::kSteger}) {
+    const Polylines lines = extract(img, options_for(m));
+    const Accuracy acc = accuracy(lines, truth);
+    EXPECT_EQ(acc.polylines, 1);
+    EXPECT_LT(acc.rms_px, kMaxRmsPx);
+    for (const auto& p : lines.all_points()) {
+      if (near_end(p, truth)) continue;
+      EXPECT_LT(polyline_distance({p.x, p.y}, truth), 0.5) << p.x << ", " << p.y;
+    }
+  }
+}
+
+TEST(Rejection, ColumnOutliersFromASpeckAreRejected) {
+  // A speck brighter than the stripe in a few columns takes those columns' peaks; the smooth-fit
+  // check and the linking must keep it out.
+  const auto truth = straight_line({200.0, 150.0}, 5.0, 300.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  for (int y = 100; y < 104; ++y) {
+    for (int x = 150; x < 153; ++x) light.at<double>(y, x) += 230.0;
+  }
+  const Polylines lines =
+      extract(quantise(light, kNoiseDn, 9), options_for(StripeMethod::kColumns));
+  const Accuracy acc = accuracy(lines, truth);
+  EXPECT_LE(acc.polylines, 2);
+  EXPECT_LT(acc.max_px, 0.3);
+  EXPECT_LT(acc.rms_px, kMaxRmsPx);
+}
+
+TEST(Roi, OnlyTheRoiIsSearchedAndRead) {
+  const auto inside = straight_line({100.0, 150.0}, 80.0, 200.0);
+  const auto outside = straight_line({300.0, 150.0}, 80.0, 200.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, inside, kPeakDn, kWidthPx);
+  cv::Mat with_outside = light.clone();
+  paint_stripe(with_outside, outside, kPeakDn, kWidthPx);
+  // A bright block right outside the ROI: reading it would change the centres near the border.
+  with_outside(cv::Rect(200, 0, 40, 300)) += 200.0;
+  for (StripeMethod m : {StripeMethod::kSteger, StripeMethod::kRows}) {
+    StripeOptions o = options_for(m);
+    o.roi = cv::Rect(20, 30, 180, 240);
+    const Polylines a = extract(quantise(light, kNoiseDn, 4), o);
+    const Polylines b = extract(quantise(with_outside, kNoiseDn, 4), o);
+    ASSERT_EQ(a.size(), 1);
+    ASSERT_EQ(a.total_points(), b.total_points());
+    for (int i = 0; i < a.total_points(); ++i) {
+      const auto& p = a.all_points()[i];
+      EXPECT_TRUE(o.roi.contains(
+          cv::Point(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)))));
+      EXPECT_EQ(p.x, b.all_points()[i].x);
+      EXPECT_EQ(p.y, b.all_points()[i].y);
+    }
+    EXPECT_LT(accuracy(a, inside).rms_px, kMaxRmsPx);
+  }
+}
+
+TEST(Roi, OutsideTheImageIsAnError) {
+  StripeOptions o = options_for(StripeMethod::kSteger);
+  o.roi = cv::Rect(1000, 1000, 50, 50);
+  const cv::Mat img(100, 100, CV_8U, cv::Scalar(0));
+  EXPECT_THROW(extract(img, o), MeasureError);
+}
+
+TEST(Background, SubtractionRemovesAStructuredAmbient) {
+  // Ambient light with structure on the scale of the stripe's curvature, a lamp's glare and a
+  // specular highlight (a thin bright line, in both frames) crossing the stripe; the laser-off
+  // frame carries its own noise.
+  cv::Mat ambient(kSize, CV_64F);
+  for (int y = 0; y < kSize.height; ++y) {
+    for (int x = 0; x < kSize.width; ++x) {
+      const double lamp =
+          120.0 * std::exp(-((x - 300.0) * (x - 300.0) + (y - 80.0) * (y - 80.0)) / 800.0);
+      ambient.at<double>(y, x) =
+          30.0 + 25.0 * std::sin(x / 9.0) * std::cos(y / 13.0) + 0.1 * x + lamp;
+    }
+  }
+  paint_stripe(ambient, straight_line({200.0, 60.0}, 100.0, 180.0), 140.0, 2.5);
+  const auto truth = ellipse_arc({200.0, 150.0}, 160.0, 110.0, 0.0, 200.0, 320.0);
+  cv::Mat light = ambient.clone();
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  const cv::Mat on = quantise(light, kNoiseDn, 21);
+  const cv::Mat off = quantise(ambient, kNoiseDn, 22);
+
+  cv::Mat diff;
+  subtract_background(on, off, &diff);
+  ASSERT_EQ(diff.type(), CV_32F);
+  for (int y = 0; y < on.rows; y += 7) {
+    for (int x = 0; x < on.cols; x += 5) {
+      const double want = std::max(0, on.at<unsigned char>(y, x) - off.at<unsigned char>(y, x));
+      EXPECT_EQ(diff.at<float>(y, x), want);
+    }
+  }
+  const Polylines with = extract(on, options_for(StripeMethod::kSteger), off);
+  const Accuracy acc = accuracy(with, truth);
+  EXPECT_EQ(acc.polylines, 1);
+  EXPECT_GT(acc.points, 250);
+  EXPECT_LT(acc.rms_px, kMaxRmsPx);
+  // Without the laser-off frame the highlight comes through as a stripe.
+  const Polylines without = extract(on, options_for(StripeMethod::kSteger));
+  int stray = 0;
+  for (const auto& p : without.all_points()) stray += polyline_distance({p.x, p.y}, truth) > 2.0;
+  EXPECT_GT(stray, 0);
+  std::printf("ambient: centre RMS with the laser-off frame %.4f px; %d stray points without\n",
+              acc.rms_px, stray);
+}
+
+TEST(Background, MismatchedFramesAreAnError) {
+  const cv::Mat on(100, 100, CV_8U, cv::Scalar(0));
+  const cv::Mat off(90, 100, CV_8U, cv::Scalar(0));
+  EXPECT_THROW(extract(on, options_for(StripeMethod::kSteger), off), MeasureError);
+  const cv::Mat colour(100, 100, CV_8UC3, cv::Scalar(0, 0, 0));
+  EXPECT_THROW(extract(colour, options_for(StripeMethod::kRows)), MeasureError);
+}
+
+TEST(Extractor, ReuseGivesTheSameResultAndNoStalePoints) {
+  const auto truth = straight_line({200.0, 150.0}, 70.0, 200.0);
+  cv::Mat light = floor_image(kSize);
+  paint_stripe(light, truth, kPeakDn, kWidthPx);
+  const cv::Mat a = quantise(light, kNoiseDn, 1);
+  const cv::Mat empty = quantise(floor_image(kSize), kNoiseDn, 2);
+  StegerExtractor extractor(options_for(StripeMethod::kSteger));
+  Polylines first, again, none;
+  extractor.extract(a, cv::Mat(), &first);
+  extractor.extract(empty, cv::Mat(), &none);
+  EXPECT_EQ(none.size(), 0);
+  extractor.extract(a, cv::Mat(), &again);
+  ASSERT_EQ(first.total_points(), again.total_points());
+  for (int i = 0; i < first.total_points(); ++i) {
+    EXPECT_EQ(first.all_points()[i].x, again.all_points()[i].x);
+  }
+}
+
+}  // namespace
+}  // namespace station::measure
