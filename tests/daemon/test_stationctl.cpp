@@ -1,5 +1,6 @@
 // stationctl calibrate and triangulate, run as a program on synthetic CSVs of the paper's rig.
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -552,7 +553,7 @@ namespace {
 // the leave-one-out reprojection error is about the noise (0.1 px) and the triangulated error
 // about 0.1 mm (1.3 mm of depth per px of disparity at 600 mm).
 TEST(StationctlLoo, StereoLeaveOneOutFigures) {
-  const std::string dir = ::testing::TempDir() + "/stationctl_loo";
+  const std::string dir = ::testing::TempDir() + "/stationctl_loo_" + std::to_string(getpid());
   std::filesystem::create_directories(dir);
   const std::string csv = dir + "/points.csv";
   {

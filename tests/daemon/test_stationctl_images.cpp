@@ -1,8 +1,10 @@
 // `stationctl calibrate --images L R --target T`: the whole path from two rendered images of the
 // paper's target to a calibration file, with its report overlays and its error cases.
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -33,7 +35,8 @@ struct CtlResult {
 };
 
 CtlResult run(const std::string& command) {
-  const std::string err_file = ::testing::TempDir() + "/stationctl_images_err.txt";
+  const std::string err_file =
+      ::testing::TempDir() + "/stationctl_images_err_" + std::to_string(getpid()) + ".txt";
   FILE* p = popen((command + " 2>" + err_file).c_str(), "r");
   CtlResult r;
   if (!p) return r;
@@ -52,9 +55,11 @@ const std::string kSim = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
 class CalibrateImages : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = ::testing::TempDir() + "/stationctl_images";
-    std::filesystem::remove_all(dir_);
-    std::filesystem::create_directories(dir_);
+    // A directory of its own per process: CTest runs the tests of this suite in parallel.
+    std::string pattern =
+        (std::filesystem::temp_directory_path() / "stationctl_images_XXXXXX").string();
+    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
+    dir_ = pattern;
     for (const char* variant : {"dots", "corners"}) {
       const CtlResult r = run(kSim + " render --scene target --variant " + variant + " --seed 3 --out " +
                         dir_ + "/" + variant + " >/dev/null");

@@ -333,23 +333,25 @@ TEST(Pipeline, ResultCarriesIdsTimingsAndJson) {
   EXPECT_NEAR(j.at("diameter_mm").get<double>(), b.diameter_mm, 1e-12);
 }
 
-TEST(Pipeline, PrepareMakesTheFirstMeasurementAsFastAsTheNext) {
+// prepare() only allocates ahead of time: the first measurement after it gives exactly what an
+// unprepared pipeline gives. Its speed is a benchmark figure (printed here, asserted nowhere: tests
+// do not fail on a timing).
+TEST(Pipeline, PrepareChangesNothingButWhenTheBuffersAreMade) {
   const Scene s(10.0);
   const Frames& f = frames_10deg();
-  Pipeline p(circle_axis_options(s));
-  p.prepare(f.left.size(), f.left.type());
-  const Result first =
-      p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
-  double next = 1e9;
-  for (int i = 0; i < 5; ++i) {
-    next = std::min(
-        next, p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off)
-                  .timings.total_ms);
-  }
-  std::printf("prepared: first measurement %.2f ms, the best of the next five %.2f ms\n",
-              first.timings.total_ms, next);
-  // Generous (a loaded test machine): within 3 times the best and 10 ms.
-  EXPECT_LT(first.timings.total_ms, std::max(3.0 * next, next + 10.0));
+  Pipeline prepared(circle_axis_options(s));
+  prepared.prepare(f.left.size(), f.left.type());
+  Pipeline plain(circle_axis_options(s));
+  const Result a =
+      prepared.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+  const Result b =
+      plain.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+  ASSERT_TRUE(a.valid());
+  EXPECT_EQ(a.diameter_mm, b.diameter_mm);
+  EXPECT_EQ(a.uncertainty_mm, b.uncertainty_mm);
+  EXPECT_EQ(a.n_points, b.n_points);
+  std::printf("first measurement: prepared %.2f ms, unprepared %.2f ms\n", a.timings.total_ms,
+              b.timings.total_ms);
 }
 
 TEST(Pipeline, RepeatedMeasurementsDoNotGrowTheHeap) {
