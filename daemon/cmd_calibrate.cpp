@@ -218,7 +218,11 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
   } catch (const calib::TargetDetectionError& e) {
     std::string where;
     if (!e.overlay().empty()) {
-      const std::string dir = a.report_dir.empty() ? "." : a.report_dir;
+      // Without --report the overlay goes to the temporary directory, not into the caller's
+      // working directory unasked; the message says where.
+      const std::string dir = a.report_dir.empty()
+                                  ? std::filesystem::temp_directory_path().string()
+                                  : a.report_dir;
       const bool is_left = std::string_view(e.what()).rfind("left", 0) == 0;
       const std::string path = dir + (is_left ? "/left_detection.png" : "/right_detection.png");
       try {
