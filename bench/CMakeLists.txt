@@ -1,12 +1,15 @@
 # Google Benchmark programs: they measure and print, they do not pass or fail.
 add_executable(bench_calibrate bench_calibrate.cpp)
 target_link_libraries(bench_calibrate PRIVATE station::sim benchmark::benchmark)
+add_executable(bench_render bench_render.cpp)
+target_link_libraries(bench_render PRIVATE station::sim benchmark::benchmark)
 if(TARGET station_drivers)
   add_executable(bench_capture bench_capture.cpp)
   target_link_libraries(bench_capture PRIVATE station::drivers benchmark::benchmark)
 endif()
-add_executable(bench_render bench_render.cpp)
-target_link_libraries(bench_render PRIVATE station::sim benchmark::benchmark)
 
 add_executable(bench_measure bench_measure.cpp)
 target_link_libraries(bench_measure PRIVATE station::measure benchmark::benchmark)
+# Stereo cycles from the simulated rig: the sim backend and the project's fake GigE cameras.
+add_executable(bench_sim_capture bench_sim_capture.cpp)
+target_link_libraries(bench_sim_capture PRIVATE station::sim benchmark::benchmark)

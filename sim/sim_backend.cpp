@@ -1,0 +1,95 @@
+// The "sim" backend: factories that share one wiring per simulated station and a view cache.
+#include "sim/sim_backend.h"
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "drivers/error.h"
+#include "drivers/registry.h"
+#include "sim/error.h"
+#include "sim/sim_camera.h"
+#include "sim/sim_laser.h"
+
+namespace station::sim {
+namespace {
+
+using drivers::DeviceError;
+using drivers::ErrorKind;
+
+// What the registered factories share; it lives as long as the registry holds them.
+struct BackendState {
+  std::mutex mutex;
+  std::map<std::string, SimWiring> stations;
+  ViewCache views{6};
+
+  SimWiring wiring(const std::string& station) {
+    std::lock_guard lock(mutex);
+    return stations[station];  // Created on first use, with its own light and trigger line.
+  }
+};
+
+// "station=NAME,state_file=PATH,..." after "sim:"; `allowed` lists the keys this device takes.
+drivers::BackendOptions parse_args(const std::string& what, const std::string& args,
+                                   std::initializer_list<const char*> allowed) {
+  drivers::BackendOptions options = drivers::parse_backend_options(args);
+  for (const auto& [key, value] : options) {
+    bool known = false;
+    std::string keys;
+    for (const char* k : allowed) {
+      known = known || key == k;
+      keys += (keys.empty() ? "" : ", ") + std::string(k);
+    }
+    if (!known) {
+      throw DeviceError(ErrorKind::kConfig, "sim:" + args,
+                        "unknown sim " + what + " option '" + key + "' (" + keys + ")");
+    }
+  }
+  return options;
+}
+
+std::string value_or(const drivers::BackendOptions& options, const char* key,
+                     const std::string& fallback) {
+  const auto it = options.find(key);
+  return it == options.end() ? fallback : it->second;
+}
+
+}  // namespace
+
+void register_backend() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    auto state = std::make_shared<BackendState>();
+    drivers::register_camera_backend(
+        "sim",
+        [state](const std::string& id,
+                const drivers::BackendOptions& options) -> std::unique_ptr<drivers::Camera> {
+          SimCameraOptions o = parse_sim_camera_options(id, options);
+          std::shared_ptr<const RenderedScene> view;
+          try {
+            view = state->views.get(o.scene, o.camera);
+          } catch (const std::exception& e) {
+            // A bad rig file is a configuration error of this camera, reported as the drivers do.
+            throw DeviceError(ErrorKind::kConfig, "sim:" + id, e.what());
+          }
+          const SimWiring wiring = state->wiring(o.station);
+          return std::make_unique<SimCameraDevice>(id, std::move(o), wiring, std::move(view));
+        });
+    drivers::register_laser_backend("sim", [state](const std::string& args) {
+      const auto options = parse_args("laser", args, {"station", "state_file", "name"});
+      SimLaserOptions o;
+      o.name = value_or(options, "name", value_or(options, "station", "default"));
+      o.state_file = value_or(options, "state_file", "");
+      return std::make_unique<SimLaser>(
+          state->wiring(value_or(options, "station", "default")).light, o);
+    });
+    drivers::register_trigger_output_backend("sim", [state](const std::string& args) {
+      const auto options = parse_args("trigger output", args, {"station"});
+      const std::string station = value_or(options, "station", "default");
+      return std::make_unique<SimTriggerOutput>(state->wiring(station).trigger_line, station);
+    });
+  });
+}
+
+}  // namespace station::sim

@@ -1,0 +1,744 @@
+// SimCameraDevice: options, faults, the trigger line, and the exposing worker thread.
+#include "sim/sim_camera.h"
+
+#include <algorithm>
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+
+#include "calib/target_file.h"
+#include "sim/camera_rays.h"
+#include "sim/error.h"
+#include "sim/rig_file.h"
+#include "sim/scene_cylinder.h"
+#include "sim/scene_target.h"
+#include "sim/seed.h"
+
+namespace station::sim {
+namespace {
+
+using drivers::DeviceError;
+using drivers::ErrorKind;
+
+[[noreturn]] void bad_option(const std::string& key, const std::string& value,
+                             const std::string& expected) {
+  throw DeviceError(ErrorKind::kConfig, "sim",
+                    "backend option " + key + "=" + value + ": " + expected);
+}
+
+double parse_number(const std::string& key, const std::string& value, double lo, double hi) {
+  char* end = nullptr;
+  errno = 0;
+  const double x = std::strtod(value.c_str(), &end);
+  if (value.empty() || end != value.c_str() + value.size() || errno != 0 || !std::isfinite(x) ||
+      x < lo || x > hi) {
+    bad_option(key, value,
+               "expected a number in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  }
+  return x;
+}
+
+std::uint64_t parse_count(const std::string& key, const std::string& value) {
+  std::uint64_t n = 0;
+  const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), n);
+  if (value.empty() || ec != std::errc() || end != value.data() + value.size()) {
+    bad_option(key, value, "expected a whole number");
+  }
+  return n;
+}
+
+bool parse_switch(const std::string& key, const std::string& value) {
+  if (value == "on" || value == "true" || value == "1") return true;
+  if (value == "off" || value == "false" || value == "0") return false;
+  bad_option(key, value, "expected on or off");
+}
+
+std::string spec_key(const SimSceneSpec& spec, const std::string& camera) {
+  char numbers[160];
+  std::snprintf(numbers, sizeof numbers, "%.17g|%.17g|%.17g|%llu", spec.diameter_mm,
+                spec.laser_tilt_deg, spec.speckle_contrast.value_or(-1.0),
+                static_cast<unsigned long long>(spec.seed));
+  return spec.rig_path + "|" + std::to_string(static_cast<int>(spec.scene)) + "|" +
+         std::to_string(static_cast<int>(spec.target)) + "|" + numbers + "|" + camera;
+}
+
+std::chrono::milliseconds parse_duration(const std::string& item, std::string text) {
+  double scale = 1.0;
+  if (text.size() > 2 && text.compare(text.size() - 2, 2, "ms") == 0) {
+    text.resize(text.size() - 2);
+  } else if (text.size() > 1 && text.back() == 's') {
+    text.pop_back();
+    scale = 1000.0;
+  }
+  char* end = nullptr;
+  const double x = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !(x >= 0.0) || x > 3.6e6) {
+    throw DeviceError(ErrorKind::kConfig, "sim",
+                      "fault '" + item + "': the outage must be a duration such as 500ms or 2s");
+  }
+  return std::chrono::milliseconds(static_cast<std::int64_t>(std::llround(x * scale)));
+}
+
+}  // namespace
+
+std::shared_ptr<const RenderedScene> render_view(const SimSceneSpec& spec,
+                                                 const std::string& camera) {
+  if (camera != "left" && camera != "right") {
+    throw SimError("sim camera '" + camera + "': the rig has the cameras 'left' and 'right'");
+  }
+  const SimRig rig = spec.rig_path.empty() ? default_rig() : load_rig(spec.rig_path);
+  const SimCamera& rig_camera = camera == "left" ? rig.left : rig.right;
+  std::unique_ptr<Scene> scene;
+  if (spec.scene == SceneKind::kTarget) {
+    scene = std::make_unique<TargetScene>(calib::paper_target(spec.target));
+  } else {
+    CylinderSceneParams params = default_cylinder_scene(spec.diameter_mm, spec.laser_tilt_deg);
+    if (spec.speckle_contrast) params.laser.speckle_contrast = *spec.speckle_contrast;
+    scene = std::make_unique<CylinderScene>(params);
+  }
+  const CameraRays rays(rig_camera.camera);
+  // Seeded like station-sim render's, so that a sim camera shows what its PNG files show.
+  return std::make_shared<const RenderedScene>(
+      render_clean(rays, rig_camera.sensor, *scene, derive_seed(spec.seed, "speckle/" + camera)));
+}
+
+std::shared_ptr<const RenderedScene> ViewCache::get(const SimSceneSpec& spec,
+                                                    const std::string& camera) {
+  const std::string key = spec_key(spec, camera);
+  {
+    std::lock_guard lock(mutex_);
+    for (auto it = views_.begin(); it != views_.end(); ++it) {
+      if (it->first == key) {
+        views_.splice(views_.begin(), views_, it);
+        return views_.front().second;
+      }
+    }
+  }
+  // Rendered outside the lock: two cameras of a rig render in parallel. Two requests for the
+  // same view at once both render it, which costs time but gives equal results.
+  auto view = render_view(spec, camera);
+  std::lock_guard lock(mutex_);
+  views_.emplace_front(key, view);
+  while (views_.size() > capacity_) views_.pop_back();
+  return view;
+}
+
+std::uint64_t frame_seed(std::uint64_t seed, const std::string& camera, std::uint64_t n) {
+  return derive_seed(seed, "frame/" + camera + "/" + std::to_string(n));
+}
+
+std::string_view to_string(FaultKind kind) {
+  switch (kind) {
+    case FaultKind::kDrop:
+      return "drop";
+    case FaultKind::kStall:
+      return "stall";
+    case FaultKind::kDisconnect:
+      return "disconnect";
+    case FaultKind::kDesync:
+      return "desync";
+  }
+  return "unknown";
+}
+
+std::vector<Fault> parse_faults(std::string_view text) {
+  std::vector<Fault> faults;
+  while (!text.empty()) {
+    const auto comma = text.find(',');
+    const std::string item(text.substr(0, comma));
+    text = comma == std::string_view::npos ? std::string_view() : text.substr(comma + 1);
+    if (item.empty()) continue;
+    const auto at = item.find('@');
+    if (at == std::string::npos) {
+      throw DeviceError(ErrorKind::kConfig, "sim",
+                        "fault '" + item +
+                            "' is not KIND@FRAME (e.g. drop@5, stall@10, "
+                            "disconnect@20:500ms, desync@30)");
+    }
+    const std::string kind = item.substr(0, at);
+    std::string rest = item.substr(at + 1);
+    Fault fault;
+    if (kind == "drop") {
+      fault.kind = FaultKind::kDrop;
+    } else if (kind == "stall") {
+      fault.kind = FaultKind::kStall;
+    } else if (kind == "disconnect") {
+      fault.kind = FaultKind::kDisconnect;
+    } else if (kind == "desync") {
+      fault.kind = FaultKind::kDesync;
+    } else {
+      throw DeviceError(ErrorKind::kConfig, "sim",
+                        "fault '" + item + "': unknown kind '" + kind +
+                            "' (use drop, stall, disconnect or desync)");
+    }
+    const auto colon = rest.find(':');
+    if (colon != std::string::npos) {
+      if (fault.kind != FaultKind::kDisconnect) {
+        throw DeviceError(ErrorKind::kConfig, "sim",
+                          "fault '" + item + "': only a disconnect takes a duration");
+      }
+      fault.down = parse_duration(item, rest.substr(colon + 1));
+      rest.resize(colon);
+    }
+    std::uint64_t frame = 0;
+    const auto [end, ec] = std::from_chars(rest.data(), rest.data() + rest.size(), frame);
+    if (rest.empty() || ec != std::errc() || end != rest.data() + rest.size() || frame == 0) {
+      throw DeviceError(ErrorKind::kConfig, "sim",
+                        "fault '" + item +
+                            "': the frame must be a number from 1 (the camera's "
+                            "n-th exposure)");
+    }
+    fault.frame = frame;
+    faults.push_back(fault);
+  }
+  return faults;
+}
+
+std::string to_string(const std::vector<Fault>& faults) {
+  std::string text;
+  for (const Fault& f : faults) {
+    if (!text.empty()) text += ",";
+    text += std::string(to_string(f.kind)) + "@" + std::to_string(f.frame);
+    if (f.kind == FaultKind::kDisconnect && f.down.count() > 0) {
+      text += ":" + std::to_string(f.down.count()) + "ms";
+    }
+  }
+  return text;
+}
+
+std::uint64_t TriggerLine::connect(Listener listener) {
+  std::lock_guard lock(mutex_);
+  const std::uint64_t handle = next_handle_++;
+  listeners_.emplace(handle, std::move(listener));
+  return handle;
+}
+
+void TriggerLine::disconnect(std::uint64_t handle) {
+  std::lock_guard lock(mutex_);
+  listeners_.erase(handle);
+}
+
+void TriggerLine::pulse(std::int64_t time_ns) {
+  // Listeners run under the line's lock, so that none runs after disconnect() has returned
+  // (its camera may be gone by then). Cameras never call into the line while holding theirs.
+  std::lock_guard lock(mutex_);
+  ++pulses_;
+  for (const auto& [handle, listener] : listeners_) listener(time_ns);
+}
+
+std::uint64_t TriggerLine::pulses() const {
+  std::lock_guard lock(mutex_);
+  return pulses_;
+}
+
+SimTriggerOutput::SimTriggerOutput(std::shared_ptr<TriggerLine> line, std::string name)
+    : line_(line ? std::move(line) : std::make_shared<TriggerLine>()), name_(std::move(name)) {}
+
+void SimTriggerOutput::pulse(std::chrono::microseconds width) {
+  line_->pulse(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                   std::chrono::steady_clock::now().time_since_epoch())
+                   .count());
+  if (width.count() > 0) std::this_thread::sleep_for(width);
+}
+
+SimCameraOptions parse_sim_camera_options(const std::string& id,
+                                          const drivers::BackendOptions& options) {
+  SimCameraOptions o;
+  if (id != "left" && id != "right") {
+    throw DeviceError(ErrorKind::kNotFound, "sim:" + id,
+                      "the simulated rig has the cameras 'left' and 'right', not '" + id + "'");
+  }
+  o.camera = id;
+  for (const auto& [key, value] : options) {
+    if (key == "rig") {
+      o.scene.rig_path = value;
+    } else if (key == "scene") {
+      if (value == "cylinder") {
+        o.scene.scene = SceneKind::kCylinder;
+      } else if (value == "target") {
+        o.scene.scene = SceneKind::kTarget;
+      } else {
+        bad_option(key, value, "expected cylinder or target");
+      }
+    } else if (key == "target") {
+      const auto feature = calib::parse_target_feature(value);
+      if (!feature) bad_option(key, value, "expected dots or corners");
+      o.scene.target = *feature;
+    } else if (key == "diameter_mm") {
+      o.scene.diameter_mm = parse_number(key, value, 1.0, 1000.0);
+    } else if (key == "laser_tilt_deg") {
+      o.scene.laser_tilt_deg = parse_number(key, value, -60.0, 60.0);
+    } else if (key == "speckle") {
+      o.scene.speckle_contrast = parse_number(key, value, 0.0, 1.0);
+    } else if (key == "seed") {
+      o.scene.seed = parse_count(key, value);
+    } else if (key == "noise_scale") {
+      o.noise_scale = parse_number(key, value, 0.0, 100.0);
+    } else if (key == "fps") {
+      o.frame_rate_hz = parse_number(key, value, 0.1, 10000.0);
+    } else if (key == "buffers") {
+      const std::uint64_t buffers = parse_count(key, value);
+      if (buffers < 1 || buffers > 1024) bad_option(key, value, "expected 1 to 1024 frames");
+      o.buffers = static_cast<int>(buffers);
+    } else if (key == "faults") {
+      o.faults = parse_faults(value);
+    } else if (key == "link_mbps") {
+      o.link_mbps = parse_number(key, value, 0.0, 1e6);
+    } else if (key == "ptp") {
+      o.ptp = parse_switch(key, value);
+    } else if (key == "serial") {
+      o.serial = value;
+    } else if (key == "station") {
+      o.station = value;
+    } else {
+      throw DeviceError(ErrorKind::kConfig, "sim:" + id,
+                        "unknown sim camera option '" + key +
+                            "' (rig, scene, target, diameter_mm, laser_tilt_deg, speckle, seed, "
+                            "noise_scale, fps, buffers, faults, link_mbps, ptp, serial, station)");
+    }
+  }
+  return o;
+}
+
+SimCameraDevice::SimCameraDevice(std::string id, SimCameraOptions options, SimWiring wiring,
+                                 std::shared_ptr<const RenderedScene> view)
+    : id_(std::move(id)),
+      options_(std::move(options)),
+      wiring_(std::move(wiring)),
+      view_(std::move(view)),
+      faults_(options_.faults) {
+  CV_Assert(view_ && !view_->ambient.empty());
+  if (!wiring_.light) wiring_.light = std::make_shared<LaserLight>();
+  if (!wiring_.trigger_line) wiring_.trigger_line = std::make_shared<TriggerLine>();
+  if (options_.serial.empty())
+    options_.serial = options_.camera == "left" ? "SIM-LEFT" : "SIM-RIGHT";
+  epoch_ns_ = now_ns();
+  apply(config_);
+}
+
+SimCameraDevice::~SimCameraDevice() { stop(); }
+
+std::int64_t SimCameraDevice::now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+drivers::CameraInfo SimCameraDevice::info() const {
+  drivers::CameraInfo info;
+  info.backend = "sim";
+  info.id = id_;
+  info.vendor = "stationd";
+  info.model =
+      std::string("sim ") + (options_.scene.scene == SceneKind::kCylinder ? "cylinder" : "target");
+  info.serial = options_.serial;
+  info.address = "sim:" + options_.station + "/" + options_.camera;
+  return info;
+}
+
+void SimCameraDevice::apply(const drivers::CameraConfig& config) {
+  const cv::Size sensor_size = view_->ambient.size();
+  drivers::Roi roi = config.roi;
+  if (roi.full_sensor()) roi = {0, 0, sensor_size.width, sensor_size.height};
+  if (roi.x < 0 || roi.y < 0 || roi.x + roi.width > sensor_size.width ||
+      roi.y + roi.height > sensor_size.height) {
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      "ROI " + std::to_string(roi.width) + "x" + std::to_string(roi.height) + "+" +
+                          std::to_string(roi.x) + "+" + std::to_string(roi.y) +
+                          " does not fit the " + std::to_string(sensor_size.width) + "x" +
+                          std::to_string(sensor_size.height) + " sensor");
+  }
+  if (config.exposure_us && !(*config.exposure_us > 0.0 && *config.exposure_us <= 1e7)) {
+    throw DeviceError(
+        ErrorKind::kConfig, device_name(),
+        "exposure " + std::to_string(*config.exposure_us) + " us is outside (0, 10 000 000] us");
+  }
+  if (config.gain_db && !(*config.gain_db >= 0.0 && *config.gain_db <= 48.0)) {
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      "gain " + std::to_string(*config.gain_db) + " dB is outside [0, 48] dB");
+  }
+  if (config.trigger == drivers::TriggerMode::kHardware && config.trigger_line != "Line0") {
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      "trigger input '" + config.trigger_line +
+                          "' does not exist: the sim camera has one, Line0, wired to the sim "
+                          "trigger output");
+  }
+  auto optics = std::make_shared<Optics>();
+  const SensorModel& rig_sensor = view_->sensor;
+  optics->sensor = rig_sensor;
+  optics->pixel_format = config.pixel_format;
+  // The frame's bit depth follows the pixel format; the read noise keeps its size in electrons.
+  const int bits = config.pixel_format == drivers::PixelFormat::kMono8 ? 8 : 16;
+  optics->sensor.bit_depth = bits;
+  optics->sensor.read_noise_dn =
+      rig_sensor.read_noise_dn * ((1 << bits) - 1) / static_cast<double>(rig_sensor.max_dn());
+  if (config.exposure_us) optics->sensor.exposure_us = *config.exposure_us;
+  if (config.gain_db) optics->sensor.gain = rig_sensor.gain * std::pow(10.0, *config.gain_db / 20);
+  if (config.pixel_format == drivers::PixelFormat::kMono12)
+    optics->scale_to_12_bits = 4095.0 / 65535;
+  const cv::Rect rect(roi.x, roi.y, roi.width, roi.height);
+  optics->radiance_off = view_->ambient(rect).clone();
+  optics->radiance_on = view_->laser.empty() ? optics->radiance_off.clone()
+                                             : cv::Mat(view_->ambient(rect) + view_->laser(rect));
+  std::lock_guard lock(mutex_);
+  config_ = config;
+  optics_ = std::move(optics);
+}
+
+void SimCameraDevice::configure(const drivers::CameraConfig& config) {
+  if (started()) {
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      "configure() while streaming: stop the camera first");
+  }
+  apply(config);
+}
+
+drivers::CameraConfig SimCameraDevice::config() const {
+  std::lock_guard lock(mutex_);
+  return config_;
+}
+
+cv::Size SimCameraDevice::frame_size() const {
+  std::lock_guard lock(mutex_);
+  return optics_->radiance_off.size();
+}
+
+bool SimCameraDevice::started() const {
+  std::lock_guard lock(mutex_);
+  return started_;
+}
+
+void SimCameraDevice::start() {
+  drivers::TriggerMode mode;
+  std::shared_ptr<const Optics> optics;
+  {
+    std::lock_guard lock(mutex_);
+    if (started_) return;
+    optics = optics_;
+  }
+  // The first exposure in a process costs ten times the next (OpenCV's lazy set-up, fresh pages):
+  // paid here, as a camera's start-up, so that the first frame comes as fast as the others.
+  expose_frame(*optics, drivers::LaserState::kOff, 0, options_.noise_scale);
+  {
+    std::lock_guard lock(mutex_);
+    if (started_) return;
+    if (disconnected_) {
+      throw DeviceError(ErrorKind::kDisconnected, device_name(),
+                        "cannot start: the camera is disconnected (" + disconnect_reason_ +
+                            "); reconnect() first");
+    }
+    started_ = true;
+    pending_.clear();
+    ready_.clear();
+    mode = config_.trigger;
+  }
+  if (mode == drivers::TriggerMode::kHardware) {
+    trigger_handle_ =
+        wiring_.trigger_line->connect([this](std::int64_t time_ns) { queue_exposure(time_ns); });
+  }
+  worker_ = std::jthread([this](std::stop_token stop) { worker(stop); });
+}
+
+void SimCameraDevice::stop() {
+  // The trigger line first, without our lock: its pulse() calls us under its own lock.
+  if (trigger_handle_ != 0) {
+    wiring_.trigger_line->disconnect(trigger_handle_);
+    trigger_handle_ = 0;
+  }
+  if (worker_.joinable()) {
+    worker_.request_stop();
+    worker_.join();
+  }
+  std::lock_guard lock(mutex_);
+  started_ = false;
+  pending_.clear();
+  ready_.clear();
+}
+
+void SimCameraDevice::queue_exposure(std::int64_t trigger_ns) {
+  std::lock_guard lock(mutex_);
+  if (!started_ || disconnected_) return;
+  // The light as it is at the trigger is what the exposure sees.
+  pending_.push_back({trigger_ns, wiring_.light->state()});
+  work_cv_.notify_all();
+}
+
+void SimCameraDevice::software_trigger() {
+  drivers::TriggerMode mode;
+  {
+    std::lock_guard lock(mutex_);
+    if (disconnected_) {
+      throw DeviceError(ErrorKind::kDisconnected, device_name(),
+                        "software trigger not delivered: the camera is disconnected (" +
+                            disconnect_reason_ + ")");
+    }
+    mode = config_.trigger;
+  }
+  // A real camera ignores TriggerSoftware unless its trigger source is Software.
+  if (mode == drivers::TriggerMode::kSoftware) queue_exposure(now_ns());
+}
+
+cv::Mat SimCameraDevice::expose_frame(const Optics& optics, drivers::LaserState laser,
+                                      std::uint64_t seed, double noise_scale) const {
+  const cv::Mat& radiance =
+      laser == drivers::LaserState::kOn ? optics.radiance_on : optics.radiance_off;
+  cv::Mat image = expose_radiance(radiance, optics.sensor, seed, noise_scale);
+  if (optics.scale_to_12_bits > 0.0) image.convertTo(image, CV_16U, optics.scale_to_12_bits);
+  return image;
+}
+
+cv::Mat SimCameraDevice::noise_free_frame(drivers::LaserState laser) const {
+  std::shared_ptr<const Optics> optics;
+  {
+    std::lock_guard lock(mutex_);
+    optics = optics_;
+  }
+  return expose_frame(*optics, laser, 0, 0.0);
+}
+
+SimCameraDevice::DisconnectCallback SimCameraDevice::go_away(std::chrono::milliseconds down,
+                                                             const std::string& why) {
+  disconnected_ = true;
+  back_at_ns_ = now_ns() + std::chrono::duration_cast<std::chrono::nanoseconds>(down).count();
+  disconnect_reason_ = why;
+  pending_.clear();
+  ready_.clear();
+  frame_cv_.notify_all();
+  if (callback_fired_ || !callback_) return {};
+  callback_fired_ = true;
+  return callback_;
+}
+
+void SimCameraDevice::fire(const DisconnectCallback& callback, const std::string& why) {
+  if (callback) callback(DeviceError(ErrorKind::kDisconnected, device_name(), why));
+}
+
+void SimCameraDevice::worker(std::stop_token stop) {
+  using Clock = std::chrono::steady_clock;
+  drivers::TriggerMode mode;
+  {
+    std::lock_guard lock(mutex_);
+    mode = config_.trigger;
+  }
+  const auto period = std::chrono::nanoseconds(
+      static_cast<std::int64_t>(std::llround(1e9 / options_.frame_rate_hz)));
+  auto next_tick = Clock::now();
+  std::uint64_t connection = 0;
+  while (!stop.stop_requested()) {
+    Exposure exposure;
+    std::shared_ptr<const Optics> optics;
+    std::uint64_t n = 0, frame_id = 0;
+    std::int64_t epoch_ns = 0;
+    bool stall = false, drop = false;
+    DisconnectCallback to_fire;
+    std::string why;
+    {
+      std::unique_lock lock(mutex_);
+      if (mode == drivers::TriggerMode::kFreeRun) {
+        // Falling behind (a loaded host) skips ticks instead of bursting to catch up.
+        next_tick = std::max(next_tick + period, Clock::now() - period);
+        work_cv_.wait_until(lock, stop, next_tick, [] { return false; });
+        if (stop.stop_requested()) return;
+        if (disconnected_) continue;
+        // The camera's own clock sets the exposure: the tick, not when this thread woke up.
+        exposure = {
+            std::chrono::duration_cast<std::chrono::nanoseconds>(next_tick.time_since_epoch())
+                .count(),
+            wiring_.light->state()};
+      } else {
+        if (!work_cv_.wait(lock, stop, [&] { return !pending_.empty(); })) return;
+        exposure = pending_.front();
+        pending_.pop_front();
+        if (disconnected_) continue;
+      }
+      n = ++exposures_;
+      bool skip_id = false;
+      for (auto it = faults_.begin(); it != faults_.end();) {
+        if (it->frame != n) {
+          ++it;
+          continue;
+        }
+        switch (it->kind) {
+          case FaultKind::kDrop:
+            drop = true;
+            break;
+          case FaultKind::kStall:
+            stall = true;
+            break;
+          case FaultKind::kDesync:
+            skip_id = true;
+            break;
+          case FaultKind::kDisconnect:
+            why = "injected disconnect at exposure " + std::to_string(n) + ", back after " +
+                  std::to_string(it->down.count()) + " ms";
+            to_fire = go_away(it->down, why);
+            break;
+        }
+        it = faults_.erase(it);
+      }
+      if (!disconnected_) {
+        if (skip_id) ++next_frame_id_;
+        frame_id = next_frame_id_++;
+        optics = optics_;
+        epoch_ns = epoch_ns_;
+        connection = stats_.reconnects;
+      }
+    }
+    if (!why.empty()) {
+      fire(to_fire, why);
+      continue;
+    }
+    if (stall) continue;  // The frame id is spent: a later frame shows the gap.
+
+    drivers::Frame frame;
+    frame.pixel_format = optics->pixel_format;
+    if (!drop) {
+      frame.image =
+          expose_frame(*optics, exposure.laser, frame_seed(options_.scene.seed, options_.camera, n),
+                       options_.noise_scale);
+    }
+    const cv::Size size = optics->radiance_off.size();
+    const double bytes =
+        static_cast<double>(size.area()) * drivers::bytes_per_pixel(frame.pixel_format);
+    const auto transfer_ns = options_.link_mbps > 0.0
+                                 ? static_cast<std::int64_t>(bytes * 8e3 / options_.link_mbps)
+                                 : std::int64_t{0};
+    const std::int64_t ready_ns = exposure.trigger_ns +
+                                  static_cast<std::int64_t>(optics->sensor.exposure_us * 1e3) +
+                                  transfer_ns;
+    frame.frame_id = frame_id;
+    frame.camera_timestamp_ns = options_.ptp ? exposure.trigger_ns : exposure.trigger_ns - epoch_ns;
+    frame.host_timestamp_ns = ready_ns;
+
+    std::unique_lock lock(mutex_);
+    // A frame is not there before the exposure and its transfer are over.
+    work_cv_.wait_until(lock, stop, Clock::time_point(std::chrono::nanoseconds(ready_ns)),
+                        [] { return false; });
+    if (stop.stop_requested()) return;
+    if (disconnected_ || stats_.reconnects != connection) continue;  // Lost with the link.
+    if (static_cast<int>(ready_.size()) >= options_.buffers) {
+      ++stats_.underruns;
+      continue;
+    }
+    if (drop) {
+      ++stats_.failed;
+    } else {
+      ++stats_.completed;
+    }
+    ready_.push_back({std::move(frame), drop});
+    frame_cv_.notify_all();
+  }
+}
+
+drivers::Frame SimCameraDevice::grab(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  if (!started_) {
+    throw DeviceError(ErrorKind::kConfig, device_name(), "grab() before start(): start it first");
+  }
+  const bool ready =
+      frame_cv_.wait_for(lock, timeout, [&] { return !ready_.empty() || disconnected_; });
+  if (disconnected_) {
+    throw DeviceError(
+        ErrorKind::kDisconnected, device_name(),
+        "camera is disconnected (" + disconnect_reason_ + "); reconnect() when it is back");
+  }
+  if (!ready) {
+    ++stats_.timeouts;
+    throw DeviceError(ErrorKind::kTimeout, device_name(),
+                      "no frame within " + std::to_string(timeout.count()) + " ms (trigger mode " +
+                          std::string(to_string(config_.trigger)) +
+                          "): check that a trigger was sent and the exposure is shorter than the "
+                          "timeout");
+  }
+  Delivery delivery = std::move(ready_.front());
+  ready_.pop_front();
+  if (delivery.incomplete) {
+    throw DeviceError(ErrorKind::kDroppedFrame, device_name(),
+                      "frame " + std::to_string(delivery.frame.frame_id) +
+                          " arrived incomplete; skip this cycle and watch the failed-frame count");
+  }
+  return std::move(delivery.frame);
+}
+
+int SimCameraDevice::drain() {
+  std::lock_guard lock(mutex_);
+  const int n = static_cast<int>(ready_.size());
+  ready_.clear();
+  return n;
+}
+
+drivers::CameraStatistics SimCameraDevice::statistics() const {
+  std::lock_guard lock(mutex_);
+  return stats_;
+}
+
+bool SimCameraDevice::disconnected() const {
+  std::lock_guard lock(mutex_);
+  return disconnected_;
+}
+
+void SimCameraDevice::set_disconnect_callback(DisconnectCallback callback) {
+  std::lock_guard lock(mutex_);
+  callback_ = std::move(callback);
+}
+
+void SimCameraDevice::reconnect(std::chrono::milliseconds timeout) {
+  using Clock = std::chrono::steady_clock;
+  const auto deadline = Clock::now() + timeout;
+  auto delay = std::chrono::milliseconds(20);
+  for (;;) {
+    std::int64_t wait_ns = 0;
+    {
+      std::lock_guard lock(mutex_);
+      if (!disconnected_) return;
+      wait_ns = back_at_ns_ - now_ns();
+      if (wait_ns <= 0) {
+        // Back like a power-cycled camera: counters and clock restart, settings are re-applied.
+        disconnected_ = false;
+        callback_fired_ = false;
+        next_frame_id_ = 1;
+        epoch_ns_ = now_ns();
+        pending_.clear();
+        ready_.clear();
+        ++stats_.reconnects;
+        return;
+      }
+    }
+    const auto now = Clock::now();
+    if (now >= deadline) {
+      throw DeviceError(ErrorKind::kDisconnected, device_name(),
+                        "still unreachable after trying for " + std::to_string(timeout.count()) +
+                            " ms (" + disconnect_reason_ + "); check its cable and power");
+    }
+    const auto sleep =
+        std::min({std::chrono::duration_cast<std::chrono::nanoseconds>(delay),
+                  std::chrono::nanoseconds(wait_ns),
+                  std::chrono::duration_cast<std::chrono::nanoseconds>(deadline - now)});
+    std::this_thread::sleep_for(sleep);
+    delay = std::min(delay * 2, std::chrono::milliseconds(1000));
+  }
+}
+
+void SimCameraDevice::inject(const Fault& fault) {
+  std::lock_guard lock(mutex_);
+  faults_.push_back(fault);
+}
+
+void SimCameraDevice::unplug(std::chrono::milliseconds down) {
+  const std::string why = "unplugged for " + std::to_string(down.count()) + " ms";
+  DisconnectCallback callback;
+  {
+    std::lock_guard lock(mutex_);
+    callback = go_away(down, why);
+  }
+  fire(callback, why);
+}
+
+std::uint64_t SimCameraDevice::exposures() const {
+  std::lock_guard lock(mutex_);
+  return exposures_;
+}
+
+}  // namespace station::sim

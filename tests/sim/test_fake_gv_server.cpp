@@ -1,0 +1,585 @@
+// The project's fake GigE Vision cameras (sim/fake_gv_server.h) against the aravis backend, over
+// real GVCP/GVSP on loopback, in the test's own network namespace.
+//
+// Scenario: two FakeGvServer instances in this process, the paper rig's left camera on 127.0.0.1
+// and its right camera on 127.0.0.2, serving the default cylinder scene (seed 7) at 1280 x 1024
+// Mono8, exposure 1000 us, gain 0, software trigger polled at 100 Hz; the laser's state reaches
+// them through a SimLaser's state file. The aravis backend streams with the packet socket off and
+// an automatic socket buffer. The disconnect test runs the right camera as a station-fake-camera
+// process on 127.0.0.3 and SIGKILLs it.
+// Limits:
+//   - noise off: every received frame equals the expected exposure byte for byte;
+//   - noise on: every frame checked equals the expose() of the server's seed byte for byte, and
+//     its residual from the noise-free frame has a mean within 0.1 DN of 0 and a standard
+//     deviation within 5% of the sensor model;
+//   - 100 measurement cycles: no frame lost or incomplete (failed == 0, no kDroppedFrame or
+//     kTimeout), every delivered pair from one trigger (ids step together), lit frames served
+//     with the laser on and dark ones with it off; at most 3 cycles repeated after a timing slip
+//     (kDesync: the two cameras' trigger polls straddling a tick on a loaded host);
+//   - a killed camera is reported (callback and disconnected()) within 2 s, the next capture
+//     fails with kDisconnected at once, and after its restart the first pair comes within 5 s;
+//   - 0.1% GVSP loss, 60 triggers: at least 10 incomplete frames per camera, each counted with
+//     its missing packets and resend requests, none answered (ArvGvFakeCamera cannot resend);
+//     no incomplete frame handed out, and the pairs that do come equal the renders.
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <functional>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "drivers/error.h"
+#include "drivers/registry.h"
+#include "drivers/stereo_capture.h"
+#include "drivers/testing/child_process.h"
+#include "drivers/testing/private_netns.h"
+#include "sim/error.h"
+#include "sim/render.h"
+#include "sim/sensor.h"
+#include "sim/sim_laser.h"
+
+#if STATION_SIM_WITH_FAKE_GV
+#include "sim/fake_gv_server.h"
+#endif
+
+namespace station::sim {
+namespace {
+
+using drivers::ErrorKind;
+using drivers::LaserState;
+using std::chrono::milliseconds;
+using Clock = std::chrono::steady_clock;
+
+struct NetworkSetup {
+  bool ok = false;
+  std::string reason;
+};
+
+NetworkSetup& network() {
+  static NetworkSetup setup;
+  return setup;
+}
+
+// Runs before any test, while the process has one thread (Aravis and OpenCV start theirs later).
+class PrivateNetworkEnvironment : public ::testing::Environment {
+ public:
+  void SetUp() override {
+    const auto result =
+        drivers::testing::enter_private_network_namespace({"127.0.0.2/8", "127.0.0.3/8"});
+    network().ok = result.ok;
+    network().reason = result.reason;
+  }
+};
+
+[[maybe_unused]] ::testing::Environment* const kNetworkEnvironment =
+    ::testing::AddGlobalTestEnvironment(new PrivateNetworkEnvironment);
+
+#if STATION_SIM_WITH_FAKE_GV
+
+constexpr double kNoiseMeanMaxDn = 0.1;
+constexpr double kNoiseStdTolerance = 0.05;
+constexpr int kMaxSlips = 3;
+constexpr double kDisconnectLimitMs = 2000.0;
+constexpr double kResumeLimitMs = 5000.0;
+constexpr double kLossRatio = 0.001;
+// One 10 ms trigger tick, plus transfer and scheduling jitter: the frame-id check does the
+// pairing, the skew check only has to stop a stale frame.
+constexpr milliseconds kMaxSkew{50};
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+cv::Mat as_double(const cv::Mat& image) {
+  cv::Mat out;
+  image.convertTo(out, CV_64F);
+  return out;
+}
+
+SimSceneSpec scene() {
+  SimSceneSpec spec;
+  spec.seed = 7;
+  return spec;
+}
+
+std::string laser_file() {
+  return ::testing::TempDir() + "/fake-gv-laser-" + std::to_string(getpid());
+}
+
+drivers::BackendOptions loopback_options() {
+  return {{"packet_socket", "off"}, {"socket_buffer", "auto"}, {"packet_resend", "on"}};
+}
+
+drivers::CameraConfig camera_config() {
+  drivers::CameraConfig config;
+  config.pixel_format = drivers::PixelFormat::kMono8;
+  config.exposure_us = 1000;
+  config.gain_db = 0;
+  config.trigger = drivers::TriggerMode::kSoftware;
+  return config;
+}
+
+// The exposure of `view` a frame served with these settings shows (sim/render.h, not the server).
+cv::Mat expected_frame(const RenderedScene& view, const ServedFrame& served) {
+  SensorModel sensor = view.sensor;
+  sensor.exposure_us = served.exposure_us;
+  return expose_radiance(sensor_radiance(view, served.laser == LaserState::kOn)(served.roi), sensor,
+                         served.seed, served.noise_scale);
+}
+
+double model_noise_std(const RenderedScene& view, bool laser_on) {
+  const cv::Mat mean = mean_dn(sensor_radiance(view, laser_on), view.sensor);
+  const double g = view.sensor.dn_per_electron();
+  return std::sqrt(g * cv::mean(mean)[0] + view.sensor.read_noise_dn * view.sensor.read_noise_dn +
+                   1.0 / 12.0);
+}
+
+// Both servers live as long as the test process (as real cameras outlive their clients), so
+// every test resets what the last client wrote.
+struct Servers {
+  std::unique_ptr<FakeGvServer> left;
+  std::unique_ptr<FakeGvServer> right;
+};
+
+Servers& servers() {
+  static Servers s;
+  if (!s.left) {
+    FakeGvServerConfig config;
+    config.scene = scene();
+    config.laser_state_file = laser_file();
+    config.address = "127.0.0.1";
+    config.serial = "SIMGV-L";
+    config.camera = "left";
+    s.left = std::make_unique<FakeGvServer>(config);
+    config.address = "127.0.0.2";
+    config.serial = "SIMGV-R";
+    config.camera = "right";
+    s.right = std::make_unique<FakeGvServer>(config);
+  }
+  return s;
+}
+
+class FakeGv : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!network().ok) GTEST_SKIP() << "no private network namespace: " << network().reason;
+    laser_ = std::make_unique<SimLaser>(nullptr, SimLaserOptions{"fake-gv", laser_file()});
+    for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
+      s->start();
+      s->reset_settings();
+      s->set_noise_scale(1.0);
+      const FakeGvSettings settings = s->settings();
+      ASSERT_EQ(settings.roi, cv::Rect(0, 0, 1280, 1024));
+      ASSERT_FALSE(settings.trigger_on);
+    }
+  }
+
+  void TearDown() override {
+    laser_.reset();
+    unlink(laser_file().c_str());  // The servers read a missing file as "off".
+  }
+
+  std::unique_ptr<drivers::Camera> open(const std::string& id) {
+    auto camera = drivers::open_camera("aravis", id, loopback_options());
+    camera->configure(camera_config());
+    camera->start();
+    return camera;
+  }
+
+  static drivers::StereoCaptureConfig stereo_config() {
+    drivers::StereoCaptureConfig config;
+    config.grab_timeout = milliseconds(1000);
+    config.max_skew = kMaxSkew;
+    return config;
+  }
+
+  // The first frames after an acquisition start come on the fake camera's 100 ms idle loop:
+  // pairs until two in a row succeed.
+  static void warm_up(drivers::StereoCapture& stereo) {
+    int in_a_row = 0;
+    for (int attempt = 0; attempt < 10 && in_a_row < 2; ++attempt) {
+      try {
+        stereo.capture();
+        ++in_a_row;
+      } catch (const drivers::DeviceError& e) {
+        ASSERT_TRUE(e.kind() == ErrorKind::kDesync || e.kind() == ErrorKind::kDroppedFrame)
+            << e.what();
+        in_a_row = 0;
+      }
+    }
+    ASSERT_EQ(in_a_row, 2) << "no two pairs in a row within 10 warm-up attempts";
+  }
+
+  std::unique_ptr<SimLaser> laser_;
+};
+
+TEST_F(FakeGv, NoiseFreeFramesEqualTheRenderByteForByte) {
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) s->set_noise_scale(0.0);
+  auto left = open("127.0.0.1");
+  auto right = open("SIMGV-R");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  for (int cycle = 0; cycle < 3; ++cycle) {
+    const auto frames = drivers::capture_measurement(stereo, *laser_);
+    for (int k = 0; k < 4; ++k) {
+      const bool is_left = k % 2 == 0;
+      const bool lit = k < 2;
+      const drivers::StereoPair& pair = lit ? frames.lit : frames.dark;
+      const drivers::Frame& frame = is_left ? pair.left : pair.right;
+      FakeGvServer& server = is_left ? *servers().left : *servers().right;
+      ASSERT_EQ(frame.image.size(), cv::Size(1280, 1024));
+      const auto served = server.served_frame(frame.frame_id);
+      ASSERT_TRUE(served) << "frame " << frame.frame_id << " not served";
+      EXPECT_EQ(served->laser, lit ? LaserState::kOn : LaserState::kOff);
+      EXPECT_EQ(served->exposure_us, 1000u);
+      // The noise-free exposure of the clean view, independent of the seed.
+      ExposeOptions options;
+      options.noise_scale = 0.0;
+      options.laser_on = lit;
+      const cv::Mat expected = expose(server.view(), 12345, options);
+      EXPECT_EQ(cv::countNonZero(frame.image != expected), 0)
+          << (is_left ? "left" : "right") << (lit ? " lit" : " dark") << " frame differs";
+    }
+  }
+}
+
+TEST_F(FakeGv, HundredStereoCyclesLoseNothingAndFramesAreTheRenders) {
+  auto left = open("127.0.0.1");
+  auto right = open("127.0.0.2");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  const auto left_before = left->statistics();
+  const auto right_before = right->statistics();
+
+  constexpr int kCycles = 100;
+  int slips = 0, checked = 0, laser_mismatches = 0;
+  double worst_residual_mean = 0.0, worst_std_error = 0.0;
+  const auto t0 = Clock::now();
+  for (int cycle = 0; cycle < kCycles; ++cycle) {
+    drivers::MeasurementFrames frames;
+    try {
+      frames = drivers::capture_measurement(stereo, *laser_);
+    } catch (const drivers::DeviceError& e) {
+      ASSERT_EQ(laser_->state(), LaserState::kOff);
+      ASSERT_EQ(e.kind(), ErrorKind::kDesync) << e.what();
+      ASSERT_LE(++slips, kMaxSlips) << e.what();
+      --cycle;
+      continue;
+    }
+    ASSERT_EQ(laser_->state(), LaserState::kOff);
+    EXPECT_EQ(frames.dark.left.frame_id, frames.lit.left.frame_id + 1);
+    EXPECT_EQ(frames.dark.right.frame_id, frames.lit.right.frame_id + 1);
+    for (int k = 0; k < 4; ++k) {
+      const bool is_left = k % 2 == 0;
+      const bool lit = k < 2;
+      const drivers::StereoPair& pair = lit ? frames.lit : frames.dark;
+      const drivers::Frame& frame = is_left ? pair.left : pair.right;
+      FakeGvServer& server = is_left ? *servers().left : *servers().right;
+      const auto served = server.served_frame(frame.frame_id);
+      ASSERT_TRUE(served) << "frame " << frame.frame_id << " not served";
+      laser_mismatches += served->laser != (lit ? LaserState::kOn : LaserState::kOff);
+      // Every 10th cycle: the frame is the exposure of the render with the server's seed, and
+      // its noise is the sensor model's.
+      if (cycle % 10 != 0) continue;
+      const cv::Mat expected = expected_frame(server.view(), *served);
+      EXPECT_EQ(cv::countNonZero(frame.image != expected), 0) << "cycle " << cycle << " k " << k;
+      ExposeOptions options;
+      options.noise_scale = 0.0;
+      options.laser_on = lit;
+      cv::Scalar mean, sd;
+      cv::meanStdDev(as_double(frame.image) - as_double(expose(server.view(), 0, options)), mean,
+                     sd);
+      const double model = model_noise_std(server.view(), lit);
+      worst_residual_mean = std::max(worst_residual_mean, std::abs(mean[0]));
+      worst_std_error = std::max(worst_std_error, std::abs(sd[0] / model - 1.0));
+      ++checked;
+    }
+  }
+  const double seconds = ms_since(t0) / 1000.0;
+  const auto l = left->statistics();
+  const auto r = right->statistics();
+  std::printf(
+      "[  FIGURES ] %d cycles of 1280x1024 Mono8 pairs over loopback GigE Vision in "
+      "%.2f s: %.2f cycles/s, %d slips, worst skew %.2f ms; %d frames checked: residual "
+      "mean within %.4f DN, std within %.2f%% of the model\n",
+      kCycles, seconds, kCycles / seconds, slips, stereo.statistics().worst_skew_ns / 1e6, checked,
+      worst_residual_mean, 100.0 * worst_std_error);
+  RecordProperty("cycles_per_second", std::to_string(kCycles / seconds));
+  EXPECT_EQ(laser_mismatches, 0);
+  EXPECT_EQ(checked, 40);
+  EXPECT_LT(worst_residual_mean, kNoiseMeanMaxDn);
+  EXPECT_LT(worst_std_error, kNoiseStdTolerance);
+  EXPECT_EQ(l.failed - left_before.failed, 0u);
+  EXPECT_EQ(r.failed - right_before.failed, 0u);
+  EXPECT_EQ(l.missing_packets - left_before.missing_packets, 0u);
+  EXPECT_EQ(r.missing_packets - right_before.missing_packets, 0u);
+  EXPECT_EQ(l.timeouts - left_before.timeouts + r.timeouts - right_before.timeouts, 0u);
+  EXPECT_EQ(l.underruns + r.underruns, 0u);
+  EXPECT_GE(l.completed - left_before.completed, 2u * kCycles);
+  EXPECT_GE(r.completed - right_before.completed, 2u * kCycles);
+}
+
+// Waits until `address` answers on its GVCP port (the process bound it), at most `timeout`.
+bool wait_for_port(const std::string& address, milliseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  while (Clock::now() < deadline) {
+    if (gvcp_port_bound(address)) return true;
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  return false;
+}
+
+std::string fake_camera_tool() {
+  return std::string(STATION_BINARY_DIR) + "/sim/station-fake-camera";
+}
+
+std::string tool_log() {
+  return ::testing::TempDir() + "/station-fake-camera-" + std::to_string(getpid()) + ".log";
+}
+
+std::unique_ptr<drivers::testing::ChildProcess> start_tool(const std::string& address,
+                                                           const std::string& serial) {
+  auto child = std::make_unique<drivers::testing::ChildProcess>(
+      std::vector<std::string>{fake_camera_tool(), "--address", address, "--serial", serial,
+                               "--camera", "right", "--seed", "7", "--laser-state-file",
+                               laser_file()},
+      tool_log());
+  if (!wait_for_port(address, milliseconds(20000))) return nullptr;
+  return child;
+}
+
+// Kills the right camera (SIGKILL of its process, or stop() of the server in this process), and
+// measures how soon the capture sees it and how soon it captures again after the restart.
+void disconnect_and_resume(drivers::Camera& right, drivers::StereoCapture& stereo,
+                           const std::function<void()>& kill, const std::function<void()>& restart,
+                           const char* how) {
+  std::atomic<std::int64_t> reported_ns{0};
+  right.set_disconnect_callback([&](const drivers::DeviceError&) {
+    reported_ns.store(Clock::now().time_since_epoch().count());
+  });
+  const auto t_kill = Clock::now();
+  kill();
+  // The station loop polls disconnected() between cycles: a software trigger sent to a camera
+  // that is already dead waits for Aravis's GVCP retries (2.5 s, docs/drivers.md) however fast
+  // the disconnect was seen.
+  while (!right.disconnected() && ms_since(t_kill) < 10000) {
+    std::this_thread::sleep_for(milliseconds(5));
+  }
+  const double polled_ms = ms_since(t_kill);
+  ASSERT_TRUE(right.disconnected());
+  const auto t_capture = Clock::now();
+  try {
+    stereo.capture();
+    ADD_FAILURE() << "captured a pair from a dead camera";
+  } catch (const drivers::DeviceError& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kDisconnected) << e.what();
+  }
+  const double exception_ms = ms_since(t_capture);
+  ASSERT_NE(reported_ns.load(), 0);
+  const double callback_ms = std::chrono::duration<double, std::milli>(
+                                 Clock::time_point(Clock::duration(reported_ns.load())) - t_kill)
+                                 .count();
+  const auto t_restart = Clock::now();
+  restart();
+  bool resumed = false;
+  while (!resumed && ms_since(t_restart) < 10000) {
+    try {
+      if (right.disconnected()) stereo.reconnect(milliseconds(1000));
+      stereo.capture();
+      resumed = true;
+    } catch (const drivers::DeviceError& e) {
+      // Still coming up (kDisconnected), or its first frames late (kDesync): try again.
+    }
+  }
+  const double resume_ms = ms_since(t_restart);
+  std::printf(
+      "[  FIGURES ] %s: disconnect callback %.0f ms, disconnected() %.0f ms after the "
+      "kill, capture error after %.1f ms; first pair %.0f ms after the restart\n",
+      how, callback_ms, polled_ms, exception_ms, resume_ms);
+  EXPECT_LT(callback_ms, kDisconnectLimitMs);
+  EXPECT_LT(polled_ms, kDisconnectLimitMs);
+  EXPECT_LT(exception_ms, 50.0);  // Failed at once, without triggering.
+  EXPECT_TRUE(resumed);
+  EXPECT_LT(resume_ms, kResumeLimitMs);
+  EXPECT_EQ(right.statistics().reconnects, 1u);
+}
+
+TEST_F(FakeGv, KilledCameraProcessIsReportedAndCaptureResumesAfterRestart) {
+  if (access(fake_camera_tool().c_str(), X_OK) != 0) {
+    GTEST_SKIP() << "build station-fake-camera first: " << fake_camera_tool();
+  }
+  auto child = start_tool("127.0.0.3", "SIMGV-P");
+  ASSERT_TRUE(child) << "station-fake-camera did not bind 127.0.0.3:3956 within 20 s";
+  auto left = open("127.0.0.1");
+  auto right = open("127.0.0.3");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  disconnect_and_resume(
+      *right, stereo, [&] { child->kill(SIGKILL, milliseconds(2000)); },
+      [&] {
+        child = start_tool("127.0.0.3", "SIMGV-P");
+        ASSERT_TRUE(child);
+      },
+      "station-fake-camera SIGKILLed");
+  // And it keeps going with the restarted process.
+  int good = 0;
+  for (int i = 0; i < 10 && good < 5; ++i) {
+    try {
+      drivers::capture_measurement(stereo, *laser_);
+      ++good;
+    } catch (const drivers::DeviceError& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kDesync) << e.what();
+    }
+  }
+  EXPECT_EQ(good, 5);
+  if (!HasFailure()) unlink(tool_log().c_str());  // Kept when the test fails: the tool's output.
+}
+
+TEST_F(FakeGv, StoppedServerIsReportedAndCaptureResumesAfterStart) {
+  auto left = open("127.0.0.1");
+  auto right = open("127.0.0.2");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  disconnect_and_resume(
+      *right, stereo, [&] { servers().right->stop(); }, [&] { servers().right->start(); },
+      "FakeGvServer stopped");
+}
+
+TEST_F(FakeGv, PacketLossIsCountedAndIncompleteFramesAreNeverPaired) {
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
+    s->set_gvsp_lost_ratio(kLossRatio);
+  }
+  auto left = open("127.0.0.1");
+  auto right = open("127.0.0.2");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  constexpr int kTriggers = 60;
+  int good = 0, dropped = 0, other = 0;
+  for (int i = 0; i < kTriggers; ++i) {
+    try {
+      const drivers::StereoPair pair = stereo.capture();
+      // A delivered pair is whole: it equals what the servers sent.
+      const auto served = servers().left->served_frame(pair.left.frame_id);
+      ASSERT_TRUE(served);
+      EXPECT_EQ(
+          cv::countNonZero(pair.left.image != expected_frame(servers().left->view(), *served)), 0);
+      ++good;
+    } catch (const drivers::DeviceError& e) {
+      EXPECT_NE(e.kind(), ErrorKind::kDisconnected) << e.what();
+      if (e.kind() == ErrorKind::kDroppedFrame) {
+        ++dropped;
+      } else {
+        ++other;
+      }
+    }
+  }
+  const auto l = left->statistics();
+  const auto r = right->statistics();
+  std::printf(
+      "[  FIGURES ] %.1f%% GVSP loss, %d triggers of 1280x1024 pairs: %d pairs, %d dropped, %d "
+      "other; left %llu completed, %llu failed, %llu missing packets, %llu resend requests, "
+      "%llu resent; right %llu completed, %llu failed, %llu missing, %llu requests, %llu resent\n",
+      100.0 * kLossRatio, kTriggers, good, dropped, other, (unsigned long long)l.completed,
+      (unsigned long long)l.failed, (unsigned long long)l.missing_packets,
+      (unsigned long long)l.resend_requests, (unsigned long long)l.resent_packets,
+      (unsigned long long)r.completed, (unsigned long long)r.failed,
+      (unsigned long long)r.missing_packets, (unsigned long long)r.resend_requests,
+      (unsigned long long)r.resent_packets);
+  EXPECT_EQ(good + dropped + other, kTriggers);
+  EXPECT_LE(other, kTriggers / 10);
+  for (const drivers::CameraStatistics* s : {&l, &r}) {
+    // About 890 packets a frame: at 0.1% six frames in ten lose one. Aravis counts every packet
+    // after the first gap of a frame that stays incomplete, so a failed frame misses at least 1.
+    EXPECT_GE(s->failed, 10u);
+    EXPECT_GE(s->missing_packets, s->failed);
+    EXPECT_GE(s->resend_requests, s->failed);
+    // ArvGvFakeCamera ignores PACKETRESEND (Aravis 0.8.26): nothing comes again.
+    EXPECT_EQ(s->resent_packets, 0u);
+    EXPECT_GE(s->completed + s->failed, static_cast<std::uint64_t>(kTriggers - other));
+  }
+  EXPECT_GT(good, 0);
+  EXPECT_GT(dropped, 0);
+}
+
+TEST_F(FakeGv, SettingsPersistBetweenClientsUntilReset) {
+  {
+    auto camera = drivers::open_camera("aravis", "127.0.0.1", loopback_options());
+    drivers::CameraConfig config = camera_config();
+    config.roi = {64, 32, 320, 240};
+    config.pixel_format = drivers::PixelFormat::kMono16;
+    config.exposure_us = 2000;
+    camera->configure(config);
+    camera->start();
+    // The fake camera's first frame after an acquisition start comes late, or now and then
+    // incomplete: a few tries.
+    drivers::Frame frame;
+    for (int attempt = 0; attempt < 4 && frame.image.empty(); ++attempt) {
+      camera->software_trigger();
+      try {
+        frame = camera->grab(milliseconds(1000));
+      } catch (const drivers::DeviceError& e) {
+        ASSERT_TRUE(e.kind() == ErrorKind::kTimeout || e.kind() == ErrorKind::kDroppedFrame)
+            << e.what();
+        camera->drain();
+      }
+    }
+    ASSERT_FALSE(frame.image.empty());
+    EXPECT_EQ(frame.image.type(), CV_16UC1);
+    const auto served = servers().left->served_frame(frame.frame_id);
+    ASSERT_TRUE(served);
+    EXPECT_EQ(served->roi, cv::Rect(64, 32, 320, 240));
+    // Mono16 is the same scene on a 16-bit scale: compare with its own expected exposure.
+    SensorModel sensor = servers().left->view().sensor;
+    sensor.bit_depth = 16;
+    sensor.read_noise_dn *= 65535.0 / 255.0;
+    sensor.exposure_us = 2000;
+    const cv::Mat expected = expose_radiance(
+        sensor_radiance(servers().left->view(), false)(served->roi), sensor, served->seed, 1.0);
+    EXPECT_EQ(cv::countNonZero(frame.image != expected), 0);
+  }
+  // The client is gone; the camera keeps what it wrote, as real cameras do.
+  FakeGvSettings settings = servers().left->settings();
+  EXPECT_EQ(settings.roi, cv::Rect(64, 32, 320, 240));
+  EXPECT_EQ(settings.exposure_us, 2000u);
+  EXPECT_TRUE(settings.trigger_on);
+  servers().left->reset_settings();
+  settings = servers().left->settings();
+  EXPECT_EQ(settings.roi, cv::Rect(0, 0, 1280, 1024));
+  EXPECT_EQ(settings.exposure_us, 1000u);
+  EXPECT_FALSE(settings.trigger_on);
+}
+
+TEST(FakeGvServerErrors, AddressesAreChecked) {
+  if (!network().ok) GTEST_SKIP() << "no private network namespace: " << network().reason;
+  FakeGvServerConfig config;
+  config.address = "127.0.0.9x";
+  EXPECT_THROW(FakeGvServer(config, std::make_shared<RenderedScene>()), SimError);
+  config.address = "10.99.99.99";  // Not on any interface of the namespace.
+  try {
+    gvcp_port_bound(config.address);
+    ADD_FAILURE() << "a foreign address passed";
+  } catch (const SimError& e) {
+    EXPECT_NE(std::string(e.what()).find("10.99.99.99"), std::string::npos) << e.what();
+  }
+  config.serial = "A-SERIAL-THAT-IS-TOO-LONG";
+  config.address = "127.0.0.1";
+  EXPECT_THROW(FakeGvServer(config, std::make_shared<RenderedScene>()), SimError);
+}
+
+#else
+
+TEST(FakeGv, NotBuilt) { GTEST_SKIP() << "configured with STATION_WITH_ARAVIS=OFF"; }
+
+#endif  // STATION_SIM_WITH_FAKE_GV
+
+}  // namespace
+}  // namespace station::sim
