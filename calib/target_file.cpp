@@ -13,6 +13,7 @@
 #include <opencv2/core.hpp>
 
 #include "calib/error.h"
+#include "calib/yaml_fields.h"
 
 namespace station::calib {
 
@@ -34,20 +35,21 @@ std::optional<TargetFeature> parse_target_feature(std::string_view name) {
 
 namespace {
 
+using Fields = YamlFields<CalibError>;
+
 [[noreturn]] void fail(const std::string& where, const std::string& field,
                        const std::string& what) {
-  throw CalibError(where + ": " + field + ": " + what);
+  Fields::fail(where, field, what);
 }
 
-std::string format_number(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.9g", v);
-  return buf;
-}
+std::string format_number(double v) { return format_field_number(v); }
 
-void check_finite(const std::string& where, const std::string& field, double v) {
-  if (!std::isfinite(v)) fail(where, field, "not a finite number");
-}
+// Typed readers: each names the field it failed on (calib/yaml_fields.h).
+constexpr auto check_finite = &Fields::check_finite;
+constexpr auto require = &Fields::require;
+constexpr auto read_real = &Fields::read_real;
+constexpr auto read_int = &Fields::read_int;
+constexpr auto read_string = &Fields::read_string;
 
 void check_vector(const std::string& where, const std::string& field, const Eigen::VectorXd& v) {
   for (int i = 0; i < v.size(); ++i) check_finite(where, field, v[i]);
@@ -76,32 +78,6 @@ void validate_plane(const TargetPlane& p, const std::string& where, const std::s
   if (p.rows < 1) fail(where, prefix + ".rows", "must be at least 1");
   if (p.columns < 1) fail(where, prefix + ".columns", "must be at least 1");
   if (!(p.pitch_mm > 0.0)) fail(where, prefix + ".pitch_mm", "must be positive");
-}
-
-// Typed readers: each names the field it failed on.
-cv::FileNode require(const cv::FileNode& parent, const char* key, const std::string& where,
-                     const std::string& field) {
-  const cv::FileNode node = parent[key];
-  if (node.empty() || node.isNone()) fail(where, field, "missing");
-  return node;
-}
-
-double read_real(const cv::FileNode& node, const std::string& where, const std::string& field) {
-  if (!node.isReal() && !node.isInt()) fail(where, field, "not a number");
-  const double v = node.real();
-  check_finite(where, field, v);
-  return v;
-}
-
-int read_int(const cv::FileNode& node, const std::string& where, const std::string& field) {
-  if (!node.isInt()) fail(where, field, "not an integer");
-  return static_cast<int>(node);
-}
-
-std::string read_string(const cv::FileNode& node, const std::string& where,
-                        const std::string& field) {
-  if (!node.isString()) fail(where, field, "not a string");
-  return node.string();
 }
 
 Eigen::VectorXd read_vector(const cv::FileNode& node, int size, const std::string& where,

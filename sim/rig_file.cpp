@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include "calib/yaml_fields.h"
 #include "sim/error.h"
 
 namespace station::sim {
@@ -23,20 +24,21 @@ constexpr double kRotationTolerance = 1e-6;
 constexpr double kMaxPsfSigmaPx = 20.0;
 constexpr int kMaxImageSide = 16384;
 
+using Fields = calib::YamlFields<SimError>;
+
 [[noreturn]] void fail(const std::string& where, const std::string& field,
                        const std::string& what) {
-  throw SimError(where + ": " + field + ": " + what);
+  Fields::fail(where, field, what);
 }
 
-std::string number(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.9g", v);
-  return buf;
-}
+std::string number(double v) { return calib::format_field_number(v); }
 
-void check_finite(const std::string& where, const std::string& field, double v) {
-  if (!std::isfinite(v)) fail(where, field, "not a finite number");
-}
+// Typed readers: each names the field it failed on (calib/yaml_fields.h).
+constexpr auto check_finite = &Fields::check_finite;
+constexpr auto require = &Fields::require;
+constexpr auto read_real = &Fields::read_real;
+constexpr auto read_int = &Fields::read_int;
+constexpr auto read_string = &Fields::read_string;
 
 void validate_camera(const SimCamera& c, const std::string& where, const std::string& name) {
   const calib::Camera& cam = c.camera;
@@ -80,31 +82,6 @@ void validate_camera(const SimCamera& c, const std::string& where, const std::st
   if (s.psf_sigma_px < 0.0 || s.psf_sigma_px > kMaxPsfSigmaPx) {
     fail(where, f("psf_sigma_px"), "must be in [0, " + number(kMaxPsfSigmaPx) + "] px");
   }
-}
-
-cv::FileNode require(const cv::FileNode& parent, const std::string& key, const std::string& where,
-                     const std::string& field) {
-  const cv::FileNode node = parent[key];
-  if (node.empty() || node.isNone()) fail(where, field, "missing");
-  return node;
-}
-
-double read_real(const cv::FileNode& node, const std::string& where, const std::string& field) {
-  if (!node.isReal() && !node.isInt()) fail(where, field, "not a number");
-  const double v = node.real();
-  check_finite(where, field, v);
-  return v;
-}
-
-int read_int(const cv::FileNode& node, const std::string& where, const std::string& field) {
-  if (!node.isInt()) fail(where, field, "not an integer");
-  return static_cast<int>(node);
-}
-
-std::string read_string(const cv::FileNode& node, const std::string& where,
-                        const std::string& field) {
-  if (!node.isString()) fail(where, field, "not a string");
-  return node.string();
 }
 
 // An !!opencv-matrix of the given size (cols < 0: any), as doubles, all finite.
