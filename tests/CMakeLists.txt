@@ -13,8 +13,14 @@ function(station_add_tests dir)
     target_compile_definitions(${target} PRIVATE
       STATION_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
       STATION_BINARY_DIR="${PROJECT_BINARY_DIR}")
+    # Tests that stream from fake GigE cameras count lost packets and time disconnects: they run
+    # alone, so that a parallel test's load does not become their packet loss.
+    set(serial FALSE)
+    if(name MATCHES "fake|aravis")
+      set(serial TRUE)
+    endif()
     gtest_discover_tests(${target} TEST_PREFIX "${dir}." DISCOVERY_TIMEOUT 60
-      PROPERTIES TIMEOUT 600)
+      PROPERTIES TIMEOUT 600 RUN_SERIAL ${serial})
     list(APPEND targets ${target})
   endforeach()
   set(station_test_targets ${targets} PARENT_SCOPE)
