@@ -27,7 +27,7 @@ Triangulated triangulate_linear(const Camera& left, const Camera& right,
                                 const Eigen::Vector2d& left_px, const Eigen::Vector2d& right_px);
 
 // Starts from the linear point and minimises the summed squared reprojection error in both
-// distorted images over X (Ceres TinySolver, a few Gauss-Newton steps).
+// distorted images over X (a few Gauss-Newton steps with the analytic Jacobian).
 Triangulated triangulate_optimal(const Camera& left, const Camera& right,
                                  const Eigen::Vector2d& left_px, const Eigen::Vector2d& right_px);
 

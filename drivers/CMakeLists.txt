@@ -68,7 +68,5 @@ else()
   target_compile_definitions(station_drivers PUBLIC STATION_DRIVERS_WITH_GPIOD=0)
 endif()
 
-add_executable(station-capture station_capture_main.cpp)
-target_link_libraries(station-capture PRIVATE
-  station::drivers CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs)
-install(TARGETS station-capture)
+# The station-capture tool (sim/station_capture_main.cpp) is built in sim/CMakeLists.txt: it offers
+# the sim backend too, and station::sim depends on this library, not the other way round.

@@ -57,8 +57,9 @@ struct Frame {
   // The camera's own clock (device ticks converted to ns); only comparable between cameras whose
   // clocks are synchronised (PTP), 0 if the device gives none.
   std::int64_t camera_timestamp_ns = 0;
-  // CLOCK_MONOTONIC, ns, when the host received the frame (Aravis: completion of the frame;
-  // V4L2: the kernel's buffer timestamp). Comparable between cameras on one host.
+  // CLOCK_MONOTONIC, ns, when the host received the frame (Aravis: arrival of its first packet,
+  // the GVSP leader, so a frame completed late by resends keeps its early time; V4L2: the
+  // kernel's buffer timestamp). Comparable between cameras on one host.
   std::int64_t host_timestamp_ns = 0;
   // The device's frame counter (GigE Vision block id, V4L2 sequence): consecutive frames differ
   // by one, so a gap is a lost frame.

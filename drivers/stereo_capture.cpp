@@ -1,6 +1,8 @@
 // StereoCapture: triggering, pairing by frame id and timestamp, resync; the measurement cycle.
 #include "drivers/stereo_capture.h"
 
+#include <time.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <string>
@@ -25,6 +27,37 @@ void StereoCapture::trigger() {
     // Back to back so that the two exposures start as close together as the link allows.
     left_.software_trigger();
     right_.software_trigger();
+  }
+}
+
+std::int64_t StereoCapture::host_now_ns() const {
+  if (config_.host_clock_ns) return config_.host_clock_ns();
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+Frame StereoCapture::grab_for_trigger(Camera& camera, std::int64_t trigger_ns) {
+  using Clock = std::chrono::steady_clock;
+  const auto deadline = Clock::now() + config_.grab_timeout;
+  const std::int64_t earliest_ns = trigger_ns - config_.stale_allowance.count();
+  std::uint64_t stale = 0;
+  for (;;) {
+    const auto remaining = std::chrono::ceil<std::chrono::milliseconds>(deadline - Clock::now());
+    if (stale > 0 && remaining.count() <= 0) {
+      throw DeviceError(ErrorKind::kTimeout, camera.info().id,
+                        "no frame of this trigger within " +
+                            std::to_string(config_.grab_timeout.count()) + " ms, only " +
+                            std::to_string(stale) +
+                            " stamped before it (stale, discarded): check that the camera is "
+                            "triggered and that the exposure is shorter than the timeout");
+    }
+    Frame frame = camera.grab(std::max(remaining, std::chrono::milliseconds(0)));
+    // Host stamps are taken when the frame started to arrive, so a frame of an earlier trigger
+    // completed late still carries a time before this trigger: never pair it.
+    if (frame.host_timestamp_ns >= earliest_ns) return frame;
+    ++stale;
+    ++statistics_.stale_frames;
   }
 }
 
@@ -57,9 +90,11 @@ StereoPair StereoCapture::capture() {
 
   StereoPair pair;
   try {
+    // Read before triggering: every frame of this trigger is stamped after it.
+    const std::int64_t trigger_ns = host_now_ns();
     trigger();
-    pair.left = left_.grab(config_.grab_timeout);
-    pair.right = right_.grab(config_.grab_timeout);
+    pair.left = grab_for_trigger(left_, trigger_ns);
+    pair.right = grab_for_trigger(right_, trigger_ns);
   } catch (const DeviceError&) {
     // The other camera's frame of this trigger may still arrive: clear it before the next pair.
     ++statistics_.failed_pairs;

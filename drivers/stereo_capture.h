@@ -3,7 +3,9 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <optional>
+#include <string>
 
 #include "drivers/camera.h"
 #include "drivers/laser.h"
@@ -31,6 +33,16 @@ struct StereoCaptureConfig {
   // Largest timestamp difference of one pair. The frame-id check catches a whole-frame slip, so
   // this only has to exceed the transfer jitter and stay below the trigger period.
   std::chrono::nanoseconds max_skew = std::chrono::milliseconds(10);
+  // A frame whose host timestamp is earlier than the trigger it is grabbed for, by more than
+  // this, was exposed for an earlier trigger (a straggler after a timeout, a spurious extra
+  // frame): it is discarded and counted in StereoStatistics::stale_frames. The allowance covers
+  // the backends' conversion of their stamps onto CLOCK_MONOTONIC; it must stay below the
+  // trigger period.
+  std::chrono::nanoseconds stale_allowance = std::chrono::milliseconds(1);
+  // The host clock the cameras' Frame::host_timestamp_ns are on, read just before each trigger.
+  // Empty: CLOCK_MONOTONIC, as every backend stamps. Test doubles with a time line of their own
+  // give theirs.
+  std::function<std::int64_t()> host_clock_ns;
 };
 
 struct StereoPair {
@@ -46,6 +58,9 @@ struct StereoStatistics {
   std::uint64_t resyncs = 0;
   std::uint64_t failed_pairs = 0;  // capture() calls that threw.
   std::int64_t worst_skew_ns = 0;  // Largest |skew| of a delivered pair.
+  // Frames stamped before the trigger they were grabbed for, discarded (see
+  // StereoCaptureConfig::stale_allowance). Frames thrown away by a resync's drain are not counted.
+  std::uint64_t stale_frames = 0;
 };
 
 class StereoCapture {
@@ -53,8 +68,10 @@ class StereoCapture {
   // Both cameras must be configured for the matching TriggerMode and started. Not owned.
   StereoCapture(Camera& left, Camera& right, StereoCaptureConfig config);
 
-  // Triggers once and returns the pair. On a mismatch (frame ids out of step with the first pair
-  // since the last sync, or timestamps further apart than max_skew) it resyncs and throws
+  // Triggers once and returns the pair of that trigger. A frame stamped before the trigger is
+  // an earlier trigger's (a straggler) and is discarded, counted in stale_frames, and the next one
+  // taken within grab_timeout. On a mismatch (frame ids out of step with the first pair since
+  // the last sync, or timestamps further apart than max_skew) it resyncs and throws
   // DeviceError(kDesync); the next call starts clean. Also throws kTimeout, kDroppedFrame and
   // kDisconnected from the cameras; after those the next call resyncs first.
   StereoPair capture();
@@ -71,6 +88,9 @@ class StereoCapture {
 
  private:
   void trigger();
+  std::int64_t host_now_ns() const;
+  // The camera's first frame stamped no earlier than `trigger_ns` (less the allowance).
+  Frame grab_for_trigger(Camera& camera, std::int64_t trigger_ns);
   std::int64_t skew_of(const Frame& left, const Frame& right) const;
   [[noreturn]] void desync(const std::string& why);
 

@@ -8,6 +8,7 @@ add_library(station_measure
   pairing.cpp
   pipeline.cpp
   plane.cpp
+  robust_least_squares.cpp
   result.cpp
   stripe.cpp
   stripe_columns.cpp

@@ -43,6 +43,7 @@ void validate(const FitOptions& o) {
   if (!(o.min_arc_deg >= 0.0 && o.min_arc_deg < 360.0)) fail("min_arc_deg", "must be in [0, 360)");
   if (o.max_iterations < 1) fail("max_iterations", "must be at least 1");
   if (!(o.outlier_sigmas > 0.0)) fail("outlier_sigmas", "must be positive");
+  if (o.weight_half_window < 0) fail("weight_half_window", "must be 0 (off) or positive");
   for (const auto* v : {&o.axis_direction, &o.laser_plane_normal}) {
     if (v->has_value() && !((*v)->allFinite() && (*v)->norm() > 1e-12)) {
       fail(v == &o.axis_direction ? "axis_direction" : "laser_plane_normal",
@@ -224,6 +225,35 @@ double correlation_time(std::span<const double> series) {
 double diameter_uncertainty(double variance, const FitResult& result, const FitOptions& options) {
   const double factor = options.correlated_residuals ? std::sqrt(result.correlation_time) : 1.0;
   return 2.0 * std::sqrt(std::max(variance, 0.0)) * result.sigma_mm * factor;
+}
+
+bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
+                   std::vector<double>* weights) {
+  const int n = static_cast<int>(residuals.size());
+  weights->assign(n, 1.0);
+  if (half_window <= 0 || n < 4 * half_window + 2) return false;
+  const double sigma = robust_sigma(residuals);
+  if (!(sigma > 0.0)) return false;
+  // Squared residuals clipped at the outlier level, so that an outlier does not take the weight
+  // of its neighbours; the local variance floored at a sixteenth of the global one (weights at
+  // most 4 times the typical one), so that a run of lucky residuals does not pin the fit.
+  const double clip = outlier_sigmas * outlier_sigmas * sigma * sigma;
+  const double floor = sigma * sigma / 16.0;
+  const int width = 2 * half_window + 1;
+  std::vector<double> sq(n);
+  for (int i = 0; i < n; ++i) sq[i] = std::min(residuals[i] * residuals[i], clip);
+  double window = 0.0;
+  for (int j = 0; j < width; ++j) window += sq[j];
+  int first = 0;  // window = sq[first .. first + width - 1]
+  double sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const int want = std::clamp(i - half_window, 0, n - width);
+    while (first < want) window += sq[first + width] - sq[first], ++first;
+    (*weights)[i] = 1.0 / std::sqrt(std::max(window / width, floor));
+    sum += (*weights)[i];
+  }
+  for (double& w : *weights) w *= n / sum;
+  return true;
 }
 
 void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,

@@ -55,6 +55,12 @@ struct FitOptions {
   // autocorrelation time of the residuals in point order (C. J. Geyer, "Practical Markov chain
   // Monte Carlo", Statistical Science 7(4), 1992: the initial monotone positive sequence).
   bool correlated_residuals = true;
+  // Points are not equally precise: where a camera sees the surface at a grazing angle or the
+  // stripe is dim, a pixel of stripe error is worth more millimetres. With a half-window h > 0,
+  // circle-axis weights each residual by 1 / its local RMS, taken over the 2h + 1 neighbours in
+  // point order of the first robust fit's residuals (feasible weighted least squares), and fits
+  // again; 0 fits unweighted. The uncertainty then comes from the weighted fit's covariance.
+  int weight_half_window = 15;
 };
 
 // Throws MeasureError naming the field if an option is out of range.

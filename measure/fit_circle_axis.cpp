@@ -16,29 +16,34 @@ namespace station::measure {
 
 namespace {
 
-// Geometric distance of a plane point to the circle (cx, cy, r).
+// Geometric distance of a plane point to the circle (cx, cy, r), times the point's weight (read
+// through the pointer at every evaluation, so that reweighting needs no new problem).
 struct CircleDistance {
-  explicit CircleDistance(const Eigen::Vector2d& p) : x_(p.x()), y_(p.y()) {}
+  CircleDistance(const Eigen::Vector2d& p, const double* weight)
+      : x_(p.x()), y_(p.y()), w_(weight) {}
 
   template <typename T>
   bool operator()(const T* c, T* residual) const {
     using std::sqrt;
     const T dx = T(x_) - c[0];
     const T dy = T(y_) - c[1];
-    residual[0] = sqrt(dx * dx + dy * dy) - c[2];
+    residual[0] = (sqrt(dx * dx + dy * dy) - c[2]) * *w_;
     return true;
   }
 
-  static ceres::CostFunction* Create(const Eigen::Vector2d& p) {
-    return new ceres::AutoDiffCostFunction<CircleDistance, 1, 3>(new CircleDistance(p));
+  static ceres::CostFunction* Create(const Eigen::Vector2d& p, const double* weight) {
+    return new ceres::AutoDiffCostFunction<CircleDistance, 1, 3>(new CircleDistance(p, weight));
   }
 
   double x_, y_;
+  const double* w_;
 };
 
-std::vector<double> circle_residuals(std::span<const Eigen::Vector2d> pts, const double* c) {
+// Residuals with the weights (all 1 for the plain distances).
+std::vector<double> circle_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
+                                     std::span<const double> weights) {
   std::vector<double> r(pts.size());
-  for (size_t i = 0; i < pts.size(); ++i) CircleDistance{pts[i]}(c, &r[i]);
+  for (size_t i = 0; i < pts.size(); ++i) CircleDistance{pts[i], &weights[i]}(c, &r[i]);
   return r;
 }
 
@@ -107,17 +112,22 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
 
   FitResult result;
   result.model = model;
-  std::vector<double> residuals = circle_residuals(pts, c);
+  std::vector<double> weights(pts.size(), 1.0);
+  const std::vector<double> unit(pts.size(), 1.0);
+  std::vector<double> residuals = circle_residuals(pts, c, weights);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   double cost = 0.0;
   Eigen::MatrixXd cov;
   bool cov_ok = false;
   detail::SharedLoss loss(options.loss, scale);
   ceres::Problem problem(detail::problem_options());
-  for (const auto& p : pts) problem.AddResidualBlock(CircleDistance::Create(p), loss.get(), c);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    problem.AddResidualBlock(CircleDistance::Create(pts[i], &weights[i]), loss.get(), c);
+  }
   problem.SetParameterLowerBound(c, 2, 1e-9);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
-  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
+  // unless the first fit's residuals set weights (FitOptions::weight_half_window).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     ceres::Solver::Summary summary;
@@ -127,9 +137,14 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
     }
     result.iterations += static_cast<int>(summary.iterations.size());
     cost = summary.final_cost;
-    residuals = circle_residuals(pts, c);
+    bool reweighted = false;
+    if (round == 0) {
+      reweighted = detail::local_weights(circle_residuals(pts, c, unit), options.weight_half_window,
+                                         options.outlier_sigmas, &weights);
+    }
+    residuals = circle_residuals(pts, c, weights);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
-    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
     if (circle_arc_deg(pts, c) >= options.min_arc_deg) {
@@ -137,7 +152,14 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
     }
     break;
   }
+  // Sigma and correlation time from the weighted residuals, which the covariance is of; the RMS
+  // reported is of the plain distances, in mm.
   detail::finish_statistics(residuals, cost, 3, options, &result);
+  {
+    double ss = 0.0;
+    for (double r : circle_residuals(pts, c, unit)) ss += r * r;
+    result.rms_mm = std::sqrt(ss / n);
+  }
 
   result.arc_deg = circle_arc_deg(pts, c);
   result.diameter_mm = 2.0 * c[2];

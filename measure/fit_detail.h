@@ -71,6 +71,12 @@ std::string check_points(std::span<const Eigen::Vector3d> points, int min_points
 // a series, at least 1.
 double correlation_time(std::span<const double> series);
 
+// Weights of FitOptions::weight_half_window: 1 / the local RMS of the residuals (in point order),
+// normalised to a mean of 1. False (and all weights 1) when the window is 0 or the points too few
+// (fewer than four windows).
+bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
+                   std::vector<double>* weights);
+
 // Fills rms, sigma, correlation time and outlier count from the final residuals (in point order)
 // and the robust cost.
 void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,

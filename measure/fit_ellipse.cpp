@@ -1,57 +1,76 @@
-// Ellipse fit of a planar profile: Halir-Flusser start, Ceres orthogonal-distance refinement.
+// Ellipse fit of a planar profile: Halir-Flusser start, robust orthogonal-distance refinement.
 #include "measure/fit_ellipse.h"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <sstream>
 #include <vector>
 
-#include <ceres/ceres.h>
 #include <Eigen/Dense>
 
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_detail.h"
 #include "measure/plane.h"
+#include "measure/robust_least_squares.h"
 
 namespace station::measure {
 
 namespace {
 
-// Signed orthogonal distance of a plane point to the ellipse (cx, cy, a, b, angle), positive
-// outside. The nearest point's parameter is found in double precision and then held fixed: at
+// Signed orthogonal distances of the plane points to the ellipse (cx, cy, a, b, angle), positive
+// outside. Each nearest point's parameter is found in double precision and then held fixed: at
 // the nearest point the distance is stationary in it, so the derivative with respect to the
 // ellipse is exact without differentiating the search (the envelope theorem), and the residual
-// needs no per-point parameter block.
-struct EllipseDistance {
-  explicit EllipseDistance(const Eigen::Vector2d& p) : x_(p.x()), y_(p.y()) {}
+// needs no per-point parameter block. The Jacobian is written out (it is what autodiff gave,
+// at a fifth of the cost: bench_measure, BM_Fit/0).
+class EllipseResiduals final : public detail::ResidualModel {
+ public:
+  explicit EllipseResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts) {}
 
-  template <typename T>
-  bool operator()(const T* e, T* residual) const {
-    using std::cos;
-    using std::sin;
-    const T c = cos(e[4]);
-    const T s = sin(e[4]);
-    const T dx = T(x_) - e[0];
-    const T dy = T(y_) - e[1];
-    const T u = c * dx + s * dy;
-    const T v = -s * dx + c * dy;
-    const double a = detail::scalar(e[2]);
-    const double b = detail::scalar(e[3]);
-    double ct, st;
-    ellipse_foot_point(detail::scalar(u), detail::scalar(v), a, b, &ct, &st);
-    // Outward unit normal at the foot.
-    const double nx = b * ct;
-    const double ny = a * st;
-    const double norm = std::sqrt(nx * nx + ny * ny);
-    residual[0] = ((u - e[2] * ct) * nx + (v - e[3] * st) * ny) / norm;
+  int residual_count() const override { return static_cast<int>(pts_.size()); }
+  int parameter_count() const override { return 5; }
+
+  bool evaluate(const double* e, double* r, double* jacobian) override {
+    const double c = std::cos(e[4]);
+    const double s = std::sin(e[4]);
+    const double a = e[2];
+    const double b = e[3];
+    for (size_t i = 0; i < pts_.size(); ++i) {
+      const double dx = pts_[i].x() - e[0];
+      const double dy = pts_[i].y() - e[1];
+      const double u = c * dx + s * dy;
+      const double v = -s * dx + c * dy;
+      double ct, st;
+      ellipse_foot_point(u, v, a, b, &ct, &st);
+      // Outward unit normal at the foot.
+      const double nx = b * ct;
+      const double ny = a * st;
+      const double norm = std::sqrt(nx * nx + ny * ny);
+      r[i] = ((u - a * ct) * nx + (v - b * st) * ny) / norm;
+      if (jacobian == nullptr) continue;
+      // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
+      // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u).
+      const double Nx = nx / norm;
+      const double Ny = ny / norm;
+      double* row = jacobian + 5 * i;
+      row[0] = -c * Nx + s * Ny;
+      row[1] = -s * Nx - c * Ny;
+      row[2] = -Nx * ct;
+      row[3] = -Ny * st;
+      row[4] = Nx * v - Ny * u;
+    }
     return true;
   }
 
-  static ceres::CostFunction* Create(const Eigen::Vector2d& p) {
-    return new ceres::AutoDiffCostFunction<EllipseDistance, 1, 5>(new EllipseDistance(p));
+  // The semi-axes stay positive.
+  void project(double* e) const override {
+    e[2] = std::max(e[2], 1e-9);
+    e[3] = std::max(e[3], 1e-9);
   }
 
-  double x_, y_;
+ private:
+  std::span<const Eigen::Vector2d> pts_;
 };
 
 std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) {
@@ -78,12 +97,6 @@ std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) 
   e.b = std::sqrt(major == 0 ? s1 : s0);
   e.angle = std::atan2(v.y(), v.x());
   return e;
-}
-
-std::vector<double> ellipse_residuals(std::span<const Eigen::Vector2d> pts, const double* e) {
-  std::vector<double> r(pts.size());
-  for (size_t i = 0; i < pts.size(); ++i) EllipseDistance{pts[i]}(e, &r[i]);
-  return r;
 }
 
 // Angular extent of the points: the ellipse's parameter is the angle around the cylinder's axis.
@@ -246,36 +259,36 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
 
   FitResult result;
   result.model = model;
-  std::vector<double> residuals = ellipse_residuals(pts, e);
+  EllipseResiduals residual_model(pts);
+  std::vector<double> residuals(pts.size());
+  residual_model.evaluate(e, residuals.data(), nullptr);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   double cost = 0.0;
+  double arc_deg = 0.0;
   Eigen::MatrixXd cov;
   bool cov_ok = false;
   detail::SharedLoss loss(options.loss, scale);
-  ceres::Problem problem(detail::problem_options());
-  for (const auto& p : pts) problem.AddResidualBlock(EllipseDistance::Create(p), loss.get(), e);
-  problem.SetParameterLowerBound(e, 2, 1e-9);
-  problem.SetParameterLowerBound(e, 3, 1e-9);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
-    ceres::Solver::Summary summary;
-    ceres::Solve(detail::solver_options(options), &problem, &summary);
-    if (!summary.IsSolutionUsable()) {
+    const detail::RobustSummary summary =
+        detail::solve_robust(&residual_model, loss.get(), options.max_iterations, e);
+    if (!summary.usable) {
       return detail::invalid_result(model, "the ellipse fit failed: " + summary.message, n);
     }
-    result.iterations += static_cast<int>(summary.iterations.size());
-    cost = summary.final_cost;
-    residuals = ellipse_residuals(pts, e);
+    result.iterations += summary.iterations;
+    cost = summary.cost;
+    residual_model.evaluate(e, residuals.data(), nullptr);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
     const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
     scale = next;
     if (!last) continue;
-    if (ellipse_arc_deg(pts, e) >= options.min_arc_deg) {
+    arc_deg = ellipse_arc_deg(pts, e);
+    if (arc_deg >= options.min_arc_deg) {
       // The angle of a circle is undefined; the pseudo-inverse leaves it out, and the semi-axes
       // are independent of it there. (Skipped for an arc too short to be valid anyway.)
-      cov_ok = detail::block_covariance(&problem, e, 5, true, &cov);
+      cov_ok = detail::robust_covariance(&residual_model, loss.get(), e, true, &cov);
     }
     break;
   }
@@ -286,7 +299,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   const double a = e[major];
   const double b = e[minor];
   const double angle = e[4] + (major == 3 ? 0.5 * std::numbers::pi : 0.0);
-  result.arc_deg = ellipse_arc_deg(pts, e);
+  result.arc_deg = arc_deg;
   result.diameter_mm = 2.0 * b;
   result.major_axis_mm = 2.0 * a;
   result.uncertainty_mm =

@@ -26,13 +26,23 @@ add_executable(station-sim station_sim_main.cpp)
 target_link_libraries(station-sim PRIVATE station::sim CLI11::CLI11)
 install(TARGETS station-sim)
 
+# station-capture, the drivers' commissioning tool, lives here, where the sim backend can be
+# linked, so that `--backend sim --laser sim` runs without hardware. Its binary stays at
+# <build>/drivers/station-capture, where the docs and tests look for it.
+add_executable(station-capture station_capture_main.cpp)
+target_link_libraries(station-capture PRIVATE
+  station::drivers station::sim CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs)
+set_target_properties(station-capture PROPERTIES
+  RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/drivers)
+install(TARGETS station-capture)
+
 # The fake GigE Vision cameras are Aravis's ArvGvFakeCamera serving rendered frames; without
 # Aravis the rest of the simulator still builds.
 if(STATION_WITH_ARAVIS)
   find_package(PkgConfig REQUIRED)
   # A prefix of our own: drivers/ imports aravis-0.8 too, and imported targets are per directory.
   pkg_check_modules(SIM_ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
-  target_sources(station_sim PRIVATE fake_gv_server.cpp)
+  target_sources(station_sim PRIVATE fake_gv_server.cpp gv_relay.cpp)
   target_link_libraries(station_sim PRIVATE PkgConfig::SIM_ARAVIS)
   target_compile_definitions(station_sim PUBLIC STATION_SIM_WITH_FAKE_GV=1)
 

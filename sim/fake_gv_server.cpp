@@ -15,6 +15,7 @@
 #include <utility>
 
 #include "sim/error.h"
+#include "sim/seed.h"
 #include "sim/sensor.h"
 #include "sim/sim_laser.h"
 
@@ -25,6 +26,9 @@ constexpr std::uint16_t kGvcpPort = 3956;
 // GigE Vision bootstrap register SCPS0 (stream channel 0 packet size); Aravis keeps its name in a
 // private header.
 constexpr std::uint32_t kStreamChannelPacketSize = 0x0d04;
+constexpr std::uint32_t kCurrentIpAddress = 0x0024;      // Bootstrap: the discovery ack's IP.
+constexpr std::uint32_t kGvcpCapability = 0x0934;        // Bootstrap: GVCP capabilities.
+constexpr std::uint32_t kCapabilityPacketResend = 1u << 2;
 constexpr std::size_t kServedHistory = 512;
 constexpr std::size_t kSerialCapacity = 16;  // Bytes of the bootstrap serial number field.
 
@@ -102,6 +106,15 @@ FakeGvServer::FakeGvServer(FakeGvServerConfig config, std::shared_ptr<const Rend
     throw SimError("fake camera GVSP loss ratio must be in [0, 1]");
   }
   gvcp_address(config_.address);  // Validates the form now, not at start().
+  if (relayed()) {
+    gvcp_address(config_.camera_address);
+    if (config_.camera_address == config_.address) {
+      throw SimError("fake camera " + config_.serial + ": camera_address " +
+                     config_.camera_address +
+                     " must differ from address (the relay answers there; give another address "
+                     "of this host, e.g. 127.0.1.1)");
+    }
+  }
   if (!view_) view_ = render_view(config_.scene, config_.camera);
   radiance_off_ = view_->ambient;
   radiance_on_ = view_->laser.empty() ? view_->ambient : cv::Mat(view_->ambient + view_->laser);
@@ -115,19 +128,22 @@ FakeGvServer::~FakeGvServer() { stop(); }
 void FakeGvServer::start() {
   if (camera_) return;
   // ArvGvFakeCamera reports itself running even when its GVCP socket could not be bound, so the
-  // address is checked here, where the error can still name the cause.
-  if (gvcp_port_bound(config_.address)) {
-    throw SimError("UDP port 3956 on " + config_.address +
-                   " is taken: another GigE Vision camera or program listens there (stop it, or "
-                   "give this fake camera another address)");
+  // addresses are checked here, where the error can still name the cause.
+  const std::string& camera_address = relayed() ? config_.camera_address : config_.address;
+  for (const std::string* address : {&std::as_const(config_.address), &camera_address}) {
+    if (gvcp_port_bound(*address)) {
+      throw SimError("UDP port 3956 on " + *address +
+                     " is taken: another GigE Vision camera or program listens there (stop it, "
+                     "or give this fake camera another address)");
+    }
   }
   ArvGvFakeCamera* camera =
-      arv_gv_fake_camera_new_full(config_.address.c_str(), config_.serial.c_str(), nullptr);
+      arv_gv_fake_camera_new_full(camera_address.c_str(), config_.serial.c_str(), nullptr);
   camera_.reset(camera);
   if (camera == nullptr || !arv_gv_fake_camera_is_running(camera) ||
-      !gvcp_port_bound(config_.address)) {
+      !gvcp_port_bound(camera_address)) {
     camera_.reset();
-    throw SimError("the fake camera " + config_.serial + " could not listen on " + config_.address +
+    throw SimError("the fake camera " + config_.serial + " could not listen on " + camera_address +
                    ":3956 (is the address on an interface that is up?)");
   }
   ArvFakeCamera* fake = fake_of(camera);
@@ -141,7 +157,33 @@ void FakeGvServer::start() {
                                  static_cast<guint32>(std::lround(view_->sensor.exposure_us)));
   arv_fake_camera_set_trigger_frequency(fake, config_.trigger_tick_hz);
   arv_fake_camera_set_fill_pattern(fake, &FakeGvServer::fill_pattern, this);
-  g_object_set(camera, "gvsp-lost-ratio", config_.gvsp_lost_ratio, nullptr);
+  if (relayed()) {
+    // The camera answers discovery broadcasts itself: with the public address in its current-IP
+    // register, a client that finds it by serial talks to the relay (Aravis takes the device's
+    // address from the ack's payload, not from its source).
+    const sockaddr_in public_address = gvcp_address(config_.address);
+    arv_fake_camera_write_memory(fake, kCurrentIpAddress, 4, &public_address.sin_addr.s_addr);
+    guint32 capability = 0;
+    arv_fake_camera_read_register(fake, kGvcpCapability, &capability);
+    capability = config_.packet_resend ? capability | kCapabilityPacketResend
+                                       : capability & ~kCapabilityPacketResend;
+    arv_fake_camera_write_register(fake, kGvcpCapability, capability);
+    g_object_set(camera, "gvsp-lost-ratio", 0.0, nullptr);
+    GvRelayConfig relay;
+    relay.public_address = config_.address;
+    relay.camera_address = config_.camera_address;
+    relay.lost_ratio = config_.gvsp_lost_ratio;
+    relay.loss_seed = derive_seed(config_.scene.seed, "gvsp-loss/" + config_.serial);
+    relay.answer_resend = config_.packet_resend;
+    try {
+      relay_ = std::make_unique<GvRelay>(relay);
+    } catch (...) {
+      camera_.reset();
+      throw;
+    }
+  } else {
+    g_object_set(camera, "gvsp-lost-ratio", config_.gvsp_lost_ratio, nullptr);
+  }
   power_on_registers_.clear();
   for (const std::uint32_t address : kClientRegisters) {
     guint32 value = 0;
@@ -150,7 +192,10 @@ void FakeGvServer::start() {
   }
 }
 
-void FakeGvServer::stop() { camera_.reset(); }
+void FakeGvServer::stop() {
+  relay_.reset();  // First: from now on the control port answers "port unreachable".
+  camera_.reset();
+}
 
 void FakeGvServer::reset_settings() {
   if (!camera_) return;
@@ -184,7 +229,15 @@ FakeGvSettings FakeGvServer::settings() const {
 
 void FakeGvServer::set_gvsp_lost_ratio(double ratio) {
   if (!(ratio >= 0.0 && ratio <= 1.0)) throw SimError("GVSP loss ratio must be in [0, 1]");
-  if (camera_) g_object_set(camera_.get(), "gvsp-lost-ratio", ratio, nullptr);
+  if (relay_) {
+    relay_->set_lost_ratio(ratio);
+  } else if (camera_) {
+    g_object_set(camera_.get(), "gvsp-lost-ratio", ratio, nullptr);
+  }
+}
+
+GvRelayStatistics FakeGvServer::relay_statistics() const {
+  return relay_ ? relay_->statistics() : GvRelayStatistics{};
 }
 
 drivers::LaserState FakeGvServer::laser_state() const {

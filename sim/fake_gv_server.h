@@ -14,6 +14,7 @@
 #include <opencv2/core.hpp>
 
 #include "drivers/laser.h"
+#include "sim/gv_relay.h"
 #include "sim/render.h"
 #include "sim/sim_camera.h"
 
@@ -34,8 +35,16 @@ struct FakeGvServerConfig {
   // The laser's side channel: the file a SimLaser mirrors its state into (sim/sim_laser.h),
   // read at every frame. Empty: the state set with set_laser_state().
   std::string laser_state_file;
-  // Fraction of GVSP packets the camera does not send (ArvGvFakeCamera's gvsp-lost-ratio).
+  // Where ArvGvFakeCamera itself listens when the server relays (another IPv4 address of this
+  // host, e.g. 127.0.1.1; see GvRelay): the relay answers on `address` and honours PACKETRESEND.
+  // Empty: ArvGvFakeCamera answers on `address` directly and cannot resend.
+  std::string camera_address;
+  // Fraction of GVSP packets lost. With a relay it is the relay's loss, which resends make good
+  // (deterministic: the PRNG is seeded from scene.seed and the serial); without one it is
+  // ArvGvFakeCamera's gvsp-lost-ratio, packets that stay lost.
   double gvsp_lost_ratio = 0.0;
+  // With a relay: whether it answers PACKETRESEND (false: a camera that cannot resend).
+  bool packet_resend = true;
   // How often the camera looks for a software trigger (ArvFakeCamera's trigger frequency): a
   // trigger waits up to one tick. Aravis's default is 25 Hz; the tick also spins the camera's
   // thread for up to a millisecond, so faster costs CPU.
@@ -72,11 +81,12 @@ struct FakeGvSettings {
 // The sensor is the rig camera's (1280 x 1024 for the paper rig). The n-th frame's noise is
 // frame_seed(seed, camera, n), the sim backend's n-th exposure of the same view.
 //
-// Limits of ArvGvFakeCamera (Aravis 0.8.26): it ignores GVCP PACKETRESEND (it logs "Unknown
-// command" and has no hook to handle it: its command switch is static and the class is final),
-// so packets lost with gvsp_lost_ratio stay lost; it has no hardware trigger input; its frame
-// ids are 16-bit. Settings written by a client stay until reset_settings() or a restart, as on a
-// real camera.
+// ArvGvFakeCamera (Aravis 0.8.26) ignores GVCP PACKETRESEND (it logs "Unknown command" and has
+// no hook for it: its command switch is static and the class is final). With a camera_address
+// the server puts a GvRelay on `address` in front of it, which answers PACKETRESEND from a cache
+// of the last frames' packets; without one, packets lost with gvsp_lost_ratio stay lost. It has
+// no hardware trigger input; its frame ids are 16-bit. Settings written by a client stay until
+// reset_settings() or a restart, as on a real camera.
 class FakeGvServer {
  public:
   // Renders the view unless one is given (a few hundred ms); does not start serving.
@@ -94,12 +104,15 @@ class FakeGvServer {
   // its power-on settings.
   void stop();
   bool running() const { return camera_ != nullptr; }
+  bool relayed() const { return !config_.camera_address.empty(); }
 
   // Puts every setting a client can write (ROI, pixel format, exposure, gain, trigger,
   // acquisition mode, packet size) back to the power-on values. Call it while no client streams.
   void reset_settings();
   FakeGvSettings settings() const;
   void set_gvsp_lost_ratio(double ratio);
+  // The relay's counters (zero without a relay); they start again at each start().
+  GvRelayStatistics relay_statistics() const;
   // Scales the noise of the frames served from now on; 0 gives noise-free frames.
   void set_noise_scale(double scale) { noise_scale_.store(scale); }
   // The laser state used when no laser_state_file is configured.
@@ -136,7 +149,8 @@ class FakeGvServer {
   mutable std::mutex served_mutex_;
   std::deque<ServedFrame> served_;
   std::vector<std::pair<std::uint32_t, std::uint32_t>> power_on_registers_;
-  std::unique_ptr<ArvGvFakeCamera, GObjectUnref> camera_;  // Last: its thread calls fill().
+  std::unique_ptr<ArvGvFakeCamera, GObjectUnref> camera_;  // Its thread calls fill().
+  std::unique_ptr<GvRelay> relay_;  // Last: destroyed first, so clients lose the camera first.
 };
 
 // Whether UDP port 3956 (GVCP) of this host's IPv4 `address` is bound, by a fake camera of this

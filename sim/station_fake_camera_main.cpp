@@ -57,13 +57,22 @@ int main(int argc, char** argv) {
   app.add_option("--laser-state-file", config.laser_state_file,
                  "file whose first byte is '1' while the laser is on (a sim laser's state_file); "
                  "default: laser always off");
-  app.add_option("--lost-ratio", config.gvsp_lost_ratio, "fraction of GVSP packets not sent")
+  app.add_option("--camera-address", config.camera_address,
+                 "relay: Aravis's fake camera listens on this other address of the host, and a "
+                 "relay on --address answers packet resend requests (default: no relay)");
+  app.add_option("--lost-ratio", config.gvsp_lost_ratio,
+                 "fraction of GVSP packets lost (with --camera-address: by the relay, and resent "
+                 "on request; without: by the fake camera, for good)")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
+  bool no_resend = false;
+  app.add_flag("--no-packet-resend", no_resend,
+               "with --camera-address: ignore packet resend requests");
   app.add_option("--tick-hz", config.trigger_tick_hz, "software-trigger polling rate, 1..1000")
       ->check(CLI::Range(1.0, 1000.0))
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  config.packet_resend = !no_resend;
 
   config.scene.scene =
       scene == "target" ? station::sim::SceneKind::kTarget : station::sim::SceneKind::kCylinder;
@@ -73,9 +82,10 @@ int main(int argc, char** argv) {
     station::sim::FakeGvServer server(config);
     server.start();
     const cv::Size size = server.sensor_size();
-    std::printf("station-fake-camera: ready: %s camera as %s on %s:3956, %dx%d, laser %s\n",
-                config.camera.c_str(), config.serial.c_str(), config.address.c_str(), size.width,
-                size.height,
+    std::printf("station-fake-camera: ready: %s camera as %s on %s:3956%s%s, %dx%d, laser %s\n",
+                config.camera.c_str(), config.serial.c_str(), config.address.c_str(),
+                server.relayed() ? " relaying to " : "", config.camera_address.c_str(),
+                size.width, size.height,
                 config.laser_state_file.empty() ? "off" : config.laser_state_file.c_str());
     std::fflush(stdout);
     int signo = 0;

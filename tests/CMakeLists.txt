@@ -32,15 +32,22 @@ foreach(t IN LISTS station_test_targets)
   add_dependencies(${t} station-sim)
 endforeach()
 station_add_tests(sim station::sim)
+# tests/sim/test_station_capture.cpp runs the station-capture tool (its target is in sim/).
 foreach(t IN LISTS station_test_targets)
-  add_dependencies(${t} station-sim)
+  add_dependencies(${t} station-sim station-capture)
   if(TARGET station-fake-camera)
     add_dependencies(${t} station-fake-camera)
   endif()
 endforeach()
+# The fake GigE camera test measures what it receives against the renders read from PNG files.
+target_link_libraries(sim_test_fake_gv_server PRIVATE station::measure opencv_imgcodecs)
 station_add_tests(measure station::measure station::sim)
 if(TARGET station_drivers)
   station_add_tests(drivers station::drivers)
+  # test_aravis_fake.cpp runs station-capture against Aravis's fake cameras.
+  foreach(t IN LISTS station_test_targets)
+    add_dependencies(${t} station-capture)
+  endforeach()
 endif()
 if(TARGET stationctl)
   # The daemon tests run the stationctl binary (STATION_BINARY_DIR/daemon/stationctl).

@@ -405,7 +405,8 @@ TEST_F(AravisFake, PacketLossIsCountedResentForAndNeverMispairs) {
 
 // With a server that answers resend requests, 1% loss must cost no frame. Aravis 0.8's
 // arv-fake-gv-camera ignores PACKETRESEND_CMD (it logs "Unknown command"), which this test detects
-// and reports as a skip; the project's own fake camera server will serve resends.
+// and reports as a skip; the project's own fake cameras serve resends through their relay
+// (tests/sim/test_fake_gv_server.cpp, FakeGv.PacketResendCompletesEveryFrameAtOnePercentLoss).
 TEST_F(AravisFake, PacketResendCompletesEveryFrameAtOnePercentLoss) {
   if (!start_pair(10)) GTEST_SKIP() << "needs two addresses: " << network().reason;
   auto left = open("127.0.0.1", test_config());
@@ -419,9 +420,11 @@ TEST_F(AravisFake, PacketResendCompletesEveryFrameAtOnePercentLoss) {
   }
   const auto probe = left->statistics();
   if (probe.resend_requests > 0 && probe.resent_packets == 0) {
-    GTEST_SKIP() << "the fake camera sent no packet again after " << probe.resend_requests
-                 << " resend requests: arv-fake-gv-camera-0.8 does not implement GVCP "
-                    "PACKETRESEND, so completion under loss cannot be shown with it";
+    GTEST_SKIP()
+        << "the fake camera sent no packet again after " << probe.resend_requests
+        << " resend requests: arv-fake-gv-camera-0.8 does not implement GVCP "
+           "PACKETRESEND, so completion under loss cannot be shown with it (the project's fake "
+           "cameras show it: sim.FakeGv.PacketResendCompletesEveryFrameAtOnePercentLoss)";
   }
   constexpr int kPairs = 100;
   int good = 0;

@@ -22,9 +22,12 @@ class ScriptedCamera : public Camera {
       : id_(std::move(id)), next_id_(first_id) {}
 
   // What the next triggers do: deliver a frame `late_ns` after the trigger, drop the frame
-  // (camera never sends it), or send an incomplete one.
-  enum class Action { kDeliver, kMissTrigger, kIncomplete, kDuplicate, kSkipId };
+  // (camera never sends it), or send an incomplete one. kLate exposes and stamps the frame at
+  // its trigger but delivers it only when the next trigger comes, after that trigger's frame
+  // was asked for: a straggler that completes after its grab timed out.
+  enum class Action { kDeliver, kMissTrigger, kIncomplete, kDuplicate, kSkipId, kLate };
   std::deque<Action> script;
+  static constexpr std::int64_t kTickNs = 40'000'000;  // Camera clock step per trigger.
   std::int64_t late_ns = 0;
   std::int64_t clock_ns = 1'000'000'000;
   int triggers = 0;
@@ -53,7 +56,10 @@ class ScriptedCamera : public Camera {
   void software_trigger() override { on_trigger(); }
   void on_trigger() {
     ++triggers;
-    clock_ns += 40'000'000;
+    clock_ns += kTickNs;
+    // A straggler lands just as the host triggers again, after any drain.
+    for (Frame& late : held_) queue_.push_back(std::move(late));
+    held_.clear();
     const Action action = script.empty() ? Action::kDeliver : script.front();
     if (!script.empty()) script.pop_front();
     if (action == Action::kMissTrigger) return;
@@ -63,6 +69,10 @@ class ScriptedCamera : public Camera {
     f.host_timestamp_ns = clock_ns + late_ns;
     f.camera_timestamp_ns = f.host_timestamp_ns;
     if (action != Action::kIncomplete) f.image = cv::Mat(3, 4, CV_8UC1, cv::Scalar(7));
+    if (action == Action::kLate) {
+      held_.push_back(f);
+      return;
+    }
     queue_.push_back(f);
     if (action == Action::kDuplicate) {
       f.frame_id = next_id_++;
@@ -85,7 +95,17 @@ class ScriptedCamera : public Camera {
   CameraConfig config_;
   bool started_ = false;
   std::deque<Frame> queue_;
+  std::deque<Frame> held_;  // kLate frames, delivered at the next trigger.
 };
+
+// The host clock the scripted cameras stamp on, as StereoCapture reads it before a trigger: the
+// cameras stamp a trigger's frames half a tick after it, so a frame of the trigger before is
+// half a tick older than the trigger. Both cameras tick once per trigger, so the left one's
+// clock serves for both.
+StereoCaptureConfig on_script_clock(const ScriptedCamera& left, StereoCaptureConfig config = {}) {
+  config.host_clock_ns = [&left] { return left.clock_ns + ScriptedCamera::kTickNs / 2; };
+  return config;
+}
 
 // Both cameras wired to one output: a pulse triggers both.
 class WiredTriggerOutput : public TriggerOutput {
@@ -107,7 +127,7 @@ class WiredTriggerOutput : public TriggerOutput {
 TEST(StereoCapture, PairsFramesWhoseCountersStartApart) {
   ScriptedCamera left("L", 100), right("R", 7);
   right.late_ns = 300'000;  // 0.3 ms behind.
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   for (int i = 0; i < 5; ++i) {
     const StereoPair pair = stereo.capture();
     EXPECT_EQ(pair.left.frame_id, 100u + i);
@@ -123,7 +143,7 @@ TEST(StereoCapture, PairsFramesWhoseCountersStartApart) {
 
 TEST(StereoCapture, MissedTriggerIsDesyncThenResyncs) {
   ScriptedCamera left("L"), right("R");
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   stereo.capture();
   stereo.capture();
   // Right misses one trigger: its next frame belongs to the trigger after.
@@ -146,31 +166,111 @@ TEST(StereoCapture, MissedTriggerIsDesyncThenResyncs) {
   EXPECT_GE(stereo.statistics().resyncs, 1u);
 }
 
-TEST(StereoCapture, ExtraFrameIsDesyncAndNextPairIsClean) {
+TEST(StereoCapture, ExtraFrameIsDiscardedAsStaleThenDesyncAndNextPairIsClean) {
   ScriptedCamera left("L"), right("R");
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   stereo.capture();
   right.script = {ScriptedCamera::Action::kDuplicate};  // A spurious extra frame on the right.
   stereo.capture();  // Takes right's first of the two: still matched.
+  EXPECT_EQ(stereo.statistics().stale_frames, 0u);
   try {
-    // The extra frame has the next id, so only its timestamp (one trigger old) gives it away.
+    // The extra frame (id 3) is stamped one trigger before this one: discarded. Right's next
+    // frame (id 4) is of this trigger, but its counter has moved one on.
     stereo.capture();
     FAIL() << "a mismatched pair was delivered";
   } catch (const DeviceError& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kDesync);
-    EXPECT_NE(std::string(e.what()).find("timestamps -40000 us apart"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("frame ids 3 and 4 are 1 apart instead of 0"),
+              std::string::npos)
         << e.what();
   }
+  EXPECT_EQ(stereo.statistics().stale_frames, 1u);
   EXPECT_EQ(stereo.statistics().desyncs, 1u);
   const StereoPair pair = stereo.capture();
   EXPECT_EQ(pair.right.frame_id - pair.left.frame_id, 1u);  // New offset learnt after resync.
   EXPECT_EQ(pair.skew_ns, 0);
   EXPECT_NO_THROW(stereo.capture());
+  EXPECT_EQ(stereo.statistics().stale_frames, 1u);
+}
+
+// A frame that misses its grab's timeout and completes later keeps its old stamp. With a skew
+// limit longer than the trigger period (here 50 ms, triggers 40 ms apart) neither the skew nor
+// the frame-id check (re-learnt after the timeout's resync) would catch it paired with the next
+// trigger's frame of the other camera: only its stamp being older than the trigger does. Both
+// sides, since a late left frame leaves the right one queued and a late right one does not.
+TEST(StereoCapture, LateFrameAfterTimeoutIsNeverPaired) {
+  for (const bool late_left : {false, true}) {
+    SCOPED_TRACE(late_left ? "left frame late" : "right frame late");
+    ScriptedCamera left("L"), right("R");
+    ScriptedCamera& late = late_left ? left : right;
+    StereoCaptureConfig config;
+    config.max_skew = milliseconds(50);
+    StereoCapture stereo(left, right, on_script_clock(left, config));
+    stereo.capture();                               // Ids 1 and 1.
+    late.script = {ScriptedCamera::Action::kLate};  // Its frame 2 comes after the timeout.
+    try {
+      stereo.capture();
+      FAIL() << "a pair was delivered for the trigger whose frame is late";
+    } catch (const DeviceError& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kTimeout) << e.what();
+    }
+    // Frame 2 arrives as trigger 3 goes out, ahead of frame 3: discarded, frame 3 paired.
+    for (std::uint64_t id = 3; id <= 6; ++id) {
+      const StereoPair pair = stereo.capture();
+      EXPECT_EQ(pair.left.frame_id, id);
+      EXPECT_EQ(pair.right.frame_id, id);
+      EXPECT_EQ(pair.skew_ns, 0);
+    }
+    EXPECT_EQ(stereo.statistics().stale_frames, 1u);
+    EXPECT_EQ(stereo.statistics().desyncs, 0u);
+    EXPECT_EQ(stereo.statistics().pairs, 5u);
+    EXPECT_EQ(stereo.statistics().failed_pairs, 1u);
+  }
+}
+
+// Only frames the straggler camera sends count; with nothing of this trigger behind the stale
+// frame, the call times out (here at once: the scripted camera's queue is empty) and says why.
+TEST(StereoCapture, OnlyStaleFramesIsTimeoutNamingThem) {
+  ScriptedCamera left("L"), right("R");
+  StereoCaptureConfig config;
+  config.max_skew = milliseconds(50);
+  StereoCapture stereo(left, right, on_script_clock(left, config));
+  stereo.capture();
+  right.script = {ScriptedCamera::Action::kLate, ScriptedCamera::Action::kMissTrigger};
+  EXPECT_THROW(stereo.capture(), DeviceError);  // Frame 2 late: timeout.
+  try {
+    stereo.capture();  // Frame 2 arrives, stale; the camera misses trigger 3.
+    FAIL() << "a pair with the stale frame was delivered";
+  } catch (const DeviceError& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kTimeout) << e.what();
+  }
+  EXPECT_EQ(stereo.statistics().stale_frames, 1u);
+  const StereoPair pair = stereo.capture();  // Right's counter is at 3 for trigger 4.
+  EXPECT_EQ(pair.left.frame_id, 4u);
+  EXPECT_EQ(pair.right.frame_id, 3u);
+}
+
+// The allowance: a frame stamped a little before the trigger (clock conversion) is kept, one
+// stamped more than that before it is not.
+TEST(StereoCapture, StaleAllowanceBoundary) {
+  ScriptedCamera left("L"), right("R");
+  StereoCaptureConfig config;
+  config.stale_allowance = milliseconds(1);
+  config.max_skew = milliseconds(30);  // Lets the skews below through.
+  StereoCapture stereo(left, right, on_script_clock(left, config));
+  // Frames are stamped half a tick after the trigger; this puts right's 0.9 ms before it.
+  constexpr std::int64_t kToTrigger = -ScriptedCamera::kTickNs / 2;
+  right.late_ns = kToTrigger - 900'000;
+  EXPECT_EQ(stereo.capture().skew_ns, kToTrigger - 900'000);
+  EXPECT_EQ(stereo.statistics().stale_frames, 0u);
+  right.late_ns = kToTrigger - 1'100'000;  // 1.1 ms before: stale, and nothing else comes.
+  EXPECT_THROW(stereo.capture(), DeviceError);
+  EXPECT_EQ(stereo.statistics().stale_frames, 1u);
 }
 
 TEST(StereoCapture, FrameIdSlipIsDesync) {
   ScriptedCamera left("L", 10), right("R", 20);
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   stereo.capture();
   left.script = {ScriptedCamera::Action::kSkipId};
   try {
@@ -192,7 +292,7 @@ TEST(StereoCapture, SkewBeyondLimitIsDesync) {
   right.late_ns = 15'000'000;
   StereoCaptureConfig config;
   config.max_skew = milliseconds(10);
-  StereoCapture stereo(left, right, config);
+  StereoCapture stereo(left, right, on_script_clock(left, config));
   try {
     stereo.capture();
     FAIL() << "15 ms skew accepted with a 10 ms limit";
@@ -211,7 +311,7 @@ TEST(StereoCapture, HardwareTriggerPulsesOncePerPair) {
   config.trigger = StereoTrigger::kHardware;
   config.trigger_output = &output;
   config.pulse_width = std::chrono::microseconds(50);
-  StereoCapture stereo(left, right, config);
+  StereoCapture stereo(left, right, on_script_clock(left, config));
   for (int i = 0; i < 3; ++i) stereo.capture();
   ASSERT_EQ(output.widths.size(), 3u);
   EXPECT_EQ(output.widths[0].count(), 50);
@@ -223,7 +323,7 @@ TEST(StereoCapture, HardwareTriggerWithoutOutputIsConfigError) {
   StereoCaptureConfig config;
   config.trigger = StereoTrigger::kHardware;
   try {
-    StereoCapture stereo(left, right, config);
+    StereoCapture stereo(left, right, on_script_clock(left, config));
     FAIL();
   } catch (const DeviceError& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kConfig);
@@ -232,7 +332,7 @@ TEST(StereoCapture, HardwareTriggerWithoutOutputIsConfigError) {
 
 TEST(StereoCapture, DisconnectedCameraFailsFastAndReconnects) {
   ScriptedCamera left("L"), right("R");
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   stereo.capture();
   right.gone = true;
   try {
@@ -259,7 +359,7 @@ class MeasurementCycle : public ::testing::Test {
 };
 
 TEST_F(MeasurementCycle, NormalCycleSwitchesOnOnceAndEndsOff) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   const MeasurementFrames frames = capture_measurement(stereo, laser);
   EXPECT_EQ(laser.state(), LaserState::kOff);
   const auto events = laser.events();
@@ -271,7 +371,7 @@ TEST_F(MeasurementCycle, NormalCycleSwitchesOnOnceAndEndsOff) {
 }
 
 TEST_F(MeasurementCycle, LitPairFailureLeavesLaserOff) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   right.script = {ScriptedCamera::Action::kIncomplete};
   EXPECT_THROW(capture_measurement(stereo, laser), DeviceError);
   EXPECT_EQ(laser.state(), LaserState::kOff);
@@ -279,14 +379,14 @@ TEST_F(MeasurementCycle, LitPairFailureLeavesLaserOff) {
 }
 
 TEST_F(MeasurementCycle, DarkPairFailureLeavesLaserOff) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   left.script = {ScriptedCamera::Action::kDeliver, ScriptedCamera::Action::kMissTrigger};
   EXPECT_THROW(capture_measurement(stereo, laser), DeviceError);
   EXPECT_EQ(laser.state(), LaserState::kOff);
 }
 
 TEST_F(MeasurementCycle, DisconnectLeavesLaserOff) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   left.gone = true;
   EXPECT_THROW(capture_measurement(stereo, laser), DeviceError);
   EXPECT_EQ(laser.state(), LaserState::kOff);
@@ -294,14 +394,14 @@ TEST_F(MeasurementCycle, DisconnectLeavesLaserOff) {
 }
 
 TEST_F(MeasurementCycle, FailedSwitchOffBetweenPairsIsRetriedByTheGuard) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   laser.fail_next_off(DeviceError(ErrorKind::kIo, "laser", "ioctl failed"));
   EXPECT_THROW(capture_measurement(stereo, laser), DeviceError);
   EXPECT_EQ(laser.state(), LaserState::kOff);  // The guard's second off went through.
 }
 
 TEST_F(MeasurementCycle, FailedSwitchOnStillEndsOff) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   laser.fail_next_on(DeviceError(ErrorKind::kIo, "laser", "line busy"));
   EXPECT_THROW(capture_measurement(stereo, laser), DeviceError);
   EXPECT_EQ(laser.state(), LaserState::kOff);
@@ -309,7 +409,7 @@ TEST_F(MeasurementCycle, FailedSwitchOnStillEndsOff) {
 }
 
 TEST_F(MeasurementCycle, OnTimeIsBoundedByTheCycle) {
-  StereoCapture stereo(left, right, {});
+  StereoCapture stereo(left, right, on_script_clock(left));
   for (int i = 0; i < 10; ++i) capture_measurement(stereo, laser);
   EXPECT_EQ(laser.state(), LaserState::kOff);
   EXPECT_LT(laser.on_time(), milliseconds(100));

@@ -2,11 +2,12 @@
 // real GVCP/GVSP on loopback, in the test's own network namespace.
 //
 // Scenario: two FakeGvServer instances in this process, the paper rig's left camera on 127.0.0.1
-// and its right camera on 127.0.0.2, serving the default cylinder scene (seed 7) at 1280 x 1024
-// Mono8, exposure 1000 us, gain 0, software trigger polled at 100 Hz; the laser's state reaches
-// them through a SimLaser's state file. The aravis backend streams with the packet socket off and
-// an automatic socket buffer. The disconnect test runs the right camera as a station-fake-camera
-// process on 127.0.0.3 and SIGKILLs it.
+// and its right camera on 127.0.0.2, each a GvRelay (sim/gv_relay.h) in front of an
+// ArvGvFakeCamera on 127.0.1.1 and 127.0.1.2, serving the default cylinder scene (seed 7) at
+// 1280 x 1024 Mono8, exposure 1000 us, gain 0, software trigger polled at 100 Hz; the laser's
+// state reaches them through a SimLaser's state file. The aravis backend streams with the packet
+// socket off, an automatic socket buffer and packet resend on. The disconnect test runs the right
+// camera as a station-fake-camera process (no relay) on 127.0.0.3 and SIGKILLs it.
 // Limits:
 //   - noise off: every received frame equals the expected exposure byte for byte;
 //   - noise on: every frame checked equals the expose() of the server's seed byte for byte, and
@@ -18,9 +19,18 @@
 //     (kDesync: the two cameras' trigger polls straddling a tick on a loaded host);
 //   - a killed camera is reported (callback and disconnected()) within 2 s, the next capture
 //     fails with kDisconnected at once, and after its restart the first pair comes within 5 s;
-//   - 0.1% GVSP loss, 60 triggers: at least 10 incomplete frames per camera, each counted with
-//     its missing packets and resend requests, none answered (ArvGvFakeCamera cannot resend);
-//     no incomplete frame handed out, and the pairs that do come equal the renders.
+//   - 1% GVSP loss at the relays, resend on, 60 stereo triggers: every frame completes (failed
+//     == 0, no kDroppedFrame, at most 3 kDesync repeats), every pair equals the renders byte for
+//     byte; the relays drop 0.5% to 1.5% of their packets, the backend receives at least 90% of
+//     the dropped packets again (resent_packets) and resends are 0.5% to 2% of all packets; no
+//     request asks for a packet the relay no longer has;
+//   - 0.1% GVSP loss, resend off in the backend (packet_resend=off), 60 triggers: at least 10
+//     incomplete frames per camera, each counted with its missing packets, no resend requested;
+//     no incomplete frame handed out, and the pairs that do come equal the renders;
+//   - measurement: one measurement cycle over GigE at 1% loss with resend, measured (circle-axis
+//   about (0, 1, 0), and
+//     ellipse) from the received frames and from the same renders written to PNG files and read
+//     back: both valid, diameters within 0.001 mm of each other.
 #include <signal.h>
 #include <unistd.h>
 
@@ -29,6 +39,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <functional>
 #include <memory>
 #include <string>
@@ -36,15 +47,19 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "drivers/error.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
 #include "drivers/testing/child_process.h"
 #include "drivers/testing/private_netns.h"
+#include "measure/pipeline.h"
 #include "sim/error.h"
 #include "sim/render.h"
+#include "sim/rig_file.h"
 #include "sim/sensor.h"
 #include "sim/sim_laser.h"
 
@@ -75,7 +90,9 @@ class PrivateNetworkEnvironment : public ::testing::Environment {
  public:
   void SetUp() override {
     const auto result =
-        drivers::testing::enter_private_network_namespace({"127.0.0.2/8", "127.0.0.3/8"});
+        // 127.0.1.x: where the ArvGvFakeCameras behind the relays listen.
+        drivers::testing::enter_private_network_namespace(
+            {"127.0.0.2/8", "127.0.0.3/8", "127.0.1.1/8", "127.0.1.2/8"});
     network().ok = result.ok;
     network().reason = result.reason;
   }
@@ -92,9 +109,16 @@ constexpr int kMaxSlips = 3;
 constexpr double kDisconnectLimitMs = 2000.0;
 constexpr double kResumeLimitMs = 5000.0;
 constexpr double kLossRatio = 0.001;
-// One 10 ms trigger tick, plus transfer and scheduling jitter: the frame-id check does the
-// pairing, the skew check only has to stop a stale frame.
-constexpr milliseconds kMaxSkew{50};
+constexpr double kResendLossRatio = 0.01;
+constexpr double kDroppedShareMin = 0.005, kDroppedShareMax = 0.015;
+constexpr double kResentShareMin = 0.005, kResentShareMax = 0.02;
+constexpr double kResentOfDroppedMin = 0.9;
+constexpr double kMeasurementAgreementMm = 0.001;
+// Two software triggers sent one after the other through the relays, one 10 ms trigger tick of
+// each fake camera, plus transfer and scheduling jitter on two loaded cores: 26 to 49 ms seen.
+// The frame-id check does the pairing and StereoCapture drops frames older than the trigger
+// (stale frames), so the skew check only has to stop a gross slip.
+constexpr milliseconds kMaxSkew{80};
 
 double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
@@ -116,8 +140,10 @@ std::string laser_file() {
   return ::testing::TempDir() + "/fake-gv-laser-" + std::to_string(getpid());
 }
 
-drivers::BackendOptions loopback_options() {
-  return {{"packet_socket", "off"}, {"socket_buffer", "auto"}, {"packet_resend", "on"}};
+drivers::BackendOptions loopback_options(bool resend = true) {
+  return {{"packet_socket", "off"},
+          {"socket_buffer", "auto"},
+          {"packet_resend", resend ? "on" : "off"}};
 }
 
 drivers::CameraConfig camera_config() {
@@ -157,11 +183,15 @@ Servers& servers() {
     FakeGvServerConfig config;
     config.scene = scene();
     config.laser_state_file = laser_file();
+    // Diagnosis: STATION_TEST_NO_RELAY=1 serves without the relays (no resends possible).
+    const bool relay = std::getenv("STATION_TEST_NO_RELAY") == nullptr;
     config.address = "127.0.0.1";
+    config.camera_address = relay ? "127.0.1.1" : "";
     config.serial = "SIMGV-L";
     config.camera = "left";
     s.left = std::make_unique<FakeGvServer>(config);
     config.address = "127.0.0.2";
+    config.camera_address = relay ? "127.0.1.2" : "";
     config.serial = "SIMGV-R";
     config.camera = "right";
     s.right = std::make_unique<FakeGvServer>(config);
@@ -189,8 +219,8 @@ class FakeGv : public ::testing::Test {
     unlink(laser_file().c_str());  // The servers read a missing file as "off".
   }
 
-  std::unique_ptr<drivers::Camera> open(const std::string& id) {
-    auto camera = drivers::open_camera("aravis", id, loopback_options());
+  std::unique_ptr<drivers::Camera> open(const std::string& id, bool resend = true) {
+    auto camera = drivers::open_camera("aravis", id, loopback_options(resend));
     camera->configure(camera_config());
     camera->start();
     return camera;
@@ -455,23 +485,135 @@ TEST_F(FakeGv, StoppedServerIsReportedAndCaptureResumesAfterStart) {
       "FakeGvServer stopped");
 }
 
-TEST_F(FakeGv, PacketLossIsCountedAndIncompleteFramesAreNeverPaired) {
+// Whether both frames of a pair are the servers' renders, byte for byte.
+bool pair_equals_renders(const drivers::StereoPair& pair) {
+  for (const auto& [frame, server] : {std::pair{&pair.left, servers().left.get()},
+                                      std::pair{&pair.right, servers().right.get()}}) {
+    const auto served = server->served_frame(frame->frame_id);
+    if (!served) return false;
+    if (cv::countNonZero(frame->image != expected_frame(server->view(), *served)) != 0) {
+      return false;
+    }
+  }
+  return true;
+}
+
+void print_statistics(const char* what, const drivers::CameraStatistics& l,
+                      const drivers::CameraStatistics& r) {
+  std::printf(
+      "[  FIGURES ] %s: left %llu completed, %llu failed, %llu missing packets, %llu resend "
+      "requests, %llu resent; right %llu completed, %llu failed, %llu missing, %llu requests, "
+      "%llu resent\n",
+      what, (unsigned long long)l.completed, (unsigned long long)l.failed,
+      (unsigned long long)l.missing_packets, (unsigned long long)l.resend_requests,
+      (unsigned long long)l.resent_packets, (unsigned long long)r.completed,
+      (unsigned long long)r.failed, (unsigned long long)r.missing_packets,
+      (unsigned long long)r.resend_requests, (unsigned long long)r.resent_packets);
+}
+
+drivers::CameraStatistics since(const drivers::CameraStatistics& now,
+                                const drivers::CameraStatistics& before) {
+  drivers::CameraStatistics d = now;
+  d.completed -= before.completed;
+  d.failed -= before.failed;
+  d.timeouts -= before.timeouts;
+  d.missing_packets -= before.missing_packets;
+  d.resend_requests -= before.resend_requests;
+  d.resent_packets -= before.resent_packets;
+  return d;
+}
+
+GvRelayStatistics since(const GvRelayStatistics& now, const GvRelayStatistics& before) {
+  GvRelayStatistics d;
+  d.gvcp_commands = now.gvcp_commands - before.gvcp_commands;
+  d.gvsp_packets = now.gvsp_packets - before.gvsp_packets;
+  d.dropped_packets = now.dropped_packets - before.dropped_packets;
+  d.resend_commands = now.resend_commands - before.resend_commands;
+  d.resent_packets = now.resent_packets - before.resent_packets;
+  d.unavailable_packets = now.unavailable_packets - before.unavailable_packets;
+  return d;
+}
+
+TEST_F(FakeGv, PacketResendCompletesEveryFrameAtOnePercentLoss) {
+  auto left = open("127.0.0.1");
+  auto right = open("SIMGV-R");  // Found by serial: discovery must lead to the relay too.
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
+    s->set_gvsp_lost_ratio(kResendLossRatio);
+  }
+  const auto left_before = left->statistics();
+  const auto right_before = right->statistics();
+  const GvRelayStatistics relay_before[2] = {servers().left->relay_statistics(),
+                                             servers().right->relay_statistics()};
+  constexpr int kTriggers = 60;
+  int good = 0, slips = 0, mismatches = 0;
+  const auto t0 = Clock::now();
+  for (int i = 0; i < kTriggers; ++i) {
+    try {
+      const drivers::StereoPair pair = stereo.capture();
+      mismatches += !pair_equals_renders(pair);
+      ++good;
+    } catch (const drivers::DeviceError& e) {
+      ASSERT_EQ(e.kind(), ErrorKind::kDesync) << e.what();
+      ASSERT_LE(++slips, kMaxSlips) << e.what();
+      --i;
+    }
+  }
+  const double seconds = ms_since(t0) / 1000.0;
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) s->set_gvsp_lost_ratio(0);
+  const drivers::CameraStatistics cams[2] = {since(left->statistics(), left_before),
+                                             since(right->statistics(), right_before)};
+  const GvRelayStatistics relays[2] = {since(servers().left->relay_statistics(), relay_before[0]),
+                                       since(servers().right->relay_statistics(), relay_before[1])};
+  print_statistics("1% GVSP loss, resend on", cams[0], cams[1]);
+  for (int k = 0; k < 2; ++k) {
+    const GvRelayStatistics& r = relays[k];
+    const double packets = static_cast<double>(r.gvsp_packets);
+    std::printf(
+        "[  FIGURES ] %s relay: %llu GVSP packets (%.1f a frame), %llu dropped (%.3f%%), %llu "
+        "resend commands, %llu resent (%.3f%%, %.1f a frame), %llu unavailable; backend "
+        "received %llu resent packets; %d pairs in %.2f s, %d slips\n",
+        k == 0 ? "left" : "right", (unsigned long long)r.gvsp_packets,
+        packets / std::max<std::uint64_t>(cams[k].completed, 1),
+        (unsigned long long)r.dropped_packets, 100.0 * r.dropped_packets / packets,
+        (unsigned long long)r.resend_commands, (unsigned long long)r.resent_packets,
+        100.0 * r.resent_packets / packets,
+        static_cast<double>(r.resent_packets) / std::max<std::uint64_t>(cams[k].completed, 1),
+        (unsigned long long)r.unavailable_packets, (unsigned long long)cams[k].resent_packets, good,
+        seconds, slips);
+    EXPECT_EQ(cams[k].failed, 0u) << "camera " << k;
+    EXPECT_EQ(cams[k].timeouts, 0u) << "camera " << k;
+    EXPECT_GE(cams[k].completed, static_cast<std::uint64_t>(kTriggers)) << "camera " << k;
+    EXPECT_GT(cams[k].resent_packets, 0u) << "camera " << k;
+    EXPECT_GE(r.dropped_packets, kDroppedShareMin * packets) << "camera " << k;
+    EXPECT_LE(r.dropped_packets, kDroppedShareMax * packets) << "camera " << k;
+    EXPECT_GE(static_cast<double>(cams[k].resent_packets), kResentOfDroppedMin * r.dropped_packets)
+        << "camera " << k;
+    EXPECT_GE(cams[k].resent_packets, kResentShareMin * packets) << "camera " << k;
+    EXPECT_LE(cams[k].resent_packets, kResentShareMax * packets) << "camera " << k;
+    EXPECT_EQ(r.unavailable_packets, 0u) << "camera " << k;
+  }
+  EXPECT_EQ(good, kTriggers);
+  EXPECT_EQ(mismatches, 0);
+}
+
+TEST_F(FakeGv, PacketLossWithoutResendIsCountedAndIncompleteFramesAreNeverPaired) {
   for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
     s->set_gvsp_lost_ratio(kLossRatio);
   }
-  auto left = open("127.0.0.1");
-  auto right = open("127.0.0.2");
+  auto left = open("127.0.0.1", false);
+  auto right = open("127.0.0.2", false);
   drivers::StereoCapture stereo(*left, *right, stereo_config());
+  const GvRelayStatistics relay_before[2] = {servers().left->relay_statistics(),
+                                             servers().right->relay_statistics()};
   constexpr int kTriggers = 60;
-  int good = 0, dropped = 0, other = 0;
+  int good = 0, dropped = 0, other = 0, mismatches = 0;
   for (int i = 0; i < kTriggers; ++i) {
     try {
       const drivers::StereoPair pair = stereo.capture();
       // A delivered pair is whole: it equals what the servers sent.
-      const auto served = servers().left->served_frame(pair.left.frame_id);
-      ASSERT_TRUE(served);
-      EXPECT_EQ(
-          cv::countNonZero(pair.left.image != expected_frame(servers().left->view(), *served)), 0);
+      mismatches += !pair_equals_renders(pair);
       ++good;
     } catch (const drivers::DeviceError& e) {
       EXPECT_NE(e.kind(), ErrorKind::kDisconnected) << e.what();
@@ -482,18 +624,17 @@ TEST_F(FakeGv, PacketLossIsCountedAndIncompleteFramesAreNeverPaired) {
       }
     }
   }
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) s->set_gvsp_lost_ratio(0);
+  // Without resends Aravis closes an incomplete frame when the next one starts or after its frame
+  // retention (100 ms by default): the last one may still be open.
+  std::this_thread::sleep_for(milliseconds(500));
   const auto l = left->statistics();
   const auto r = right->statistics();
   std::printf(
-      "[  FIGURES ] %.1f%% GVSP loss, %d triggers of 1280x1024 pairs: %d pairs, %d dropped, %d "
-      "other; left %llu completed, %llu failed, %llu missing packets, %llu resend requests, "
-      "%llu resent; right %llu completed, %llu failed, %llu missing, %llu requests, %llu resent\n",
-      100.0 * kLossRatio, kTriggers, good, dropped, other, (unsigned long long)l.completed,
-      (unsigned long long)l.failed, (unsigned long long)l.missing_packets,
-      (unsigned long long)l.resend_requests, (unsigned long long)l.resent_packets,
-      (unsigned long long)r.completed, (unsigned long long)r.failed,
-      (unsigned long long)r.missing_packets, (unsigned long long)r.resend_requests,
-      (unsigned long long)r.resent_packets);
+      "[  FIGURES ] %.1f%% GVSP loss, resend off, %d triggers of 1280x1024 pairs: %d "
+      "pairs, %d dropped, %d other\n",
+      100.0 * kLossRatio, kTriggers, good, dropped, other);
+  print_statistics("resend off", l, r);
   EXPECT_EQ(good + dropped + other, kTriggers);
   EXPECT_LE(other, kTriggers / 10);
   for (const drivers::CameraStatistics* s : {&l, &r}) {
@@ -501,13 +642,95 @@ TEST_F(FakeGv, PacketLossIsCountedAndIncompleteFramesAreNeverPaired) {
     // after the first gap of a frame that stays incomplete, so a failed frame misses at least 1.
     EXPECT_GE(s->failed, 10u);
     EXPECT_GE(s->missing_packets, s->failed);
-    EXPECT_GE(s->resend_requests, s->failed);
-    // ArvGvFakeCamera ignores PACKETRESEND (Aravis 0.8.26): nothing comes again.
+    EXPECT_EQ(s->resend_requests, 0u);
     EXPECT_EQ(s->resent_packets, 0u);
     EXPECT_GE(s->completed + s->failed, static_cast<std::uint64_t>(kTriggers - other));
   }
+  for (int k = 0; k < 2; ++k) {
+    const FakeGvServer& server = k == 0 ? *servers().left : *servers().right;
+    EXPECT_EQ(since(server.relay_statistics(), relay_before[k]).resend_commands, 0u);
+  }
   EXPECT_GT(good, 0);
   EXPECT_GT(dropped, 0);
+  EXPECT_EQ(mismatches, 0);
+}
+
+// The frame `frame` as the renderer makes it, written to a PNG file and read back.
+cv::Mat render_through_file(const FakeGvServer& server, const drivers::Frame& frame,
+                            const std::string& path) {
+  const auto served = server.served_frame(frame.frame_id);
+  if (!served) return {};
+  if (!cv::imwrite(path, expected_frame(server.view(), *served))) return {};
+  cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
+  unlink(path.c_str());
+  return image;
+}
+
+TEST_F(FakeGv, MeasurementFromGigeFramesEqualsMeasurementFromFiles) {
+  auto left = open("127.0.0.1");
+  auto right = open("127.0.0.2");
+  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  warm_up(stereo);
+  // Captured through the loss that packet resend makes good.
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
+    s->set_gvsp_lost_ratio(kResendLossRatio);
+  }
+  const auto left_before = left->statistics();
+  drivers::MeasurementFrames frames;
+  for (int attempt = 0;; ++attempt) {
+    try {
+      frames = drivers::capture_measurement(stereo, *laser_);
+      break;
+    } catch (const drivers::DeviceError& e) {
+      ASSERT_EQ(e.kind(), ErrorKind::kDesync) << e.what();
+      ASSERT_LT(attempt, kMaxSlips) << e.what();
+    }
+  }
+  for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) s->set_gvsp_lost_ratio(0);
+  std::printf("[  FIGURES ] measurement cycle at %.0f%% loss: left camera %llu packets resent\n",
+              100.0 * kResendLossRatio,
+              (unsigned long long)(left->statistics().resent_packets - left_before.resent_packets));
+  // The same four renders, through PNG files as station-sim writes them.
+  const std::string dir = ::testing::TempDir() + "/fake-gv-measure-" + std::to_string(getpid());
+  const cv::Mat file_lit_left =
+      render_through_file(*servers().left, frames.lit.left, dir + "-lit-left.png");
+  const cv::Mat file_lit_right =
+      render_through_file(*servers().right, frames.lit.right, dir + "-lit-right.png");
+  const cv::Mat file_dark_left =
+      render_through_file(*servers().left, frames.dark.left, dir + "-dark-left.png");
+  const cv::Mat file_dark_right =
+      render_through_file(*servers().right, frames.dark.right, dir + "-dark-right.png");
+  for (const cv::Mat* m : {&file_lit_left, &file_lit_right, &file_dark_left, &file_dark_right}) {
+    ASSERT_FALSE(m->empty()) << "a render did not go through its PNG file";
+  }
+  EXPECT_EQ(cv::countNonZero(frames.lit.left.image != file_lit_left), 0);
+  EXPECT_EQ(cv::countNonZero(frames.lit.right.image != file_lit_right), 0);
+  EXPECT_EQ(cv::countNonZero(frames.dark.left.image != file_dark_left), 0);
+  EXPECT_EQ(cv::countNonZero(frames.dark.right.image != file_dark_right), 0);
+
+  // The calibration the renderer writes as calib.yaml: the rig's true cameras.
+  const SimRig rig = default_rig();
+  for (const measure::FitModel model :
+       {measure::FitModel::kCircleAxis, measure::FitModel::kEllipse}) {
+    measure::PipelineOptions options;
+    options.model = model;
+    options.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
+    measure::Pipeline pipeline(options);
+    const measure::Result gige = pipeline.measure_pair(
+        rig.left.camera, rig.right.camera, frames.lit.left.image, frames.lit.right.image,
+        frames.dark.left.image, frames.dark.right.image);
+    const measure::Result file =
+        pipeline.measure_pair(rig.left.camera, rig.right.camera, file_lit_left, file_lit_right,
+                              file_dark_left, file_dark_right);
+    std::printf(
+        "[  FIGURES ] %s: GigE %.6f mm (u %.4f mm, %d points), files %.6f mm, difference "
+        "%.3g um; part %.3f mm\n",
+        gige.model.c_str(), gige.diameter_mm, gige.uncertainty_mm, gige.n_points, file.diameter_mm,
+        1000.0 * (gige.diameter_mm - file.diameter_mm), scene().diameter_mm);
+    ASSERT_TRUE(gige.valid()) << gige.reason;
+    ASSERT_TRUE(file.valid()) << file.reason;
+    EXPECT_LE(std::abs(gige.diameter_mm - file.diameter_mm), kMeasurementAgreementMm);
+  }
 }
 
 TEST_F(FakeGv, SettingsPersistBetweenClientsUntilReset) {

@@ -1,6 +1,9 @@
-// station-capture: measurement cycles on a real stereo rig, with per-camera transport figures.
+// station-capture: measurement cycles on a stereo rig (real or simulated), with per-camera
+// transport figures. Built in sim/CMakeLists.txt, where the sim backend is available to link.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -17,6 +20,7 @@
 #include "drivers/laser.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
+#include "sim/sim_backend.h"
 
 namespace {
 
@@ -42,6 +46,8 @@ struct Options {
   std::string pixel_format = "Mono8";
   std::string roi;
   std::vector<std::string> backend_options;
+  std::vector<std::string> left_options;
+  std::vector<std::string> right_options;
   std::string out_dir;
   int timeout_ms = 2000;
   int max_skew_us = 10000;
@@ -65,7 +71,9 @@ station::drivers::Roi parse_roi(const std::string& text) {
   return roi;
 }
 
-nlohmann::json camera_report(const Camera& camera) {
+// The camera's figures over the measured cycles: `since` is its statistics after the warm-up.
+nlohmann::json camera_report(const Camera& camera,
+                             const station::drivers::CameraStatistics& since) {
   const auto info = camera.info();
   const auto stats = camera.statistics();
   const auto size = camera.frame_size();
@@ -77,14 +85,45 @@ nlohmann::json camera_report(const Camera& camera) {
           {"pixel_format", std::string(station::drivers::to_string(camera.config().pixel_format))},
           {"width", size.width},
           {"height", size.height},
-          {"frames_completed", stats.completed},
-          {"frames_failed", stats.failed},
-          {"timeouts", stats.timeouts},
-          {"missing_packets", stats.missing_packets},
-          {"resent_packets", stats.resent_packets},
-          {"resend_requests", stats.resend_requests},
-          {"underruns", stats.underruns},
-          {"reconnects", stats.reconnects}};
+          {"frames_completed", stats.completed - since.completed},
+          {"frames_failed", stats.failed - since.failed},
+          {"timeouts", stats.timeouts - since.timeouts},
+          {"missing_packets", stats.missing_packets - since.missing_packets},
+          {"resent_packets", stats.resent_packets - since.resent_packets},
+          {"resend_requests", stats.resend_requests - since.resend_requests},
+          {"underruns", stats.underruns - since.underruns},
+          {"reconnects", stats.reconnects - since.reconnects}};
+}
+
+// "key=value[,key=value]" items of one option, later keys overriding earlier ones.
+void add_backend_options(const char* option, const std::vector<std::string>& items,
+                         station::drivers::BackendOptions& into) {
+  for (const auto& item : items) {
+    try {
+      for (const auto& [k, v] : station::drivers::parse_backend_options(item)) into[k] = v;
+    } catch (const DeviceError& e) {
+      throw DeviceError(ErrorKind::kConfig, "",
+                        std::string(option) + " " + item + ": " + e.what() +
+                            " (give key=value, e.g. packet_size=1400)");
+    }
+  }
+}
+
+// Opens a device, naming the command-line option of a backend the registry does not know.
+template <typename Open>
+auto open_from_option(const char* option, const std::string& value, Open open) {
+  try {
+    return open();
+  } catch (const DeviceError& e) {
+    if (e.kind() != ErrorKind::kNotFound || !e.device().empty()) throw;
+    throw DeviceError(e.kind(), "", std::string(option) + " " + value + ": " + e.what());
+  }
+}
+
+std::string join(const std::vector<std::string>& items) {
+  std::string text;
+  for (const auto& item : items) text += (text.empty() ? "" : ", ") + item;
+  return text.empty() ? "none" : text;
 }
 
 void print_text(const nlohmann::json& report) {
@@ -102,11 +141,14 @@ void print_text(const nlohmann::json& report) {
         c["resent_packets"].get<unsigned long long>());
   }
   std::printf(
-      "cycles %d of %d good, %llu desyncs, worst left-right skew %.3f ms, "
-      "%.2f cycles/s, laser %s\n",
+      "cycles %d of %d good, %llu desyncs, %llu stale frames discarded, worst left-right skew "
+      "%.3f ms, %.2f cycles/s, laser %s\n",
       report["cycles_good"].get<int>(), report["cycles"].get<int>(),
-      report["desyncs"].get<unsigned long long>(), report["worst_skew_ms"].get<double>(),
-      report["cycles_per_second"].get<double>(), report["laser"].get<std::string>().c_str());
+      report["desyncs"].get<unsigned long long>(), report["stale_frames"].get<unsigned long long>(),
+      report["worst_skew_ms"].get<double>(), report["cycles_per_second"].get<double>(),
+      report["laser"].get<std::string>().c_str());
+  for (const auto& problem : report["problems"])
+    std::printf("problem: %s\n", problem.get<std::string>().c_str());
   if (report.contains("images")) {
     for (const auto& path : report["images"])
       std::printf("wrote %s\n", path.get<std::string>().c_str());
@@ -114,10 +156,11 @@ void print_text(const nlohmann::json& report) {
 }
 
 int run(const Options& o) {
-  station::drivers::BackendOptions backend_options;
-  for (const auto& item : o.backend_options) {
-    for (const auto& [k, v] : station::drivers::parse_backend_options(item)) backend_options[k] = v;
-  }
+  station::drivers::BackendOptions left_options;
+  add_backend_options("--option", o.backend_options, left_options);
+  station::drivers::BackendOptions right_options = left_options;
+  add_backend_options("--left-option", o.left_options, left_options);
+  add_backend_options("--right-option", o.right_options, right_options);
   CameraConfig config;
   config.pixel_format = station::drivers::parse_pixel_format(o.pixel_format);
   config.exposure_us = o.exposure_us;
@@ -130,9 +173,12 @@ int run(const Options& o) {
   if (o.trigger == "hardware") {
     if (o.trigger_output.empty()) {
       throw DeviceError(ErrorKind::kConfig, "",
-                        "--trigger hardware needs --trigger-output gpiod:CHIP:LINE");
+                        "--trigger hardware needs --trigger-output: the line wired to both "
+                        "cameras' trigger inputs (gpiod:CHIP:LINE, or sim with --backend sim)");
     }
-    trigger_output = station::drivers::open_trigger_output(o.trigger_output);
+    trigger_output = open_from_option("--trigger-output", o.trigger_output, [&] {
+      return station::drivers::open_trigger_output(o.trigger_output);
+    });
     config.trigger = station::drivers::TriggerMode::kHardware;
     stereo_config.trigger = station::drivers::StereoTrigger::kHardware;
     stereo_config.trigger_output = trigger_output.get();
@@ -140,12 +186,29 @@ int run(const Options& o) {
     config.trigger = station::drivers::TriggerMode::kSoftware;
   }
 
+  // Before any device: a typo in --out should not cost a run of cycles.
+  if (!o.out_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(o.out_dir, ec);
+    if (ec || !std::filesystem::is_directory(o.out_dir)) {
+      throw DeviceError(ErrorKind::kIo, "",
+                        "--out " + o.out_dir + ": cannot create the directory (" +
+                            (ec ? ec.message() : std::string("a file of that name exists")) +
+                            "); give a writable directory");
+    }
+  }
+
   // The laser first: if it cannot be driven there is no point in opening cameras.
   std::unique_ptr<station::drivers::Laser> laser;
-  if (!o.laser.empty()) laser = station::drivers::open_laser(o.laser);
+  if (!o.laser.empty()) {
+    laser =
+        open_from_option("--laser", o.laser, [&] { return station::drivers::open_laser(o.laser); });
+  }
 
-  auto left = station::drivers::open_camera(o.backend, o.left, backend_options);
-  auto right = station::drivers::open_camera(o.backend, o.right, backend_options);
+  auto left = open_from_option("--backend", o.backend, [&] {
+    return station::drivers::open_camera(o.backend, o.left, left_options);
+  });
+  auto right = station::drivers::open_camera(o.backend, o.right, right_options);
   for (Camera* camera : {left.get(), right.get()}) {
     camera->configure(config);
     camera->start();
@@ -160,11 +223,15 @@ int run(const Options& o) {
       if (e.kind() != ErrorKind::kDesync && e.kind() != ErrorKind::kDroppedFrame) throw;
     }
   }
-  const auto warmup_desyncs = stereo.statistics().desyncs;
-  const auto warmup_pairs = stereo.statistics().pairs;
+  // The report covers the measured cycles only.
+  const station::drivers::StereoStatistics after_warmup = stereo.statistics();
+  const station::drivers::CameraStatistics left_after_warmup = left->statistics();
+  const station::drivers::CameraStatistics right_after_warmup = right->statistics();
 
   int good = 0;
-  std::optional<station::drivers::MeasurementFrames> last;
+  std::int64_t worst_skew_ns = 0;                           // Of the pairs of the measured cycles.
+  std::optional<station::drivers::MeasurementFrames> last;  // Of the last good cycle.
+  int last_cycle = -1;
   std::vector<std::string> problems;
   const auto t0 = std::chrono::steady_clock::now();
   for (int cycle = 0; cycle < o.cycles; ++cycle) {
@@ -177,12 +244,15 @@ int run(const Options& o) {
         frames.dark = stereo.capture();
       }
       ++good;
-      if (cycle == o.cycles - 1) last = std::move(frames);
+      worst_skew_ns =
+          std::max({worst_skew_ns, std::abs(frames.lit.skew_ns), std::abs(frames.dark.skew_ns)});
+      last = std::move(frames);
+      last_cycle = cycle;
     } catch (const DeviceError& e) {
       if (e.kind() == ErrorKind::kDisconnected) {
-        std::fprintf(stderr, "<4>%s; reconnecting\n", e.what());
+        std::fprintf(stderr, "<4>cycle %d: %s; reconnecting\n", cycle, e.what());
+        problems.push_back("cycle " + std::to_string(cycle) + ": " + e.what());
         stereo.reconnect(std::chrono::seconds(5));
-        problems.push_back(e.what());
         continue;
       }
       if (e.kind() != ErrorKind::kDesync && e.kind() != ErrorKind::kDroppedFrame &&
@@ -190,7 +260,7 @@ int run(const Options& o) {
         throw;
       }
       std::fprintf(stderr, "<4>cycle %d: %s\n", cycle, e.what());
-      problems.push_back(e.what());
+      problems.push_back("cycle " + std::to_string(cycle) + ": " + e.what());
     }
   }
   const double seconds =
@@ -199,21 +269,25 @@ int run(const Options& o) {
 
   nlohmann::json report;
   report["backend"] = o.backend;
-  report["left"] = camera_report(*left);
-  report["right"] = camera_report(*right);
+  report["left"] = camera_report(*left, left_after_warmup);
+  report["right"] = camera_report(*right, right_after_warmup);
   report["cycles"] = o.cycles;
   report["cycles_good"] = good;
-  report["desyncs"] = stereo.statistics().desyncs - warmup_desyncs;
-  report["pairs"] = stereo.statistics().pairs - warmup_pairs;
+  report["desyncs"] = stereo.statistics().desyncs - after_warmup.desyncs;
+  report["stale_frames"] = stereo.statistics().stale_frames - after_warmup.stale_frames;
+  report["pairs"] = stereo.statistics().pairs - after_warmup.pairs;
   report["warmup_pairs"] = o.warmup;
-  report["worst_skew_ms"] = static_cast<double>(stereo.statistics().worst_skew_ns) / 1e6;
+  report["worst_skew_ms"] = static_cast<double>(worst_skew_ns) / 1e6;
   report["seconds"] = seconds;
   report["cycles_per_second"] = seconds > 0 ? o.cycles / seconds : 0.0;
   report["laser"] = laser ? laser->description() : std::string("none");
   report["problems"] = problems;
 
+  if (!o.out_dir.empty() && !last) {
+    std::fprintf(stderr, "<4>station-capture: no cycle was good, nothing written to %s\n",
+                 o.out_dir.c_str());
+  }
   if (!o.out_dir.empty() && last) {
-    std::filesystem::create_directories(o.out_dir);
     std::vector<std::string> written;
     const std::vector<std::pair<std::string, const cv::Mat*>> images = {
         {"left_lit.png", &last->lit.left.image},
@@ -229,6 +303,7 @@ int run(const Options& o) {
       written.push_back(path);
     }
     report["images"] = written;
+    report["images_cycle"] = last_cycle;  // From 0; the last cycle unless that one failed.
   }
 
   if (o.json) {
@@ -242,16 +317,29 @@ int run(const Options& o) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Before the help text is built: it lists the backends this build has, sim included.
+  station::sim::register_backend();
+  const std::string cameras = join(station::drivers::camera_backends());
+  const std::string lasers = join(station::drivers::laser_backends());
+  const std::string outputs = join(station::drivers::trigger_output_backends());
+
   CLI::App app{
       "Runs measurement cycles (laser on pair, laser off pair) on a stereo rig and "
       "reports the cameras' transport figures."};
   Options o;
-  // Checked by the registry, which names the backends this build has.
-  app.add_option("--backend", o.backend, "Camera backend: aravis, v4l2")->required();
-  app.add_option("--left", o.left, "Left camera: IP address, serial or id (aravis), path (v4l2)")
+  // Checked by the registry, whose error names the backends this build has and the CMake
+  // option that brings back one left out.
+  app.add_option("--backend", o.backend, "Camera backend; this build has: " + cameras)->required();
+  app.add_option("--left", o.left,
+                 "Left camera: IP address, serial or id (aravis), device path (v4l2), "
+                 "left or right (sim: the rig's camera)")
       ->required();
-  app.add_option("--right", o.right, "Right camera")->required();
-  app.add_option("--laser", o.laser, "Laser: gpiod:CHIP:LINE[:active-low], recording, sim");
+  app.add_option("--right", o.right, "Right camera, as --left")->required();
+  app.add_option("--laser", o.laser,
+                 "Laser: gpiod:CHIP:LINE[:active-low], recording (switches nothing), sim (the "
+                 "light the sim cameras see; sim:state_file=PATH for station-fake-camera); "
+                 "this build has: " +
+                     lasers);
   app.add_option("--cycles", o.cycles, "Measurement cycles to run")->check(CLI::Range(1, 1000000));
   app.add_option("--warmup", o.warmup, "Pairs taken and discarded before the cycles")
       ->check(CLI::Range(0, 1000));
@@ -261,13 +349,19 @@ int main(int argc, char** argv) {
   app.add_option("--roi", o.roi, "Region of interest WxH[+X+Y] (default: whole sensor)");
   app.add_option("--trigger", o.trigger, "software, or hardware through --trigger-output")
       ->check(CLI::IsMember({"software", "hardware"}));
-  app.add_option("--trigger-output", o.trigger_output, "Trigger output: gpiod:CHIP:LINE");
+  app.add_option("--trigger-output", o.trigger_output,
+                 "Trigger output: gpiod:CHIP:LINE, or sim; this build has: " + outputs);
   app.add_option("--option", o.backend_options,
-                 "Backend option key=value (repeatable), e.g. packet_size=1400");
+                 "Camera backend option key=value for both cameras (repeatable), e.g. "
+                 "packet_size=1400 (aravis), scene=cylinder or faults=drop@5 (sim)");
+  app.add_option("--left-option", o.left_options,
+                 "Backend option for the left camera only (repeatable, overrides --option)");
+  app.add_option("--right-option", o.right_options,
+                 "Backend option for the right camera only (repeatable, overrides --option)");
   app.add_option("--timeout-ms", o.timeout_ms, "Frame timeout, ms")->check(CLI::Range(1, 600000));
   app.add_option("--max-skew-us", o.max_skew_us, "Largest left-right timestamp difference, us")
       ->check(CLI::Range(1, 10000000));
-  app.add_option("--out", o.out_dir, "Write the last cycle's four frames as PNG here");
+  app.add_option("--out", o.out_dir, "Write the four frames of the last good cycle as PNG here");
   app.add_flag("--json", o.json, "Machine-readable report on stdout");
   try {
     app.parse(argc, argv);
