@@ -1,6 +1,9 @@
 // AravisCamera: open, configure, stream buffers, statistics, disconnect detection, reconnect.
 #include "drivers/aravis/aravis_camera.h"
 
+#include <atomic>
+#include <chrono>
+#include <thread>
 #include <arv.h>
 #include <time.h>
 
@@ -226,6 +229,7 @@ void AravisCamera::open_device() {
     info_.address = resolved;
   }
   disconnected_.store(false);
+  control_lost_seen_.store(false);
   control_lost_handler_ = g_signal_connect(arv_camera_get_device(camera_), "control-lost",
                                            G_CALLBACK(&AravisCamera::on_control_lost), this);
   last_raw_id_.reset();
@@ -238,6 +242,31 @@ void AravisCamera::close_device() {
   if (control_lost_handler_ != 0) {
     g_signal_handler_disconnect(arv_camera_get_device(camera_), control_lost_handler_);
     control_lost_handler_ = 0;
+  }
+  if (disconnected_.load() && !control_lost_seen_.load()) {
+    // Our watchdog saw the camera go before Aravis's heartbeat thread gave up on it. When that
+    // thread does, it emits control-lost holding a reference of its own; were ours dropped
+    // meanwhile, the device would be finalised on that thread, which then joins itself (GLib
+    // aborts: "Resource deadlock avoided"). So our reference goes to that signal, whose handler
+    // releases it from a thread of its own once the emission is over.
+    struct Pending {
+      ArvCamera* camera;
+      std::atomic<bool> released{false};
+    };
+    auto* pending = new Pending{camera_};  // Freed with the camera; leaked if never emitted.
+    g_signal_connect(arv_camera_get_device(camera_), "control-lost",
+                     G_CALLBACK(+[](void* /*device*/, void* data) {
+                       auto* p = static_cast<Pending*>(data);
+                       if (p->released.exchange(true)) return;
+                       std::thread([p] {
+                         std::this_thread::sleep_for(std::chrono::milliseconds(200));
+                         g_object_unref(p->camera);
+                         delete p;
+                       }).detach();
+                     }),
+                     pending);
+    camera_ = nullptr;
+    return;
   }
   g_object_unref(camera_);
   camera_ = nullptr;
@@ -566,6 +595,7 @@ void AravisCamera::report_disconnect(const std::string& why) {
 
 void AravisCamera::on_control_lost(void* /*device*/, void* self) {
   // Runs on Aravis's heartbeat thread.
+  static_cast<AravisCamera*>(self)->control_lost_seen_.store(true);
   static_cast<AravisCamera*>(self)->report_disconnect(
       "control of the camera lost (no heartbeat answer): check its cable, switch port and power");
 }

@@ -92,6 +92,7 @@ class AravisCamera final : public Camera {
   ArvCamera* camera_ = nullptr;  // Owned reference (closed in close_device()).
   ArvStream* stream_ = nullptr;  // Owned reference (destroy_stream()).
   unsigned long control_lost_handler_ = 0;
+  std::atomic<bool> control_lost_seen_{false};  // Aravis emitted control-lost for camera_
   bool is_gv_ = false;
   bool started_ = false;
   bool was_started_ = false;
