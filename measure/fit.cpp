@@ -6,6 +6,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "measure/cylinder_section.h"
 #include "measure/error.h"
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_cylinder.h"
@@ -280,6 +281,36 @@ FitResult invalid_result(FitModel model, std::string reason, int n_points) {
   r.reason = std::move(reason);
   r.n_points = n_points;
   return r;
+}
+
+void set_laser_section(const Eigen::Vector3d& axis_point, const Eigen::Vector3d& axis,
+                       double radius, const std::optional<Eigen::Vector3d>& normal,
+                       const Eigen::Vector3d& plane_point, FitResult* result) {
+  result->major_axis_mm = result->diameter_mm;
+  if (!normal) return;
+  const Plane laser{plane_point, normal->normalized()};
+  result->plane_normal = laser.normal;
+  if (const auto s = cylinder_plane_section(Cylinder{axis_point, axis, radius}, laser)) {
+    result->section = *s;
+    result->centre = s->centre;
+    result->major_axis_mm = 2.0 * s->semi_major_mm;
+  }
+}
+
+void judge_fit(const FitOptions& options, const char* fit_name, const char* centre_name,
+               bool covariance_ok, const char* covariance_failure, FitResult* result) {
+  if (!(std::isfinite(result->diameter_mm) && result->diameter_mm > 0.0)) {
+    result->reason = std::string("the ") + fit_name + " fit gave no finite diameter";
+  } else if (result->arc_deg < options.min_arc_deg) {
+    std::ostringstream os;
+    os.precision(3);
+    os << "degenerate arc: the points span " << result->arc_deg << " deg < " << options.min_arc_deg
+       << " deg around the " << centre_name;
+    result->reason = os.str();
+  } else if (!covariance_ok || !std::isfinite(result->uncertainty_mm)) {
+    result->reason = covariance_failure;
+  }
+  result->valid = result->reason.empty();
 }
 
 void to_plane(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& origin,

@@ -2,13 +2,11 @@
 #include "measure/fit_circle_axis.h"
 
 #include <cmath>
-#include <sstream>
 #include <vector>
 
 #include <ceres/ceres.h>
 #include <Eigen/Dense>
 
-#include "measure/cylinder_section.h"
 #include "measure/fit_detail.h"
 #include "measure/plane.h"
 
@@ -175,29 +173,10 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
     const PlaneFit plane = fit_plane_robust(points);
     if (plane.valid && plane.spread_mm(1) >= 5.0 * plane.spread_mm(2)) normal = plane.plane.normal;
   }
-  result.major_axis_mm = result.diameter_mm;
-  if (normal) {
-    const Plane laser{centroid, normal->normalized()};
-    result.plane_normal = laser.normal;
-    if (const auto s = cylinder_plane_section(Cylinder{axis_point, d, c[2]}, laser)) {
-      result.section = *s;
-      result.centre = s->centre;
-      result.major_axis_mm = 2.0 * s->semi_major_mm;
-    }
-  }
-
-  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
-    result.reason = "the circle fit gave no finite diameter";
-  } else if (result.arc_deg < options.min_arc_deg) {
-    std::ostringstream os;
-    os.precision(3);
-    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
-       << " deg around the axis";
-    result.reason = os.str();
-  } else if (!cov_ok || !std::isfinite(result.uncertainty_mm)) {
-    result.reason = "the circle fit's covariance could not be computed (degenerate points)";
-  }
-  result.valid = result.reason.empty();
+  detail::set_laser_section(axis_point, d, c[2], normal, centroid, &result);
+  detail::judge_fit(options, "circle", "axis", cov_ok,
+                    "the circle fit's covariance could not be computed (degenerate points)",
+                    &result);
   return result;
 }
 

@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <sstream>
 #include <vector>
 
 #include <ceres/ceres.h>
@@ -11,7 +10,6 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
-#include "measure/cylinder_section.h"
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_detail.h"
 #include "measure/fit_ellipse.h"
@@ -259,31 +257,12 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
   if (!normal && plane.valid && plane.spread_mm(1) >= 5.0 * plane.spread_mm(2)) {
     normal = plane.plane.normal;
   }
-  result.major_axis_mm = result.diameter_mm;
-  if (normal) {
-    const Plane laser{plane_point, normal->normalized()};
-    result.plane_normal = laser.normal;
-    if (const auto s = cylinder_plane_section(Cylinder{axis_point, axis, r}, laser)) {
-      result.section = *s;
-      result.centre = s->centre;
-      result.major_axis_mm = 2.0 * s->semi_major_mm;
-    }
-  }
-
-  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
-    result.reason = "the cylinder fit gave no finite diameter";
-  } else if (result.arc_deg < options.min_arc_deg) {
-    std::ostringstream os;
-    os.precision(3);
-    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
-       << " deg around the axis";
-    result.reason = os.str();
-  } else if (!best.cov_ok || !std::isfinite(result.uncertainty_mm)) {
-    result.reason =
-        "the cylinder fit's covariance could not be computed: the profiles do not determine the "
-        "axis (a single profile normal to the axis); use circle-axis or more profiles";
-  }
-  result.valid = result.reason.empty();
+  detail::set_laser_section(axis_point, axis, r, normal, plane_point, &result);
+  detail::judge_fit(options, "cylinder", "axis", best.cov_ok,
+                    "the cylinder fit's covariance could not be computed: the profiles do not "
+                    "determine the axis (a single profile normal to the axis); use circle-axis or "
+                    "more profiles",
+                    &result);
   return result;
 }
 

@@ -84,6 +84,20 @@ void finish_statistics(std::span<const double> residuals, double cost, int n_par
 
 FitResult invalid_result(FitModel model, std::string reason, int n_points);
 
+// The section of the fitted cylinder (axis point, axis, radius) by the laser plane through
+// `plane_point` with `normal`, when a normal is known: the result's section, centre, plane
+// normal and major axis. Without a normal, or if the plane does not cut the cylinder in an
+// ellipse, the major axis is the diameter and the rest stays as it is.
+void set_laser_section(const Eigen::Vector3d& axis_point, const Eigen::Vector3d& axis,
+                       double radius, const std::optional<Eigen::Vector3d>& normal,
+                       const Eigen::Vector3d& plane_point, FitResult* result);
+
+// The verdict of a finished fit: not valid when the diameter is not finite and positive, the arc
+// is narrower than options.min_arc_deg ("around `centre_name`"), or the covariance failed
+// (`covariance_failure`, also when the uncertainty is not finite). Sets reason and valid.
+void judge_fit(const FitOptions& options, const char* fit_name, const char* centre_name,
+               bool covariance_ok, const char* covariance_failure, FitResult* result);
+
 // Plane coordinates of 3D points: (X - origin) . e1, (X - origin) . e2.
 void to_plane(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& origin,
               const Eigen::Vector3d& e1, const Eigen::Vector3d& e2,

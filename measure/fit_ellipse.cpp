@@ -323,18 +323,9 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   result.axis_direction = axis;
   result.plane_normal = plane.plane.normal;
 
-  if (!(std::isfinite(result.diameter_mm) && result.diameter_mm > 0.0)) {
-    result.reason = "the ellipse fit gave no finite diameter";
-  } else if (result.arc_deg < options.min_arc_deg) {
-    std::ostringstream os;
-    os.precision(3);
-    os << "degenerate arc: the points span " << result.arc_deg << " deg < " << options.min_arc_deg
-       << " deg around the centre";
-    result.reason = os.str();
-  } else if (!cov_ok || !std::isfinite(result.uncertainty_mm)) {
-    result.reason = "the ellipse fit's covariance could not be computed (degenerate points)";
-  }
-  result.valid = result.reason.empty();
+  detail::judge_fit(options, "ellipse", "centre", cov_ok,
+                    "the ellipse fit's covariance could not be computed (degenerate points)",
+                    &result);
   return result;
 }
 
