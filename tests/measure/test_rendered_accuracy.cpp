@@ -43,6 +43,7 @@
 #include "sim/scene_cylinder.h"
 #include "sim/seed.h"
 #include "sim/truth.h"
+#include "tests/measure/rendered_trials.h"
 
 namespace station::measure {
 namespace {
@@ -66,21 +67,9 @@ constexpr double kMetNoiseCircleMeanMm = 0.025;   // issue 0.005
 constexpr double kMetNoiseCircleSigmaMm = 0.016;  // issue 0.010
 constexpr double kMetNoiseEllipseMeanMm = 0.22;   // issue 0.03
 
-struct Stats {
-  double mean = 0, sigma = 0, reported = 0;
-  int n = 0;
-  double ratio() const { return reported / sigma; }
-};
-
-Stats summarise(const std::vector<double>& err, const std::vector<double>& unc) {
-  Stats s;
-  s.n = static_cast<int>(err.size());
-  for (double e : err) s.mean += e / s.n;
-  for (double e : err) s.sigma += (e - s.mean) * (e - s.mean) / (s.n - 1);
-  s.sigma = std::sqrt(s.sigma);
-  for (double u : unc) s.reported += u / s.n;
-  return s;
-}
+using trials::rendered_options;
+using trials::Stats;
+using trials::summarise;
 
 // Distance of a stripe point from the truth polyline, signed along its normal, and the index of
 // the truth segment, if the point lies within the truth's extent.
@@ -147,21 +136,14 @@ class RenderedAccuracy : public ::testing::Test {
     return f;
   }
 
-  static PipelineOptions options(FitModel model) {
-    PipelineOptions o;
-    o.model = model;
-    o.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
-    return o;
-  }
-
   struct Trials {
     Stats circle, ellipse;
   };
   static Trials run_trials(bool speckle) {
     const double D = scene_->params().part.diameter_mm;
     std::vector<double> ce, cu, ee, eu;
-    Pipeline circle(options(FitModel::kCircleAxis));
-    Pipeline ellipse(options(FitModel::kEllipse));
+    Pipeline circle(rendered_options(FitModel::kCircleAxis));
+    Pipeline ellipse(rendered_options(FitModel::kEllipse));
     for (int seed = 0; seed < kSeeds; ++seed) {
       const Frames f = frames(seed, speckle);
       const calib::Camera& L = rig_->left.camera;
@@ -220,7 +202,7 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
   const double truth_span = truth_->angle_deg.back() - truth_->angle_deg.front();
   for (int seed = 0; seed < 3; ++seed) {
     const Frames f = frames(seed);
-    Pipeline pipeline(options(FitModel::kCircleAxis));
+    Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
     const Result r = pipeline.measure_pair(rig_->left.camera, rig_->right.camera, f.on[0], f.on[1],
                                            f.off[0], f.off[1]);
     ASSERT_TRUE(r.valid()) << r.reason;

@@ -62,6 +62,7 @@
 #include "sim/scene_target.h"
 #include "sim/seed.h"
 #include "sim/truth.h"
+#include "tests/measure/rendered_trials.h"
 
 namespace station::measure {
 namespace {
@@ -148,27 +149,9 @@ constexpr std::uint64_t kTargetSeed = 3;
 
 const char* const kNames[2] = {"left", "right"};
 
-struct Stats {
-  double mean = 0, sigma = 0, reported = 0;
-  int n = 0;
-  double ratio() const { return reported / sigma; }
-};
-
-// Over the finite entries of err (unc alongside).
-Stats summarise(const std::vector<double>& err, const std::vector<double>& unc) {
-  Stats s;
-  std::vector<double> e, u;
-  for (size_t i = 0; i < err.size(); ++i) {
-    if (std::isfinite(err[i])) e.push_back(err[i]), u.push_back(unc[i]);
-  }
-  s.n = static_cast<int>(e.size());
-  if (s.n < 2) return s;
-  for (double x : e) s.mean += x / s.n;
-  for (double x : e) s.sigma += (x - s.mean) * (x - s.mean) / (s.n - 1);
-  s.sigma = std::sqrt(s.sigma);
-  for (double x : u) s.reported += x / s.n;
-  return s;
-}
+using trials::rendered_options;
+using trials::Stats;
+using trials::summarise;
 
 double mean_of(const std::vector<double>& v) {
   double s = 0;
@@ -209,13 +192,6 @@ struct CameraPair {
 struct ScenarioResult {
   std::vector<Series> circle, ellipse;  // one per camera pair
 };
-
-PipelineOptions options(FitModel model) {
-  PipelineOptions o;
-  o.model = model;
-  o.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
-  return o;
-}
 
 // Where the part is seen: the section circle's points lit by the sheet and facing both cameras
 // (the arc stereo can measure, bounds ignored), against those also inside both images.
@@ -331,8 +307,8 @@ class RenderedScenarios : public ::testing::Test {
     ScenarioResult out;
     out.circle.resize(pairs.size());
     out.ellipse.resize(pairs.size());
-    Pipeline circle(options(FitModel::kCircleAxis));
-    Pipeline ellipse(options(FitModel::kEllipse));
+    Pipeline circle(rendered_options(FitModel::kCircleAxis));
+    Pipeline ellipse(rendered_options(FitModel::kEllipse));
     for (int seed = 0; seed < seeds; ++seed) {
       const Frames f = frames(scene, kTrialSeedBase + seed);
       if (seed == 0 && view)
