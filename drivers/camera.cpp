@@ -1,6 +1,8 @@
 // Camera helpers: pixel-format and trigger-mode names.
 #include "drivers/camera.h"
 
+#include <time.h>
+
 #include <algorithm>
 #include <cctype>
 #include <string>
@@ -8,6 +10,12 @@
 #include <opencv2/core.hpp>
 
 namespace station::drivers {
+
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
 
 std::string_view to_string(PixelFormat format) {
   switch (format) {

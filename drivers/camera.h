@@ -50,6 +50,10 @@ struct CameraConfig {
   std::string trigger_line = "Line0";  // Used by TriggerMode::kHardware only.
 };
 
+// The host clock of Frame::host_timestamp_ns: CLOCK_MONOTONIC, ns (std::chrono::steady_clock on
+// Linux reads the same clock).
+std::int64_t monotonic_ns();
+
 // One image as delivered by a camera.
 struct Frame {
   cv::Mat image;  // CV_8UC1 for Mono8, CV_16UC1 for Mono12 and Mono16. Owns its pixels.

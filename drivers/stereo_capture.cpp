@@ -1,8 +1,6 @@
 // StereoCapture: triggering, pairing by frame id and timestamp, resync; the measurement cycle.
 #include "drivers/stereo_capture.h"
 
-#include <time.h>
-
 #include <algorithm>
 #include <cstdlib>
 #include <string>
@@ -31,10 +29,7 @@ void StereoCapture::trigger() {
 }
 
 std::int64_t StereoCapture::host_now_ns() const {
-  if (config_.host_clock_ns) return config_.host_clock_ns();
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+  return config_.host_clock_ns ? config_.host_clock_ns() : monotonic_ns();
 }
 
 Frame StereoCapture::grab_for_trigger(Camera& camera, std::int64_t trigger_ns) {

@@ -237,9 +237,7 @@ SimTriggerOutput::SimTriggerOutput(std::shared_ptr<TriggerLine> line, std::strin
     : line_(line ? std::move(line) : std::make_shared<TriggerLine>()), name_(std::move(name)) {}
 
 void SimTriggerOutput::pulse(std::chrono::microseconds width) {
-  line_->pulse(std::chrono::duration_cast<std::chrono::nanoseconds>(
-                   std::chrono::steady_clock::now().time_since_epoch())
-                   .count());
+  line_->pulse(drivers::monotonic_ns());
   if (width.count() > 0) std::this_thread::sleep_for(width);
 }
 
@@ -320,11 +318,7 @@ SimCameraDevice::SimCameraDevice(std::string id, SimCameraOptions options, SimWi
 
 SimCameraDevice::~SimCameraDevice() { stop(); }
 
-std::int64_t SimCameraDevice::now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
+std::int64_t SimCameraDevice::now_ns() { return drivers::monotonic_ns(); }
 
 drivers::CameraInfo SimCameraDevice::info() const {
   drivers::CameraInfo info;

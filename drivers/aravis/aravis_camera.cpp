@@ -532,7 +532,7 @@ Frame AravisCamera::grab(std::chrono::milliseconds timeout) {
   // jump when NTP steps the wall clock.
   const std::int64_t system_ns = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(buffer));
   const std::int64_t offset = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);
-  frame.host_timestamp_ns = system_ns != 0 ? system_ns - offset : clock_ns(CLOCK_MONOTONIC);
+  frame.host_timestamp_ns = system_ns != 0 ? system_ns - offset : monotonic_ns();
   return frame;
 }
 

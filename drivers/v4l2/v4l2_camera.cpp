@@ -6,7 +6,6 @@
 #include <poll.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -24,12 +23,6 @@ int xioctl(int fd, unsigned long request, void* arg) {
     r = ioctl(fd, request, arg);
   } while (r == -1 && errno == EINTR);
   return r;
-}
-
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
 bool is_gone(int err) { return err == ENODEV || err == ENXIO || err == EIO; }
