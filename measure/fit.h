@@ -57,8 +57,8 @@ struct FitOptions {
   bool correlated_residuals = true;
   // Points are not equally precise: where a camera sees the surface at a grazing angle or the
   // stripe is dim, a pixel of stripe error is worth more millimetres. With a half-window h > 0,
-  // circle-axis weights each residual by 1 / its local RMS, taken over the 2h + 1 neighbours in
-  // point order of the first robust fit's residuals (feasible weighted least squares), and fits
+  // circle-axis and ellipse weight each residual by 1 / its local RMS, over the 2h + 1 neighbours
+  // in point order of the first robust fit's residuals (feasible weighted least squares), and fits
   // again; 0 fits unweighted. The uncertainty then comes from the weighted fit's covariance.
   int weight_half_window = 15;
 };

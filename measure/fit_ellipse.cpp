@@ -28,6 +28,9 @@ class EllipseResiduals final : public detail::ResidualModel {
  public:
   explicit EllipseResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts) {}
 
+  // Each residual (and its Jacobian row) times its weight; empty: all 1.
+  void set_weights(std::span<const double> weights) { weights_ = weights; }
+
   int residual_count() const override { return static_cast<int>(pts_.size()); }
   int parameter_count() const override { return 5; }
 
@@ -47,12 +50,13 @@ class EllipseResiduals final : public detail::ResidualModel {
       const double nx = b * ct;
       const double ny = a * st;
       const double norm = std::sqrt(nx * nx + ny * ny);
-      r[i] = ((u - a * ct) * nx + (v - b * st) * ny) / norm;
+      const double w = weights_.empty() ? 1.0 : weights_[i];
+      r[i] = w * ((u - a * ct) * nx + (v - b * st) * ny) / norm;
       if (jacobian == nullptr) continue;
       // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
       // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u).
-      const double Nx = nx / norm;
-      const double Ny = ny / norm;
+      const double Nx = w * nx / norm;
+      const double Ny = w * ny / norm;
       double* row = jacobian + 5 * i;
       row[0] = -c * Nx + s * Ny;
       row[1] = -s * Nx - c * Ny;
@@ -71,6 +75,7 @@ class EllipseResiduals final : public detail::ResidualModel {
 
  private:
   std::span<const Eigen::Vector2d> pts_;
+  std::span<const double> weights_;
 };
 
 std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) {
@@ -269,7 +274,9 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   bool cov_ok = false;
   detail::SharedLoss loss(options.loss, scale);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
-  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
+  // unless the first fit's residuals set weights (FitOptions::weight_half_window).
+  std::vector<double> weights;
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary =
@@ -280,8 +287,17 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     result.iterations += summary.iterations;
     cost = summary.cost;
     residual_model.evaluate(e, residuals.data(), nullptr);
+    bool reweighted = false;
+    if (round == 0) {
+      reweighted = detail::local_weights(residuals, options.weight_half_window,
+                                         options.outlier_sigmas, &weights);
+      if (reweighted) {
+        residual_model.set_weights(weights);
+        residual_model.evaluate(e, residuals.data(), nullptr);
+      }
+    }
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
-    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
     arc_deg = ellipse_arc_deg(pts, e);
@@ -292,7 +308,16 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     }
     break;
   }
+  // Sigma and correlation time from the weighted residuals, which the covariance is of; the RMS
+  // reported is of the plain distances, in mm.
   detail::finish_statistics(residuals, cost, 5, options, &result);
+  if (!weights.empty()) {
+    residual_model.set_weights({});
+    residual_model.evaluate(e, residuals.data(), nullptr);
+    double ss = 0.0;
+    for (double r : residuals) ss += r * r;
+    result.rms_mm = std::sqrt(ss / n);
+  }
 
   const int minor = e[3] <= e[2] ? 3 : 2;
   const int major = 5 - minor;

@@ -99,6 +99,8 @@ void validate(const StripeOptions& o) {
   require(o.width_px > 0.0 && o.width_px < 100.0, "width_px", "must be in (0, 100) px");
   require(o.sigma_px >= 0.0 && o.sigma_px < 50.0, "sigma_px",
           "must be 0 (automatic) or in (0, 50)");
+  require(o.psf_sigma_px >= 0.0 && o.psf_sigma_px < 20.0, "psf_sigma_px",
+          "must be in [0, 20) px (0: a lens that does not blur)");
   require(o.min_contrast_dn > 0.0, "min_contrast_dn", "must be positive");
   require(o.start_contrast_dn >= o.min_contrast_dn, "start_contrast_dn",
           "must be at least min_contrast_dn");

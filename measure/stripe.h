@@ -64,9 +64,19 @@ struct StripeOptions {
   // Steger's smoothing scale; 0 picks max(width_px / (2 sqrt 3), 1) (Steger 1998: sigma >=
   // w / (2 sqrt 3) for a bar of width w keeps a single maximum across the line).
   double sigma_px = 0.0;
+  // The camera's lens blur: the sigma (px) of its Gaussian point spread function. A lens blurs a
+  // curved stripe in two dimensions, which pulls its ridge towards the centre of curvature like
+  // the detector's own smoothing does; Steger's curvature correction takes both out. 0.7 px is
+  // the simulator's sensor and a lens of about f/8 on 5 um pixels; to measure a lens's, image a
+  // sharp edge (the calibration target) and fit the edge spread.
+  double psf_sigma_px = 0.7;
   // Hysteresis on the stripe's peak over the background (DN, after subtracting the laser-off
   // frame): points down to min_contrast_dn are linked, a polyline must reach start_contrast_dn.
-  double min_contrast_dn = 30.0;
+  // The low threshold follows a stripe into the dim end of the lit arc, where the laser grazes
+  // the part: on the paper rig 15 DN (5 times the noise of a subtracted pixel) keeps 127 degrees
+  // of arc where 30 DN kept 118, and the fits weight the dimmer points down. Without a laser-off
+  // frame every pixel over it is searched, so ambient light above it costs time.
+  double min_contrast_dn = 15.0;
   double start_contrast_dn = 60.0;
   // Raw level from which a pixel counts as saturated; 0 takes the maximum of the image depth
   // (255 for 8-bit, 65535 for 16-bit; float images are never saturated).

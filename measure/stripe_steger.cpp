@@ -227,13 +227,14 @@ void refine_to_cubic(std::span<const StripePoint> line, int i, int half, LocalQu
 
 // Smoothing a curved ridge moves its maximum towards the centre of curvature: a thin ring of
 // radius R blurred by a Gaussian of variance v peaks at R - v / (2R) (the blurred ring's profile
-// goes as exp(-(r - R)^2 / 2v) / sqrt(r)). Here v = sigma^2 + 1/6: the filter and the boxes of the
-// integrated kernel and of the pixel, 1/12 each; measured on rendered rings, the rule holds to
-// about 1%. In a rig that sees the laser plane at a grazing angle a few thousandths of a pixel
-// matter (docs/measurement.md), so each point is moved back by v * kappa / 2, the curvature taken
-// at the point from a cubic fitted to the polyline around it.
+// goes as exp(-(r - R)^2 / 2v) / sqrt(r)). Here v = sigma^2 + psf^2 + 1/6: the filter, the lens
+// and the boxes of the integrated kernel and of the pixel, 1/12 each (the laser sheet's own
+// width is a band on the surface, not a blur of the image, and pulls nothing). In a rig that sees
+// the laser plane at a grazing angle a few thousandths of a pixel matter (docs/measurement.md),
+// so each point is moved back by v * kappa / 2, the curvature taken at the point from a cubic
+// fitted to the polyline around it.
 void StegerExtractor::correct_curvature_bias(Polylines* lines) {
-  const double v = sigma_ * sigma_ + 1.0 / 6.0;
+  const double v = sigma_ * sigma_ + options_.psf_sigma_px * options_.psf_sigma_px + 1.0 / 6.0;
   for (int l = 0; l < lines->size(); ++l) {
     auto line = (*lines)[l];
     shifts_.assign(line.size(), {0.0, 0.0});

@@ -1,6 +1,7 @@
 // Adaptive supersampling renderer over a camera's corner rays.
 #include "sim/render.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <vector>
@@ -108,6 +109,8 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   std::vector<CornerSample> corners(static_cast<size_t>(W + 1) * (H + 1));
   const auto at = [&](int i, int j) -> const CornerSample& { return corners[j * (W + 1) + i]; };
   const double psf = sensor.psf_sigma_px;
+  const double psf_scene = std::min(psf, kLaserSceneBlurPx);  // for the laser only (render.h)
+  const double psf_lens = std::sqrt(std::max(0.0, psf * psf - psf_scene * psf_scene));
   for (int j = 0; j <= H; ++j) {
     for (int i = 0; i <= W; ++i) {
       if (!rays.valid(i, j)) continue;
@@ -124,7 +127,7 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
       if (rays.valid(i, j0) && rays.valid(i, j0 + 1)) {
         ray.ddir_dv = rays.corner(i, j0 + 1) - rays.corner(i, j0);
       }
-      const RaySample s = scene.trace(ray, psf);
+      const RaySample s = scene.trace(ray, psf_scene);
       corners[j * (W + 1) + i] = {s.ambient, s.laser, s.laser_offset, s.region};
     }
   }
@@ -144,25 +147,26 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
     }
   }
   cv::dilate(edge, edge, cv::Mat());
-  cv::dilate(near, near, cv::Mat());
+  // Two pixels on either side of the sheet: the analytic blur's tail past them is below exp(-18).
+  cv::dilate(near, near, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
 
   static const std::vector<SamplePoint> edge_pattern =
       fibonacci_pattern(kEdgeSamplesPerHalfPixel, kEdgeGenerator);
   static const std::vector<SamplePoint> laser_pattern = grid_pattern(kLaserGrid);
 
-  // The ambient layer at half-pixel resolution (see render.h), the laser at pixel resolution.
+  // Both layers at half-pixel resolution (see render.h).
   cv::Mat ambient2(2 * H, 2 * W, CV_32F);
-  cv::Mat laser(H, W, CV_32F, cv::Scalar(0));
+  cv::Mat laser2(2 * H, 2 * W, CV_32F, cv::Scalar(0));
+  const auto set_half_pixels = [](cv::Mat& layer, int x, int y, const double* v) {
+    float* top = layer.ptr<float>(2 * y);
+    float* bottom = layer.ptr<float>(2 * y + 1);
+    top[2 * x] = static_cast<float>(v[0]);
+    top[2 * x + 1] = static_cast<float>(v[1]);
+    bottom[2 * x] = static_cast<float>(v[2]);
+    bottom[2 * x + 1] = static_cast<float>(v[3]);
+  };
   for (int y = 0; y < H; ++y) {
-    float* amb_top = ambient2.ptr<float>(2 * y);
-    float* amb_bottom = ambient2.ptr<float>(2 * y + 1);
-    float* las_row = laser.ptr<float>(y);
-    const auto set_ambient = [&](int x, const double* v) {
-      amb_top[2 * x] = static_cast<float>(v[0]);
-      amb_top[2 * x + 1] = static_cast<float>(v[1]);
-      amb_bottom[2 * x] = static_cast<float>(v[2]);
-      amb_bottom[2 * x + 1] = static_cast<float>(v[3]);
-    };
+    const auto set_ambient = [&](int x, const double* v) { set_half_pixels(ambient2, x, y, v); };
     for (int x = 0; x < W; ++x) {
       const CornerSample* c[4] = {&at(x, y), &at(x + 1, y), &at(x, y + 1), &at(x + 1, y + 1)};
       if (c[0]->region == kInvalidRegion || c[1]->region == kInvalidRegion ||
@@ -193,24 +197,28 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
       ray.ddir_du = 0.5 * ((d10 - d00) + (d11 - d01));
       ray.ddir_dv = 0.5 * ((d01 - d00) + (d11 - d10));
       double amb[4] = {0, 0, 0, 0};
+      double las[4] = {0, 0, 0, 0};
       int count[4] = {0, 0, 0, 0};
-      double las = 0.0;
       for (const SamplePoint& p : *pattern) {
         ray.direction = p.w[0] * d00 + p.w[1] * d10 + p.w[2] * d01 + p.w[3] * d11;
-        const RaySample s = scene.trace(ray, psf);
+        const RaySample s = scene.trace(ray, psf_scene);
         amb[p.sub] += s.ambient;
+        las[p.sub] += s.laser;
         ++count[p.sub];
-        las += s.laser;
       }
-      for (int k = 0; k < 4; ++k) amb[k] /= count[k];
+      for (int k = 0; k < 4; ++k) amb[k] /= count[k], las[k] /= count[k];
       set_ambient(x, amb);
-      las_row[x] = static_cast<float>(las / static_cast<double>(pattern->size()));
+      set_half_pixels(laser2, x, y, las);
       out.stats.rays += static_cast<long long>(pattern->size());
     }
   }
 
-  // The scene blurred the laser already (scene.h); speckle modulates the blurred stripe.
+  // The scene blurred the laser by psf_scene; the lens does the rest (render.h). Speckle
+  // modulates the blurred stripe.
   if (scene.has_laser()) {
+    blur(laser2, 2.0 * psf_lens);
+    cv::Mat laser;
+    cv::resize(laser2, laser, cv::Size(W, H), 0, 0, cv::INTER_AREA);  // exact 2 x 2 mean
     if (scene.speckle_contrast() > 0.0) {
       laser = laser.mul(speckle_pattern(laser.size(), scene.speckle_contrast(), speckle_seed));
     }

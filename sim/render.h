@@ -16,8 +16,12 @@ namespace station::sim {
 // Where regions differ: a Fibonacci lattice of 55 points (generator 34) in each half-pixel.
 inline constexpr int kEdgeSamplesPerHalfPixel = 55;
 inline constexpr int kEdgeGenerator = 34;
-inline constexpr int kLaserGrid = 8;             // 8 x 8 grid: the laser sheet passes near
+// Where the laser sheet passes: a 16 x 16 grid, 8 x 8 in each half-pixel.
+inline constexpr int kLaserGrid = 16;
 inline constexpr double kLaserNearWidths = 3.5;  // "near": within 3.5 half-widths, exp(-24.5)
+// The part of the lens blur (sigma, px) that the scene applies to the laser analytically; the
+// rest is a convolution of the laser layer (see render_clean).
+inline constexpr double kLaserSceneBlurPx = 0.25;
 // Speckle grain: white noise blurred by this Gaussian, so its autocorrelation is a Gaussian of
 // sigma kSpeckleGrainSigmaPx * sqrt(2), about one pixel (the grain of a lens of about f/8 at
 // these pixel sizes).
@@ -42,17 +46,27 @@ struct RenderedScene {
 
 // Renders one camera's view. Each pixel is the mean radiance over its area: exact for pixels
 // whose 4 x 4 neighbourhood of corner rays sees one region and no laser (a region's radiance is
-// constant), 8 x 8 samples where the laser sheet passes, 4 x 55 samples where regions meet
-// (edges resolved to 1/220 of a pixel's area).
+// constant), 16 x 16 samples within two pixels of the laser sheet, 4 x 55 samples where regions
+// meet (edges resolved to 1/220 of a pixel's area).
 //
 // The ambient layer is integrated over each half-pixel, blurred at that resolution with the
 // Gaussian PSF of sensor.psf_sigma_px (cv::GaussianBlur, replicated border) and averaged 2 x 2
 // into pixels, which approximates the physical order (lens blur, then integration over the
 // pixel): blurring after full-pixel integration locks edges to pixel centres, and cv::cornerSubPix
 // on the paper's checkerboard then errs by 0.046 px RMS instead of the 0.027 px that finer
-// steps converge to (measured). The laser layer comes from the scene already blurred (the sheet
-// is narrower than a pixel, see CylinderScene::laser_at) and is multiplied by the speckle
-// pattern, seeded by speckle_seed: speckle belongs to the scene, not to the exposure.
+// steps converge to (measured).
+//
+// The laser layer is made the same way: integrated over half-pixels, blurred, averaged 2 x 2. The
+// sheet is narrower than a pixel, so the scene blurs it analytically by kLaserSceneBlurPx, enough
+// for half-pixel samples to hold it without aliasing (CylinderScene::laser_at), and the rest of
+// the PSF, sqrt(psf^2 - 0.25^2), is a convolution. The analytic blur spreads the stripe across
+// its local tangent, which is exact only where the stripe is straight and the surface seen
+// evenly across it; a lens blurs in two dimensions, which pulls a curved stripe's ridge towards
+// its centre of curvature by (blur variance) x curvature / 2. Blurring all of the PSF
+// analytically (as this renderer did before) left that pull out and skewed the stripe where a
+// camera sees the surface at a grazing angle, by up to 0.04 px: at the paper rig's arc ends,
+// enough for a -0.013 mm diameter bias (docs/simulator.md). The layer is then multiplied by the
+// speckle pattern, seeded by speckle_seed: speckle belongs to the scene, not to the exposure.
 RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, const Scene& scene,
                            std::uint64_t speckle_seed);
 

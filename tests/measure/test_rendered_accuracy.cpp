@@ -13,16 +13,21 @@
 // |mean error| <= 0.03 mm; for both, the mean reported uncertainty within 30% of the sigma seen;
 // stripe centres within 0.05 px RMS of truth.json.
 //
-// GAP: circle-axis sigma and both means are NOT met (measured figures at the constants below).
-// The speckle sets a floor: SpeckleFloorOfTheGeometry feeds the true stripe centres, scattered
-// by independent errors of the size the speckle gives each centre (0.036 px, measured here by
-// StripeCentresAgainstTruth), through the same pairing, triangulation and fit: sigma 0.012 mm,
-// already over 0.010, and the speckle's errors are correlated over about 4 px along the stripe,
-// which makes it 0.033. A single profile at speckle contrast 0.1 cannot reach 0.010 mm on this
-// geometry; the sensor's share alone (SensorNoiseOnly) is 0.012 mm. Of the bias, about
-// -0.014 mm is systematic and noise-free: stripe centres lean by 0.003 to 0.01 px where a
-// camera sees the arc's ends (see docs/measurement.md); not found yet. The test asserts the
-// figures honestly met today so that a regression shows, and prints the issue's limits.
+// Met: circle-axis |mean| (+0.0004 mm, standard error 0.0047) and ellipse |mean| (+0.025 mm,
+// standard error 0.034, so met in the mean but not shown to 0.03 by 30 trials); both uncertainty
+// ratios; the stripe limit.
+//
+// GAP: circle-axis sigma is NOT met: 0.026 mm (0.0112 without speckle). CentreBoundUnderSpeckle
+// shows why: the speckle multiplies the Cramer-Rao bound of each stripe centre by 2.3, and the
+// scatter by as much; 0.010 mm would need centres better than the sensor's bound alone. A single
+// profile at speckle contrast 0.1 cannot reach 0.010 mm on this geometry. The test asserts the
+// figures met today so that a regression shows, and prints the issue's limits.
+//
+// The systematic -0.013 mm that these trials showed before (and -0.08 mm at D 20) was the
+// renderer's: it blurred the laser analytically across the stripe's tangent, which skewed the
+// stripe where a camera sees the part at a grazing angle (sim/render.h). With the lens blur a
+// convolution, as in a camera, and the lens's pull on a curved stripe taken out by the detector
+// (StripeOptions::psf_sigma_px), noise-free frames measure -0.0006 mm.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -34,6 +39,7 @@
 
 #include <gtest/gtest.h>
 #include <Eigen/LU>
+#include <opencv2/imgproc.hpp>
 
 #include "measure/pairing.h"
 #include "measure/pipeline.h"
@@ -55,17 +61,20 @@ constexpr double kEllipseMeanLimitMm = 0.03;
 constexpr double kUncertaintyRatioTolerance = 0.30;
 constexpr double kStripeRmsLimitPx = 0.05;
 
+// The circle-axis scatter measured by ThirtySeeds and SensorNoiseOnly, which
+// CentreBoundUnderSpeckle compares with the stripe's information.
+constexpr double kSeenCircleSigmaMm = 0.026;
+constexpr double kSeenNoiseCircleSigmaMm = 0.0112;
+
 // GAP: met today, with their measured values (build/tests/measure_test_rendered_accuracy).
-// With speckle: circle-axis mean -0.018 mm, sigma 0.033, reported 0.030; ellipse mean -0.10,
-// sigma 0.33, reported 0.36.
-constexpr double kMetCircleMeanMm = 0.035;   // issue 0.005
-constexpr double kMetCircleSigmaMm = 0.045;  // issue 0.010
-constexpr double kMetEllipseMeanMm = 0.25;   // issue 0.03
-// Speckle off: circle-axis mean -0.013, sigma 0.0117, reported 0.0114; ellipse mean -0.12,
-// sigma 0.16, reported 0.15.
-constexpr double kMetNoiseCircleMeanMm = 0.025;   // issue 0.005
-constexpr double kMetNoiseCircleSigmaMm = 0.016;  // issue 0.010
-constexpr double kMetNoiseEllipseMeanMm = 0.22;   // issue 0.03
+// Speckle and noise: circle-axis mean +0.0004, sigma 0.026, reported 0.027; ellipse mean +0.025,
+// sigma 0.19, reported 0.20.
+constexpr double kMetCircleSigmaMm = 0.035;  // issue 0.010
+constexpr double kMetEllipseMeanMm = 0.12;   // issue 0.03; 3.5 standard errors
+// Speckle off: circle-axis mean +0.0022, sigma 0.0112, reported 0.0108; ellipse mean +0.0018,
+// sigma 0.090, reported 0.081.
+constexpr double kMetNoiseCircleSigmaMm = 0.015;  // issue 0.010
+constexpr double kMetNoiseEllipseMeanMm = 0.05;   // 3 standard errors
 
 using trials::rendered_options;
 using trials::Stats;
@@ -116,8 +125,10 @@ class RenderedAccuracy : public ::testing::Test {
     cv::Mat on[2], off[2];
   };
   // Trial `seed`: an independent part (speckle) and exposure (noise). STATION_TEST_NONOISE=1
-  // renders noise-free frames (diagnosis).
-  static Frames frames(int seed, bool speckle = true) {
+  // renders noise-free frames, STATION_TEST_NOSPECKLE=1 frames without speckle (diagnosis).
+  static Frames frames(int seed, bool speckle = true, bool noise = true) {
+    if (std::getenv("STATION_TEST_NOSPECKLE")) speckle = false;
+    if (std::getenv("STATION_TEST_NONOISE")) noise = false;
     Frames f;
     const char* names[2] = {"left", "right"};
     const sim::SimCamera* cams[2] = {&rig_->left, &rig_->right};
@@ -127,7 +138,7 @@ class RenderedAccuracy : public ::testing::Test {
           sim::render_clean(rays, cams[k]->sensor, speckle ? *scene_ : *quiet_scene_,
                             sim::derive_seed(5000 + seed, std::string("speckle/") + names[k]));
       sim::ExposeOptions o;
-      if (std::getenv("STATION_TEST_NONOISE")) o.noise_scale = 0.0;
+      if (!noise) o.noise_scale = 0.0;
       const std::uint64_t s = sim::derive_seed(1000 + seed, std::string("noise/") + names[k]);
       f.on[k] = sim::expose(clean, s, o);
       o.laser_on = false;
@@ -213,7 +224,7 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
       const Polylines& lines = k == 0 ? pipeline.left_stripes() : pipeline.right_stripes();
       double sum = 0, sum2 = 0;
       int n = 0, lo = 1 << 30, hi = -1, off = 0;
-      std::vector<double> bs(10, 0.0);
+      std::vector<double> bs(10, 0.0), bs2(10, 0.0), bpeak(10, 0.0);
       std::vector<int> bn(10, 0);
       for (const StripePoint& p : lines.all_points()) {
         double d;
@@ -225,7 +236,7 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
         sum += d, sum2 += d * d, ++n;
         lo = std::min(lo, i), hi = std::max(hi, i);
         const int b = i * 10 / static_cast<int>(line.p.size());
-        bs[b] += d, ++bn[b];
+        bs[b] += d, bs2[b] += d * d, bpeak[b] += p.strength, ++bn[b];
       }
       ASSERT_GT(n, 0);
       const double rms = std::sqrt(sum2 / n);
@@ -237,6 +248,11 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
           truth_->angle_deg[lo], truth_->angle_deg[hi], 100 * covered / truth_span);
       std::printf("   bias by tenth:");
       for (int b = 0; b < 10; ++b) std::printf(" %+.4f(%d)", bn[b] ? bs[b] / bn[b] : 0.0, bn[b]);
+      std::printf("\n   rms, peak by tenth:");
+      for (int b = 0; b < 10; ++b) {
+        std::printf(" %.3f/%.0f", bn[b] ? std::sqrt(bs2[b] / bn[b]) : 0.0,
+                    bn[b] ? bpeak[b] / bn[b] : 0.0);
+      }
       std::printf("\n");
       EXPECT_LE(rms, kStripeRmsLimitPx) << (k == 0 ? "left" : "right") << ", seed " << seed;
       EXPECT_GE(covered, 0.8 * truth_span) << (k == 0 ? "left" : "right") << ", seed " << seed;
@@ -269,10 +285,49 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
   }
 }
 
+// The chain's own bias: noise-free frames without speckle. Limits: circle-axis within 0.002 mm
+// of the true diameter (measured -0.0009), ellipse within 0.01 mm (measured +0.0019), stripe
+// centres within 0.006 px RMS of the truth (measured 0.0034 and 0.0044 px, most of it in the dim
+// end of the arc). Before the renderer blurred the laser as a lens does (sim/render.h) these were
+// -0.0132 mm and 0.018 px.
+TEST_F(RenderedAccuracy, NoiseFreeFramesHaveNoBias) {
+  const double D = scene_->params().part.diameter_mm;
+  const Frames f = frames(0, false, false);
+  const calib::Camera& L = rig_->left.camera;
+  const calib::Camera& R = rig_->right.camera;
+  Pipeline circle(rendered_options(FitModel::kCircleAxis));
+  Pipeline ellipse(rendered_options(FitModel::kEllipse));
+  const Result rc = circle.measure_pair(L, R, f.on[0], f.on[1], f.off[0], f.off[1]);
+  const Result re = ellipse.measure_pair(L, R, f.on[0], f.on[1], f.off[0], f.off[1]);
+  ASSERT_TRUE(rc.valid()) << rc.reason;
+  ASSERT_TRUE(re.valid()) << re.reason;
+  std::printf("noise-free: circle-axis error %+.4f mm, ellipse error %+.4f mm, arc %.1f deg\n",
+              rc.diameter_mm - D, re.diameter_mm - D, rc.arc_deg);
+  EXPECT_LE(std::abs(rc.diameter_mm - D), 0.002);
+  EXPECT_LE(std::abs(re.diameter_mm - D), 0.01);
+  for (int k = 0; k < 2; ++k) {
+    const TruthLine line{k == 0 ? truth_->left : truth_->right};
+    double sum2 = 0;
+    int n = 0;
+    for (const StripePoint& p :
+         (k == 0 ? circle.left_stripes() : circle.right_stripes()).all_points()) {
+      double d;
+      int i;
+      if (!line.signed_offset({p.x, p.y}, &d, &i)) continue;
+      sum2 += d * d, ++n;
+    }
+    ASSERT_GT(n, 200);
+    std::printf("  %s: stripe centres %.4f px RMS from the truth over %d points\n",
+                k == 0 ? "left" : "right", std::sqrt(sum2 / n), n);
+    EXPECT_LE(std::sqrt(sum2 / n), 0.006);
+  }
+}
+
 TEST_F(RenderedAccuracy, ThirtySeeds) {
   const Trials t = run_trials(true);
+  // Met: the issue's limit on the circle-axis mean.
+  EXPECT_LE(std::abs(t.circle.mean), kCircleMeanLimitMm);
   // GAP: the limits honestly met today, not the issue's (see the constants at the top).
-  EXPECT_LE(std::abs(t.circle.mean), kMetCircleMeanMm);
   EXPECT_LE(t.circle.sigma, kMetCircleSigmaMm);
   EXPECT_LE(std::abs(t.ellipse.mean), kMetEllipseMeanMm);
   // Met: the issue's limit.
@@ -283,7 +338,9 @@ TEST_F(RenderedAccuracy, ThirtySeeds) {
 TEST_F(RenderedAccuracy, SensorNoiseOnly) {
   const Trials t = run_trials(false);
   // GAP: the limits honestly met today, not the issue's (see the constants at the top).
-  EXPECT_LE(std::abs(t.circle.mean), kMetNoiseCircleMeanMm);
+  // Met: the issue's limit on the circle-axis mean.
+  EXPECT_LE(std::abs(t.circle.mean), kCircleMeanLimitMm);
+  // GAP: the limits honestly met today, not the issue's (see the constants at the top).
   EXPECT_LE(t.circle.sigma, kMetNoiseCircleSigmaMm);
   EXPECT_LE(std::abs(t.ellipse.mean), kMetNoiseEllipseMeanMm);
   EXPECT_NEAR(t.circle.ratio(), 1.0, kUncertaintyRatioTolerance);
@@ -342,6 +399,95 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
     EXPECT_LE(std::abs(c.mean), 3 * c.sigma / std::sqrt(c.n) + 0.002);
     EXPECT_GE(c.sigma, 0.009);
     EXPECT_LE(c.sigma, 0.018);
+  }
+}
+
+// What speckle costs at the stripe itself: the Cramer-Rao bound of a stripe centre, with and
+// without the speckle, over the stripe's bright middle (peak >= 150 DN).
+//
+// At each true centre (truth.json, resampled at 1 px along the stripe) the noise-free,
+// speckle-free render gives the stripe's local peak A (DN over the laser-off level) and its
+// Gaussian width s (from its integral across the stripe, int I = A s sqrt(2 pi)). Across the
+// stripe every pixel carries the shot and read noise of the laser-on frame and of the subtracted
+// laser-off frame (sim::noise_std_dn) and the rounding of both, plus, with speckle of contrast
+// c, a variance c^2 I^2 (taken independent from pixel to pixel, which is optimistic: the grain
+// spans about a pixel). The bound of the centre from a 1 px wide slice is
+//   sigma_c^-2 = sum over the pixels across the stripe of (dI/dx)^2 / var.
+// Measured: 0.0177 px (sensor) and 0.0414 px (speckle 0.1 as well) on the left, 0.0180 and
+// 0.0418 on the right: the speckle multiplies the bound by 2.3, and the diameter's scatter goes
+// from 0.0112 mm (SensorNoiseOnly) to 0.026 mm (ThirtySeeds), 2.3 times as well. The scatter
+// follows the stripe's information: 0.010 mm would take centres of 0.016 px under speckle,
+// better than the sensor's bound without it (Steger's centres are at that bound:
+// StripeCentresAgainstTruth without speckle, 0.006 to 0.009 px a point in the middle, points
+// 1 px apart whose smoothing averages about 3.5 slices). Limits: the bounds within 25% of these
+// figures (a change of the scene, the sensor or the renderer shows), and the ratio of the
+// measured scatters within 30% of the ratio of the bounds.
+TEST_F(RenderedAccuracy, CentreBoundUnderSpeckle) {
+  const double c = scene_->params().laser.speckle_contrast;
+  const char* names[2] = {"left", "right"};
+  const sim::SimCamera* cams[2] = {&rig_->left, &rig_->right};
+  const double expected[2][2] = {{0.0177, 0.0414}, {0.0180, 0.0418}};
+  for (int k = 0; k < 2; ++k) {
+    const sim::CameraRays rays(cams[k]->camera);
+    const sim::RenderedScene clean = sim::render_clean(rays, cams[k]->sensor, *quiet_scene_, 1);
+    const sim::SensorModel& sensor = cams[k]->sensor;
+    const cv::Mat laser = sim::mean_dn(clean.laser, sensor);
+    const cv::Mat ambient = sim::mean_dn(clean.ambient, sensor);
+    const auto bilinear = [](const cv::Mat& m, const Eigen::Vector2d& p) {
+      cv::Mat out;
+      cv::getRectSubPix(m, cv::Size(1, 1),
+                        cv::Point2f(static_cast<float>(p.x()), static_cast<float>(p.y())), out);
+      return static_cast<double>(out.at<float>(0, 0));
+    };
+    const auto& p = k == 0 ? truth_->left : truth_->right;
+    double run = std::numeric_limits<double>::infinity();
+    double sum[2] = {0.0, 0.0};
+    int n = 0;
+    for (size_t i = 0; i + 1 < p.size(); ++i) {
+      run += (p[i + 1] - p[i]).norm();
+      if (run < 1.0) continue;
+      run = 0;
+      const Eigen::Vector2d t = (p[i + 1] - p[i]).normalized();
+      const Eigen::Vector2d normal(-t.y(), t.x());
+      constexpr double kStep = 0.05;
+      double integral = 0.0, peak = 0.0;
+      for (double x = -4.0; x <= 4.0; x += kStep) {
+        const double v = bilinear(laser, p[i] + x * normal);
+        integral += v * kStep;
+        peak = std::max(peak, v);
+      }
+      if (peak < 150.0) continue;
+      // Bilinear interpolation flattens the peak's neighbourhood; the width comes from the
+      // integral and the peak together.
+      const double s = integral / (peak * std::sqrt(2.0 * M_PI));
+      const double amb = bilinear(ambient, p[i]);
+      for (int speckled = 0; speckled < 2; ++speckled) {
+        double info = 0.0;
+        for (double x = -5.0 * s; x <= 5.0 * s; x += kStep) {
+          const double f = peak * std::exp(-0.5 * x * x / (s * s));
+          const double df = f * x / (s * s);
+          const double on = sim::noise_std_dn(sensor, amb + f);
+          const double off = sim::noise_std_dn(sensor, amb);
+          const double var = on * on + off * off + 2.0 / 12.0 + (speckled ? c * c * f * f : 0.0);
+          info += df * df / var * kStep;  // pixels are 1 px wide: per unit length of stripe
+        }
+        sum[speckled] += 1.0 / std::sqrt(info);
+      }
+      ++n;
+    }
+    ASSERT_GT(n, 50) << names[k];
+    const double sensor_bound = sum[0] / n;
+    const double speckle_bound = sum[1] / n;
+    std::printf(
+        "%s: %d slices of the bright middle: centre bound %.4f px (sensor), %.4f px (speckle "
+        "%.2f as well), ratio %.2f; measured diameter scatter ratio %.2f\n",
+        names[k], n, sensor_bound, speckle_bound, c, speckle_bound / sensor_bound,
+        kSeenCircleSigmaMm / kSeenNoiseCircleSigmaMm);
+    EXPECT_NEAR(sensor_bound, expected[k][0], 0.25 * expected[k][0]) << names[k];
+    EXPECT_NEAR(speckle_bound, expected[k][1], 0.25 * expected[k][1]) << names[k];
+    EXPECT_NEAR(kSeenCircleSigmaMm / kSeenNoiseCircleSigmaMm, speckle_bound / sensor_bound,
+                0.3 * speckle_bound / sensor_bound)
+        << names[k];
   }
 }
 

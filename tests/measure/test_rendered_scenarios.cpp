@@ -93,43 +93,44 @@ struct MetLimits {
 };
 
 // GAP: the limits (circle-axis |mean| <= 0.005 mm, sigma <= 0.010 mm; ellipse |mean| <=
-// 0.03 mm; reported within 30% of seen) are not all met by any scenario yet: with independent
-// speckle per part, one profile's circle-axis scatter is 0.028 to 0.034 mm at D = 101 mm, and the
-// stripe ends bias it (test_rendered_accuracy.cpp). The limits below are the figures measured with
-// this test (before the stripe-end fix in measure/stripe_steger.cpp) with a margin of 2 to 3 times,
-// symmetric about zero, so that the fix (which should shrink the bias) does not break them. They
-// still catch a wrong scale (0.1% is 0.1 mm at 101 mm, 0.15 mm at 150 mm), a lost uncertainty
-// factor (reported/seen off by a factor of about 2), or a chain that stops working (invalid
+// 0.03 mm; reported within 30% of seen) are not all met by any scenario: with independent
+// speckle per part, one profile's circle-axis scatter is 0.018 to 0.08 mm, which is what the
+// stripe's information allows (test_rendered_accuracy.cpp, CentreBoundUnderSpeckle). The limits
+// below are the figures measured with this test, with a margin of about 3 standard errors on the
+// means and 1.6 times on the sigmas, symmetric about zero. They catch a wrong scale (0.1% is 0.1
+// mm at 101 mm, 0.15 mm at 150 mm), a lost uncertainty factor (reported/seen off by a factor of
+// about 2), a bias come back (the renderer's, below), or a chain that stops working (invalid
 // results). Sample sigmas over 12 seeds scatter by about +-20%, hence the wide ratio ranges.
 //
 // Measured, circle-axis mean / sigma / reported (ratio); ellipse mean / sigma (ratio), mm:
-//   D 20:   -0.128 / 0.104 / 0.098 (0.94);  -1.16 / 0.91 (0.82)
-//   D 50:   -0.057 / 0.031 / 0.055 (1.74);  -0.50 / 0.53 (1.18)
-//   D 150:  -0.016 / 0.029 / 0.031 (1.08);  -0.24 / 0.22 (1.80)
-// The circle-axis bias grows as the part shrinks: noise- and speckle-free it is -0.044 (D 20),
-// -0.025 (D 50), -0.016 (D 101) and -0.010 mm (D 150); the noisy figures at D 20 and 50 are
-// biased further, beyond their standard errors (0.03 and 0.009 mm). The free ellipse errs by
-// -1.0 mm at D 20 even without noise (-0.25 mm at D 50, -0.05 mm at D 150): on 54 points over
-// 120 degrees of a 20 mm part its five parameters magnify the stripe's systematic errors.
-constexpr MetLimits kMetDiameter20{0.25, 0.20, 2.5, 2.0, 0.5, 2.8};
-constexpr MetLimits kMetDiameter50{0.12, 0.07, 1.2, 1.1, 0.5, 2.8};
-constexpr MetLimits kMetDiameter150{0.05, 0.06, 0.6, 0.6, 0.5, 2.8};
-//   tilt 0 to 30 degrees (D 101.417): circle-axis mean -0.032 to -0.002, sigma 0.030 to 0.034,
-//   ratio 1.13 to 1.49; ellipse mean -0.30 to +0.09, sigma 0.50 to 0.55, ratio 0.84 to 1.23.
-constexpr MetLimits kMetTilt{0.07, 0.07, 0.9, 1.1, 0.5, 2.8};
+//   D 20:   +0.0042 / 0.082 / 0.084 (1.03);  -0.05 / 0.48 (1.10)
+//   D 50:   -0.0025 / 0.036 / 0.042 (1.16);  -0.05 / 0.40 (0.74)
+//   D 150:  -0.0058 / 0.018 / 0.021 (1.15);  -0.10 / 0.24 (0.87)
+// Before the renderer blurred the laser as a lens does (sim/render.h) the circle-axis means were
+// -0.128, -0.057 and -0.016 mm, biased by the old renderer's skewed stripe at the arc's ends; the
+// free ellipse erred by -1.0 mm at D 20 even without noise. Its remaining means are within 1.5
+// standard errors of zero.
+constexpr MetLimits kMetDiameter20{0.08, 0.13, 0.5, 0.8, 0.5, 2.0};
+constexpr MetLimits kMetDiameter50{0.035, 0.06, 0.4, 0.7, 0.5, 2.0};
+constexpr MetLimits kMetDiameter150{0.02, 0.035, 0.3, 0.4, 0.5, 2.0};
+//   tilt 0 / 10 / 20 / 30 degrees (D 101.417): circle-axis mean +0.003 / +0.012 / -0.028 /
+//   +0.005, sigma 0.027 / 0.024 / 0.031 / 0.051, ratio 1.05 / 1.34 / 1.15 / 0.70; ellipse mean
+//   -0.18 / -0.06 / +0.02 / +0.06, sigma 0.33 / 0.38 / 0.36 / 0.43, ratio 0.79 to 1.23. The
+//   circle-axis mean at 20 degrees is 3 standard errors off: not understood yet.
+constexpr MetLimits kMetTilt{0.05, 0.08, 0.6, 0.7, 0.5, 2.0};
 // The section's major axis against D / cos(tilt), mean error over the seeds. Measured: ellipse
-// -0.09 to +0.08 mm (per-part sigma 0.23 to 0.45), circle-axis (D / cos of the fitted plane's
-// angle) -0.032 to -0.002 mm. The ellipse's limit catches a tilt wrong by 0.5 degree at 30
+// -0.006 to +0.073 mm (per-part sigma 0.15 to 0.27), circle-axis (D / cos of the fitted plane's
+// angle) -0.029 to +0.012 mm. The ellipse's limit catches a tilt wrong by 0.5 degree at 30
 // degrees (1.2 mm per degree there), 1.6 degrees at 10.
 constexpr double kMetEllipseMajorMm = 0.5;
 constexpr double kMetCircleMajorMm = 0.1;
-// The arc the pipeline keeps against the arc the truth says is lit and seen by both: 0.82 to
-// 0.86 of it today (the stripe's faint ends fall below the contrast thresholds).
-constexpr double kMetArcFraction = 0.75;
-//   chain, 30 seeds, calibrated from the images: circle-axis -0.0125 / 0.028 / 0.039 (1.42);
-//   ellipse -0.243 / 0.437 (0.92); the true calibration on the same frames gives the same to
-//   0.0001 mm (circle-axis) and 0.007 mm (ellipse).
-constexpr MetLimits kMetChain{0.04, 0.045, 0.5, 0.7, 0.6, 2.3};
+// The arc the pipeline keeps against the arc the truth says is lit and seen by both: 0.85 to
+// 0.91 of it (the stripe's faint ends fall below min_contrast_dn).
+constexpr double kMetArcFraction = 0.8;
+//   chain, 30 seeds, calibrated from the images: circle-axis +0.0029 / 0.022 / 0.027 (1.23);
+//   ellipse -0.125 / 0.30 (0.78); the true calibration on the same frames gives +0.0042 and
+//   -0.120.
+constexpr MetLimits kMetChain{0.015, 0.035, 0.35, 0.45, 0.6, 2.0};
 // The calibration's share (calibrated minus true, mean over the frames): over target seeds 1 to
 // 6 it was -0.0013 to +0.0074 mm for circle-axis (about 0.004 mm RMS, so it alone nearly fills
 // the 0.005 mm) and -0.007 to +0.005 mm for the ellipse. 0.02 mm is a scale error of

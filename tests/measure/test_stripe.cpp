@@ -1,4 +1,5 @@
 // Stripe centres on analytic images: straight, curved and saturated stripes, specks, ROI, ambient.
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <numbers>
@@ -7,6 +8,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "measure/error.h"
 #include "measure/stripe.h"
@@ -159,6 +161,8 @@ StripeOptions options_for(StripeMethod m) {
   StripeOptions o;
   o.method = m;
   o.width_px = kWidthPx;
+  // The painter draws the profile around the curve itself, as no lens would: nothing to take out.
+  o.psf_sigma_px = 0.0;
   return o;
 }
 
@@ -269,10 +273,16 @@ TEST(CurvedStripe, EllipseArcCentreWithinLimit) {
 }
 
 TEST(CurvedStripe, RingsAreCentredWithoutTheSmoothingBias) {
-  // Gaussian smoothing pulls a curved ridge towards its centre by (sigma^2 + 1/6) / (2 R): 0.012
-  // px at R = 50 px for sigma = 1. After the correction the noise-free mean radial error must
-  // stay under 0.002 px from R = 30 px up, for the automatic sigma and a wider one.
-  for (double sigma : {0.0, 1.5}) {
+  // Gaussian smoothing pulls a curved ridge towards its centre by (sigma^2 + psf^2 + 1/6) / (2 R):
+  // 0.012 px at R = 50 px for sigma = 1 and no lens blur. After the correction the noise-free mean
+  // radial error must stay under 0.002 px from R = 30 px up, for the automatic sigma and a wider
+  // one, and for a ring blurred by a lens (a narrower painted ring, then a 2D Gaussian of 0.56 px,
+  // so that the stripe is as wide as the others): the lens's pull is taken out too.
+  for (double sigma : {0.0, 1.5, -1.0}) {
+    const bool lens = sigma < 0.0;
+    const double psf = lens ? 0.56 : 0.0;
+    const double painted_width =
+        lens ? 4.0 * std::sqrt(0.25 * 0.25 * kWidthPx * kWidthPx - psf * psf) : kWidthPx;
     for (double radius : {30.0, 60.0, 150.0}) {
       const int size = static_cast<int>(2 * radius + 40);
       const P2 c{size / 2.0 + 0.31, size / 2.0 + 0.17};
@@ -282,16 +292,20 @@ TEST(CurvedStripe, RingsAreCentredWithoutTheSmoothingBias) {
         ring.push_back({c.x + radius * std::cos(t), c.y + radius * std::sin(t)});
       }
       cv::Mat light(size, size, CV_64F, cv::Scalar(0.0));
-      paint_stripe(light, ring, kPeakDn, kWidthPx);
+      paint_stripe(light, ring, kPeakDn, painted_width);
+      if (lens) cv::GaussianBlur(light, light, cv::Size(7, 7), psf, psf, cv::BORDER_REPLICATE);
       cv::Mat img;
       light.convertTo(img, CV_32F);
       StripeOptions o = options_for(StripeMethod::kSteger);
-      o.sigma_px = sigma;
+      o.sigma_px = std::max(sigma, 0.0);
+      o.psf_sigma_px = psf;
       const Polylines lines = extract(img, o);
       ASSERT_GE(lines.size(), 1);
       double mean = 0.0;
       for (const auto& p : lines.all_points()) mean += std::hypot(p.x - c.x, p.y - c.y) - radius;
       mean /= lines.total_points();
+      std::printf("ring R %.0f, sigma %s, lens %.2f px: mean radial error %+.4f px\n", radius,
+                  sigma > 0.0 ? "1.5" : "auto", psf, mean);
       EXPECT_LT(std::abs(mean), 0.002) << "sigma " << sigma << " R " << radius;
     }
   }

@@ -23,6 +23,7 @@ struct RowProfile {
   double sigma_row = 0.0;   // sqrt of the second central moment along the row, px
   double peak = 0.0;        // largest value in the window
   double sum = 0.0;
+  int rows_from_end = 0;  // rows to the nearer end of the truth's run of rows
   // 1/e^2 full width across the stripe: 4 sigma, corrected for the stripe's tilt.
   double width_px() const { return 4.0 * sigma_row * std::cos(tilt_rad); }
 };
@@ -68,6 +69,7 @@ inline std::vector<RowProfile> row_profiles(const cv::Mat& stripe,
     p.sum = s;
     out.push_back(p);
   }
+  for (auto& p : out) p.rows_from_end = std::min(p.row - out.front().row, out.back().row - p.row);
   return out;
 }
 

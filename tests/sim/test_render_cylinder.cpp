@@ -39,6 +39,7 @@ constexpr double kCentroidSpeckleFraction = 0.95;
 constexpr double kMiddleArcDeg = 25.0;
 constexpr double kBrightDn = 40.0;
 constexpr double kMaxTiltDeg = 45.0;
+constexpr int kEndRows = 3;
 
 struct CameraRender {
   RenderedScene clean;
@@ -87,8 +88,11 @@ class CylinderRender : public ::testing::Test {
     delete rig_;
   }
   static bool middle(const testing::RowProfile& p) { return std::abs(p.angle_deg) < kMiddleArcDeg; }
+  // The lens blurs the stripe's ends along it too, which skews a row's centroid within a few
+  // PSF sigmas of an end (as it would in a real camera); those rows are not held to the truth.
   static bool measurable(const testing::RowProfile& p) {
-    return p.peak > kBrightDn && p.tilt_rad < kMaxTiltDeg * std::numbers::pi / 180.0;
+    return p.peak > kBrightDn && p.tilt_rad < kMaxTiltDeg * std::numbers::pi / 180.0 &&
+           p.rows_from_end >= kEndRows;
   }
 
   static SimRig* rig_;
