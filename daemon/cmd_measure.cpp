@@ -24,8 +24,8 @@ namespace {
 
 struct MeasureArgs {
   std::string calib;
-  std::vector<std::string> images;  // left, right
-  std::vector<std::string> off;     // left_off, right_off
+  std::vector<std::string> images;  // left, right, for each profile
+  std::vector<std::string> off;     // left_off, right_off: one pair for all, or one per profile
   std::string model = "circle-axis";
   std::string axis;
   double nominal_mm = NAN;
@@ -65,8 +65,8 @@ Eigen::Vector3d parse_axis(const std::string& text) {
       throw UsageError("--axis '" + text + "': '" + part + "' is not a number; give X,Y,Z");
     }
   }
-  const Eigen::Vector3d a = v.size() == 3 ? Eigen::Vector3d(v[0], v[1], v[2])
-                                          : Eigen::Vector3d::Zero();
+  const Eigen::Vector3d a =
+      v.size() == 3 ? Eigen::Vector3d(v[0], v[1], v[2]) : Eigen::Vector3d::Zero();
   if (v.size() != 3 || !a.allFinite() || a.norm() < 1e-12) {
     throw UsageError("--axis '" + text +
                      "' is not a direction; give three numbers X,Y,Z (world frame), e.g. 0,1,0");
@@ -138,37 +138,77 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
   } catch (const measure::MeasureError& e) {
     throw UsageError(e.what());
   }
-  if (a.off.size() != 0 && a.off.size() != 2) {
-    throw UsageError("--off takes two files, the left and the right laser-off image");
+  if (a.images.size() % 2 != 0) {
+    throw UsageError("--images takes pairs of files, left then right: " +
+                     std::to_string(a.images.size()) + " given");
+  }
+  const size_t n_pairs = a.images.size() / 2;
+  if (a.off.size() % 2 != 0 ||
+      (a.off.size() != 0 && a.off.size() != 2 && a.off.size() != a.images.size())) {
+    throw UsageError(
+        "--off takes the left and the right laser-off image, once for all the "
+        "--images pairs or once per pair: " +
+        std::to_string(a.off.size()) + " files for " + std::to_string(n_pairs) + " pairs");
+  }
+  if (n_pairs > 1 && options.model == measure::FitModel::kEllipse) {
+    throw UsageError(
+        "--model ellipse fits one section: give one --images pair, or use "
+        "--model circle-axis or cylinder for " +
+        std::to_string(n_pairs) + " profiles");
   }
 
   const calib::CalibrationData data = calib::load_calibration(a.calib);
   const calib::CameraRecord* left = data.find("left");
   const calib::CameraRecord* right = data.find("right");
   if (!left || !right) {
-    throw UsageError(a.calib + ": measuring needs cameras 'left' and 'right'; calibrate the pair "
+    throw UsageError(a.calib +
+                     ": measuring needs cameras 'left' and 'right'; calibrate the pair "
                      "with stationctl calibrate --images or a stereo --points file");
   }
-  const cv::Mat li = read_image(a.images[0], "left image");
-  const cv::Mat ri = read_image(a.images[1], "right image");
-  cv::Mat lo, ro;
-  if (a.off.size() == 2) {
-    lo = read_image(a.off[0], "left laser-off image");
-    ro = read_image(a.off[1], "right laser-off image");
-    if (lo.size() != li.size() || ro.size() != ri.size()) {
-      throw UsageError("the laser-off images must have the size of the laser-on images");
+  std::vector<measure::StereoFrames> frames(n_pairs);
+  for (size_t i = 0; i < n_pairs; ++i) {
+    measure::StereoFrames& f = frames[i];
+    f.left = read_image(a.images[2 * i], "left image");
+    f.right = read_image(a.images[2 * i + 1], "right image");
+    if (f.left.size() != f.right.size() || f.left.type() != f.right.type()) {
+      throw UsageError("'" + a.images[2 * i] + "' and '" + a.images[2 * i + 1] +
+                       "' differ in size or pixel type; give a left and a right image of the "
+                       "same capture");
+    }
+    if (a.off.empty()) continue;
+    // One laser-off pair per laser-on pair, or the first for all of them.
+    const bool own = a.off.size() == a.images.size();
+    const size_t k = own ? i : 0;
+    if (own || i == 0) {
+      f.left_off = read_image(a.off[2 * k], "left laser-off image");
+      f.right_off = read_image(a.off[2 * k + 1], "right laser-off image");
+    } else {
+      f.left_off = frames[0].left_off;
+      f.right_off = frames[0].right_off;
+    }
+    if (f.left_off.size() != f.left.size() || f.right_off.size() != f.right.size() ||
+        f.left_off.type() != f.left.type() || f.right_off.type() != f.right.type()) {
+      throw UsageError("the laser-off images '" + a.off[2 * k] + "' and '" + a.off[2 * k + 1] +
+                       "' must have the size and pixel type of the laser-on images '" +
+                       a.images[2 * i] + "' and '" + a.images[2 * i + 1] + "'");
     }
   }
 
   measure::Pipeline pipeline(options);
-  const measure::Result result = pipeline.measure_pair(left->camera, right->camera, li, ri, lo, ro);
+  const measure::Result result = pipeline.measure_profiles(left->camera, right->camera, frames);
 
   if (!a.overlay_dir.empty()) {
     std::filesystem::create_directories(a.overlay_dir);
-    save_png(a.overlay_dir + "/left_overlay.png",
-             draw_overlay(li, pipeline.left_stripes(), pipeline.fit(), left->camera));
-    save_png(a.overlay_dir + "/right_overlay.png",
-             draw_overlay(ri, pipeline.right_stripes(), pipeline.fit(), right->camera));
+    for (size_t i = 0; i < n_pairs && static_cast<int>(i) < pipeline.profiles(); ++i) {
+      // left_overlay.png for one pair; left_overlay_1.png, _2, ... for several.
+      const std::string suffix = n_pairs == 1 ? "" : "_" + std::to_string(i + 1);
+      save_png(a.overlay_dir + "/left_overlay" + suffix + ".png",
+               draw_overlay(frames[i].left, pipeline.left_stripes(static_cast<int>(i)),
+                            pipeline.fit(), left->camera));
+      save_png(a.overlay_dir + "/right_overlay" + suffix + ".png",
+               draw_overlay(frames[i].right, pipeline.right_stripes(static_cast<int>(i)),
+                            pipeline.fit(), right->camera));
+    }
   }
 
   if (a.json) {
@@ -185,6 +225,8 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
                     "section      major axis %.4f mm, %d points, RMS residual %.4f mm, lit arc "
                     "%.1f deg\n",
                     result.major_axis_mm, result.n_points, result.rms_fit_mm, result.arc_deg);
+      out << line;
+      std::snprintf(line, sizeof line, "profiles     %d\n", result.n_profiles);
       out << line;
       if (std::isfinite(result.nominal_mm)) {
         std::snprintf(line, sizeof line, "tolerance    %.4f +- %.4f mm\n", result.nominal_mm,
@@ -208,23 +250,30 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
 Command add_measure_command(CLI::App& parent) {
   auto args = std::make_shared<MeasureArgs>();
   CLI::App* app = parent.add_subcommand(
-      "measure", "Measure the diameter of a part from a left and a right laser image (offline)");
+      "measure",
+      "Measure the diameter of a part from a left and a right laser image, or from several pairs "
+      "(profiles of a moving part) fitted together (offline)");
   app->footer(
       "Exit status: 0 a valid result (pass or fail), 3 no valid result (decision invalid, the\n"
       "reason printed), 2 bad options or files, 1 unexpected failure.");
   app->add_option("--calib", args->calib, "stereo calibration file")
       ->required()
       ->type_name("C.yaml");
-  app->add_option("--images", args->images, "left and right laser-on images")
+  app->add_option("--images", args->images,
+                  "left and right laser-on images; more pairs (L2 R2 ...) are profiles of the "
+                  "same part, fitted together (circle-axis, cylinder)")
       ->required()
-      ->expected(2)
+      ->expected(2, CLI::detail::expected_max_vector_size)
       ->type_name("L.png R.png");
-  app->add_option("--off", args->off, "left and right laser-off images (background)")
-      ->expected(2)
+  app->add_option("--off", args->off,
+                  "left and right laser-off images (background): one pair for all the --images "
+                  "pairs, or one per pair")
+      ->expected(2, CLI::detail::expected_max_vector_size)
       ->type_name("Loff.png Roff.png");
   app->add_option("--model", args->model, "fit: ellipse (the paper's), circle-axis, cylinder")
       ->capture_default_str();
-  app->add_option("--axis", args->axis, "cylinder axis direction X,Y,Z (circle-axis; cylinder start)")
+  app->add_option("--axis", args->axis,
+                  "cylinder axis direction X,Y,Z (circle-axis; cylinder start)")
       ->type_name("X,Y,Z");
   CLI::Option* nominal = app->add_option("--nominal", args->nominal_mm, "nominal diameter, mm");
   CLI::Option* tolerance =

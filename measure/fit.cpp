@@ -71,9 +71,16 @@ FitResult fit_profiles(FitModel model, std::span<const calib::Point3List> profil
             model, "the circle-axis model needs the axis direction; configure it or use ellipse",
             0);
       }
+      if (profiles.size() == 1) {
+        return fit_circle_axis(profiles[0], *options.axis_direction, options);
+      }
       calib::Point3List all;
-      for (const auto& p : profiles) all.insert(all.end(), p.begin(), p.end());
-      return fit_circle_axis(all, *options.axis_direction, options);
+      std::vector<int> sizes;
+      for (const auto& p : profiles) {
+        all.insert(all.end(), p.begin(), p.end());
+        sizes.push_back(static_cast<int>(p.size()));
+      }
+      return fit_circle_axis(all, *options.axis_direction, options, sizes);
     }
     case FitModel::kCylinder:
       return fit_cylinder(profiles, options);

@@ -2,6 +2,7 @@
 #include "measure/pairing.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -91,9 +92,11 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
       rp.ok = ideal.has_value();
       rp.ideal = ideal.value_or(Eigen::Vector2d::Zero());
       rp.angle = rp.ok ? point_angle(rp.ideal) : 0.0;
+      rp.line_begin = base;
       right_points_.push_back(rp);
     }
     const int end = static_cast<int>(right_points_.size());
+    for (int k = base; k < end; ++k) right_points_[k].line_end = end;
     int first = base;
     while (first + 1 < end) {
       // A run is broken by a point that cannot be undistorted, or where the angle turns.
@@ -181,12 +184,52 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
       ++stats_.tangent;
       continue;
     }
-    const double sa = line.dot(a.ideal.homogeneous());
-    const double sb = line.dot(b.ideal.homogeneous());
-    const double t = sa / (sa - sb);
-    out->push_back({pl, a.distorted + t * (b.distorted - a.distorted)});
+    out->push_back({pl, crossing(line, segment)});
   }
   stats_.pairs = static_cast<int>(out->size());
+}
+
+Eigen::Vector2d StereoPairer::crossing(const Eigen::Vector3d& line, int k) const {
+  const RightPoint& a = right_points_[k];
+  const RightPoint& b = right_points_[k + 1];
+  const double sa = line.dot(a.ideal.homogeneous());
+  const double sb = line.dot(b.ideal.homogeneous());
+  const double linear = sa / (sa - sb);
+  // The neighbours before and after the segment, reflected where the polyline ends or a point
+  // could not be undistorted (the cubic is then a quadratic at that end).
+  const auto neighbour = [&](int i, int inner, int outer) {
+    const RightPoint& p = right_points_[inner];
+    if (i >= p.line_begin && i < p.line_end && right_points_[i].ok) {
+      return std::pair{right_points_[i].ideal, right_points_[i].distorted};
+    }
+    const RightPoint& q = right_points_[outer];
+    return std::pair{Eigen::Vector2d(2.0 * p.ideal - q.ideal),
+                     Eigen::Vector2d(2.0 * p.distorted - q.distorted)};
+  };
+  const auto [i0, d0] = neighbour(k - 1, k, k + 1);
+  const auto [i3, d3] = neighbour(k + 2, k + 1, k);
+  // Catmull-Rom: C(t) = c0 + c1 t + c2 t^2 + c3 t^3 from P0 .. P3, C(0) = P1, C(1) = P2.
+  const auto coefficients = [](const Eigen::Vector2d& p0, const Eigen::Vector2d& p1,
+                               const Eigen::Vector2d& p2, const Eigen::Vector2d& p3) {
+    return std::array<Eigen::Vector2d, 4>{p1, 0.5 * (p2 - p0), p0 - 2.5 * p1 + 2.0 * p2 - 0.5 * p3,
+                                          0.5 * (p3 - p0) + 1.5 * (p1 - p2)};
+  };
+  const auto ci = coefficients(i0, a.ideal, b.ideal, i3);
+  const Eigen::Vector2d n = line.head<2>();
+  // Newton on line . C(t) = 0 from the chord's crossing; the cubic stays within a fraction of a
+  // pixel of the chord, so two or three steps reach rounding.
+  double t = linear;
+  for (int it = 0; it < 4; ++it) {
+    const double f = n.dot(ci[0] + t * (ci[1] + t * (ci[2] + t * ci[3]))) + line.z();
+    const double df = n.dot(ci[1] + t * (2.0 * ci[2] + 3.0 * t * ci[3]));
+    if (!(std::abs(df) > 1e-12)) break;
+    const double step = f / df;
+    t -= step;
+    if (std::abs(step) < 1e-12) break;
+  }
+  if (!(t >= 0.0 && t <= 1.0)) t = linear;  // a cubic that leaves the segment: keep the chord
+  const auto cd = coefficients(d0, a.distorted, b.distorted, d3);
+  return cd[0] + t * (cd[1] + t * (cd[2] + t * cd[3]));
 }
 
 std::vector<StripePair> pair_stripes(const calib::Camera& left, const calib::Camera& right,

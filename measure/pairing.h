@@ -47,8 +47,10 @@ struct PairingStats {
 // test of every segment, and a left point is kept only if exactly one run crosses its line
 // (two branches of the stripe, or a reflection, crossing the same line make it ambiguous).
 // Both stripes are undistorted (Camera::undistort_pixel) and the fundamental matrix of the ideal
-// pixels (calib::fundamental_matrix) is used; the right point is interpolated linearly along the
-// crossed segment and returned in distorted coordinates with the same interpolation parameter.
+// pixels (calib::fundamental_matrix) is used. The crossing is found on the crossed segment's
+// Catmull-Rom cubic through its polyline neighbours (a chord of a curved stripe lies inside it:
+// 1/(8 R) px at mid-segment for points 1 px apart, R the radius of curvature in px) and returned
+// in distorted coordinates with the same curve parameter.
 // Keeps its buffers; reuse it from frame to frame.
 class StereoPairer {
  public:
@@ -61,6 +63,9 @@ class StereoPairer {
  private:
   double line_angle(const Eigen::Vector3d& left_ideal) const;
   double point_angle(const Eigen::Vector2d& right_ideal) const;
+  // The right stripe point where `line` (normalised, ideal px) crosses segment k, k + 1 of
+  // right_points_, in distorted px.
+  Eigen::Vector2d crossing(const Eigen::Vector3d& line, int k) const;
 
   calib::Camera left_;
   calib::Camera right_;
@@ -76,6 +81,7 @@ class StereoPairer {
     Eigen::Vector2d distorted;
     double angle;
     bool ok;
+    int line_begin, line_end;  // its polyline's points in right_points_, [begin, end)
   };
   struct Run {
     int first, last;  // point indices, inclusive; monotonic angle in between

@@ -1,8 +1,10 @@
 // The diameter pipeline: stripes, pairs, points, fit, decision, with stage timings.
 #include "measure/pipeline.h"
 
+#include <algorithm>
 #include <chrono>
 #include <sstream>
+#include <string>
 
 #include "measure/error.h"
 #include "measure/stripe_columns.h"
@@ -56,18 +58,30 @@ Pipeline::Pipeline(const PipelineOptions& options) : options_(options) {
   } else {
     columns_ = std::make_unique<ColumnExtractor>(options_.stripe);
   }
-  profiles_.resize(1);
+  ensure_profiles(1);
 }
 
 Pipeline::~Pipeline() = default;
 
+void Pipeline::ensure_profiles(int n) {
+  const size_t old = left_lines_.size();
+  if (old >= static_cast<size_t>(n)) return;
+  left_lines_.resize(n);
+  right_lines_.resize(n);
+  pairs_.resize(n);
+  points_.resize(n);
+  stats_.resize(n);
+  for (size_t i = old; i < static_cast<size_t>(n); ++i) {
+    for (auto* lines : {&left_lines_[i], &right_lines_[i]}) lines->reserve(8192, 64);
+    pairs_[i].reserve(8192);
+    points_[i].reserve(8192);
+  }
+}
+
 void Pipeline::prepare(cv::Size image_size, int type) {
   if (steger_) steger_->prepare(image_size, type);
   if (columns_) columns_->prepare(image_size, type);
-  for (auto* lines : {&left_lines_, &right_lines_}) lines->reserve(8192, 64);
-  pairs_.reserve(8192);
-  points_.reserve(8192);
-  profiles_[0].reserve(8192);
+  ensure_profiles(1);
 }
 
 void Pipeline::extract(const cv::Mat& image, const cv::Mat& off, Polylines* out,
@@ -84,19 +98,30 @@ void Pipeline::extract(const cv::Mat& image, const cv::Mat& off, Polylines* out,
 Result Pipeline::measure_pair(const calib::Camera& left, const calib::Camera& right,
                               const cv::Mat& left_image, const cv::Mat& right_image,
                               const cv::Mat& left_off, const cv::Mat& right_off) {
+  // Shallow copies (reference-counted headers), so that one pair is the one-profile case.
+  const StereoFrames frames{left_image, right_image, left_off, right_off};
+  return measure_profiles(left, right, std::span(&frames, 1));
+}
+
+Result Pipeline::measure_profiles(const calib::Camera& left, const calib::Camera& right,
+                                  std::span<const StereoFrames> frames) {
   const auto captured = std::chrono::system_clock::now();
   const auto start = Clock::now();
   timings_ = StageTimings{};
-  stats_ = PipelineStats{};
-  left_lines_.clear();
-  right_lines_.clear();
-  pairs_.clear();
-  points_.clear();
+  ensure_profiles(std::max<int>(1, static_cast<int>(frames.size())));
+  for (size_t i = 0; i < left_lines_.size(); ++i) {
+    left_lines_[i].clear();
+    right_lines_[i].clear();
+    pairs_[i].clear();
+    points_[i].clear();
+    stats_[i] = PipelineStats{};
+  }
+  profile_count_ = static_cast<int>(frames.size());
   fit_ = FitResult{};
   fit_.model = options_.model;
   Result r;
   try {
-    r = run(left, right, left_image, right_image, left_off, right_off);
+    r = run(left, right, frames);
   } catch (const MeasureError& e) {
     // Bad frames (wrong type, a laser-off frame of another size) fail this measurement only.
     r = invalid_result(e.what());
@@ -113,26 +138,28 @@ Result Pipeline::measure_pair(const calib::Camera& left, const calib::Camera& ri
   return r;
 }
 
-Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
-                     const cv::Mat& left_image, const cv::Mat& right_image, const cv::Mat& left_off,
-                     const cv::Mat& right_off) {
+std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& right,
+                              const StereoFrames& frames, int i) {
   for (const auto& [which, image, cam] :
-       {std::tuple{"left", &left_image, &left}, std::tuple{"right", &right_image, &right}}) {
-    if (image->empty()) return invalid_result(std::string("the ") + which + " image is empty");
+       {std::tuple{"left", &frames.left, &left}, std::tuple{"right", &frames.right, &right}}) {
+    if (image->empty()) return std::string("the ") + which + " image is empty";
     if (!cam->image_size.empty() &&
         (image->cols != cam->image_size.width || image->rows != cam->image_size.height)) {
-      return invalid_result(size_mismatch(which, *image, *cam));
+      return size_mismatch(which, *image, *cam);
     }
   }
+  PipelineStats& stats = stats_[i];
+  Polylines& left_lines = left_lines_[i];
+  Polylines& right_lines = right_lines_[i];
 
   auto t = Clock::now();
-  extract(left_image, left_off, &left_lines_, &stats_.left_stripe);
-  timings_.stripe_left_ms = ms_since(t);
+  extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe);
+  timings_.stripe_left_ms += ms_since(t);
   t = Clock::now();
-  extract(right_image, right_off, &right_lines_, &stats_.right_stripe);
-  timings_.stripe_right_ms = ms_since(t);
-  const bool seen_left = !left_lines_.empty();
-  const bool seen_right = !right_lines_.empty();
+  extract(frames.right, frames.right_off, &right_lines, &stats.right_stripe);
+  timings_.stripe_right_ms += ms_since(t);
+  const bool seen_left = !left_lines.empty();
+  const bool seen_right = !right_lines.empty();
   if (!seen_left || !seen_right) {
     std::ostringstream os;
     if (!seen_left && !seen_right) {
@@ -143,7 +170,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
       os << "laser stripe found in the " << (seen_left ? "left" : "right")
          << " image only; check the other camera's view and exposure";
     }
-    return invalid_result(os.str());
+    return os.str();
   }
 
   t = Clock::now();
@@ -152,35 +179,57 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
     pairer_left_ = left;
     pairer_right_ = right;
   }
-  pairer_->pair(left_lines_, right_lines_, &pairs_);
-  stats_.pairing = pairer_->stats();
-  timings_.pairing_ms = ms_since(t);
+  std::vector<StripePair>& pairs = pairs_[i];
+  pairer_->pair(left_lines, right_lines, &pairs);
+  stats.pairing = pairer_->stats();
+  timings_.pairing_ms += ms_since(t);
   const int min_points = options_.fit.min_points;
-  if (static_cast<int>(pairs_.size()) < min_points) {
-    const PairingStats& p = stats_.pairing;
+  if (static_cast<int>(pairs.size()) < min_points) {
+    const PairingStats& p = stats.pairing;
     std::ostringstream os;
-    os << "too few stereo pairs: " << pairs_.size() << " < " << min_points << " (of "
+    os << "too few stereo pairs: " << pairs.size() << " < " << min_points << " (of "
        << p.left_points << " left points: " << p.no_crossing << " without, " << p.ambiguous
        << " with several crossings, " << p.tangent << " too shallow, " << p.gap
        << " in gaps); check the calibration and the stripes";
-    return invalid_result(os.str());
+    return os.str();
   }
 
   t = Clock::now();
-  triangulate_pairs(left, right, pairs_, options_.triangulation, &points_, &stats_.triangulation);
-  timings_.triangulation_ms = ms_since(t);
-  if (static_cast<int>(points_.size()) < min_points) {
+  calib::Point3List& points = points_[i];
+  triangulate_pairs(left, right, pairs, options_.triangulation, &points, &stats.triangulation);
+  timings_.triangulation_ms += ms_since(t);
+  if (static_cast<int>(points.size()) < min_points) {
     std::ostringstream os;
-    os << "too few points after triangulation: " << points_.size() << " < " << min_points << " ("
-       << stats_.triangulation.rejected << " pairs reproject worse than "
+    os << "too few points after triangulation: " << points.size() << " < " << min_points << " ("
+       << stats.triangulation.rejected << " pairs reproject worse than "
        << options_.triangulation.max_reprojection_px << " px); check the calibration";
-    return invalid_result(os.str());
+    return os.str();
+  }
+  return {};
+}
+
+Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
+                     std::span<const StereoFrames> frames) {
+  const int n = static_cast<int>(frames.size());
+  if (n == 0) return invalid_result("no frames to measure: give at least one stereo pair");
+  if (n > 1 && options_.model == FitModel::kEllipse) {
+    return invalid_result(
+        "the ellipse model fits one section, from one pair of frames; use "
+        "circle-axis or cylinder for " +
+        std::to_string(n) + " profiles");
+  }
+  for (int i = 0; i < n; ++i) {
+    if (std::string why = profile(left, right, frames[i], i); !why.empty()) {
+      if (n > 1) {
+        why = "profile " + std::to_string(i + 1) + " of " + std::to_string(n) + ": " + why;
+      }
+      return invalid_result(why);
+    }
   }
 
-  t = Clock::now();
-  profiles_[0].swap(points_);
-  fit_ = fit_profiles(options_.model, profiles_, options_.fit);
-  profiles_[0].swap(points_);
+  const auto t = Clock::now();
+  fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
+                      options_.fit);
   timings_.fit_ms = ms_since(t);
 
   if (!fit_.valid) {
@@ -195,6 +244,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   r.uncertainty_mm = fit_.uncertainty_mm;
   r.major_axis_mm = fit_.major_axis_mm;
   r.n_points = fit_.n_points;
+  r.n_profiles = n;
   r.rms_fit_mm = fit_.rms_mm;
   r.arc_deg = fit_.arc_deg;
   r.decision = decide(r.diameter_mm, options_.tolerance);

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <memory>
+#include <span>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -34,7 +35,12 @@ struct PipelineOptions {
 // an axis direction.
 void validate(const PipelineOptions& options);
 
-// Per-stage counts of the last measurement, for diagnosis.
+// A stereo pair of laser-on frames and their laser-off frames (which may be empty).
+struct StereoFrames {
+  cv::Mat left, right, left_off, right_off;
+};
+
+// Per-stage counts of one profile of the last measurement, for diagnosis.
 struct PipelineStats {
   StripeStats left_stripe;
   StripeStats right_stripe;
@@ -65,6 +71,16 @@ class Pipeline {
                       const cv::Mat& left_image, const cv::Mat& right_image,
                       const cv::Mat& left_off = cv::Mat(), const cv::Mat& right_off = cv::Mat());
 
+  // Several profiles of one part, fitted together: each pair of frames gives its points as in
+  // measure_pair, and circle-axis or cylinder fits all of them at once. Frames of a part moving
+  // along its axis (or turning) see fresh laser speckle each, so the scatter falls as 1 / sqrt of
+  // the number of profiles; a static part shows the same speckle in every frame, and only the
+  // sensor's share averages out. The ellipse fits one section: it takes one pair. If any pair
+  // fails (no stripe, too few points), the result is invalid and its reason names the pair.
+  // n_points and the timings are totals over the pairs.
+  Result measure_profiles(const calib::Camera& left, const calib::Camera& right,
+                          std::span<const StereoFrames> frames);
+
   // Allocates and touches the buffers for frames of this size and type (CV_8U, CV_16U or
   // CV_32F) ahead of the first measurement, which is otherwise slower by the page faults of a few
   // tens of megabytes (Steger's derivative images). Call once at start-up.
@@ -72,32 +88,39 @@ class Pipeline {
 
   const PipelineOptions& options() const { return options_; }
 
-  // Intermediate results of the last measurement (overlays, snapshots, tests).
-  const Polylines& left_stripes() const { return left_lines_; }
-  const Polylines& right_stripes() const { return right_lines_; }
-  const std::vector<StripePair>& pairs() const { return pairs_; }
-  const calib::Point3List& points() const { return points_; }
+  // Intermediate results of the last measurement (overlays, snapshots, tests), per profile (pair
+  // of frames, 0 for measure_pair); a profile after the one that failed is empty.
+  int profiles() const { return profile_count_; }
+  const Polylines& left_stripes(int profile = 0) const { return left_lines_.at(profile); }
+  const Polylines& right_stripes(int profile = 0) const { return right_lines_.at(profile); }
+  const std::vector<StripePair>& pairs(int profile = 0) const { return pairs_.at(profile); }
+  const calib::Point3List& points(int profile = 0) const { return points_.at(profile); }
+  const PipelineStats& stats(int profile = 0) const { return stats_.at(profile); }
   const FitResult& fit() const { return fit_; }
-  const PipelineStats& stats() const { return stats_; }
   const StageTimings& timings() const { return timings_; }
 
  private:
   void extract(const cv::Mat& image, const cv::Mat& off, Polylines* out, StripeStats* stats);
-  Result run(const calib::Camera& left, const calib::Camera& right, const cv::Mat& left_image,
-             const cv::Mat& right_image, const cv::Mat& left_off, const cv::Mat& right_off);
+  void ensure_profiles(int n);
+  Result run(const calib::Camera& left, const calib::Camera& right,
+             std::span<const StereoFrames> frames);
+  // The points of profile i; an invalid result's reason if it has none to fit.
+  std::string profile(const calib::Camera& left, const calib::Camera& right,
+                      const StereoFrames& frames, int i);
 
   PipelineOptions options_;
   std::unique_ptr<StegerExtractor> steger_;
   std::unique_ptr<ColumnExtractor> columns_;
   std::unique_ptr<StereoPairer> pairer_;
   calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
-  Polylines left_lines_;
-  Polylines right_lines_;
-  std::vector<StripePair> pairs_;
-  calib::Point3List points_;
-  std::vector<calib::Point3List> profiles_;
+  // One entry per profile, grown to the most profiles measured and reused.
+  std::vector<Polylines> left_lines_;
+  std::vector<Polylines> right_lines_;
+  std::vector<std::vector<StripePair>> pairs_;
+  std::vector<calib::Point3List> points_;
+  std::vector<PipelineStats> stats_;
+  int profile_count_ = 0;
   FitResult fit_;
-  PipelineStats stats_;
   StageTimings timings_;
   std::uint64_t next_id_ = 1;
 };

@@ -150,6 +150,7 @@ void to_json(nlohmann::json& j, const Result& r) {
       {"major_axis_mm", number(r.major_axis_mm)},
       {"model", r.model},
       {"n_points", r.n_points},
+      {"n_profiles", r.n_profiles},
       {"rms_fit_mm", number(r.rms_fit_mm)},
       {"arc_deg", number(r.arc_deg)},
       {"decision", std::string(to_string(r.decision))},
@@ -181,6 +182,15 @@ void from_json(const nlohmann::json& j, Result& r) {
   if (!n.is_number_integer())
     throw MeasureError("measurement result: 'n_points' must be an integer");
   r.n_points = n.get<int>();
+  if (j.contains("n_profiles")) {  // optional: results written before it existed had one
+    const auto& np = j.at("n_profiles");
+    if (!np.is_number_integer() || np.get<long long>() < 0) {
+      throw MeasureError("measurement result: 'n_profiles' must be a non-negative integer");
+    }
+    r.n_profiles = np.get<int>();
+  } else {
+    r.n_profiles = r.n_points > 0 ? 1 : 0;
+  }
   r.rms_fit_mm = get_number(j, "rms_fit_mm");
   r.arc_deg = get_number(j, "arc_deg");
   const std::string decision = get_string(j, "decision");

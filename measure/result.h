@@ -48,6 +48,7 @@ struct Result {
   double major_axis_mm = kNaN;   // of the section ellipse in the laser plane
   std::string model;             // "ellipse", "circle-axis" or "cylinder"
   int n_points = 0;              // 3D points in the fit
+  int n_profiles = 0;            // profiles (stereo pairs of frames) fitted together
   double rms_fit_mm = kNaN;      // RMS orthogonal residual of the fit
   double arc_deg = kNaN;         // lit arc around the axis
   Decision decision = Decision::kInvalid;
@@ -67,9 +68,9 @@ struct Result {
 // An invalid result: the reason set, every measured number NaN (never one that looks valid).
 Result invalid_result(std::string reason);
 
-// JSON with the keys diameter_mm, uncertainty_mm, major_axis_mm, model, n_points, rms_fit_mm,
-// arc_deg, decision, reason, measurement_id, part_id, captured_at, completed_at (ISO 8601 UTC
-// with microseconds), cycle_time_ms, nominal_mm, tolerance_mm and timings_ms. NaN is null.
+// JSON with the keys diameter_mm, uncertainty_mm, major_axis_mm, model, n_points, n_profiles,
+// rms_fit_mm, arc_deg, decision, reason, measurement_id, part_id, captured_at, completed_at (ISO
+// 8601 UTC with microseconds), cycle_time_ms, nominal_mm, tolerance_mm and timings_ms. NaN is null.
 // nlohmann's ADL hooks: `nlohmann::json j = result;`, `j.get<Result>()`.
 void to_json(nlohmann::json& j, const Result& result);
 // Throws MeasureError naming the key for a missing or mistyped field; timings are optional.

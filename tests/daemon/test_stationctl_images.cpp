@@ -1,7 +1,5 @@
 // `stationctl calibrate --images L R --target T`: the whole path from two rendered images of the
 // paper's target to a calibration file, with its report overlays and its error cases.
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -16,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "calib/calib_file.h"
+#include "tests/daemon/run_command.h"
 
 namespace station {
 namespace {
@@ -29,25 +28,8 @@ constexpr double kMaxRmsPx = 0.1;
 constexpr double kFocalRel = 0.001;
 constexpr double kPrincipalPx = 1.0;
 
-struct CtlResult {
-  int status = -1;
-  std::string out, err;
-};
-
-CtlResult run(const std::string& command) {
-  const std::string err_file =
-      ::testing::TempDir() + "/stationctl_images_err_" + std::to_string(getpid()) + ".txt";
-  FILE* p = popen((command + " 2>" + err_file).c_str(), "r");
-  CtlResult r;
-  if (!p) return r;
-  char buf[4096];
-  while (size_t k = fread(buf, 1, sizeof buf, p)) r.out.append(buf, k);
-  const int st = pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream e(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
+using CtlResult = testing::CommandResult;
+using testing::run_command;
 
 const std::string kCtl = std::string(STATION_BINARY_DIR) + "/daemon/stationctl";
 const std::string kSim = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
@@ -56,13 +38,11 @@ class CalibrateImages : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     // A directory of its own per process: CTest runs the tests of this suite in parallel.
-    std::string pattern =
-        (std::filesystem::temp_directory_path() / "stationctl_images_XXXXXX").string();
-    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
+    dir_ = testing::make_temp_dir("stationctl_images");
+    ASSERT_FALSE(dir_.empty());
     for (const char* variant : {"dots", "corners"}) {
-      const CtlResult r = run(kSim + " render --scene target --variant " + variant + " --seed 3 --out " +
-                        dir_ + "/" + variant + " >/dev/null");
+      const CtlResult r = run_command(kSim + " render --scene target --variant " + variant +
+                                      " --seed 3 --out " + dir_ + "/" + variant + " >/dev/null");
       ASSERT_EQ(r.status, 0) << r.err;
     }
   }
@@ -90,9 +70,9 @@ void expect_close_to_truth(const std::string& scene_dir, const json& out) {
 
 TEST_F(CalibrateImages, DotsGiveTheTrueRigWithOverlaysAndAFile) {
   const std::string s = dir_ + "/dots";
-  const CtlResult r = run(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png --target " +
-                    s + "/target.yaml --model paper --json --report " + s + "/report --out " + s +
-                    "/out.yaml");
+  const CtlResult r = run_command(
+      kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png --target " + s +
+      "/target.yaml --model paper --json --report " + s + "/report --out " + s + "/out.yaml");
   ASSERT_EQ(r.status, 0) << r.err;
   const json out = json::parse(r.out);
   expect_close_to_truth(s, out);
@@ -110,8 +90,8 @@ TEST_F(CalibrateImages, DotsGiveTheTrueRigWithOverlaysAndAFile) {
 
 TEST_F(CalibrateImages, CornersGiveTheTrueRig) {
   const std::string s = dir_ + "/corners";
-  const CtlResult r = run(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png --target " +
-                    s + "/target.yaml --model paper --json");
+  const CtlResult r = run_command(kCtl + " calibrate --images " + s + "/left.png " + s +
+                                  "/right.png --target " + s + "/target.yaml --model paper --json");
   ASSERT_EQ(r.status, 0) << r.err;
   expect_close_to_truth(s, json::parse(r.out));
 }
@@ -121,8 +101,8 @@ TEST_F(CalibrateImages, AnImageWithNoTargetIsExit2WithAnOverlay) {
   const std::string blank = dir_ + "/blank.png";
   cv::imwrite(blank, cv::Mat(1024, 1280, CV_8U, cv::Scalar(12)));
   const std::string report = dir_ + "/blank_report";
-  const CtlResult r = run(kCtl + " calibrate --images " + blank + " " + s + "/right.png --target " + s +
-                    "/target.yaml --report " + report);
+  const CtlResult r = run_command(kCtl + " calibrate --images " + blank + " " + s +
+                                  "/right.png --target " + s + "/target.yaml --report " + report);
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("left image"));
   EXPECT_THAT(r.err, HasSubstr("left_detection.png"));
@@ -137,8 +117,8 @@ TEST_F(CalibrateImages, ACroppedTargetBelow80PercentIsExit2) {
   img(cv::Rect(0, 0, 560, img.rows)).setTo(cv::Scalar(12));  // blank the left part of the target
   const std::string cropped = dir_ + "/cropped.png";
   cv::imwrite(cropped, img);
-  const CtlResult r = run(kCtl + " calibrate --images " + s + "/left.png " + cropped + " --target " + s +
-                    "/target.yaml");
+  const CtlResult r = run_command(kCtl + " calibrate --images " + s + "/left.png " + cropped +
+                                  " --target " + s + "/target.yaml");
   EXPECT_EQ(r.status, 2) << r.out;
   EXPECT_THAT(r.err, HasSubstr("right image"));
 }
@@ -147,12 +127,12 @@ TEST_F(CalibrateImages, UnreadableImageAndBadTargetFileAreExit2) {
   const std::string s = dir_ + "/dots";
   const std::string junk = dir_ + "/junk.png";
   std::ofstream(junk) << "not a png";
-  CtlResult r = run(kCtl + " calibrate --images " + junk + " " + s + "/right.png --target " + s +
-              "/target.yaml");
+  CtlResult r = run_command(kCtl + " calibrate --images " + junk + " " + s +
+                            "/right.png --target " + s + "/target.yaml");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr(junk));
-  r = run(kCtl + " calibrate --images " + s + "/missing.png " + s + "/right.png --target " + s +
-          "/target.yaml");
+  r = run_command(kCtl + " calibrate --images " + s + "/missing.png " + s + "/right.png --target " +
+                  s + "/target.yaml");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("missing.png"));
 
@@ -165,7 +145,8 @@ TEST_F(CalibrateImages, UnreadableImageAndBadTargetFileAreExit2) {
   text.replace(at, eol - at, "pitch_mm: twenty");
   const std::string bad = dir_ + "/bad_target.yaml";
   std::ofstream(bad) << text;
-  r = run(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png --target " + bad);
+  r = run_command(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png --target " +
+                  bad);
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("bad_target.yaml"));
   EXPECT_THAT(r.err, HasSubstr("pitch_mm"));
@@ -173,13 +154,13 @@ TEST_F(CalibrateImages, UnreadableImageAndBadTargetFileAreExit2) {
 
 TEST_F(CalibrateImages, OptionMisuseIsExit2) {
   const std::string s = dir_ + "/dots";
-  CtlResult r = run(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png");
+  CtlResult r = run_command(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("--target"));
-  r = run(kCtl + " calibrate --target " + s + "/target.yaml");
+  r = run_command(kCtl + " calibrate --target " + s + "/target.yaml");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("--images"));
-  r = run(kCtl + " calibrate --images " + s + "/left.png");
+  r = run_command(kCtl + " calibrate --images " + s + "/left.png");
   EXPECT_EQ(r.status, 2);
 }
 

@@ -22,11 +22,11 @@ namespace {
 // (world Y), tilted 10 degrees; the lit arc spans 140 degrees around the direction of the cameras.
 constexpr double kDiameterMm = 101.417;
 constexpr double kArcDeg = 140.0;
-// Limits: the right point of a pair lies within 0.01 px of the true projection (linear
-// interpolation between right stripe points 0.5 to 1 px apart), and its triangulation on the
-// section curve within 1e-3 mm.
-constexpr double kMaxRightErrorPx = 0.01;
-constexpr double kMaxCurveErrorMm = 1e-3;
+// Limits: the right point of a pair lies within 0.001 px of the true projection (a cubic through
+// right stripe points 0.5 to 1 px apart; measured 1.1e-4 px), and its triangulation on the
+// section curve within 1e-4 mm (measured 3.4e-5 mm).
+constexpr double kMaxRightErrorPx = 0.001;
+constexpr double kMaxCurveErrorMm = 1e-4;
 
 struct Scene {
   calib::StereoRig rig = calib::paper_rig();

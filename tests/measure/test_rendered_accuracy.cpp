@@ -13,9 +13,10 @@
 // |mean error| <= 0.03 mm; for both, the mean reported uncertainty within 30% of the sigma seen;
 // stripe centres within 0.05 px RMS of truth.json.
 //
-// Met: circle-axis |mean| (+0.0004 mm, standard error 0.0047) and ellipse |mean| (+0.025 mm,
+// Met: circle-axis |mean| (+0.0017 mm, standard error 0.0047) and ellipse |mean| (+0.029 mm,
 // standard error 0.034, so met in the mean but not shown to 0.03 by 30 trials); both uncertainty
-// ratios; the stripe limit.
+// ratios; the stripe limit. With 12 profiles of a moving part (SeveralProfilesOfAMovingPart) the
+// circle-axis sigma limit is met too.
 //
 // GAP: circle-axis sigma is NOT met: 0.026 mm (0.0112 without speckle). CentreBoundUnderSpeckle
 // shows why: the speckle multiplies the Cramer-Rao bound of each stripe centre by 2.3, and the
@@ -27,7 +28,8 @@
 // renderer's: it blurred the laser analytically across the stripe's tangent, which skewed the
 // stripe where a camera sees the part at a grazing angle (sim/render.h). With the lens blur a
 // convolution, as in a camera, and the lens's pull on a curved stripe taken out by the detector
-// (StripeOptions::psf_sigma_px), noise-free frames measure -0.0006 mm.
+// (StripeOptions::psf_sigma_px), noise-free frames measure -0.0009 mm, and +0.0001 mm since the
+// pairing follows the stripe's curve between its points (measure/pairing.h).
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -67,12 +69,12 @@ constexpr double kSeenCircleSigmaMm = 0.026;
 constexpr double kSeenNoiseCircleSigmaMm = 0.0112;
 
 // GAP: met today, with their measured values (build/tests/measure_test_rendered_accuracy).
-// Speckle and noise: circle-axis mean +0.0004, sigma 0.026, reported 0.027; ellipse mean +0.025,
+// Speckle and noise: circle-axis mean +0.0017, sigma 0.026, reported 0.027; ellipse mean +0.029,
 // sigma 0.19, reported 0.20.
 constexpr double kMetCircleSigmaMm = 0.035;  // issue 0.010
 constexpr double kMetEllipseMeanMm = 0.12;   // issue 0.03; 3.5 standard errors
-// Speckle off: circle-axis mean +0.0022, sigma 0.0112, reported 0.0108; ellipse mean +0.0018,
-// sigma 0.090, reported 0.081.
+// Speckle off: circle-axis mean +0.0035, sigma 0.0113, reported 0.0109; ellipse mean +0.007,
+// sigma 0.088, reported 0.081.
 constexpr double kMetNoiseCircleSigmaMm = 0.015;  // issue 0.010
 constexpr double kMetNoiseEllipseMeanMm = 0.05;   // 3 standard errors
 
@@ -285,8 +287,8 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
   }
 }
 
-// The chain's own bias: noise-free frames without speckle. Limits: circle-axis within 0.002 mm
-// of the true diameter (measured -0.0009), ellipse within 0.01 mm (measured +0.0019), stripe
+// The chain's own bias: noise-free frames without speckle. Limits: circle-axis within 0.001 mm
+// of the true diameter (measured +0.0001), ellipse within 0.01 mm (measured +0.0036), stripe
 // centres within 0.006 px RMS of the truth (measured 0.0034 and 0.0044 px, most of it in the dim
 // end of the arc). Before the renderer blurred the laser as a lens does (sim/render.h) these were
 // -0.0132 mm and 0.018 px.
@@ -303,7 +305,7 @@ TEST_F(RenderedAccuracy, NoiseFreeFramesHaveNoBias) {
   ASSERT_TRUE(re.valid()) << re.reason;
   std::printf("noise-free: circle-axis error %+.4f mm, ellipse error %+.4f mm, arc %.1f deg\n",
               rc.diameter_mm - D, re.diameter_mm - D, rc.arc_deg);
-  EXPECT_LE(std::abs(rc.diameter_mm - D), 0.002);
+  EXPECT_LE(std::abs(rc.diameter_mm - D), 0.001);
   EXPECT_LE(std::abs(re.diameter_mm - D), 0.01);
   for (int k = 0; k < 2; ++k) {
     const TruthLine line{k == 0 ? truth_->left : truth_->right};
@@ -349,8 +351,9 @@ TEST_F(RenderedAccuracy, SensorNoiseOnly) {
 
 // What the geometry allows: the true stripe centres (truth.json's polylines, resampled at 1 px)
 // moved along their normals by independent Gaussian errors, then the pipeline's pairing,
-// triangulation and circle-axis fit. Exact centres: the chain's own bias (limit 0.003 mm,
-// measured -0.0011: chords between samples). Errors of 0.036 px, what the speckle leaves on each
+// triangulation and circle-axis fit. Exact centres: the chain's own bias (limit 0.0005 mm,
+// measured -0.00001; -0.0011 when pairing read the right stripe as chords between its points).
+// Errors of 0.036 px, what the speckle leaves on each
 // centre (StripeCentresAgainstTruth's RMS), as if they were independent from point to point:
 // sigma 0.0116 mm over 60 trials, the floor under the speckle's real, correlated errors (limits
 // 0.009 to 0.018 mm: a change of the geometry's conditioning shows).
@@ -390,7 +393,7 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
     }
     if (sigma_px == 0.0) {
       std::printf("true centres: circle-axis error %+.5f mm\n", ce[0]);
-      EXPECT_LE(std::abs(ce[0]), 0.003);
+      EXPECT_LE(std::abs(ce[0]), 0.0005);
       continue;
     }
     const Stats c = summarise(ce, ce);
@@ -400,6 +403,68 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
     EXPECT_GE(c.sigma, 0.009);
     EXPECT_LE(c.sigma, 0.018);
   }
+}
+
+// Several profiles of a moving part (Pipeline::measure_profiles): the part travels along its axis
+// between frames, so each frame's stripe lights a fresh patch of its surface, with fresh speckle,
+// on the same section geometry (a cylinder looks the same wherever along its axis it is cut).
+// Each trial renders both cameras once without speckle and multiplies the laser layer by a new
+// speckle pattern per profile (what render_clean does with a speckle seed), then exposes it
+// with fresh noise. Limits: with kProfiles = 12 profiles per measurement, the issue's circle-axis
+// limits, |mean| <= 0.005 mm and sigma <= 0.010 mm, and the reported uncertainty within 30% of
+// the scatter, over 24 trials. Measured: mean +0.0023 mm (standard error 0.0018), sigma 0.0088
+// mm (one profile: 0.0277 over 200 such profiles, / sqrt(12) = 0.0080), reported 0.0081 mm.
+TEST_F(RenderedAccuracy, SeveralProfilesOfAMovingPart) {
+  constexpr int kProfiles = 12;
+  constexpr int kTrials = 24;
+  const double D = scene_->params().part.diameter_mm;
+  const double c = scene_->params().laser.speckle_contrast;
+  const char* names[2] = {"left", "right"};
+  const sim::SimCamera* cams[2] = {&rig_->left, &rig_->right};
+  sim::RenderedScene clean[2];
+  for (int k = 0; k < 2; ++k) {
+    clean[k] =
+        sim::render_clean(sim::CameraRays(cams[k]->camera), cams[k]->sensor, *quiet_scene_, 1);
+  }
+  Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
+  std::vector<double> err, unc;
+  std::vector<StereoFrames> frames(kProfiles);
+  for (int trial = 0; trial < kTrials; ++trial) {
+    for (int p = 0; p < kProfiles; ++p) {
+      cv::Mat on[2], off[2];
+      for (int k = 0; k < 2; ++k) {
+        const std::string id = std::to_string(trial) + "/" + std::to_string(p) + "/" + names[k];
+        // A new buffer: assigning the product to a header that shares clean's would write into
+        // clean's laser layer.
+        const cv::Mat laser = clean[k].laser.mul(sim::speckle_pattern(
+            clean[k].laser.size(), c, sim::derive_seed(9000, "speckle/" + id)));
+        sim::RenderedScene speckled = clean[k];
+        speckled.laser = laser;
+        sim::ExposeOptions o;
+        const std::uint64_t seed = sim::derive_seed(9000, "noise/" + id);
+        on[k] = sim::expose(speckled, seed, o);
+        o.laser_on = false;
+        off[k] = sim::expose(speckled, sim::derive_seed(seed, "off"), o);
+      }
+      frames[p] = StereoFrames{on[0], on[1], off[0], off[1]};
+    }
+    const Result r = pipeline.measure_profiles(rig_->left.camera, rig_->right.camera, frames);
+    ASSERT_TRUE(r.valid()) << "trial " << trial << ": " << r.reason;
+    EXPECT_EQ(r.n_profiles, kProfiles);
+    EXPECT_EQ(pipeline.profiles(), kProfiles);
+    err.push_back(r.diameter_mm - D);
+    unc.push_back(r.uncertainty_mm);
+  }
+  const Stats st = summarise(err, unc);
+  std::printf(
+      "%d profiles of a moving part, %d trials: circle-axis mean error %+.4f mm (standard error "
+      "%.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); issue limits |mean| <= %.3f, sigma <= "
+      "%.3f\n",
+      kProfiles, kTrials, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported, st.ratio(),
+      kCircleMeanLimitMm, kCircleSigmaLimitMm);
+  EXPECT_LE(std::abs(st.mean), kCircleMeanLimitMm);
+  EXPECT_LE(st.sigma, kCircleSigmaLimitMm);
+  EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
 }
 
 // What speckle costs at the stripe itself: the Cramer-Rao bound of a stripe centre, with and

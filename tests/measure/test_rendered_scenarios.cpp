@@ -103,9 +103,10 @@ struct MetLimits {
 // results). Sample sigmas over 12 seeds scatter by about +-20%, hence the wide ratio ranges.
 //
 // Measured, circle-axis mean / sigma / reported (ratio); ellipse mean / sigma (ratio), mm:
-//   D 20:   +0.0042 / 0.082 / 0.084 (1.03);  -0.05 / 0.48 (1.10)
-//   D 50:   -0.0025 / 0.036 / 0.042 (1.16);  -0.05 / 0.40 (0.74)
-//   D 150:  -0.0058 / 0.018 / 0.021 (1.15);  -0.10 / 0.24 (0.87)
+//   D 20:   +0.0096 / 0.081 / 0.084 (1.04);  -0.05 / 0.49 (1.08)
+//   D 50:   -0.0002 / 0.037 / 0.042 (1.15);  -0.05 / 0.39 (0.76)
+//   D 150:  -0.0047 / 0.018 / 0.021 (1.16);  -0.10 / 0.24 (0.88)
+// Noise- and speckle-free: +0.0039, +0.0004 and +0.0001 mm.
 // Before the renderer blurred the laser as a lens does (sim/render.h) the circle-axis means were
 // -0.128, -0.057 and -0.016 mm, biased by the old renderer's skewed stripe at the arc's ends; the
 // free ellipse erred by -1.0 mm at D 20 even without noise. Its remaining means are within 1.5
@@ -113,10 +114,16 @@ struct MetLimits {
 constexpr MetLimits kMetDiameter20{0.08, 0.13, 0.5, 0.8, 0.5, 2.0};
 constexpr MetLimits kMetDiameter50{0.035, 0.06, 0.4, 0.7, 0.5, 2.0};
 constexpr MetLimits kMetDiameter150{0.02, 0.035, 0.3, 0.4, 0.5, 2.0};
-//   tilt 0 / 10 / 20 / 30 degrees (D 101.417): circle-axis mean +0.003 / +0.012 / -0.028 /
-//   +0.005, sigma 0.027 / 0.024 / 0.031 / 0.051, ratio 1.05 / 1.34 / 1.15 / 0.70; ellipse mean
-//   -0.18 / -0.06 / +0.02 / +0.06, sigma 0.33 / 0.38 / 0.36 / 0.43, ratio 0.79 to 1.23. The
-//   circle-axis mean at 20 degrees is 3 standard errors off: not understood yet.
+//   tilt 0 / 10 / 20 / 30 degrees (D 101.417): circle-axis mean +0.005 / +0.013 / -0.028 /
+//   +0.006, sigma 0.026 / 0.024 / 0.030 / 0.051, ratio 1.06 / 1.34 / 1.16 / 0.71; ellipse mean
+//   -0.17 / -0.05 / +0.02 / +0.07, sigma 0.33 / 0.38 / 0.36 / 0.43, ratio 0.79 to 1.22. The
+//   circle-axis mean at 20 degrees is 3 standard errors off; noise- and speckle-free the tilts
+//   give +0.0001 / -0.0012 / -0.0040 / -0.0063 mm, a bias that grows with the tilt (true centres
+//   give -0.00001 mm: it is in the stripe centres). It is the laser's shading: a tilted sheet
+//   crosses the part's generators obliquely, so across the stripe the surface turns and the
+//   irradiance (cos of incidence) changes, which moves the intensity centre off the sheet's
+//   centre. With the shading made flat (a diagnosis build of the renderer) 20 and 30 degrees
+//   give -0.0010 and -0.0009 mm. A real part shows the same; it is not corrected.
 constexpr MetLimits kMetTilt{0.05, 0.08, 0.6, 0.7, 0.5, 2.0};
 // The section's major axis against D / cos(tilt), mean error over the seeds. Measured: ellipse
 // -0.006 to +0.073 mm (per-part sigma 0.15 to 0.27), circle-axis (D / cos of the fitted plane's
@@ -127,9 +134,9 @@ constexpr double kMetCircleMajorMm = 0.1;
 // The arc the pipeline keeps against the arc the truth says is lit and seen by both: 0.85 to
 // 0.91 of it (the stripe's faint ends fall below min_contrast_dn).
 constexpr double kMetArcFraction = 0.8;
-//   chain, 30 seeds, calibrated from the images: circle-axis +0.0029 / 0.022 / 0.027 (1.23);
-//   ellipse -0.125 / 0.30 (0.78); the true calibration on the same frames gives +0.0042 and
-//   -0.120.
+//   chain, 30 seeds, calibrated from the images: circle-axis +0.0042 / 0.022 / 0.027 (1.24);
+//   ellipse -0.120 / 0.30 (0.79); the true calibration on the same frames gives +0.0055 and
+//   -0.115.
 constexpr MetLimits kMetChain{0.015, 0.035, 0.35, 0.45, 0.6, 2.0};
 // The calibration's share (calibrated minus true, mean over the frames): over target seeds 1 to
 // 6 it was -0.0013 to +0.0074 mm for circle-axis (about 0.004 mm RMS, so it alone nearly fills

@@ -1,0 +1,243 @@
+// `stationctl measure`: rendered parts (station-sim) measured from the command line, one pair of
+// frames or several profiles, with its JSON, overlays, decisions and error cases.
+//
+// Scenario: station-sim's default cylinder (the paper rig, D = 101.417 mm, axis along world Y,
+// speckle 0.1, default sensor) rendered with seeds 2, 3 and 4: three independent profiles of the
+// part, each with its laser-off frames and the renderer's calib.yaml. Limits: a one-pair
+// circle-axis diameter within 4 reported sigmas of the truth (and within 0.1 mm), the ellipse
+// within 1 mm; three profiles fitted together report an uncertainty at most 0.8 times one
+// profile's (1 / sqrt(3) = 0.58 for independent profiles).
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "tests/daemon/run_command.h"
+
+namespace station {
+namespace {
+
+using ::testing::HasSubstr;
+using json = nlohmann::json;
+
+constexpr double kTrueDiameterMm = 101.417;
+
+using CtlResult = testing::CommandResult;
+using testing::run_command;
+
+const std::string kCtl = std::string(STATION_BINARY_DIR) + "/daemon/stationctl";
+const std::string kSim = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
+
+class MeasureCli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    // A directory of its own per process: CTest runs the tests of this suite in parallel.
+    dir_ = testing::make_temp_dir("stationctl_measure");
+    ASSERT_FALSE(dir_.empty());
+    for (int seed : {2, 3, 4}) {
+      const CtlResult r =
+          run_command(kSim + " render --scene cylinder --seed " + std::to_string(seed) + " --out " +
+                      part(seed) + " >/dev/null");
+      ASSERT_EQ(r.status, 0) << r.err;
+    }
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+
+  static std::string part(int seed) { return dir_ + "/part" + std::to_string(seed); }
+  static std::string on(int seed) {
+    return " " + part(seed) + "/left.png " + part(seed) + "/right.png";
+  }
+  static std::string off(int seed) {
+    return " " + part(seed) + "/left_off.png " + part(seed) + "/right_off.png";
+  }
+  static std::string calib() { return " --calib " + part(2) + "/calib.yaml"; }
+  static std::string measure() { return kCtl + " measure" + calib(); }
+
+  static std::string dir_;
+};
+std::string MeasureCli::dir_;
+
+TEST_F(MeasureCli, OnePairGivesTheDiameterAndTheIssuesFields) {
+  const CtlResult r = run_command(measure() + " --images" + on(2) + " --off" + off(2) +
+                                  " --axis 0,1,0 --nominal 101.417 --tolerance 0.2 --json");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json j = json::parse(r.out);
+  for (const char* key : {"diameter_mm", "uncertainty_mm", "major_axis_mm", "model", "n_points",
+                          "n_profiles", "rms_fit_mm", "arc_deg", "decision"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
+  EXPECT_EQ(j["model"], "circle-axis");
+  EXPECT_EQ(j["decision"], "pass");
+  EXPECT_EQ(j["n_profiles"], 1);
+  EXPECT_GT(j["n_points"].get<int>(), 200);
+  EXPECT_GT(j["arc_deg"].get<double>(), 110.0);
+  const double d = j["diameter_mm"].get<double>();
+  const double u = j["uncertainty_mm"].get<double>();
+  std::printf("one pair: D %.4f +- %.4f mm (error %+.4f), %d points\n", d, u, d - kTrueDiameterMm,
+              j["n_points"].get<int>());
+  EXPECT_GT(u, 0.0);
+  EXPECT_LE(std::abs(d - kTrueDiameterMm), 4.0 * u);
+  EXPECT_LE(std::abs(d - kTrueDiameterMm), 0.1);
+}
+
+TEST_F(MeasureCli, TheEllipseNeedsNoAxis) {
+  const CtlResult r =
+      run_command(measure() + " --images" + on(2) + " --off" + off(2) + " --model ellipse --json");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["model"], "ellipse");
+  EXPECT_LE(std::abs(j["diameter_mm"].get<double>() - kTrueDiameterMm), 1.0);
+}
+
+TEST_F(MeasureCli, ADiameterOutOfToleranceFailsWithExit0) {
+  const CtlResult r = run_command(measure() + " --images" + on(2) + " --off" + off(2) +
+                                  " --axis 0,1,0 --nominal 101.0 --tolerance 0.1");
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("decision     fail-high"));
+  EXPECT_THAT(r.out, HasSubstr("tolerance    101.0000 +- 0.1000 mm"));
+}
+
+TEST_F(MeasureCli, OverlaysShowTheStripeCentres) {
+  const std::string out = dir_ + "/overlay_one";
+  const CtlResult r = run_command(measure() + " --images" + on(2) + " --off" + off(2) +
+                                  " --axis 0,1,0 --overlay " + out);
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* f : {"left_overlay.png", "right_overlay.png"}) {
+    const cv::Mat overlay = cv::imread(out + "/" + f, cv::IMREAD_UNCHANGED);
+    ASSERT_FALSE(overlay.empty()) << f;
+    EXPECT_EQ(overlay.cols, 1280);
+    EXPECT_EQ(overlay.rows, 1024);
+    ASSERT_EQ(overlay.channels(), 3);
+    // The centres are drawn in green, the fitted section in red.
+    int green = 0, red = 0;
+    for (int y = 0; y < overlay.rows; ++y) {
+      for (int x = 0; x < overlay.cols; ++x) {
+        const cv::Vec3b p = overlay.at<cv::Vec3b>(y, x);
+        if (p[1] > 200 && p[0] < 60 && p[2] < 60) ++green;
+        if (p[2] > 200 && p[0] < 60 && p[1] < 60) ++red;
+      }
+    }
+    EXPECT_GT(green, 200) << f;
+    EXPECT_GT(red, 200) << f;
+  }
+}
+
+TEST_F(MeasureCli, SeveralProfilesAreFittedTogether) {
+  const CtlResult one =
+      run_command(measure() + " --images" + on(2) + " --off" + off(2) + " --axis 0,1,0 --json");
+  ASSERT_EQ(one.status, 0) << one.err;
+  const std::string out = dir_ + "/overlay_three";
+  const CtlResult three =
+      run_command(measure() + " --images" + on(2) + on(3) + on(4) + " --off" + off(2) + off(3) +
+                  off(4) + " --axis 0,1,0 --json --overlay " + out);
+  ASSERT_EQ(three.status, 0) << three.err;
+  const json j1 = json::parse(one.out);
+  const json j3 = json::parse(three.out);
+  EXPECT_EQ(j3["n_profiles"], 3);
+  EXPECT_GT(j3["n_points"].get<int>(), 2 * j1["n_points"].get<int>());
+  const double u1 = j1["uncertainty_mm"].get<double>();
+  const double u3 = j3["uncertainty_mm"].get<double>();
+  const double d3 = j3["diameter_mm"].get<double>();
+  std::printf("three profiles: D %.4f +- %.4f mm (error %+.4f); one profile: +- %.4f mm\n", d3, u3,
+              d3 - kTrueDiameterMm, u1);
+  EXPECT_LE(u3, 0.8 * u1);
+  EXPECT_LE(std::abs(d3 - kTrueDiameterMm), 4.0 * u3);
+  for (int i = 1; i <= 3; ++i) {
+    for (const char* side : {"left", "right"}) {
+      const std::string f = out + "/" + side + "_overlay_" + std::to_string(i) + ".png";
+      EXPECT_TRUE(std::filesystem::exists(f)) << f;
+    }
+  }
+  // One laser-off pair serves every profile.
+  const CtlResult shared = run_command(measure() + " --images" + on(2) + on(3) + " --off" + off(2) +
+                                       " --axis 0,1,0 --json");
+  ASSERT_EQ(shared.status, 0) << shared.err;
+  EXPECT_EQ(json::parse(shared.out)["n_profiles"], 2);
+}
+
+TEST_F(MeasureCli, NoStripeIsAnInvalidResultWithItsReason) {
+  // The laser-off frames given as laser-on frames: nothing to measure, exit 3, no number.
+  const CtlResult r =
+      run_command(measure() + " --images" + off(2) + " --off" + off(2) + " --axis 0,1,0 --json");
+  EXPECT_EQ(r.status, 3) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["decision"], "invalid");
+  EXPECT_TRUE(j["diameter_mm"].is_null());
+  EXPECT_THAT(j["reason"].get<std::string>(), HasSubstr("no laser stripe found in either image"));
+  EXPECT_THAT(r.err, HasSubstr("no valid measurement"));
+}
+
+TEST_F(MeasureCli, AStripeInOneImageOnlyIsInvalid) {
+  const CtlResult r = run_command(measure() + " --images " + part(2) + "/left.png " + part(2) +
+                                  "/right_off.png --off" + off(2) + " --axis 0,1,0");
+  EXPECT_EQ(r.status, 3) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("decision     invalid"));
+  EXPECT_THAT(r.out, HasSubstr("laser stripe found in the left image only"));
+}
+
+TEST_F(MeasureCli, AFailedProfileIsNamed) {
+  const CtlResult r = run_command(measure() + " --images" + on(2) + off(3) + on(4) + " --off" +
+                                  off(2) + " --axis 0,1,0 --json");
+  EXPECT_EQ(r.status, 3) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["decision"], "invalid");
+  EXPECT_THAT(j["reason"].get<std::string>(), HasSubstr("profile 2 of 3: no laser stripe"));
+}
+
+TEST_F(MeasureCli, BadOptionsAndFilesAreExit2NamingTheProblem) {
+  const std::string missing = dir_ + "/no_such.png";
+  const std::string text = dir_ + "/not_an_image.png";
+  {
+    std::ofstream f(text);
+    f << "not a PNG\n";
+  }
+  const std::string small = dir_ + "/small.png";
+  cv::imwrite(small, cv::Mat(100, 100, CV_8UC1, cv::Scalar(0)));
+  struct Case {
+    std::string args, message;
+  };
+  const Case cases[] = {
+      {" --images" + on(2) + " " + part(3) + "/left.png --axis 0,1,0",
+       "--images takes pairs of files, left then right: 3 given"},
+      {" --images" + on(2) + on(3) + " --off" + off(2) + off(3) + off(4) + " --axis 0,1,0",
+       "--off takes the left and the right laser-off image, once for all the --images pairs or "
+       "once per pair: 6 files for 2 pairs"},
+      {" --images" + on(2) + on(3) + " --model ellipse",
+       "--model ellipse fits one section: give one --images pair"},
+      {" --images" + on(2), "--model circle-axis needs the cylinder's axis direction"},
+      {" --images" + on(2) + " --axis 0,0", "--axis '0,0' is not a direction"},
+      {" --images" + on(2) + " --axis 0,1,0 --nominal 101",
+       "give --nominal MM and --tolerance MM together"},
+      {" --images " + missing + " " + part(2) + "/right.png --axis 0,1,0",
+       "left image '" + missing + "' does not exist"},
+      {" --images " + part(2) + "/left.png " + text + " --axis 0,1,0",
+       "right image '" + text + "' is not an image OpenCV can read"},
+      {" --images " + part(2) + "/left.png " + small + " --axis 0,1,0",
+       "differ in size or pixel type"},
+      {" --images" + on(2) + " --off " + part(2) + "/left_off.png " + small + " --axis 0,1,0",
+       "must have the size and pixel type of the laser-on images"},
+      {" --images" + on(2) + " --model sphere", "sphere"},
+  };
+  for (const Case& c : cases) {
+    const CtlResult r = run_command(measure() + c.args);
+    EXPECT_EQ(r.status, 2) << c.args << "\n" << r.err;
+    EXPECT_THAT(r.err, HasSubstr(c.message)) << c.args;
+    EXPECT_TRUE(r.out.empty()) << c.args << ": " << r.out;
+  }
+  // A calibration file that does not exist.
+  const CtlResult r = run_command(kCtl + " measure --calib " + dir_ + "/none.yaml --images" +
+                                  on(2) + " --axis 0,1,0");
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("none.yaml"));
+}
+
+}  // namespace
+}  // namespace station
