@@ -382,6 +382,26 @@ TEST(Pipeline, RepeatedMeasurementsDoNotGrowTheHeap) {
       EXPECT_EQ(after, before);
     }
   }
+  // Several profiles (the same frames three times): the per-profile buffers are sized by the
+  // first call and reused.
+  for (FitModel model : {FitModel::kCircleAxis, FitModel::kCylinder}) {
+    PipelineOptions o = circle_axis_options(s);
+    o.model = model;
+    Pipeline p(o);
+    const StereoFrames one{f.left, f.right, f.left_off, f.right_off};
+    const std::vector<StereoFrames> three(3, one);
+    p.measure_profiles(s.rig.left, s.rig.right, three);
+    const long long before = g_live_bytes;
+    for (int i = 0; i < 10; ++i) {
+      const Result r = p.measure_profiles(s.rig.left, s.rig.right, three);
+      ASSERT_TRUE(r.valid()) << r.reason;
+      EXPECT_EQ(r.n_profiles, 3);
+    }
+    const long long after = g_live_bytes;
+    std::printf("3 profiles, %s: live heap %+lld bytes after 10 more\n",
+                std::string(to_string(model)).c_str(), after - before);
+    EXPECT_EQ(after, before);
+  }
 #endif
 }
 
