@@ -123,7 +123,9 @@ constexpr MetLimits kMetDiameter150{0.02, 0.035, 0.3, 0.4, 0.5, 2.0};
 //   crosses the part's generators obliquely, so across the stripe the surface turns and the
 //   irradiance (cos of incidence) changes, which moves the intensity centre off the sheet's
 //   centre. With the shading made flat (a diagnosis build of the renderer) 20 and 30 degrees
-//   give -0.0010 and -0.0009 mm. A real part shows the same; it is not corrected.
+//   give -0.0010 and -0.0009 mm. A real part shows it too, perhaps less: the renderer's 0.25 px
+//   analytic blur carries the slope as well as the sheet's own width does (docs/measurement.md).
+//   It is not corrected.
 constexpr MetLimits kMetTilt{0.05, 0.08, 0.6, 0.7, 0.5, 2.0};
 // The section's major axis against D / cos(tilt), mean error over the seeds. Measured: ellipse
 // -0.006 to +0.073 mm (per-part sigma 0.15 to 0.27), circle-axis (D / cos of the fitted plane's
