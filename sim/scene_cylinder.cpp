@@ -40,14 +40,19 @@ float CylinderScene::laser_at(const Ray& ray, double t, const Eigen::Vector3d& n
                               double psf_sigma_px, float* offset) const {
   const LaserSheet& L = params_.laser;
   const Eigen::Vector3d X = ray.origin + t * ray.direction;
-  const Eigen::Vector3d to_source = L.source - X;
-  const double dist = to_source.norm();
-  const double cos_incidence = n.dot(to_source) / dist;
-  if (!(cos_incidence > 0.0)) {
+  // Irradiance of a surface point with unit normal `normal`, 0 where the sheet does not reach.
+  const auto amplitude_at = [&](const Eigen::Vector3d& P, const Eigen::Vector3d& normal) {
+    const Eigen::Vector3d to_source = L.source - P;
+    const double dist = to_source.norm();
+    const double cos_incidence = normal.dot(to_source) / dist;
+    return cos_incidence > 0.0 ? L.peak_e_per_us * cos_incidence * L.reference_distance_mm / dist
+                               : 0.0;
+  };
+  const double amplitude = amplitude_at(X, n);
+  if (!(amplitude > 0.0)) {
     *offset = std::numeric_limits<float>::infinity();
     return 0.0f;
   }
-  const double amplitude = L.peak_e_per_us * cos_incidence * L.reference_distance_mm / dist;
   const double d = (X - L.source).dot(L.normal);  // mm from the central plane
   // Image gradient of d: a ray differential moves the hit point within the tangent plane by
   // t (dr - r (n . dr) / (n . r)) (Igehy 1999, sec. 3.1).
@@ -66,8 +71,25 @@ float CylinderScene::laser_at(const Ray& ray, double t, const Eigen::Vector3d& n
   const double sigma = std::sqrt(sigma_line * sigma_line + psf_sigma_px * psf_sigma_px);
   const double x = d / grad;  // px from the stripe's centre, across it
   *offset = static_cast<float>(x / (2.0 * sigma));
-  return static_cast<float>(amplitude * sigma_line / sigma *
-                            std::exp(-0.5 * x * x / (sigma * sigma)));
+  // The light lies within the sheet; the blur spreads it over sigma. A blurred sample at x from
+  // the centre gathers the sheet's light from around x sigma_line^2 / sigma^2 (the product of
+  // the two Gaussians), so the irradiance is taken there, not at the sample: taken at the sample,
+  // its slope across the stripe (the surface turning under a sheet that crosses the part's
+  // generators obliquely) would be spread by the blur too, and move the stripe's centre.
+  double weight = amplitude;
+  const Eigen::Vector3d along = L.normal - n * n.dot(L.normal);  // d's gradient on the surface
+  if (psf_sigma_px > 0.0 && along.squaredNorm() > 1e-12) {
+    const double keep = sigma_line * sigma_line / (sigma * sigma);
+    const Eigen::Vector3d P = X - (1.0 - keep) * d * along / along.squaredNorm();
+    Eigen::Vector3d normal = n;
+    if (std::abs(n.dot(axis_)) < 0.5) {  // the side: radial; an end cap keeps its normal
+      Eigen::Vector3d r = P - params_.part.axis_point;
+      r -= r.dot(axis_) * axis_;
+      if (r.squaredNorm() > 0.0) normal = r.normalized();
+    }
+    weight = amplitude_at(P, normal);
+  }
+  return static_cast<float>(weight * sigma_line / sigma * std::exp(-0.5 * x * x / (sigma * sigma)));
 }
 
 RaySample CylinderScene::trace(const Ray& ray, double psf_sigma_px) const {

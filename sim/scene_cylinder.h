@@ -85,12 +85,14 @@ class CylinderScene : public Scene {
   // n, blurred by the PSF, and the offset from the central plane in 1/e^2 half-widths of the
   // blurred stripe (infinity where the sheet does not light the surface).
   //
-  // The sheet is thinner than a pixel (0.3 mm is about 1 px at 600 mm), so the PSF cannot be
-  // applied after pixel integration, as the renderer does for the ambient layer: that locks the
-  // stripe's centre to pixel centres (by 0.08 px, measured). The ray differentials instead give
-  // the sheet's width in the image, |grad d| = mm of distance d from the central plane per pixel,
-  // and the blurred cross-section of a Gaussian line is a Gaussian of sigma^2 = sigma_line^2 +
-  // sigma_psf^2 with the same integral (the blur along the stripe changes nothing but its ends).
+  // The sheet is thinner than a pixel (0.3 mm is about 1 px at 600 mm), too thin for the
+  // renderer's samples to hold, so the renderer asks for a small blur here (kLaserSceneBlurPx)
+  // and convolves the rest (render.h). The ray differentials give the sheet's width in the
+  // image, |grad d| = mm of distance d from the central plane per pixel, and the blurred
+  // cross-section of a Gaussian line is a Gaussian of sigma^2 = sigma_line^2 + sigma_psf^2 with
+  // the same integral (the blur along the stripe changes nothing but its ends). The irradiance
+  // is taken where the blurred sample's light comes from, nearer the sheet's centre than the
+  // sample (see the definition).
   float laser_at(const Ray& ray, double t, const Eigen::Vector3d& n, double psf_sigma_px,
                  float* offset) const;
 

@@ -115,17 +115,15 @@ constexpr MetLimits kMetDiameter20{0.08, 0.13, 0.5, 0.8, 0.5, 2.0};
 constexpr MetLimits kMetDiameter50{0.035, 0.06, 0.4, 0.7, 0.5, 2.0};
 constexpr MetLimits kMetDiameter150{0.02, 0.035, 0.3, 0.4, 0.5, 2.0};
 //   tilt 0 / 10 / 20 / 30 degrees (D 101.417): circle-axis mean +0.005 / +0.013 / -0.028 /
-//   +0.006, sigma 0.026 / 0.024 / 0.030 / 0.051, ratio 1.06 / 1.34 / 1.16 / 0.71; ellipse mean
+//   +0.006, sigma 0.026 / 0.024 / 0.031 / 0.051, ratio 1.06 / 1.35 / 1.15 / 0.70; ellipse mean
 //   -0.17 / -0.05 / +0.02 / +0.07, sigma 0.33 / 0.38 / 0.36 / 0.43, ratio 0.79 to 1.22. The
 //   circle-axis mean at 20 degrees is 3 standard errors off; noise- and speckle-free the tilts
-//   give +0.0001 / -0.0012 / -0.0040 / -0.0063 mm, a bias that grows with the tilt (true centres
+//   give +0.0001 / -0.0000 / -0.0039 / -0.0054 mm, a bias that grows with the tilt (true centres
 //   give -0.00001 mm: it is in the stripe centres). It is the laser's shading: a tilted sheet
 //   crosses the part's generators obliquely, so across the stripe the surface turns and the
 //   irradiance (cos of incidence) changes, which moves the intensity centre off the sheet's
 //   centre. With the shading made flat (a diagnosis build of the renderer) 20 and 30 degrees
-//   give -0.0010 and -0.0009 mm. A real part shows it too, perhaps less: the renderer's 0.25 px
-//   analytic blur carries the slope as well as the sheet's own width does (docs/measurement.md).
-//   It is not corrected.
+//   gave -0.0010 and -0.0009 mm. A real part shows it too; it is not corrected.
 constexpr MetLimits kMetTilt{0.05, 0.08, 0.6, 0.7, 0.5, 2.0};
 // The section's major axis against D / cos(tilt), mean error over the seeds. Measured: ellipse
 // -0.006 to +0.073 mm (per-part sigma 0.15 to 0.27), circle-axis (D / cos of the fitted plane's
