@@ -210,6 +210,9 @@ PipelineOptions circle_axis_options(const Scene& s) {
   PipelineOptions o;
   o.model = FitModel::kCircleAxis;
   o.fit.axis_direction = s.cylinder.direction;
+  // The painter draws the profile around the curve itself, as no lens would (paint()): there is
+  // no lens blur for Steger's curvature correction to take out.
+  o.stripe.psf_sigma_px = 0.0;
   return o;
 }
 
