@@ -235,32 +235,76 @@ double diameter_uncertainty(double variance, const FitResult& result, const FitO
   return 2.0 * std::sqrt(std::max(variance, 0.0)) * result.sigma_mm * factor;
 }
 
+namespace {
+
+// The weights' common part. Squared residuals are clipped at the outlier level, so that an
+// outlier does not take the weight of the points it is pooled with; each point's variance
+// estimate is floored at a sixteenth of the global one (weights at most 4 times the typical
+// one), so that a run of lucky residuals does not pin the fit; the weights 1 / sqrt(variance)
+// are normalised to a mean of 1. `pool` turns the clipped squares into each point's variance.
+template <typename Pool>
+bool inverse_rms_weights(std::span<const double> residuals, double outlier_sigmas, Pool pool,
+                         std::vector<double>* weights) {
+  const int n = static_cast<int>(residuals.size());
+  const double sigma = robust_sigma(residuals);
+  if (!(sigma > 0.0)) return false;
+  const double clip = outlier_sigmas * outlier_sigmas * sigma * sigma;
+  std::vector<double> sq(n);
+  for (int i = 0; i < n; ++i) sq[i] = std::min(residuals[i] * residuals[i], clip);
+  pool(sq, weights);  // the variances, in place of the weights
+  const double floor = sigma * sigma / 16.0;
+  double sum = 0.0;
+  for (double& w : *weights) w = 1.0 / std::sqrt(std::max(w, floor)), sum += w;
+  for (double& w : *weights) w *= n / sum;
+  return true;
+}
+
+}  // namespace
+
 bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
                    std::vector<double>* weights) {
   const int n = static_cast<int>(residuals.size());
   weights->assign(n, 1.0);
   if (half_window <= 0 || n < 4 * half_window + 2) return false;
-  const double sigma = robust_sigma(residuals);
-  if (!(sigma > 0.0)) return false;
-  // Squared residuals clipped at the outlier level, so that an outlier does not take the weight
-  // of its neighbours; the local variance floored at a sixteenth of the global one (weights at
-  // most 4 times the typical one), so that a run of lucky residuals does not pin the fit.
-  const double clip = outlier_sigmas * outlier_sigmas * sigma * sigma;
-  const double floor = sigma * sigma / 16.0;
-  const int width = 2 * half_window + 1;
-  std::vector<double> sq(n);
-  for (int i = 0; i < n; ++i) sq[i] = std::min(residuals[i] * residuals[i], clip);
-  double window = 0.0;
-  for (int j = 0; j < width; ++j) window += sq[j];
-  int first = 0;  // window = sq[first .. first + width - 1]
-  double sum = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const int want = std::clamp(i - half_window, 0, n - width);
-    while (first < want) window += sq[first + width] - sq[first], ++first;
-    (*weights)[i] = 1.0 / std::sqrt(std::max(window / width, floor));
-    sum += (*weights)[i];
+  const auto window_means = [&](const std::vector<double>& sq, std::vector<double>* var) {
+    const int width = 2 * half_window + 1;
+    double window = 0.0;
+    for (int j = 0; j < width; ++j) window += sq[j];
+    int first = 0;  // window = sq[first .. first + width - 1]
+    for (int i = 0; i < n; ++i) {
+      const int want = std::clamp(i - half_window, 0, n - width);
+      while (first < want) window += sq[first + width] - sq[first], ++first;
+      (*var)[i] = window / width;
+    }
+  };
+  if (!inverse_rms_weights(residuals, outlier_sigmas, window_means, weights)) {
+    weights->assign(n, 1.0);
+    return false;
   }
-  for (double& w : *weights) w *= n / sum;
+  return true;
+}
+
+bool sector_weights(std::span<const double> angles_rad, std::span<const double> residuals,
+                    double sector_deg, double outlier_sigmas, std::vector<double>* weights) {
+  const int n = static_cast<int>(residuals.size());
+  weights->assign(n, 1.0);
+  if (n == 0 || angles_rad.size() != residuals.size() || !(sector_deg > 0.0)) return false;
+  const int sectors = static_cast<int>(std::ceil(360.0 / sector_deg));
+  std::vector<int> sector(n);
+  for (int i = 0; i < n; ++i) {
+    const double a = angles_rad[i] * 180.0 / std::numbers::pi + 180.0;
+    sector[i] = std::clamp(static_cast<int>(a / sector_deg), 0, sectors - 1);
+  }
+  const auto sector_means = [&](const std::vector<double>& sq, std::vector<double>* var) {
+    std::vector<double> sum(sectors, 0.0);
+    std::vector<int> count(sectors, 0);
+    for (int i = 0; i < n; ++i) sum[sector[i]] += sq[i], ++count[sector[i]];
+    for (int i = 0; i < n; ++i) (*var)[i] = sum[sector[i]] / count[sector[i]];
+  };
+  if (!inverse_rms_weights(residuals, outlier_sigmas, sector_means, weights)) {
+    weights->assign(n, 1.0);
+    return false;
+  }
   return true;
 }
 

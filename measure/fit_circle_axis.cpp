@@ -47,10 +47,11 @@ std::vector<double> circle_residuals(std::span<const Eigen::Vector2d> pts, const
 }
 
 // The plain distances to the circle c; with several profiles, each profile's to its own circle
-// (Kasa, falling back on c), which leaves its offset from the common circle out.
+// (Kasa, falling back on c), which leaves its offset from the common circle out. `unit` holds
+// pts.size() ones (the weights of plain distances).
 std::vector<double> profile_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
+                                      std::span<const double> unit,
                                       std::span<const int> profile_sizes) {
-  const std::vector<double> unit(pts.size(), 1.0);
   std::vector<double> r = circle_residuals(pts, c, unit);
   size_t total = 0;
   for (int size : profile_sizes) total += static_cast<size_t>(std::max(size, 0));
@@ -60,7 +61,7 @@ std::vector<double> profile_residuals(std::span<const Eigen::Vector2d> pts, cons
     const auto part = pts.subspan(first, static_cast<size_t>(size));
     if (const auto own = fit_circle_kasa(part)) {
       const double oc[3] = {own->centre.x(), own->centre.y(), own->radius};
-      const auto own_r = circle_residuals(part, oc, std::span(unit).subspan(first, part.size()));
+      const auto own_r = circle_residuals(part, oc, unit.subspan(first, part.size()));
       std::copy(own_r.begin(), own_r.end(), r.begin() + static_cast<long>(first));
     }
     first += part.size();
@@ -68,48 +69,22 @@ std::vector<double> profile_residuals(std::span<const Eigen::Vector2d> pts, cons
   return r;
 }
 
-// Several profiles of one section: the points at the same angle around the centre are equally
-// precise whichever profile they come from, so each point's weight is 1 / the RMS of all the
-// profiles' residuals in its 2-degree sector, not of its own neighbours, whose errors it shares
-// (speckle is correlated along a stripe; weights from a point's own errors would favour the
-// profiles that happen to be smooth there and cost precision). Squares are clipped at the
-// outlier level and the variance floored at a sixteenth of the global one, as local_weights.
-bool angle_weights(std::span<const Eigen::Vector2d> pts, const double* c,
-                   std::span<const double> residuals, double outlier_sigmas,
-                   std::vector<double>* weights) {
-  constexpr double kSectorDeg = 2.0;
-  const int n = static_cast<int>(pts.size());
-  weights->assign(n, 1.0);
-  const double sigma = detail::robust_sigma(residuals);
-  if (!(sigma > 0.0) || n == 0) return false;
-  const double clip = outlier_sigmas * outlier_sigmas * sigma * sigma;
-  const double floor = sigma * sigma / 16.0;
-  const int sectors = static_cast<int>(std::ceil(360.0 / kSectorDeg));
-  std::vector<double> sum(sectors, 0.0);
-  std::vector<int> count(sectors, 0);
-  std::vector<int> sector(n);
-  for (int i = 0; i < n; ++i) {
-    const double a = std::atan2(pts[i].y() - c[1], pts[i].x() - c[0]) * 180.0 / M_PI + 180.0;
-    sector[i] = std::clamp(static_cast<int>(a / kSectorDeg), 0, sectors - 1);
-    sum[sector[i]] += std::min(residuals[i] * residuals[i], clip);
-    ++count[sector[i]];
-  }
-  double total = 0.0;
-  for (int i = 0; i < n; ++i) {
-    (*weights)[i] = 1.0 / std::sqrt(std::max(sum[sector[i]] / count[sector[i]], floor));
-    total += (*weights)[i];
-  }
-  for (double& w : *weights) w *= n / total;
-  return true;
-}
-
-double circle_arc_deg(std::span<const Eigen::Vector2d> pts, const double* c) {
+// The points' angles around the centre c, radians.
+std::vector<double> circle_angles(std::span<const Eigen::Vector2d> pts, const double* c) {
   std::vector<double> angles(pts.size());
   for (size_t i = 0; i < pts.size(); ++i) {
     angles[i] = std::atan2(pts[i].y() - c[1], pts[i].x() - c[0]);
   }
+  return angles;
+}
+
+double circle_arc_deg(std::span<const Eigen::Vector2d> pts, const double* c) {
+  std::vector<double> angles = circle_angles(pts, c);
   return detail::arc_span_deg(&angles);
 }
+
+// Sectors of the several-profile weights (detail::sector_weights).
+constexpr double kWeightSectorDeg = 2.0;
 
 }  // namespace
 
@@ -197,8 +172,9 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
     bool reweighted = false;
     if (round == 0) {
       if (profile_sizes.size() >= 2 && options.weight_half_window > 0) {
-        reweighted = angle_weights(pts, c, profile_residuals(pts, c, profile_sizes),
-                                   options.outlier_sigmas, &weights);
+        reweighted = detail::sector_weights(circle_angles(pts, c),
+                                            profile_residuals(pts, c, unit, profile_sizes),
+                                            kWeightSectorDeg, options.outlier_sigmas, &weights);
       } else {
         reweighted =
             detail::local_weights(circle_residuals(pts, c, unit), options.weight_half_window,

@@ -77,6 +77,14 @@ double correlation_time(std::span<const double> series);
 bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
                    std::vector<double>* weights);
 
+// The same from the residuals in each sector of sector_deg around a centre (angles_rad, in
+// (-pi, pi]) instead of each point's neighbours: for several profiles of one section, where the
+// points at one angle are equally precise whichever profile they come from, and a point's own
+// neighbours share its errors (speckle is correlated along a stripe; weights from them favour
+// the profiles that happen to be smooth there). False (all weights 1) for no points.
+bool sector_weights(std::span<const double> angles_rad, std::span<const double> residuals,
+                    double sector_deg, double outlier_sigmas, std::vector<double>* weights);
+
 // Fills rms, sigma, correlation time and outlier count from the final residuals (in point order)
 // and the robust cost.
 void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,
