@@ -308,15 +308,20 @@ bool sector_weights(std::span<const double> angles_rad, std::span<const double> 
   return true;
 }
 
+double rms(std::span<const double> values) {
+  if (values.empty()) return std::nan("");
+  double ss = 0.0;
+  for (double v : values) ss += v * v;
+  return std::sqrt(ss / static_cast<double>(values.size()));
+}
+
 void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,
                        const FitOptions& options, FitResult* result) {
   result->correlation_time = correlation_time(residuals);
   const int n = static_cast<int>(residuals.size());
-  double ss = 0.0;
-  for (double r : residuals) ss += r * r;
   result->n_points = n;
   result->n_parameters = n_parameters;
-  result->rms_mm = n > 0 ? std::sqrt(ss / n) : std::nan("");
+  result->rms_mm = rms(residuals);
   // SSR as the robust fit sees it: 2 * cost (the squared residuals for the inliers).
   result->sigma_mm = n > n_parameters ? std::sqrt(2.0 * cost / (n - n_parameters)) : std::nan("");
   const double sigma = robust_sigma(residuals);

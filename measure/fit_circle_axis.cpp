@@ -194,11 +194,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   // Sigma and correlation time from the weighted residuals, which the covariance is of; the RMS
   // reported is of the plain distances, in mm.
   detail::finish_statistics(residuals, cost, 3, options, &result);
-  {
-    double ss = 0.0;
-    for (double r : circle_residuals(pts, c, unit)) ss += r * r;
-    result.rms_mm = std::sqrt(ss / n);
-  }
+  result.rms_mm = detail::rms(circle_residuals(pts, c, unit));
 
   result.arc_deg = circle_arc_deg(pts, c);
   result.diameter_mm = 2.0 * c[2];

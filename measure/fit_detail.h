@@ -85,6 +85,9 @@ bool local_weights(std::span<const double> residuals, int half_window, double ou
 bool sector_weights(std::span<const double> angles_rad, std::span<const double> residuals,
                     double sector_deg, double outlier_sigmas, std::vector<double>* weights);
 
+// Root mean square of the values; NaN for none.
+double rms(std::span<const double> values);
+
 // Fills rms, sigma, correlation time and outlier count from the final residuals (in point order)
 // and the robust cost.
 void finish_statistics(std::span<const double> residuals, double cost, int n_parameters,

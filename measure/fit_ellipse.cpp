@@ -314,9 +314,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   if (!weights.empty()) {
     residual_model.set_weights({});
     residual_model.evaluate(e, residuals.data(), nullptr);
-    double ss = 0.0;
-    for (double r : residuals) ss += r * r;
-    result.rms_mm = std::sqrt(ss / n);
+    result.rms_mm = detail::rms(residuals);
   }
 
   const int minor = e[3] <= e[2] ? 3 : 2;
