@@ -106,6 +106,23 @@ struct TruthLine {
   }
 };
 
+// A truth polyline resampled about every pixel along it: the points kept and their unit normals.
+struct TruthSlice {
+  Eigen::Vector2d q, normal;
+};
+std::vector<TruthSlice> truth_slices(const std::vector<Eigen::Vector2d>& p) {
+  std::vector<TruthSlice> out;
+  double run = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i + 1 < p.size(); ++i) {
+    run += (p[i + 1] - p[i]).norm();
+    if (run < 1.0) continue;
+    run = 0;
+    const Eigen::Vector2d t = (p[i + 1] - p[i]).normalized();
+    out.push_back({p[i], Eigen::Vector2d(-t.y(), t.x())});
+  }
+  return out;
+}
+
 class RenderedAccuracy : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -339,7 +356,6 @@ TEST_F(RenderedAccuracy, ThirtySeeds) {
 
 TEST_F(RenderedAccuracy, SensorNoiseOnly) {
   const Trials t = run_trials(false);
-  // GAP: the limits honestly met today, not the (see the constants at the top).
   // Met: the limit on the circle-axis mean.
   EXPECT_LE(std::abs(t.circle.mean), kCircleMeanLimitMm);
   // GAP: the limits honestly met today, not the (see the constants at the top).
@@ -353,10 +369,10 @@ TEST_F(RenderedAccuracy, SensorNoiseOnly) {
 // moved along their normals by independent Gaussian errors, then the pipeline's pairing,
 // triangulation and circle-axis fit. Exact centres: the chain's own bias (limit 0.0005 mm,
 // measured -0.00001; -0.0011 when pairing read the right stripe as chords between its points).
-// Errors of 0.036 px, what the speckle leaves on each
-// centre (StripeCentresAgainstTruth's RMS), as if they were independent from point to point:
-// sigma 0.0116 mm over 60 trials, the floor under the speckle's real, correlated errors (limits
-// 0.009 to 0.018 mm: a change of the geometry's conditioning shows).
+// Errors of 0.036 px, what the speckle leaves on each centre (StripeCentresAgainstTruth's RMS),
+// as if they were independent from point to point: sigma 0.0116 mm over 60 trials, the floor
+// under the speckle's real, correlated errors (limits 0.009 to 0.018 mm: a change of the
+// geometry's conditioning shows).
 TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
   const double D = scene_->params().part.diameter_mm;
   std::mt19937_64 rng(3);
@@ -367,16 +383,9 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
     for (int trial = 0; trial < trials; ++trial) {
       Polylines lines[2];
       for (int k = 0; k < 2; ++k) {
-        const auto& p = k == 0 ? truth_->left : truth_->right;
         lines[k].begin_polyline();
-        double run = std::numeric_limits<double>::infinity();
-        for (size_t i = 0; i + 1 < p.size(); ++i) {
-          run += (p[i + 1] - p[i]).norm();
-          if (run < 1.0) continue;
-          run = 0;
-          const Eigen::Vector2d t = (p[i + 1] - p[i]).normalized();
-          const Eigen::Vector2d q =
-              p[i] + (sigma_px > 0 ? g(rng) : 0.0) * Eigen::Vector2d(-t.y(), t.x());
+        for (const TruthSlice& sl : truth_slices(k == 0 ? truth_->left : truth_->right)) {
+          const Eigen::Vector2d q = sl.q + (sigma_px > 0 ? g(rng) : 0.0) * sl.normal;
           lines[k].push_back(StripePoint{q.x(), q.y(), 200.0, 3.0});
         }
         lines[k].end_polyline();
@@ -504,20 +513,14 @@ TEST_F(RenderedAccuracy, CentreBoundUnderSpeckle) {
                         cv::Point2f(static_cast<float>(p.x()), static_cast<float>(p.y())), out);
       return static_cast<double>(out.at<float>(0, 0));
     };
-    const auto& p = k == 0 ? truth_->left : truth_->right;
-    double run = std::numeric_limits<double>::infinity();
     double sum[2] = {0.0, 0.0};
     int n = 0;
-    for (size_t i = 0; i + 1 < p.size(); ++i) {
-      run += (p[i + 1] - p[i]).norm();
-      if (run < 1.0) continue;
-      run = 0;
-      const Eigen::Vector2d t = (p[i + 1] - p[i]).normalized();
-      const Eigen::Vector2d normal(-t.y(), t.x());
+    for (const TruthSlice& sl : truth_slices(k == 0 ? truth_->left : truth_->right)) {
+      const Eigen::Vector2d& normal = sl.normal;
       constexpr double kStep = 0.05;
       double integral = 0.0, peak = 0.0;
       for (double x = -4.0; x <= 4.0; x += kStep) {
-        const double v = bilinear(laser, p[i] + x * normal);
+        const double v = bilinear(laser, sl.q + x * normal);
         integral += v * kStep;
         peak = std::max(peak, v);
       }
@@ -525,7 +528,7 @@ TEST_F(RenderedAccuracy, CentreBoundUnderSpeckle) {
       // Bilinear interpolation flattens the peak's neighbourhood; the width comes from the
       // integral and the peak together.
       const double s = integral / (peak * std::sqrt(2.0 * M_PI));
-      const double amb = bilinear(ambient, p[i]);
+      const double amb = bilinear(ambient, sl.q);
       for (int speckled = 0; speckled < 2; ++speckled) {
         double info = 0.0;
         for (double x = -5.0 * s; x <= 5.0 * s; x += kStep) {
