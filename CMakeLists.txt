@@ -34,13 +34,27 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Ceres 2 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
 
 add_subdirectory(calib)
 add_subdirectory(measure)
 add_subdirectory(drivers)
 add_subdirectory(sim)
-add_subdirectory(daemon)
 
+# Every built-in device backend, registered when a program starts (drivers/registry.h): the
+# registrars' object files go into each program that links this, so none is dropped.
+add_library(station_backends INTERFACE)
+add_library(station::backends ALIAS station_backends)
+target_sources(station_backends INTERFACE
+  $<TARGET_OBJECTS:station_drivers_backends> $<TARGET_OBJECTS:station_sim_backend>)
+target_link_libraries(station_backends INTERFACE station_drivers_backends station_sim_backend)
+
+add_subdirectory(daemon)
+add_subdirectory(systemd)
+
+if(STATION_BUILD_TESTS OR STATION_BUILD_BENCH)
+  add_subdirectory(tests/support)
+endif()
 if(STATION_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

@@ -5,11 +5,13 @@ add_executable(bench_render bench_render.cpp)
 target_link_libraries(bench_render PRIVATE station::sim benchmark::benchmark)
 if(TARGET station_drivers)
   add_executable(bench_capture bench_capture.cpp)
-  target_link_libraries(bench_capture PRIVATE station::drivers benchmark::benchmark)
+  target_link_libraries(bench_capture PRIVATE station::drivers station::backends station_test_support
+    benchmark::benchmark)
 endif()
 
 add_executable(bench_measure bench_measure.cpp)
 target_link_libraries(bench_measure PRIVATE station::measure benchmark::benchmark)
 # Stereo cycles from the simulated rig: the sim backend and the project's fake GigE cameras.
 add_executable(bench_sim_capture bench_sim_capture.cpp)
-target_link_libraries(bench_sim_capture PRIVATE station::sim benchmark::benchmark)
+target_link_libraries(bench_sim_capture PRIVATE station::sim station::backends station_test_support
+  benchmark::benchmark)

@@ -13,9 +13,9 @@
 #include "drivers/recording_laser.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "drivers/testing/private_netns.h"
+#include "tests/support/private_netns.h"
 #if STATION_DRIVERS_WITH_ARAVIS
-#include "drivers/testing/fake_gv_camera.h"
+#include "tests/support/fake_gv_camera.h"
 #endif
 
 namespace {
@@ -24,7 +24,7 @@ using namespace station::drivers;
 
 #if STATION_DRIVERS_WITH_ARAVIS
 struct Rig {
-  std::unique_ptr<testing::FakeGvCamera> left_fake, right_fake;
+  std::unique_ptr<station::test_support::FakeGvCamera> left_fake, right_fake;
   std::unique_ptr<Camera> left, right;
   std::unique_ptr<StereoCapture> stereo;
 };
@@ -32,12 +32,12 @@ struct Rig {
 std::unique_ptr<Rig> g_rig;  // Benchmark fixture state; this program's only global.
 
 std::string set_up_rig() {
-  const auto ns = testing::enter_private_network_namespace({"127.0.0.2/8"});
+  const auto ns = station::test_support::enter_private_network_namespace({"127.0.0.2/8"});
   if (!ns.ok) return "no private network namespace for two cameras: " + ns.reason;
   auto rig = std::make_unique<Rig>();
   try {
-    rig->left_fake = std::make_unique<testing::FakeGvCamera>("127.0.0.1", "BENCHL");
-    rig->right_fake = std::make_unique<testing::FakeGvCamera>("127.0.0.2", "BENCHR");
+    rig->left_fake = std::make_unique<station::test_support::FakeGvCamera>("127.0.0.1", "BENCHL");
+    rig->right_fake = std::make_unique<station::test_support::FakeGvCamera>("127.0.0.2", "BENCHR");
     const BackendOptions options = {{"packet_socket", "off"}, {"socket_buffer", "auto"}};
     CameraConfig config;
     config.roi = {0, 0, 1280, 1024};

@@ -16,7 +16,7 @@
 
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "drivers/testing/private_netns.h"
+#include "tests/support/private_netns.h"
 #include "sim/sim_backend.h"
 #include "sim/sim_laser.h"
 #if STATION_SIM_WITH_FAKE_GV
@@ -89,7 +89,7 @@ std::string laser_state_file() {
 
 std::string set_up_gige() {
 #if STATION_SIM_WITH_FAKE_GV
-  const auto ns = drivers::testing::enter_private_network_namespace({"127.0.0.2/8"});
+  const auto ns = test_support::enter_private_network_namespace({"127.0.0.2/8"});
   if (!ns.ok) return "no private network namespace for two cameras: " + ns.reason;
   try {
     auto rig = std::make_unique<Rig>();

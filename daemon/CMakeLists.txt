@@ -1,12 +1,58 @@
-# daemon/: stationctl (the offline and maintenance tool); stationd joins it later.
+# daemon/: stationd's library, in parts that build and test on their own, and the programs stationd
+# and stationctl that sit above it.
+find_package(PkgConfig REQUIRED)
+find_package(Threads REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(SQLite3 REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+
+# The configuration file (TOML) and its validation.
+add_library(station_daemon_config config.cpp)
+target_link_libraries(station_daemon_config
+  PUBLIC station::options station::measure station::drivers
+  PRIVATE tomlplusplus::tomlplusplus)
+
+# The result store (SQLite, WAL): every result committed before the PLC is told it is valid.
+add_library(station_daemon_store result_store.cpp)
+target_link_libraries(station_daemon_store
+  PUBLIC station::options station::measure
+  PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
+
+# The PLC link: the register map, the handshake and the Modbus TCP / RTU server.
+add_library(station_daemon_plc plc_registers.cpp plc_link.cpp modbus_server.cpp)
+target_link_libraries(station_daemon_plc
+  PUBLIC station::options station::measure Threads::Threads
+  PRIVATE PkgConfig::MODBUS)
+
+# The service's plumbing: control socket (server and client), sd_notify, logging.
+add_library(station_daemon_service control_socket.cpp notify.cpp log.cpp)
+target_link_libraries(station_daemon_service
+  PUBLIC station::options nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE PkgConfig::SYSTEMD)
+
+# The station: state, the measurement cycle, calibration on request; everything above joined.
+add_library(station_daemon station.cpp)
+add_library(station::daemon ALIAS station_daemon)
+target_link_libraries(station_daemon
+  PUBLIC station_daemon_config station_daemon_store station_daemon_plc station_daemon_service
+         station::calib station::measure station::drivers station::sim station::backends
+  PRIVATE opencv_imgcodecs opencv_imgproc)
+
+add_executable(stationd stationd_main.cpp)
+target_link_libraries(stationd PRIVATE station::daemon CLI11::CLI11)
+install(TARGETS stationd)
+
 add_executable(stationctl
   cmd_calibrate.cpp
+  cmd_history.cpp
   cmd_measure.cpp
+  cmd_online.cpp
   cmd_triangulate.cpp
   report.cpp
   stationctl_main.cpp
 )
 target_link_libraries(stationctl PRIVATE
-  station::calib station::measure CLI11::CLI11 nlohmann_json::nlohmann_json station::options
-  opencv_imgcodecs opencv_imgproc)
+  station::calib station::measure station_daemon_store station_daemon_service station_daemon_config
+  CLI11::CLI11 nlohmann_json::nlohmann_json station::options opencv_imgcodecs opencv_imgproc)
 install(TARGETS stationctl)

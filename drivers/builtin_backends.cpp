@@ -1,40 +1,7 @@
-// Built-in backends: each hardware backend is compiled only when its CMake option is on.
+// The hardware backends each CMake option leaves out of a build.
 #include "drivers/builtin_backends.h"
 
-#include <memory>
-#include <string>
-
-#include "drivers/error.h"
-#include "drivers/recording_laser.h"
-#include "drivers/registry.h"
-
-#if STATION_DRIVERS_WITH_ARAVIS
-#include "drivers/aravis/aravis_backend.h"
-#endif
-#if STATION_DRIVERS_WITH_V4L2
-#include "drivers/v4l2/v4l2_backend.h"
-#endif
-#if STATION_DRIVERS_WITH_GPIOD
-#include "drivers/gpiod/gpiod_backend.h"
-#endif
-
 namespace station::drivers {
-
-void register_builtin_backends() {
-  // A laser that switches nothing: dry runs of station-capture and tests of the cycle logic.
-  register_laser_backend("recording", [](const std::string& args) {
-    return std::make_unique<RecordingLaser>(args.empty() ? "recording" : args);
-  });
-#if STATION_DRIVERS_WITH_ARAVIS
-  aravis::register_backend();
-#endif
-#if STATION_DRIVERS_WITH_V4L2
-  v4l2::register_backend();
-#endif
-#if STATION_DRIVERS_WITH_GPIOD
-  gpiod::register_backend();
-#endif
-}
 
 std::string_view disabled_backend_option(std::string_view name) {
 #if !STATION_DRIVERS_WITH_ARAVIS

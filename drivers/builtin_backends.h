@@ -1,11 +1,9 @@
-// The backends compiled into this build, registered into drivers/registry.h on its first use.
+// Which hardware backends this build left out, and the CMake option that brings each back.
 #pragma once
 
 #include <string_view>
 
 namespace station::drivers {
-
-void register_builtin_backends();
 
 // For a backend name this build left out ("aravis"), the CMake option that brings it back;
 // empty for names that are simply unknown.

@@ -1,4 +1,4 @@
-// Registry of device backends: name -> factory tables, filled with the built-ins on first use.
+// Registry of device backends: name -> factory tables, filled by each backend's registrar.
 #include "drivers/registry.h"
 
 #include <mutex>
@@ -21,11 +21,6 @@ struct Registry {
 Registry& registry() {
   static Registry instance;
   return instance;
-}
-
-void ensure_builtins() {
-  static std::once_flag once;
-  std::call_once(once, [] { register_builtin_backends(); });
 }
 
 template <typename Map>
@@ -97,26 +92,22 @@ void register_trigger_output_backend(const std::string& name, TriggerOutputFacto
 }
 
 std::vector<std::string> camera_backends() {
-  ensure_builtins();
   std::lock_guard lock(registry().mutex);
   return names(registry().cameras);
 }
 
 std::vector<std::string> laser_backends() {
-  ensure_builtins();
   std::lock_guard lock(registry().mutex);
   return names(registry().lasers);
 }
 
 std::vector<std::string> trigger_output_backends() {
-  ensure_builtins();
   std::lock_guard lock(registry().mutex);
   return names(registry().trigger_outputs);
 }
 
 std::unique_ptr<Camera> open_camera(std::string_view backend, const std::string& id,
                                     const BackendOptions& options) {
-  ensure_builtins();
   CameraFactory factory;
   {
     Registry& r = registry();
@@ -130,7 +121,6 @@ std::unique_ptr<Camera> open_camera(std::string_view backend, const std::string&
 }
 
 std::unique_ptr<Laser> open_laser(std::string_view spec) {
-  ensure_builtins();
   auto [name, args] = split_spec(spec);
   LaserFactory factory;
   {
@@ -144,7 +134,6 @@ std::unique_ptr<Laser> open_laser(std::string_view spec) {
 }
 
 std::unique_ptr<TriggerOutput> open_trigger_output(std::string_view spec) {
-  ensure_builtins();
   auto [name, args] = split_spec(spec);
   TriggerOutputFactory factory;
   {

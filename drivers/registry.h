@@ -29,8 +29,9 @@ using LaserFactory = std::function<std::unique_ptr<Laser>(const std::string& arg
 using TriggerOutputFactory = std::function<std::unique_ptr<TriggerOutput>(const std::string& args)>;
 
 // Registering a name again replaces the earlier backend (a test may put a double in its place).
-// The built-in backends (aravis, v4l2, gpiod, recording) are registered on first use of the
-// registry; sim/ registers "sim" through these same calls.
+// The built-in backends (aravis, v4l2, gpiod, recording, sim) register themselves when the
+// program starts, each from its own file (STATION_REGISTER_BACKEND below), in every program that
+// links the CMake target station::backends.
 void register_camera_backend(const std::string& name, CameraFactory factory);
 void register_laser_backend(const std::string& name, LaserFactory factory);
 void register_trigger_output_backend(const std::string& name, TriggerOutputFactory factory);
@@ -48,4 +49,15 @@ std::unique_ptr<Camera> open_camera(std::string_view backend, const std::string&
 std::unique_ptr<Laser> open_laser(std::string_view spec);
 std::unique_ptr<TriggerOutput> open_trigger_output(std::string_view spec);
 
+// Runs a backend's registration function when the program starts. A backend's own file holds
+//   STATION_REGISTER_BACKEND(register_backend);
+// The files with registrars are built as object libraries and linked whole through
+// station::backends (CMakeLists.txt), so that no linker drops a registrar nobody calls.
+struct BackendRegistrar {
+  explicit BackendRegistrar(void (*registration)()) { registration(); }
+};
+
 }  // namespace station::drivers
+
+#define STATION_REGISTER_BACKEND(registration) \
+  static const ::station::drivers::BackendRegistrar station_backend_registrar{registration}

@@ -9,7 +9,6 @@ add_library(station_sim
   scene_target.cpp
   seed.cpp
   sensor.cpp
-  sim_backend.cpp
   sim_camera.cpp
   sim_laser.cpp
   synthetic_points.cpp
@@ -22,19 +21,13 @@ target_link_libraries(station_sim
   PRIVATE opencv_imgcodecs Threads::Threads
 )
 
+# The sim backend's registrar (drivers/registry.h), linked whole through station::backends.
+add_library(station_sim_backend OBJECT sim_backend.cpp)
+target_link_libraries(station_sim_backend PUBLIC station_sim)
+
 add_executable(station-sim station_sim_main.cpp)
 target_link_libraries(station-sim PRIVATE station::sim CLI11::CLI11)
 install(TARGETS station-sim)
-
-# station-capture, the drivers' commissioning tool, lives here, where the sim backend can be
-# linked, so that `--backend sim --laser sim` runs without hardware. Its binary stays at
-# <build>/drivers/station-capture, where the docs and tests look for it.
-add_executable(station-capture station_capture_main.cpp)
-target_link_libraries(station-capture PRIVATE
-  station::drivers station::sim CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs)
-set_target_properties(station-capture PROPERTIES
-  RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/drivers)
-install(TARGETS station-capture)
 
 # The fake GigE Vision cameras are Aravis's ArvGvFakeCamera serving rendered frames; without
 # Aravis the rest of the simulator still builds.

@@ -92,4 +92,6 @@ void register_backend() {
   });
 }
 
+STATION_REGISTER_BACKEND(register_backend);
+
 }  // namespace station::sim

@@ -4,9 +4,8 @@
 namespace station::sim {
 
 // Registers "sim" with drivers::register_camera_backend, register_laser_backend and
-// register_trigger_output_backend. Idempotent and thread-safe. drivers/ cannot do it itself (the
-// dependency runs sim -> drivers), so a program that links station::sim calls this once at start,
-// before it opens devices from its configuration:
+// register_trigger_output_backend. Idempotent and thread-safe. sim_backend.cpp's registrar calls
+// it when a program that links station::backends starts; then the configuration opens:
 //   open_camera("sim", "left" | "right", {{"scene", "cylinder"}, {"faults", "drop@5"}, ...})
 //   open_laser("sim") or open_laser("sim:station=line2,state_file=/run/stationd/laser")
 //   open_trigger_output("sim") or open_trigger_output("sim:station=line2")

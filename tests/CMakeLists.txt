@@ -1,6 +1,7 @@
 # Tests: one GoogleTest executable per tests/<module>/test_*.cpp, registered with CTest.
 include(GoogleTest)
 
+
 # station_add_tests(<dir> <libraries...>): every test_*.cpp in <dir> becomes an executable.
 function(station_add_tests dir)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/test_*.cpp)
@@ -9,7 +10,8 @@ function(station_add_tests dir)
     get_filename_component(name ${source} NAME_WE)
     set(target ${dir}_${name})
     add_executable(${target} ${source})
-    target_link_libraries(${target} PRIVATE ${ARGN} GTest::gtest GTest::gmock GTest::gtest_main)
+    target_link_libraries(${target} PRIVATE ${ARGN} station_test_support
+      GTest::gtest GTest::gmock GTest::gtest_main)
     target_compile_definitions(${target} PRIVATE
       STATION_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
       STATION_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -31,8 +33,8 @@ station_add_tests(calib station::calib opencv_calib3d nlohmann_json::nlohmann_js
 foreach(t IN LISTS station_test_targets)
   add_dependencies(${t} station-sim)
 endforeach()
-station_add_tests(sim station::sim)
-# tests/sim/test_station_capture.cpp runs the station-capture tool (its target is in sim/).
+station_add_tests(sim station::sim station::backends)
+# tests/sim/test_station_capture.cpp runs the station-capture tool (its target is in drivers/).
 foreach(t IN LISTS station_test_targets)
   add_dependencies(${t} station-sim station-capture)
   if(TARGET station-fake-camera)
@@ -43,16 +45,42 @@ endforeach()
 target_link_libraries(sim_test_fake_gv_server PRIVATE station::measure opencv_imgcodecs)
 station_add_tests(measure station::measure station::sim)
 if(TARGET station_drivers)
-  station_add_tests(drivers station::drivers)
+  station_add_tests(drivers station::drivers station::backends)
   # test_aravis_fake.cpp runs station-capture against Aravis's fake cameras.
   foreach(t IN LISTS station_test_targets)
     add_dependencies(${t} station-capture)
   endforeach()
 endif()
 if(TARGET stationctl)
-  # The daemon tests run the stationctl binary (STATION_BINARY_DIR/daemon/stationctl).
+  # The daemon tests run the stationctl and stationd binaries (STATION_BINARY_DIR/daemon/...);
+  # the unit tests of the daemon's parts link the part they test.
   station_add_tests(daemon station::calib nlohmann_json::nlohmann_json opencv_imgcodecs)
   foreach(t IN LISTS station_test_targets)
-    add_dependencies(${t} stationctl station-sim)
+    add_dependencies(${t} stationctl stationd station-sim)
+  endforeach()
+  foreach(t daemon_test_config)
+    if(TARGET ${t})
+      target_link_libraries(${t} PRIVATE station_daemon_config)
+    endif()
+  endforeach()
+  foreach(t daemon_test_result_store daemon_test_history)
+    if(TARGET ${t})
+      target_link_libraries(${t} PRIVATE station_daemon_store)
+    endif()
+  endforeach()
+  foreach(t daemon_test_plc_link daemon_test_modbus_server daemon_test_registers)
+    if(TARGET ${t})
+      target_link_libraries(${t} PRIVATE station_daemon_plc)
+    endif()
+  endforeach()
+  foreach(t daemon_test_control_socket daemon_test_notify daemon_test_log)
+    if(TARGET ${t})
+      target_link_libraries(${t} PRIVATE station_daemon_service)
+    endif()
+  endforeach()
+  foreach(t daemon_test_station)
+    if(TARGET ${t})
+      target_link_libraries(${t} PRIVATE station::daemon)
+    endif()
   endforeach()
 endif()

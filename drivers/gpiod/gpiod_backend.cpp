@@ -18,4 +18,6 @@ void register_backend() {
   });
 }
 
+STATION_REGISTER_BACKEND(register_backend);
+
 }  // namespace station::drivers::gpiod

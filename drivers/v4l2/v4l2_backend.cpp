@@ -14,4 +14,6 @@ void register_backend() {
   });
 }
 
+STATION_REGISTER_BACKEND(register_backend);
+
 }  // namespace station::drivers::v4l2

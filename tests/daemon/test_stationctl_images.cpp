@@ -14,7 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "calib/calib_file.h"
-#include "tests/daemon/run_command.h"
+#include "tests/support/run_command.h"
 
 namespace station {
 namespace {
@@ -28,8 +28,8 @@ constexpr double kMaxRmsPx = 0.1;
 constexpr double kFocalRel = 0.001;
 constexpr double kPrincipalPx = 1.0;
 
-using CtlResult = testing::CommandResult;
-using testing::run_command;
+using CtlResult = test_support::CommandResult;
+using test_support::run_command;
 
 const std::string kCtl = std::string(STATION_BINARY_DIR) + "/daemon/stationctl";
 const std::string kSim = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
@@ -38,7 +38,7 @@ class CalibrateImages : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     // A directory of its own per process: CTest runs the tests of this suite in parallel.
-    dir_ = testing::make_temp_dir("stationctl_images");
+    dir_ = test_support::make_temp_dir("stationctl_images");
     ASSERT_FALSE(dir_.empty());
     for (const char* variant : {"dots", "corners"}) {
       const CtlResult r = run_command(kSim + " render --scene target --variant " + variant +

@@ -20,7 +20,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "tests/daemon/run_command.h"
+#include "tests/support/run_command.h"
 
 namespace station {
 namespace {
@@ -30,8 +30,8 @@ using json = nlohmann::json;
 
 constexpr double kTrueDiameterMm = 101.417;
 
-using CtlResult = testing::CommandResult;
-using testing::run_command;
+using CtlResult = test_support::CommandResult;
+using test_support::run_command;
 
 const std::string kCtl = std::string(STATION_BINARY_DIR) + "/daemon/stationctl";
 const std::string kSim = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
@@ -40,7 +40,7 @@ class MeasureCli : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     // A directory of its own per process: CTest runs the tests of this suite in parallel.
-    dir_ = testing::make_temp_dir("stationctl_measure");
+    dir_ = test_support::make_temp_dir("stationctl_measure");
     ASSERT_FALSE(dir_.empty());
     for (int seed : {2, 3, 4}) {
       const CtlResult r =

@@ -31,11 +31,11 @@
 #include "drivers/recording_laser.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "drivers/testing/private_netns.h"
+#include "tests/support/private_netns.h"
 
 #if STATION_DRIVERS_WITH_ARAVIS
-#include "drivers/testing/child_process.h"
-#include "drivers/testing/fake_gv_camera.h"
+#include "tests/support/child_process.h"
+#include "tests/support/fake_gv_camera.h"
 #endif
 
 namespace station::drivers {
@@ -58,7 +58,7 @@ NetworkSetup& network() {
 class PrivateNetworkEnvironment : public ::testing::Environment {
  public:
   void SetUp() override {
-    const auto result = testing::enter_private_network_namespace({"127.0.0.2/8"});
+    const auto result = test_support::enter_private_network_namespace({"127.0.0.2/8"});
     network().two_addresses = result.ok;
     network().reason = result.reason;
     if (!result.ok) {
@@ -110,14 +110,14 @@ class AravisFake : public ::testing::Test {
     if (std::find(backends.begin(), backends.end(), "aravis") == backends.end()) {
       GTEST_SKIP() << "this build has no aravis backend";
     }
-    if (testing::fake_gv_camera_program().empty()) {
+    if (test_support::fake_gv_camera_program().empty()) {
       GTEST_SKIP() << "arv-fake-gv-camera-0.8 not found on PATH or /usr/bin "
                       "(Debian package aravis-tools-cli)";
     }
   }
 
   void start_left(int lost_per_thousand = 0) {
-    left_fake_ = std::make_unique<testing::FakeGvCamera>("127.0.0.1", "LEFT01", lost_per_thousand);
+    left_fake_ = std::make_unique<test_support::FakeGvCamera>("127.0.0.1", "LEFT01", lost_per_thousand);
   }
 
   // False (with the reason recorded as a skip) where only one address exists.
@@ -125,7 +125,7 @@ class AravisFake : public ::testing::Test {
     if (!network().two_addresses) return false;
     start_left(lost_per_thousand);
     right_fake_ =
-        std::make_unique<testing::FakeGvCamera>("127.0.0.2", "RIGHT01", lost_per_thousand);
+        std::make_unique<test_support::FakeGvCamera>("127.0.0.2", "RIGHT01", lost_per_thousand);
     return true;
   }
 
@@ -170,8 +170,8 @@ class AravisFake : public ::testing::Test {
   }
 
   // Destroyed in reverse order: cameras (declared by the tests) go before the fake servers.
-  std::unique_ptr<testing::FakeGvCamera> left_fake_;
-  std::unique_ptr<testing::FakeGvCamera> right_fake_;
+  std::unique_ptr<test_support::FakeGvCamera> left_fake_;
+  std::unique_ptr<test_support::FakeGvCamera> right_fake_;
 };
 
 TEST_F(AravisFake, OpensByIpSerialAndDeviceId) {
@@ -505,7 +505,7 @@ TEST_F(AravisFake, StationCaptureReportsAndWritesFrames) {
   if (access(tool.c_str(), X_OK) != 0) GTEST_SKIP() << "build station-capture first: " << tool;
   const std::string dir = ::testing::TempDir() + "/station-capture-" + std::to_string(getpid());
   const std::string report = dir + ".json";
-  const int code = testing::run_program(
+  const int code = test_support::run_program(
       {"/bin/sh", "-c",
        tool +
            " --backend aravis --left 127.0.0.1 --right RIGHT01 --laser recording --cycles 5"
@@ -530,7 +530,7 @@ TEST_F(AravisFake, StationCaptureReportsAndWritesFrames) {
     EXPECT_TRUE(std::filesystem::exists(dir + "/" + name)) << name;
   }
   // A camera that is not there: exit 2 and a message naming it.
-  const int missing = testing::run_program(
+  const int missing = test_support::run_program(
       {"/bin/sh", "-c", tool + " --backend aravis --left 127.0.0.1 --right NOSUCH >/dev/null 2>&1"},
       std::chrono::seconds(60));
   EXPECT_EQ(missing, 2);

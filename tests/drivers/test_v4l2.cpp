@@ -31,7 +31,7 @@
 #if STATION_DRIVERS_WITH_V4L2
 #include <linux/videodev2.h>
 
-#include "drivers/testing/child_process.h"
+#include "tests/support/child_process.h"
 #include "drivers/v4l2/pixel_convert.h"
 #include "drivers/v4l2/v4l2_camera.h"
 #endif
@@ -168,7 +168,7 @@ int run_and_read(const std::vector<std::string>& argv, const std::string& out_pa
   std::filesystem::remove(out_path);
   int code = -1;
   try {
-    testing::ChildProcess child(argv, out_path);
+    test_support::ChildProcess child(argv, out_path);
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (child.running() && std::chrono::steady_clock::now() < deadline) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -239,7 +239,7 @@ class PipeWireSession {
           Need{"pw-cli", "pipewire-bin"}, Need{"wireplumber", "wireplumber"},
           Need{"dbus-daemon", "dbus-daemon"}, Need{"gst-launch-1.0", "gstreamer1.0-tools"},
           Need{"gst-inspect-1.0", "gstreamer1.0-tools"}}) {
-      const std::string path = testing::find_program(need.program);
+      const std::string path = test_support::find_program(need.program);
       if (path.empty()) {
         return std::string(need.program) + " not installed (Debian package " + need.package +
                ", scripts/setup installs it): no V4L2 device can be had on this host";
@@ -275,20 +275,20 @@ class PipeWireSession {
     }
 
     try {
-      dbus_ = std::make_unique<testing::ChildProcess>(
+      dbus_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{programs_["dbus-daemon"], "--session", "--nofork",
                                    "--address=unix:path=" + dir_ + "/bus"},
           dir_ + "/dbus.log");
       if (!wait_for_path(dir_ + "/bus", *dbus_, std::chrono::seconds(5))) {
         return "dbus-daemon --session did not come up: " + last_lines(slurp(dir_ + "/dbus.log"));
       }
-      pipewire_ = std::make_unique<testing::ChildProcess>(
+      pipewire_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{programs_["pipewire"]}, dir_ + "/pipewire.log");
       if (!wait_for_path(dir_ + "/pipewire-0", *pipewire_, std::chrono::seconds(5))) {
         return "the pipewire daemon did not create " + dir_ +
                "/pipewire-0: " + last_lines(slurp(dir_ + "/pipewire.log"));
       }
-      wireplumber_ = std::make_unique<testing::ChildProcess>(
+      wireplumber_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{programs_["wireplumber"]}, dir_ + "/wireplumber.log");
     } catch (const std::exception& e) {
       return std::string("cannot start the PipeWire session: ") + e.what();
@@ -321,7 +321,7 @@ class PipeWireSession {
         ",height=" + std::to_string(height) + ",framerate=" + std::to_string(fps) + "/1";
     const std::string log = dir_ + "/source-" + gst_format + ".log";
     try {
-      source_ = std::make_unique<testing::ChildProcess>(
+      source_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{
               programs_["gst-launch-1.0"], "videotestsrc", "pattern=checkers-8", "is-live=true",
               "!", caps, "!", "pipewiresink", "mode=provide",
@@ -381,7 +381,7 @@ class PipeWireSession {
     }
   }
 
-  static bool wait_for_path(const std::string& path, testing::ChildProcess& process,
+  static bool wait_for_path(const std::string& path, test_support::ChildProcess& process,
                             std::chrono::milliseconds timeout) {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < deadline) {
@@ -395,7 +395,7 @@ class PipeWireSession {
   std::string dir_;
   std::map<std::string, std::string> programs_;
   std::map<std::string, std::optional<std::string>> saved_env_;
-  std::unique_ptr<testing::ChildProcess> dbus_, pipewire_, wireplumber_, source_;
+  std::unique_ptr<test_support::ChildProcess> dbus_, pipewire_, wireplumber_, source_;
   std::string serial_;
   int children_ = 0;
 };

@@ -54,8 +54,8 @@
 #include "drivers/error.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "drivers/testing/child_process.h"
-#include "drivers/testing/private_netns.h"
+#include "tests/support/child_process.h"
+#include "tests/support/private_netns.h"
 #include "measure/pipeline.h"
 #include "sim/error.h"
 #include "sim/render.h"
@@ -91,7 +91,7 @@ class PrivateNetworkEnvironment : public ::testing::Environment {
   void SetUp() override {
     const auto result =
         // 127.0.1.x: where the ArvGvFakeCameras behind the relays listen.
-        drivers::testing::enter_private_network_namespace(
+        test_support::enter_private_network_namespace(
             {"127.0.0.2/8", "127.0.0.3/8", "127.0.1.1/8", "127.0.1.2/8"});
     network().ok = result.ok;
     network().reason = result.reason;
@@ -377,9 +377,9 @@ std::string tool_log() {
   return ::testing::TempDir() + "/station-fake-camera-" + std::to_string(getpid()) + ".log";
 }
 
-std::unique_ptr<drivers::testing::ChildProcess> start_tool(const std::string& address,
+std::unique_ptr<test_support::ChildProcess> start_tool(const std::string& address,
                                                            const std::string& serial) {
-  auto child = std::make_unique<drivers::testing::ChildProcess>(
+  auto child = std::make_unique<test_support::ChildProcess>(
       std::vector<std::string>{fake_camera_tool(), "--address", address, "--serial", serial,
                                "--camera", "right", "--seed", "7", "--laser-state-file",
                                laser_file()},

@@ -13,7 +13,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "drivers/testing/child_process.h"
+#include "tests/support/child_process.h"
 #include "tests/sim/file_util.h"
 
 namespace station::sim {
@@ -58,7 +58,7 @@ class StationCaptureSim : public ::testing::Test {
     const std::string out = dir_.file("stdout.txt");
     const std::string err = dir_.file("stderr.txt");
     ToolRun r;
-    r.status = drivers::testing::run_program(
+    r.status = test_support::run_program(
         {"/bin/sh", "-c", "'" + kTool + "' " + args + " >'" + out + "' 2>'" + err + "'"},
         std::chrono::seconds(120));
     r.out = testing::read_text(out);

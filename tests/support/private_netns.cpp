@@ -1,5 +1,5 @@
 // Private network namespace: unshare, then ip(8) for the loopback set-up.
-#include "drivers/testing/private_netns.h"
+#include "tests/support/private_netns.h"
 
 #include <sched.h>
 
@@ -7,9 +7,9 @@
 #include <chrono>
 #include <cstring>
 
-#include "drivers/testing/child_process.h"
+#include "tests/support/child_process.h"
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 NetnsResult enter_private_network_namespace(const std::vector<std::string>& extra_addresses) {
   NetnsResult result;
@@ -38,4 +38,4 @@ NetnsResult enter_private_network_namespace(const std::vector<std::string>& extr
   return result;
 }
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

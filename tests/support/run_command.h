@@ -14,7 +14,7 @@
 
 #include <gtest/gtest.h>
 
-namespace station::testing {
+namespace station::test_support {
 
 struct CommandResult {
   int status = -1;  // the exit status; -1 if the command could not run or was killed
@@ -44,4 +44,4 @@ inline std::string make_temp_dir(const std::string& prefix) {
   return mkdtemp(pattern.data()) ? pattern : std::string();
 }
 
-}  // namespace station::testing
+}  // namespace station::test_support

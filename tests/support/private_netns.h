@@ -4,7 +4,7 @@
 #include <string>
 #include <vector>
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 struct NetnsResult {
   bool ok = false;
@@ -17,4 +17,4 @@ struct NetnsResult {
 // before stay outside. Two test processes in their own namespaces share no ports.
 NetnsResult enter_private_network_namespace(const std::vector<std::string>& extra_addresses);
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

@@ -1,5 +1,5 @@
 // station-capture: measurement cycles on a stereo rig (real or simulated), with per-camera
-// transport figures. Built in sim/CMakeLists.txt, where the sim backend is available to link.
+// transport figures.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -16,11 +16,11 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "drivers/camera.h"
+#include "drivers/capture_cycle.h"
 #include "drivers/error.h"
 #include "drivers/laser.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "sim/sim_backend.h"
 
 namespace {
 
@@ -235,33 +235,20 @@ int run(const Options& o) {
   std::vector<std::string> problems;
   const auto t0 = std::chrono::steady_clock::now();
   for (int cycle = 0; cycle < o.cycles; ++cycle) {
-    try {
-      station::drivers::MeasurementFrames frames;
-      if (laser) {
-        frames = station::drivers::capture_measurement(stereo, *laser);
-      } else {
-        frames.lit = stereo.capture();
-        frames.dark = stereo.capture();
-      }
+    station::drivers::CycleResult r = station::drivers::run_capture_cycle(stereo, laser.get());
+    if (r.ok()) {
       ++good;
-      worst_skew_ns =
-          std::max({worst_skew_ns, std::abs(frames.lit.skew_ns), std::abs(frames.dark.skew_ns)});
-      last = std::move(frames);
+      worst_skew_ns = std::max(
+          {worst_skew_ns, std::abs(r.frames->lit.skew_ns), std::abs(r.frames->dark.skew_ns)});
+      last = std::move(r.frames);
       last_cycle = cycle;
-    } catch (const DeviceError& e) {
-      if (e.kind() == ErrorKind::kDisconnected) {
-        std::fprintf(stderr, "<4>cycle %d: %s; reconnecting\n", cycle, e.what());
-        problems.push_back("cycle " + std::to_string(cycle) + ": " + e.what());
-        stereo.reconnect(std::chrono::seconds(5));
-        continue;
-      }
-      if (e.kind() != ErrorKind::kDesync && e.kind() != ErrorKind::kDroppedFrame &&
-          e.kind() != ErrorKind::kTimeout) {
-        throw;
-      }
-      std::fprintf(stderr, "<4>cycle %d: %s\n", cycle, e.what());
-      problems.push_back("cycle " + std::to_string(cycle) + ": " + e.what());
+      continue;
     }
+    const bool disconnected = r.error_kind == ErrorKind::kDisconnected;
+    std::fprintf(stderr, "<4>cycle %d: %s%s\n", cycle, r.error.c_str(),
+                 disconnected ? "; reconnecting" : "");
+    problems.push_back("cycle " + std::to_string(cycle) + ": " + r.error);
+    if (r.still_disconnected) throw DeviceError(ErrorKind::kDisconnected, "", r.error);
   }
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -317,8 +304,7 @@ int run(const Options& o) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Before the help text is built: it lists the backends this build has, sim included.
-  station::sim::register_backend();
+  // The help text lists the backends this build has, sim included (registered at start-up).
   const std::string cameras = join(station::drivers::camera_backends());
   const std::string lasers = join(station::drivers::laser_backends());
   const std::string outputs = join(station::drivers::trigger_output_backends());

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 class ChildProcess {
  public:
@@ -36,4 +36,4 @@ std::string find_program(const std::string& name,
 // Runs a program to completion (at most `timeout`, then SIGKILL); returns its exit code, or -1.
 int run_program(const std::vector<std::string>& argv, std::chrono::milliseconds timeout);
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

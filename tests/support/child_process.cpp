@@ -1,5 +1,5 @@
 // ChildProcess: fork/exec with the output to a log, SIGKILL on destruction, bounded waits.
-#include "drivers/testing/child_process.h"
+#include "tests/support/child_process.h"
 
 #include <fcntl.h>
 #include <sys/prctl.h>
@@ -14,7 +14,7 @@
 #include <stdexcept>
 #include <thread>
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 std::string find_program(const std::string& name, const std::vector<std::string>& fallback_dirs) {
   if (name.find('/') != std::string::npos) return access(name.c_str(), X_OK) == 0 ? name : "";
@@ -103,4 +103,4 @@ int run_program(const std::vector<std::string>& argv, std::chrono::milliseconds 
   return -1;
 }
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

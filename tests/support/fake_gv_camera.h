@@ -5,9 +5,9 @@
 #include <memory>
 #include <string>
 
-#include "drivers/testing/child_process.h"
+#include "tests/support/child_process.h"
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 // The path of arv-fake-gv-camera-0.8 (PATH, then /usr/bin); "" if it is not installed.
 std::string fake_gv_camera_program();
@@ -40,4 +40,4 @@ class FakeGvCamera {
   std::unique_ptr<ChildProcess> process_;
 };
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

@@ -1,5 +1,5 @@
 // FakeGvCamera: spawn, wait for its GVCP port to answer, kill and restart.
-#include "drivers/testing/fake_gv_camera.h"
+#include "tests/support/fake_gv_camera.h"
 
 #include <signal.h>
 
@@ -9,7 +9,7 @@
 
 #include "drivers/aravis/gvcp_probe.h"
 
-namespace station::drivers::testing {
+namespace station::test_support {
 
 std::string fake_gv_camera_program() { return find_program("arv-fake-gv-camera-0.8"); }
 
@@ -34,14 +34,14 @@ void FakeGvCamera::launch(std::chrono::milliseconds ready_timeout) {
     argv.push_back(std::to_string(lost_per_thousand_));
   }
   process_ = std::make_unique<ChildProcess>(argv);
-  aravis::GvcpProbe probe(address_);
+  drivers::aravis::GvcpProbe probe(address_);
   const auto deadline = std::chrono::steady_clock::now() + ready_timeout;
   while (std::chrono::steady_clock::now() < deadline) {
     if (!process_->running()) {
       throw std::runtime_error("arv-fake-gv-camera-0.8 -i " + address_ +
                                " exited at once (address not on an interface, or port 3956 taken)");
     }
-    if (probe.probe(std::chrono::milliseconds(100), 1) == aravis::ProbeResult::kAlive) return;
+    if (probe.probe(std::chrono::milliseconds(100), 1) == drivers::aravis::ProbeResult::kAlive) return;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   process_.reset();
@@ -59,4 +59,4 @@ void FakeGvCamera::restart(std::chrono::milliseconds ready_timeout) {
   launch(ready_timeout);
 }
 
-}  // namespace station::drivers::testing
+}  // namespace station::test_support

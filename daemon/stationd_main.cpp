@@ -1,0 +1,2 @@
+// stationd: placeholder until the station loop lands.
+int main() { return 0; }

@@ -1,0 +1,1 @@
+# systemd/: the unit, sysusers and tmpfiles snippets, the configs; install rules.
