@@ -10,7 +10,7 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 # The configuration file (TOML) and its validation.
 add_library(station_daemon_config config.cpp)
 target_link_libraries(station_daemon_config
-  PUBLIC station::options station::measure station::drivers
+  PUBLIC station::options station::measure station::drivers nlohmann_json::nlohmann_json
   PRIVATE tomlplusplus::tomlplusplus)
 
 # The result store (SQLite, WAL): every result committed before the PLC is told it is valid.
@@ -31,12 +31,17 @@ target_link_libraries(station_daemon_service
   PUBLIC station::options nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE PkgConfig::SYSTEMD)
 
+# Calibration reports as JSON and text, for stationctl and for stationd's online calibration.
+add_library(station_daemon_report report.cpp)
+target_link_libraries(station_daemon_report
+  PUBLIC station::options station::calib nlohmann_json::nlohmann_json)
+
 # The station: state, the measurement cycle, calibration on request; everything above joined.
 add_library(station_daemon station.cpp)
 add_library(station::daemon ALIAS station_daemon)
 target_link_libraries(station_daemon
   PUBLIC station_daemon_config station_daemon_store station_daemon_plc station_daemon_service
-         station::calib station::measure station::drivers station::sim station::backends
+         station_daemon_report station::calib station::measure station::drivers station::sim station::backends
   PRIVATE opencv_imgcodecs opencv_imgproc)
 
 add_executable(stationd stationd_main.cpp)
@@ -49,10 +54,10 @@ add_executable(stationctl
   cmd_measure.cpp
   cmd_online.cpp
   cmd_triangulate.cpp
-  report.cpp
   stationctl_main.cpp
 )
 target_link_libraries(stationctl PRIVATE
   station::calib station::measure station_daemon_store station_daemon_service station_daemon_config
+  station_daemon_report
   CLI11::CLI11 nlohmann_json::nlohmann_json station::options opencv_imgcodecs opencv_imgproc)
 install(TARGETS stationctl)

@@ -23,6 +23,7 @@
 #include "calib/stereo.h"
 #include "calib/target_detect.h"
 #include "calib/target_file.h"
+#include "daemon/cmd_online.h"
 #include "daemon/report.h"
 
 namespace station::daemon {
@@ -46,6 +47,9 @@ struct CalibrateArgs {
   std::string out;
   bool json = false;
   bool loo = false;
+  std::string socket = default_control_socket();  // online form
+  bool dry_run = false;                           // online form
+  bool force = false;                             // online form
 };
 
 std::string lowercase(std::string_view s) {
@@ -319,7 +323,8 @@ Command add_calibrate_command(CLI::App& parent) {
   auto args = std::make_shared<CalibrateArgs>();
   CLI::App* app = parent.add_subcommand(
       "calibrate",
-      "Calibrate one camera or a stereo pair from a CSV of target points and their pixels");
+      "Calibrate the running station (online), or one camera or a stereo pair from a CSV of "
+      "target points and their pixels or from target images (offline)");
   app->footer(
       "CSV layouts (header line optional): X,Y,Z,u,v for one camera, X,Y,Z,uL,vL,uR,vR for a\n"
       "stereo pair; X,Y,Z in target mm, u,v in pixels. Blank lines and # comments are allowed.\n"
@@ -366,9 +371,36 @@ Command add_calibrate_command(CLI::App& parent) {
                 "leave-one-out cross-validation: each point predicted by a calibration without "
                 "it (px per camera; mm triangulated for a pair)");
   app->add_flag("--json", args->json, "print one JSON object instead of the report");
-  return {app, [args, terms, points, images](std::ostream& out, std::ostream& err) {
+  app->add_option("--socket", args->socket,
+                  "online form (no --points, no --images): stationd's control socket; stationd "
+                  "captures the target with the laser off, calibrates, checks, saves and reloads")
+      ->capture_default_str()
+      ->type_name("PATH");
+  app->add_flag("--dry-run", args->dry_run, "online form: calibrate and report, save nothing");
+  app->add_flag("--force", args->force,
+                "online form: accept a calibration that moves the target's points by more than "
+                "calibration.max_change_mm (after the rig was moved on purpose)");
+  CLI::App* app_ref = app;
+  return {app, [args, terms, points, images, app_ref](std::ostream& out, std::ostream& err) {
             if (points->count() == 0 && images->count() == 0) {
-              throw UsageError("calibrate needs --points FILE.csv or --images L.png R.png");
+              // Options of the offline forms without their input are a mistake, not a request
+              // to the daemon.
+              for (const char* name : {"--target", "--report", "--out", "--image-size",
+                                       "--target-id", "--loo", "--terms", "--model", "--loss",
+                                       "--loss-scale", "--fix-skew", "--equal-focal"}) {
+                if (app_ref->count(name) > 0) {
+                  throw UsageError(std::string(name) +
+                                   " belongs to the offline forms: give --points FILE.csv or "
+                                   "--images L.png R.png with it (without them, calibrate asks "
+                                   "the running stationd)");
+                }
+              }
+              return run_online_calibrate(args->socket, args->dry_run, args->force, args->json,
+                                          out, err);
+            }
+            if (args->dry_run || args->force) {
+              throw UsageError("--dry-run and --force go with the online form (stationd); offline, "
+                               "leave out --out to save nothing");
             }
             args->terms_given = terms->count() > 0;
             return run_calibrate(*args, out, err);

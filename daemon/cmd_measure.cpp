@@ -1,5 +1,6 @@
 // `stationctl measure`: stripe, pairing, triangulation and fit on image files (offline form).
 #include "daemon/cmd_measure.h"
+#include "daemon/cmd_online.h"
 
 #include <cmath>
 #include <filesystem>
@@ -33,6 +34,8 @@ struct MeasureArgs {
   bool nominal_given = false, tolerance_given = false;
   std::string overlay_dir;
   bool json = false;
+  std::string socket = default_control_socket();  // online form
+  std::string part_id;                            // online form
 };
 
 cv::Mat read_image(const std::string& path, const char* what) {
@@ -111,6 +114,34 @@ void save_png(const std::string& path, const cv::Mat& image) {
     throw UsageError("cannot write overlay '" + path + "'; check that the directory is writable");
   }
 }
+
+}  // namespace
+
+void print_result(const measure::Result& result, std::ostream& out) {
+  out << "decision     " << measure::to_string(result.decision) << "\n";
+  if (result.valid()) {
+    char line[256];
+    std::snprintf(line, sizeof line, "diameter     %.4f mm +- %.4f mm (1 sigma, %s fit)\n",
+                  result.diameter_mm, result.uncertainty_mm, result.model.c_str());
+    out << line;
+    std::snprintf(line, sizeof line,
+                  "section      major axis %.4f mm, %d points, RMS residual %.4f mm, lit arc "
+                  "%.1f deg\n",
+                  result.major_axis_mm, result.n_points, result.rms_fit_mm, result.arc_deg);
+    out << line;
+    std::snprintf(line, sizeof line, "profiles     %d\n", result.n_profiles);
+    out << line;
+    if (std::isfinite(result.nominal_mm)) {
+      std::snprintf(line, sizeof line, "tolerance    %.4f +- %.4f mm\n", result.nominal_mm,
+                    result.tolerance_mm);
+      out << line;
+    }
+  } else {
+    out << "reason       " << result.reason << "\n";
+  }
+}
+
+namespace {
 
 int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
   measure::PipelineOptions options;
@@ -215,27 +246,7 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     nlohmann::json j = result;
     out << j.dump() << "\n";
   } else {
-    out << "decision     " << measure::to_string(result.decision) << "\n";
-    if (result.valid()) {
-      char line[256];
-      std::snprintf(line, sizeof line, "diameter     %.4f mm +- %.4f mm (1 sigma, %s fit)\n",
-                    result.diameter_mm, result.uncertainty_mm, result.model.c_str());
-      out << line;
-      std::snprintf(line, sizeof line,
-                    "section      major axis %.4f mm, %d points, RMS residual %.4f mm, lit arc "
-                    "%.1f deg\n",
-                    result.major_axis_mm, result.n_points, result.rms_fit_mm, result.arc_deg);
-      out << line;
-      std::snprintf(line, sizeof line, "profiles     %d\n", result.n_profiles);
-      out << line;
-      if (std::isfinite(result.nominal_mm)) {
-        std::snprintf(line, sizeof line, "tolerance    %.4f +- %.4f mm\n", result.nominal_mm,
-                      result.tolerance_mm);
-        out << line;
-      }
-    } else {
-      out << "reason       " << result.reason << "\n";
-    }
+    print_result(result, out);
   }
   out.flush();
   if (!result.valid()) {
@@ -256,13 +267,11 @@ Command add_measure_command(CLI::App& parent) {
   app->footer(
       "Exit status: 0 a valid result (pass or fail), 3 no valid result (decision invalid, the\n"
       "reason printed), 2 bad options or files, 1 unexpected failure.");
-  app->add_option("--calib", args->calib, "stereo calibration file")
-      ->required()
+  app->add_option("--calib", args->calib, "stereo calibration file (offline form)")
       ->type_name("C.yaml");
   app->add_option("--images", args->images,
                   "left and right laser-on images; more pairs (L2 R2 ...) are profiles of the "
                   "same part, fitted together (circle-axis, cylinder)")
-      ->required()
       ->expected(2, CLI::detail::expected_max_vector_size)
       ->type_name("L.png R.png");
   app->add_option("--off", args->off,
@@ -282,7 +291,29 @@ Command add_measure_command(CLI::App& parent) {
                   "write each image with the stripe centres and the fitted curve")
       ->type_name("DIR");
   app->add_flag("--json", args->json, "print the result as one JSON object");
-  return {app, [args, nominal, tolerance](std::ostream& out, std::ostream& err) {
+  app->add_option("--socket", args->socket,
+                  "online form (no --calib, no --images): stationd's control socket")
+      ->capture_default_str()
+      ->type_name("PATH");
+  app->add_option("--part", args->part_id, "online form: the part id stored with the result")
+      ->type_name("ID");
+  CLI::App* app_ref = app;
+  return {app, [args, nominal, tolerance, app_ref](std::ostream& out, std::ostream& err) {
+            if (args->calib.empty() && args->images.empty()) {
+              for (const char* name : {"--off", "--model", "--axis", "--nominal", "--tolerance",
+                                       "--overlay"}) {
+                if (app_ref->count(name) > 0) {
+                  throw UsageError(std::string(name) +
+                                   " belongs to the offline form: give --calib C.yaml and "
+                                   "--images L.png R.png with it (without them, measure asks "
+                                   "the running stationd, which uses its configuration)");
+                }
+              }
+              return run_online_measure(args->socket, args->part_id, args->json, out, err);
+            }
+            if (args->calib.empty()) throw UsageError("--images needs --calib C.yaml, the stereo calibration");
+            if (args->images.empty()) throw UsageError("--calib needs --images L.png R.png, the laser-on images");
+            if (!args->part_id.empty()) throw UsageError("--part goes with the online form (stationd), not with --images");
             args->nominal_given = nominal->count() > 0;
             args->tolerance_given = tolerance->count() > 0;
             return run_measure(*args, out, err);

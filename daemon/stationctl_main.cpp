@@ -10,8 +10,11 @@
 #include "daemon/cmd_measure.h"
 #include "measure/error.h"
 #include "daemon/cmd_calibrate.h"
+#include "daemon/cmd_history.h"
+#include "daemon/cmd_online.h"
 #include "daemon/cmd_triangulate.h"
 #include "daemon/command.h"
+#include "daemon/control_socket.h"
 
 namespace {
 
@@ -19,7 +22,7 @@ using station::daemon::kExitFailure;
 using station::daemon::kExitUsage;
 
 int run(int argc, char** argv) {
-  CLI::App app{"stationctl: calibrate, triangulate and (later) talk to stationd", "stationctl"};
+  CLI::App app{"stationctl: talk to stationd (status, measure, calibrate, snapshot, reload, history), and calibrate, triangulate and measure offline from files", "stationctl"};
   app.set_version_flag("--version", STATION_VERSION);
   app.require_subcommand(1);
   app.footer("Run 'stationctl <command> --help' for a command's options.");
@@ -27,6 +30,10 @@ int run(int argc, char** argv) {
       station::daemon::add_calibrate_command(app),
       station::daemon::add_triangulate_command(app),
       station::daemon::add_measure_command(app),
+      station::daemon::add_history_command(app),
+      station::daemon::add_status_command(app),
+      station::daemon::add_snapshot_command(app),
+      station::daemon::add_reload_command(app),
   };
 
   // CLI11 reports an unknown command as "a subcommand is required"; name it instead.
@@ -72,6 +79,9 @@ int main(int argc, char** argv) {
   } catch (const station::measure::MeasureError& e) {
     std::cerr << "stationctl: " << e.what() << "\n";
     return kExitUsage;
+  } catch (const station::daemon::ControlError& e) {
+    std::cerr << "stationctl: " << e.what() << "\n";
+    return kExitFailure;
   } catch (const station::daemon::UsageError& e) {
     std::cerr << "stationctl: " << e.what() << "\n";
     return kExitUsage;

@@ -18,17 +18,26 @@ namespace {
 using drivers::DeviceError;
 using drivers::ErrorKind;
 
-// What the registered factories share; it lives as long as the registry holds them.
+// What the registered factories and show_scene share; it lives as long as the registry holds
+// the factories.
 struct BackendState {
   std::mutex mutex;
   std::map<std::string, SimWiring> stations;
-  ViewCache views{6};
+  // Two stations of two cameras, each with its cylinder pool and its target.
+  ViewCache views{8};
 
   SimWiring wiring(const std::string& station) {
     std::lock_guard lock(mutex);
-    return stations[station];  // Created on first use, with its own light and trigger line.
+    // Created on first use, with its own light, trigger line and scene switch.
+    return stations[station];
   }
 };
+
+// The backend's one state, made on first use: by register_backend or by show_scene.
+std::shared_ptr<BackendState> backend_state() {
+  static const auto state = std::make_shared<BackendState>();
+  return state;
+}
 
 // "station=NAME,state_file=PATH,..." after "sim:"; `allowed` lists the keys this device takes.
 drivers::BackendOptions parse_args(const std::string& what, const std::string& args,
@@ -60,21 +69,26 @@ std::string value_or(const drivers::BackendOptions& options, const char* key,
 void register_backend() {
   static std::once_flag once;
   std::call_once(once, [] {
-    auto state = std::make_shared<BackendState>();
+    auto state = backend_state();
     drivers::register_camera_backend(
         "sim",
         [state](const std::string& id,
                 const drivers::BackendOptions& options) -> std::unique_ptr<drivers::Camera> {
           SimCameraOptions o = parse_sim_camera_options(id, options);
-          std::shared_ptr<const RenderedScene> view;
+          std::shared_ptr<const ViewPool> pool;
           try {
-            view = state->views.get(o.scene, o.camera);
+            pool = state->views.get(o.scene, o.camera);
           } catch (const std::exception& e) {
             // A bad rig file is a configuration error of this camera, reported as the drivers do.
             throw DeviceError(ErrorKind::kConfig, "sim:" + id, e.what());
           }
           const SimWiring wiring = state->wiring(o.station);
-          return std::make_unique<SimCameraDevice>(id, std::move(o), wiring, std::move(view));
+          // The other scene (the target for a calibration) comes from the same cache.
+          ViewRenderer render = [state](const SimSceneSpec& spec, const std::string& camera) {
+            return state->views.get(spec, camera);
+          };
+          return std::make_unique<SimCameraDevice>(id, std::move(o), wiring, std::move(pool),
+                                                   std::move(render));
         });
     drivers::register_laser_backend("sim", [state](const std::string& args) {
       const auto options = parse_args("laser", args, {"station", "state_file", "name"});
@@ -90,6 +104,14 @@ void register_backend() {
       return std::make_unique<SimTriggerOutput>(state->wiring(station).trigger_line, station);
     });
   });
+}
+
+void show_scene(const std::string& station, SceneKind scene) {
+  backend_state()->wiring(station).scenes->show(scene);
+}
+
+SceneKind shown_scene(const std::string& station) {
+  return backend_state()->wiring(station).scenes->shown().value_or(SceneKind::kCylinder);
 }
 
 STATION_REGISTER_BACKEND(register_backend);

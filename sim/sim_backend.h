@@ -1,6 +1,10 @@
 // The "sim" backend: the simulated rig's cameras, laser and trigger output in drivers/registry.h.
 #pragma once
 
+#include <string>
+
+#include "sim/render_command.h"
+
 namespace station::sim {
 
 // Registers "sim" with drivers::register_camera_backend, register_laser_backend and
@@ -14,5 +18,19 @@ namespace station::sim {
 // rendered when a camera is first opened and kept for the next open of the same view. Keys and
 // values are in docs/simulator.md ("The sim backend").
 void register_backend();
+
+// Every sim camera of `station` (option `station`, default "default") shows `scene` from its
+// next exposure on: kTarget for a calibration, kCylinder again after. The target view (the
+// camera's `target` variant, dots by default) is rendered on first use and cached. Thread-safe.
+//
+// Before it returns, show_scene renders what the station's open cameras lack to show `scene`,
+// the cameras in parallel (the target: about 0.3-0.6 s, once per camera and variant), so that the
+// next frames come as fast as any. A camera opened later is prepared when it opens. Throws
+// SimError naming the camera that could not render (a rig file gone since it was opened, say);
+// the scene shown is then unchanged.
+void show_scene(const std::string& station, SceneKind scene);
+// The scene last passed to show_scene for `station`; kCylinder before the first call (each
+// camera shows the scene of its own options until then).
+SceneKind shown_scene(const std::string& station);
 
 }  // namespace station::sim

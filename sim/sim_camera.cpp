@@ -1,4 +1,5 @@
-// SimCameraDevice: options, faults, the trigger line, and the exposing worker thread.
+// SimCameraDevice: its views and their cache, options, faults, the trigger line, the scene switch
+// and the exposing worker thread.
 #include "sim/sim_camera.h"
 
 #include <algorithm>
@@ -7,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <thread>
 
 #include "calib/target_file.h"
 #include "sim/camera_rays.h"
@@ -55,13 +57,34 @@ bool parse_switch(const std::string& key, const std::string& value) {
   bad_option(key, value, "expected on or off");
 }
 
-std::string spec_key(const SimSceneSpec& spec, const std::string& camera) {
-  char numbers[160];
-  std::snprintf(numbers, sizeof numbers, "%.17g|%.17g|%.17g|%llu", spec.diameter_mm,
-                spec.laser_tilt_deg, spec.speckle_contrast.value_or(-1.0),
-                static_cast<unsigned long long>(spec.seed));
-  return spec.rig_path + "|" + std::to_string(static_cast<int>(spec.scene)) + "|" +
-         std::to_string(static_cast<int>(spec.target)) + "|" + numbers + "|" + camera;
+// What the geometry of a view depends on: the rig, the scene and its shape, the camera.
+std::string geometry_key(const SimSceneSpec& spec, const std::string& camera) {
+  std::string key = spec.rig_path + "|" + camera + "|";
+  if (spec.scene == SceneKind::kTarget) {
+    return key + "target|" + std::to_string(static_cast<int>(spec.target));
+  }
+  char numbers[80];
+  std::snprintf(numbers, sizeof numbers, "%.17g|%.17g", spec.diameter_mm, spec.laser_tilt_deg);
+  return key + "cylinder|" + numbers;
+}
+
+// What a pool depends on besides its geometry: the speckle (the target has none).
+std::string pool_key(const SimSceneSpec& spec, const std::string& camera) {
+  if (spec.scene == SceneKind::kTarget) return geometry_key(spec, camera);
+  char numbers[80];
+  std::snprintf(numbers, sizeof numbers, "|%.17g|%llu|%d", spec.speckle_contrast.value_or(-1.0),
+                static_cast<unsigned long long>(spec.seed), spec.speckle_pool);
+  return geometry_key(spec, camera) + numbers;
+}
+
+CylinderSceneParams cylinder_params(const SimSceneSpec& spec) {
+  CylinderSceneParams params = default_cylinder_scene(spec.diameter_mm, spec.laser_tilt_deg);
+  if (spec.speckle_contrast) params.laser.speckle_contrast = *spec.speckle_contrast;
+  return params;
+}
+
+std::string scene_name(SceneKind scene) {
+  return scene == SceneKind::kTarget ? "target" : "cylinder";
 }
 
 std::chrono::milliseconds parse_duration(const std::string& item, std::string text) {
@@ -83,8 +106,8 @@ std::chrono::milliseconds parse_duration(const std::string& item, std::string te
 
 }  // namespace
 
-std::shared_ptr<const RenderedScene> render_view(const SimSceneSpec& spec,
-                                                 const std::string& camera) {
+std::shared_ptr<const RenderedScene> render_unspeckled(const SimSceneSpec& spec,
+                                                       const std::string& camera) {
   if (camera != "left" && camera != "right") {
     throw SimError("sim camera '" + camera + "': the rig has the cameras 'left' and 'right'");
   }
@@ -94,35 +117,100 @@ std::shared_ptr<const RenderedScene> render_view(const SimSceneSpec& spec,
   if (spec.scene == SceneKind::kTarget) {
     scene = std::make_unique<TargetScene>(calib::paper_target(spec.target));
   } else {
-    CylinderSceneParams params = default_cylinder_scene(spec.diameter_mm, spec.laser_tilt_deg);
-    if (spec.speckle_contrast) params.laser.speckle_contrast = *spec.speckle_contrast;
+    // The speckle only multiplies the finished laser layer (render_clean), so the layer without
+    // it is the same whatever the contrast, and speckle_views adds it.
+    CylinderSceneParams params = cylinder_params(spec);
+    params.laser.speckle_contrast = 0.0;
     scene = std::make_unique<CylinderScene>(params);
   }
   const CameraRays rays(rig_camera.camera);
-  // Seeded like station-sim render's, so that a sim camera shows what its PNG files show.
-  return std::make_shared<const RenderedScene>(
-      render_clean(rays, rig_camera.sensor, *scene, derive_seed(spec.seed, "speckle/" + camera)));
+  return std::make_shared<const RenderedScene>(render_clean(rays, rig_camera.sensor, *scene, 0));
 }
 
-std::shared_ptr<const RenderedScene> ViewCache::get(const SimSceneSpec& spec,
-                                                    const std::string& camera) {
-  const std::string key = spec_key(spec, camera);
+std::shared_ptr<const ViewPool> speckle_views(const RenderedScene& unspeckled,
+                                              const SimSceneSpec& spec, const std::string& camera) {
+  if (spec.speckle_pool < 1 || spec.speckle_pool > kMaxSpecklePool) {
+    throw SimError("sim camera '" + camera + "': a speckle pool of " +
+                   std::to_string(spec.speckle_pool) + " views; use 1 to " +
+                   std::to_string(kMaxSpecklePool));
+  }
+  auto pool = std::make_shared<ViewPool>();
+  const double contrast =
+      spec.scene == SceneKind::kCylinder ? cylinder_params(spec).laser.speckle_contrast : 0.0;
+  if (unspeckled.laser.empty() || !(contrast > 0.0)) {
+    pool->views.push_back(unspeckled);  // Nothing differs between views of it.
+    return pool;
+  }
+  for (int k = 0; k < spec.speckle_pool; ++k) {
+    // Seeded like station-sim render's for view 0, so that a sim camera shows what its PNG files
+    // show; each further view is the part moved on, with speckle of its own.
+    const std::string purpose = "speckle/" + camera + (k == 0 ? "" : "/" + std::to_string(k));
+    RenderedScene view = unspeckled;  // Shares the ambient layer.
+    // A new buffer: assigning the product to a header that shares unspeckled's laser layer would
+    // write into it.
+    view.laser = cv::Mat();
+    view.laser = unspeckled.laser.mul(
+        speckle_pattern(unspeckled.laser.size(), contrast, derive_seed(spec.seed, purpose)));
+    pool->views.push_back(std::move(view));
+  }
+  return pool;
+}
+
+std::shared_ptr<const ViewPool> render_pool(const SimSceneSpec& spec, const std::string& camera) {
+  return speckle_views(*render_unspeckled(spec, camera), spec, camera);
+}
+
+std::shared_ptr<const RenderedScene> render_view(const SimSceneSpec& spec,
+                                                 const std::string& camera) {
+  SimSceneSpec one = spec;
+  one.speckle_pool = 1;
+  return std::make_shared<const RenderedScene>(render_pool(one, camera)->views.front());
+}
+
+template <typename T>
+std::shared_ptr<const T> ViewCache::find(Entries<T>& entries, const std::string& key) {
+  for (auto it = entries.begin(); it != entries.end(); ++it) {
+    if (it->first == key) {
+      entries.splice(entries.begin(), entries, it);
+      return entries.front().second;
+    }
+  }
+  return nullptr;
+}
+
+template <typename T>
+void ViewCache::keep(Entries<T>& entries, const std::string& key, std::shared_ptr<const T> value) {
+  for (auto it = entries.begin(); it != entries.end(); ++it) {
+    if (it->first == key) {
+      entries.erase(it);
+      break;
+    }
+  }
+  entries.emplace_front(key, std::move(value));
+  while (entries.size() > capacity_) entries.pop_back();
+}
+
+std::shared_ptr<const ViewPool> ViewCache::get(const SimSceneSpec& spec,
+                                               const std::string& camera) {
+  const std::string key = pool_key(spec, camera);
+  const std::string geometry = geometry_key(spec, camera);
+  std::shared_ptr<const RenderedScene> unspeckled;
   {
     std::lock_guard lock(mutex_);
-    for (auto it = views_.begin(); it != views_.end(); ++it) {
-      if (it->first == key) {
-        views_.splice(views_.begin(), views_, it);
-        return views_.front().second;
-      }
-    }
+    if (auto pool = find(pools_, key)) return pool;
+    unspeckled = find(unspeckled_, geometry);
   }
   // Rendered outside the lock: two cameras of a rig render in parallel. Two requests for the
   // same view at once both render it, which costs time but gives equal results.
-  auto view = render_view(spec, camera);
+  if (!unspeckled) {
+    unspeckled = render_unspeckled(spec, camera);
+    std::lock_guard lock(mutex_);
+    keep(unspeckled_, geometry, unspeckled);
+  }
+  auto pool = speckle_views(*unspeckled, spec, camera);
   std::lock_guard lock(mutex_);
-  views_.emplace_front(key, view);
-  while (views_.size() > capacity_) views_.pop_back();
-  return view;
+  keep(pools_, key, pool);
+  return pool;
 }
 
 std::uint64_t frame_seed(std::uint64_t seed, const std::string& camera, std::uint64_t n) {
@@ -241,6 +329,60 @@ void SimTriggerOutput::pulse(std::chrono::microseconds width) {
   if (width.count() > 0) std::this_thread::sleep_for(width);
 }
 
+void SceneSwitch::show(SceneKind scene) {
+  std::lock_guard preparing(preparers_mutex_);
+  std::vector<std::string> errors(preparers_.size());
+  const auto prepare = [&](std::size_t i, const std::pair<std::string, Preparer>& camera) {
+    try {
+      camera.second(scene);
+    } catch (const std::exception& e) {
+      errors[i] = camera.first + ": " + e.what();
+    } catch (...) {
+      errors[i] = camera.first + ": unknown error";
+    }
+  };
+  {
+    // One thread per camera: a render takes a core for a few hundred ms, as opening does.
+    std::vector<std::jthread> threads;
+    std::size_t i = 0;
+    for (const auto& [handle, camera] : preparers_) {
+      if (preparers_.size() == 1) {
+        prepare(i, camera);
+      } else {
+        threads.emplace_back(prepare, i, std::cref(camera));
+      }
+      ++i;
+    }
+  }
+  std::string failed;
+  for (const std::string& e : errors) {
+    if (!e.empty()) failed += (failed.empty() ? "" : "; ") + e;
+  }
+  if (!failed.empty()) {
+    throw SimError("the sim cameras cannot show the " + scene_name(scene) + " (" + failed +
+                   "); the scene shown is unchanged");
+  }
+  std::lock_guard lock(mutex_);
+  shown_ = scene;
+}
+
+std::optional<SceneKind> SceneSwitch::shown() const {
+  std::lock_guard lock(mutex_);
+  return shown_;
+}
+
+std::uint64_t SceneSwitch::connect(std::string name, Preparer preparer) {
+  std::lock_guard lock(preparers_mutex_);
+  const std::uint64_t handle = next_handle_++;
+  preparers_.emplace(handle, std::make_pair(std::move(name), std::move(preparer)));
+  return handle;
+}
+
+void SceneSwitch::disconnect(std::uint64_t handle) {
+  std::lock_guard lock(preparers_mutex_);
+  preparers_.erase(handle);
+}
+
 SimCameraOptions parse_sim_camera_options(const std::string& id,
                                           const drivers::BackendOptions& options) {
   SimCameraOptions o;
@@ -272,6 +414,14 @@ SimCameraOptions parse_sim_camera_options(const std::string& id,
       o.scene.speckle_contrast = parse_number(key, value, 0.0, 1.0);
     } else if (key == "seed") {
       o.scene.seed = parse_count(key, value);
+    } else if (key == "speckle_pool") {
+      const std::uint64_t views = parse_count(key, value);
+      if (views < 1 || views > static_cast<std::uint64_t>(kMaxSpecklePool)) {
+        bad_option(key, value,
+                   "expected 1 to " + std::to_string(kMaxSpecklePool) +
+                       " views of the part (1: the same speckle in every frame)");
+      }
+      o.scene.speckle_pool = static_cast<int>(views);
     } else if (key == "noise_scale") {
       o.noise_scale = parse_number(key, value, 0.0, 100.0);
     } else if (key == "fps") {
@@ -294,29 +444,46 @@ SimCameraOptions parse_sim_camera_options(const std::string& id,
       throw DeviceError(ErrorKind::kConfig, "sim:" + id,
                         "unknown sim camera option '" + key +
                             "' (rig, scene, target, diameter_mm, laser_tilt_deg, speckle, seed, "
-                            "noise_scale, fps, buffers, faults, link_mbps, ptp, serial, station)");
+                            "speckle_pool, noise_scale, fps, buffers, faults, link_mbps, ptp, "
+                            "serial, station)");
     }
   }
   return o;
 }
 
 SimCameraDevice::SimCameraDevice(std::string id, SimCameraOptions options, SimWiring wiring,
-                                 std::shared_ptr<const RenderedScene> view)
+                                 std::shared_ptr<const ViewPool> pool, ViewRenderer render)
     : id_(std::move(id)),
       options_(std::move(options)),
       wiring_(std::move(wiring)),
-      view_(std::move(view)),
+      own_pool_(std::move(pool)),
+      render_(render ? std::move(render) : ViewRenderer(render_pool)),
       faults_(options_.faults) {
-  CV_Assert(view_ && !view_->ambient.empty());
+  CV_Assert(own_pool_ && !own_pool_->views.empty() && !own_pool_->views.front().ambient.empty());
   if (!wiring_.light) wiring_.light = std::make_shared<LaserLight>();
   if (!wiring_.trigger_line) wiring_.trigger_line = std::make_shared<TriggerLine>();
+  if (!wiring_.scenes) wiring_.scenes = std::make_shared<SceneSwitch>();
   if (options_.serial.empty())
     options_.serial = options_.camera == "left" ? "SIM-LEFT" : "SIM-RIGHT";
+  pools_[options_.scene.scene] = own_pool_;
   epoch_ns_ = now_ns();
   apply(config_);
+  scene_handle_ = wiring_.scenes->connect(device_name(), [this](SceneKind scene) { views(scene); });
+  try {
+    // A station that already shows another scene: ready for it now, as its other cameras are.
+    if (const auto shown = wiring_.scenes->shown()) views(*shown);
+  } catch (const std::exception& e) {
+    wiring_.scenes->disconnect(scene_handle_);
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      std::string("cannot show the scene its station shows: ") + e.what());
+  }
 }
 
-SimCameraDevice::~SimCameraDevice() { stop(); }
+SimCameraDevice::~SimCameraDevice() {
+  // First, so that no preparation for a scene runs on a camera that is going.
+  wiring_.scenes->disconnect(scene_handle_);
+  stop();
+}
 
 std::int64_t SimCameraDevice::now_ns() { return drivers::monotonic_ns(); }
 
@@ -325,15 +492,36 @@ drivers::CameraInfo SimCameraDevice::info() const {
   info.backend = "sim";
   info.id = id_;
   info.vendor = "stationd";
-  info.model =
-      std::string("sim ") + (options_.scene.scene == SceneKind::kCylinder ? "cylinder" : "target");
+  info.model = "sim " + scene_name(options_.scene.scene);
   info.serial = options_.serial;
   info.address = "sim:" + options_.station + "/" + options_.camera;
   return info;
 }
 
+std::shared_ptr<const ViewPool> SimCameraDevice::views(SceneKind scene) const {
+  std::lock_guard lock(views_mutex_);
+  if (const auto it = pools_.find(scene); it != pools_.end()) return it->second;
+  SimSceneSpec spec = options_.scene;
+  spec.scene = scene;
+  auto pool = render_(spec, options_.camera);
+  const cv::Size size = own_pool_->views.front().ambient.size();
+  if (!pool || pool->views.empty() || pool->views.front().ambient.size() != size) {
+    throw SimError("the " + scene_name(scene) + " rendered for " + device_name() +
+                   " does not have the camera's " + std::to_string(size.width) + "x" +
+                   std::to_string(size.height) + " pixels: was the rig file " +
+                   (spec.rig_path.empty() ? std::string("(default)") : spec.rig_path) +
+                   " changed since the camera was opened? Reopen the camera");
+  }
+  pools_[scene] = pool;
+  return pool;
+}
+
+SceneKind SimCameraDevice::shown_scene() const {
+  return wiring_.scenes->shown().value_or(options_.scene.scene);
+}
+
 void SimCameraDevice::apply(const drivers::CameraConfig& config) {
-  const cv::Size sensor_size = view_->ambient.size();
+  const cv::Size sensor_size = view().ambient.size();
   drivers::Roi roi = config.roi;
   if (roi.full_sensor()) roi = {0, 0, sensor_size.width, sensor_size.height};
   if (roi.x < 0 || roi.y < 0 || roi.x + roi.width > sensor_size.width ||
@@ -360,7 +548,7 @@ void SimCameraDevice::apply(const drivers::CameraConfig& config) {
                           "trigger output");
   }
   auto optics = std::make_shared<Optics>();
-  const SensorModel& rig_sensor = view_->sensor;
+  const SensorModel& rig_sensor = view().sensor;
   optics->sensor = rig_sensor;
   optics->pixel_format = config.pixel_format;
   // The frame's bit depth follows the pixel format; the read noise keeps its size in electrons.
@@ -372,13 +560,48 @@ void SimCameraDevice::apply(const drivers::CameraConfig& config) {
   if (config.gain_db) optics->sensor.gain = rig_sensor.gain * std::pow(10.0, *config.gain_db / 20);
   if (config.pixel_format == drivers::PixelFormat::kMono12)
     optics->scale_to_12_bits = 4095.0 / 65535;
-  const cv::Rect rect(roi.x, roi.y, roi.width, roi.height);
-  optics->radiance_off = view_->ambient(rect).clone();
-  optics->radiance_on = view_->laser.empty() ? optics->radiance_off.clone()
-                                             : cv::Mat(view_->ambient(rect) + view_->laser(rect));
+  optics->roi = cv::Rect(roi.x, roi.y, roi.width, roi.height);
+  // The options' scene is cropped now, another scene's pool when it is first shown.
+  auto own = crop(own_pool_, optics->roi);
   std::lock_guard lock(mutex_);
   config_ = config;
   optics_ = std::move(optics);
+  scene_optics_.clear();
+  scene_optics_[options_.scene.scene] = std::move(own);
+}
+
+std::shared_ptr<const SimCameraDevice::SceneOptics> SimCameraDevice::crop(
+    std::shared_ptr<const ViewPool> pool, const cv::Rect& roi) {
+  auto cropped = std::make_shared<SceneOptics>();
+  const RenderedScene& v0 = pool->views.front();
+  cropped->radiance_off = v0.ambient(roi);
+  if (pool->views.size() == 1) {
+    cropped->radiance_on =
+        v0.laser.empty() ? cropped->radiance_off : cv::Mat(cropped->radiance_off + v0.laser(roi));
+  }
+  cropped->pool = std::move(pool);
+  return cropped;
+}
+
+std::shared_ptr<const SimCameraDevice::SceneOptics> SimCameraDevice::scene_optics(
+    const std::shared_ptr<const Optics>& optics, SceneKind scene) const {
+  {
+    std::lock_guard lock(mutex_);
+    if (optics == optics_) {
+      if (const auto it = scene_optics_.find(scene); it != scene_optics_.end()) return it->second;
+    }
+  }
+  std::shared_ptr<const ViewPool> pool;
+  try {
+    pool = views(scene);
+  } catch (const std::exception& e) {
+    throw DeviceError(ErrorKind::kConfig, device_name(),
+                      "cannot show the " + scene_name(scene) + ": " + e.what());
+  }
+  auto cropped = crop(std::move(pool), optics->roi);
+  std::lock_guard lock(mutex_);
+  if (optics == optics_) scene_optics_[scene] = cropped;
+  return cropped;
 }
 
 void SimCameraDevice::configure(const drivers::CameraConfig& config) {
@@ -396,7 +619,7 @@ drivers::CameraConfig SimCameraDevice::config() const {
 
 cv::Size SimCameraDevice::frame_size() const {
   std::lock_guard lock(mutex_);
-  return optics_->radiance_off.size();
+  return optics_->roi.size();
 }
 
 bool SimCameraDevice::started() const {
@@ -414,7 +637,9 @@ void SimCameraDevice::start() {
   }
   // The first exposure in a process costs ten times the next (OpenCV's lazy set-up, fresh pages):
   // paid here, as a camera's start-up, so that the first frame comes as fast as the others.
-  expose_frame(*optics, drivers::LaserState::kOff, 0, options_.noise_scale);
+  // The options' scene is cropped already: no render here.
+  expose_frame(*optics, *scene_optics(optics, options_.scene.scene), drivers::LaserState::kOff, 0,
+               0, options_.noise_scale);
   {
     std::lock_guard lock(mutex_);
     if (started_) return;
@@ -454,8 +679,8 @@ void SimCameraDevice::stop() {
 void SimCameraDevice::queue_exposure(std::int64_t trigger_ns) {
   std::lock_guard lock(mutex_);
   if (!started_ || disconnected_) return;
-  // The light as it is at the trigger is what the exposure sees.
-  pending_.push_back({trigger_ns, wiring_.light->state()});
+  // The light and the scene as they are at the trigger are what the exposure sees.
+  pending_.push_back({trigger_ns, wiring_.light->state(), shown_scene()});
   work_cv_.notify_all();
 }
 
@@ -474,22 +699,30 @@ void SimCameraDevice::software_trigger() {
   if (mode == drivers::TriggerMode::kSoftware) queue_exposure(now_ns());
 }
 
-cv::Mat SimCameraDevice::expose_frame(const Optics& optics, drivers::LaserState laser,
+cv::Mat SimCameraDevice::expose_frame(const Optics& optics, const SceneOptics& scene,
+                                      drivers::LaserState laser, std::uint64_t view,
                                       std::uint64_t seed, double noise_scale) const {
-  const cv::Mat& radiance =
-      laser == drivers::LaserState::kOn ? optics.radiance_on : optics.radiance_off;
+  cv::Mat radiance = scene.radiance_off;
+  if (laser == drivers::LaserState::kOn) {
+    if (!scene.radiance_on.empty()) {
+      radiance = scene.radiance_on;
+    } else if (const RenderedScene& v = scene.pool->view(view); !v.laser.empty()) {
+      // A Mat, not the expression: assigned to the header, that would write into the ambient.
+      radiance = cv::Mat(scene.radiance_off + v.laser(optics.roi));
+    }
+  }
   cv::Mat image = expose_radiance(radiance, optics.sensor, seed, noise_scale);
   if (optics.scale_to_12_bits > 0.0) image.convertTo(image, CV_16U, optics.scale_to_12_bits);
   return image;
 }
 
-cv::Mat SimCameraDevice::noise_free_frame(drivers::LaserState laser) const {
+cv::Mat SimCameraDevice::noise_free_frame(drivers::LaserState laser, std::uint64_t view) const {
   std::shared_ptr<const Optics> optics;
   {
     std::lock_guard lock(mutex_);
     optics = optics_;
   }
-  return expose_frame(*optics, laser, 0, 0.0);
+  return expose_frame(*optics, *scene_optics(optics, shown_scene()), laser, view, 0, 0.0);
 }
 
 SimCameraDevice::DisconnectCallback SimCameraDevice::go_away(std::chrono::milliseconds down,
@@ -523,7 +756,7 @@ void SimCameraDevice::worker(std::stop_token stop) {
   while (!stop.stop_requested()) {
     Exposure exposure;
     std::shared_ptr<const Optics> optics;
-    std::uint64_t n = 0, frame_id = 0;
+    std::uint64_t n = 0, frame_id = 0, view = 0;
     std::int64_t epoch_ns = 0;
     bool stall = false, drop = false;
     DisconnectCallback to_fire;
@@ -540,7 +773,7 @@ void SimCameraDevice::worker(std::stop_token stop) {
         exposure = {
             std::chrono::duration_cast<std::chrono::nanoseconds>(next_tick.time_since_epoch())
                 .count(),
-            wiring_.light->state()};
+            wiring_.light->state(), shown_scene()};
       } else {
         if (!work_cv_.wait(lock, stop, [&] { return !pending_.empty(); })) return;
         exposure = pending_.front();
@@ -548,6 +781,7 @@ void SimCameraDevice::worker(std::stop_token stop) {
         if (disconnected_) continue;
       }
       n = ++exposures_;
+      if (exposure.laser == drivers::LaserState::kOn) view = laser_exposures_++;
       bool skip_id = false;
       for (auto it = faults_.begin(); it != faults_.end();) {
         if (it->frame != n) {
@@ -588,12 +822,19 @@ void SimCameraDevice::worker(std::stop_token stop) {
 
     drivers::Frame frame;
     frame.pixel_format = optics->pixel_format;
+    std::string error;
     if (!drop) {
-      frame.image =
-          expose_frame(*optics, exposure.laser, frame_seed(options_.scene.seed, options_.camera, n),
-                       options_.noise_scale);
+      try {
+        // Rendered here only for a scene that no SceneSwitch preparation rendered before.
+        const auto scene = scene_optics(optics, exposure.scene);
+        frame.image =
+            expose_frame(*optics, *scene, exposure.laser, view,
+                         frame_seed(options_.scene.seed, options_.camera, n), options_.noise_scale);
+      } catch (const std::exception& e) {
+        error = e.what();  // Reported by grab(); a worker thread must not throw.
+      }
     }
-    const cv::Size size = optics->radiance_off.size();
+    const cv::Size size = optics->roi.size();
     const double bytes =
         static_cast<double>(size.area()) * drivers::bytes_per_pixel(frame.pixel_format);
     const auto transfer_ns = options_.link_mbps > 0.0
@@ -616,12 +857,12 @@ void SimCameraDevice::worker(std::stop_token stop) {
       ++stats_.underruns;
       continue;
     }
-    if (drop) {
+    if (drop || !error.empty()) {
       ++stats_.failed;
     } else {
       ++stats_.completed;
     }
-    ready_.push_back({std::move(frame), drop});
+    ready_.push_back({std::move(frame), drop, std::move(error)});
     frame_cv_.notify_all();
   }
 }
@@ -648,6 +889,11 @@ drivers::Frame SimCameraDevice::grab(std::chrono::milliseconds timeout) {
   }
   Delivery delivery = std::move(ready_.front());
   ready_.pop_front();
+  if (!delivery.error.empty()) {
+    throw DeviceError(
+        ErrorKind::kConfig, device_name(),
+        "frame " + std::to_string(delivery.frame.frame_id) + " was not exposed: " + delivery.error);
+  }
   if (delivery.incomplete) {
     throw DeviceError(ErrorKind::kDroppedFrame, device_name(),
                       "frame " + std::to_string(delivery.frame.frame_id) +
@@ -733,6 +979,11 @@ void SimCameraDevice::unplug(std::chrono::milliseconds down) {
 std::uint64_t SimCameraDevice::exposures() const {
   std::lock_guard lock(mutex_);
   return exposures_;
+}
+
+std::uint64_t SimCameraDevice::laser_exposures() const {
+  std::lock_guard lock(mutex_);
+  return laser_exposures_;
 }
 
 }  // namespace station::sim

@@ -495,7 +495,8 @@ TEST_F(Stationctl, BadInputExitsTwoNamingFileAndLine) {
       {"calibrate --points '" + good + "' --image-size 99999999999x2", {"--image-size"}},
       {"calibrate --points '" + good + "' --out '" + path("no_dir/calib.yaml") + "'",
        {"no_dir/calib.yaml"}},
-      {"calibrate", {"--points"}},
+      {"calibrate --model brown", {"--model", "--points", "stationd"}},
+      {"measure --axis 0,1,0", {"--axis", "--calib"}},
       {"calibrate --points '" + good + "' --bogus", {"--bogus"}},
       {"", {"stationctl: "}},
       {"frobnicate", {"frobnicate"}},
@@ -541,6 +542,20 @@ TEST_F(Stationctl, HelpAndVersion) {
   const CtlRun version = stationctl("--version");
   EXPECT_EQ(version.status, 0);
   EXPECT_THAT(version.out, HasSubstr(STATION_VERSION));
+}
+
+// Without --points or --images, calibrate (and without --calib/--images, measure) asks the
+// running stationd; with no daemon at the socket, the message says so and names the offline forms.
+TEST_F(Stationctl, OnlineFormsWithoutADaemonSayWhatToDo) {
+  const std::string socket = ::testing::TempDir() + "/no_stationd_" + std::to_string(getpid());
+  for (const std::string command : {"calibrate", "measure", "status", "reload", "snapshot"}) {
+    const CtlRun r = stationctl(command + " --socket '" + socket + "'");
+    EXPECT_EQ(r.status, 1) << command << "\n" << r.err;
+    EXPECT_THAT(r.err, HasSubstr("cannot connect to stationd at " + socket)) << command;
+    EXPECT_THAT(r.err, HasSubstr("is stationd running?")) << command;
+  }
+  EXPECT_THAT(stationctl("calibrate --socket '" + socket + "'").err, HasSubstr("--points"));
+  EXPECT_THAT(stationctl("measure --socket '" + socket + "'").err, HasSubstr("--calib"));
 }
 
 }  // namespace

@@ -157,9 +157,11 @@ TEST_F(CalibrateImages, OptionMisuseIsExit2) {
   CtlResult r = run_command(kCtl + " calibrate --images " + s + "/left.png " + s + "/right.png");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("--target"));
+  // --target without images is not a request to the daemon (the online form).
   r = run_command(kCtl + " calibrate --target " + s + "/target.yaml");
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("--images"));
+  EXPECT_THAT(r.err, HasSubstr("--target"));
   r = run_command(kCtl + " calibrate --images " + s + "/left.png");
   EXPECT_EQ(r.status, 2);
 }

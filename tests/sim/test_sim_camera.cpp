@@ -17,6 +17,22 @@
 //   - faults: drop, stall, disconnect and desync each fail exactly one cycle, as kDroppedFrame,
 //     kTimeout, kDisconnected and kDesync in that order, and every other cycle succeeds;
 //   - the laser is off after every cycle, however it ended, and was switched on once per cycle.
+//
+// A moving part (speckle_pool=8, seed 7): the pool's view 0 is bit-identical to the clean view
+// render_clean gives with station-sim render's speckle seed, and every view shares its ambient
+// layer. On the stripe's bright pixels (unspeckled laser layer > 100 DN) the speckle residual
+// (lit - dark - unspeckled layer) of two laser-on frames correlates below 0.2 when they show two
+// views of the pool, and above 0.8 when they show the same view under fresh noise (frames k and
+// k + 8). Measured through the pipeline (circle-axis, axis 0,1,0; 8 profiles a measurement, 16
+// parts, i.e. seeds): the diameter's scatter from a pool of 8 is at most 0.6 times that from a
+// pool of 1, where the 8 profiles show the same speckle, and the pool of 8's reported
+// uncertainty is within 30% of its scatter.
+//
+// The target on request (show_scene): the next frames of both cameras equal the noise-free
+// target view of render_view (scene=target, dots) within the noise limits above, and
+// calib::detect_target finds all 120 points of the paper target in each; a camera opened after
+// the switch shows the target at once, in its own ROI and pixel format; another station still
+// shows the part; show_scene(kCylinder) brings the stripe back within the stripe limits above.
 #include <unistd.h>
 
 #include <algorithm>
@@ -24,6 +40,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <memory>
 #include <string>
 #include <thread>
@@ -32,14 +49,24 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include "calib/target.h"
+#include "calib/target_detect.h"
 #include "drivers/error.h"
 #include "drivers/laser_safety.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
+#include "measure/pipeline.h"
+#include "sim/camera_rays.h"
+#include "sim/error.h"
+#include "sim/render.h"
+#include "sim/rig_file.h"
+#include "sim/scene_cylinder.h"
+#include "sim/seed.h"
 #include "sim/sensor.h"
 #include "sim/sim_backend.h"
 #include "sim/sim_camera.h"
 #include "sim/sim_laser.h"
+#include "tests/measure/rendered_trials.h"
 
 namespace station::sim {
 namespace {
@@ -63,6 +90,16 @@ constexpr milliseconds kGrabTimeout{1000};
 // past the default 10 ms by preempting the test between them (8 ms seen): not a fault injected
 // here, so the limit is wider than the default.
 constexpr milliseconds kMaxSkew{50};
+// The moving part and the target on request (see the top of the file).
+constexpr int kPool = 8;
+constexpr double kSpeckleBrightDn = 100.0;
+constexpr double kOtherViewMaxCorrelation = 0.2;
+constexpr double kSameViewMinCorrelation = 0.8;
+constexpr int kProfiles = 8;
+constexpr int kParts = 16;
+constexpr double kPoolScatterRatioLimit = 0.6;
+constexpr double kPoolReportedTolerance = 0.3;
+constexpr std::size_t kTargetPoints = 120;
 
 drivers::BackendOptions scene_options(const std::string& faults = "") {
   drivers::BackendOptions options = {{"scene", "cylinder"}, {"seed", "7"}};
@@ -90,6 +127,34 @@ cv::Mat as_double(const cv::Mat& image) {
 
 double masked_mean(const cv::Mat& image, const cv::Mat& mask) { return cv::mean(image, mask)[0]; }
 
+// The pixels of a CV_64F image inside `mask`, in raster order.
+std::vector<double> masked_values(const cv::Mat& image, const cv::Mat& mask) {
+  std::vector<double> values;
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      if (mask.at<std::uint8_t>(y, x)) values.push_back(image.at<double>(y, x));
+    }
+  }
+  return values;
+}
+
+// Pearson's correlation of two samples of equal size.
+double correlation(const std::vector<double>& a, const std::vector<double>& b) {
+  const double n = static_cast<double>(a.size());
+  double ma = 0, mb = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) ma += a[i] / n, mb += b[i] / n;
+  double ab = 0, aa = 0, bb = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    ab += (a[i] - ma) * (b[i] - mb);
+    aa += (a[i] - ma) * (a[i] - ma);
+    bb += (b[i] - mb) * (b[i] - mb);
+  }
+  return ab / std::sqrt(aa * bb);
+}
+
+// CPU time of the process (all threads), s: on a shared host, what a test's work costs.
+double cpu_seconds() { return static_cast<double>(std::clock()) / CLOCKS_PER_SEC; }
+
 // The model's standard deviation of `frame - noise_free` over the image: shot and read noise of
 // each pixel's noise-free value (before rounding), and 1/12 DN^2 of rounding.
 double model_noise_std(const RenderedScene& view, bool laser_on) {
@@ -105,8 +170,15 @@ class SimBackend : public ::testing::Test {
 
   void open(const std::string& left_faults = "", const std::string& right_faults = "",
             drivers::TriggerMode trigger = drivers::TriggerMode::kSoftware) {
-    left_ = drivers::open_camera("sim", "left", scene_options(left_faults));
-    right_ = drivers::open_camera("sim", "right", scene_options(right_faults));
+    open_with(scene_options(left_faults), scene_options(right_faults), trigger);
+  }
+
+  void open_with(const drivers::BackendOptions& left, const drivers::BackendOptions& right,
+                 drivers::TriggerMode trigger = drivers::TriggerMode::kSoftware) {
+    left_.reset();  // The old pair's views go before the new pair's come.
+    right_.reset();
+    left_ = drivers::open_camera("sim", "left", left);
+    right_ = drivers::open_camera("sim", "right", right);
     for (drivers::Camera* c : {left_.get(), right_.get()}) {
       c->configure(camera_config(trigger));
       c->start();
@@ -471,6 +543,291 @@ TEST_F(SimBackend, SimLaserMirrorsItsStateIntoTheStateFile) {
   } catch (const drivers::DeviceError& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kConfig);
   }
+}
+
+TEST(SpecklePool, ViewZeroIsTheStaticPartsViewAndTheViewsShareTheAmbient) {
+  SimSceneSpec spec;
+  spec.seed = 7;
+  spec.speckle_pool = kPool;
+  const SimRig rig = default_rig();
+  // The clean view as station-sim render makes it, and as the sim camera showed it before pools.
+  const RenderedScene reference =
+      render_clean(CameraRays(rig.left.camera), rig.left.sensor,
+                   CylinderScene(default_cylinder_scene()), derive_seed(7, "speckle/left"));
+  ViewCache cache;
+  double cpu0 = cpu_seconds();
+  const auto pool = cache.get(spec, "left");
+  const double pool_cpu_s = cpu_seconds() - cpu0;
+  // Another part of the same geometry: the cached unspeckled render, speckled afresh.
+  SimSceneSpec next = spec;
+  next.seed = 8;
+  cpu0 = cpu_seconds();
+  const auto next_pool = cache.get(next, "left");
+  const double speckle_cpu_s = cpu_seconds() - cpu0;
+  std::printf(
+      "[  FIGURES ] pool of %d views, one camera: %.2f s of CPU rendered, %.2f s from a cached "
+      "render\n",
+      kPool, pool_cpu_s, speckle_cpu_s);
+  EXPECT_EQ(next_pool->views[0].ambient.data, pool->views[0].ambient.data);
+  EXPECT_GT(cv::norm(next_pool->views[0].laser, pool->views[0].laser, cv::NORM_INF), 1.0);
+  ASSERT_EQ(pool->views.size(), static_cast<std::size_t>(kPool));
+  EXPECT_EQ(cv::norm(pool->views[0].laser, reference.laser, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(pool->views[0].ambient, reference.ambient, cv::NORM_INF), 0.0);
+  const auto single = render_view(spec, "left");
+  EXPECT_EQ(cv::norm(single->laser, reference.laser, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(single->ambient, reference.ambient, cv::NORM_INF), 0.0);
+  for (int k = 1; k < kPool; ++k) {
+    EXPECT_EQ(pool->views[k].ambient.data, pool->views[0].ambient.data) << "view " << k;
+    EXPECT_GT(cv::norm(pool->views[k].laser, pool->views[0].laser, cv::NORM_INF), 1.0)
+        << "view " << k << " has the speckle of view 0";
+  }
+  EXPECT_EQ(&pool->view(kPool + 3), &pool->views[3]);
+
+  // Cached by pool size: the same pool again; a pool of one is made from the cached render.
+  EXPECT_EQ(cache.get(spec, "left"), pool);
+  spec.speckle_pool = 1;
+  const auto one = cache.get(spec, "left");
+  ASSERT_EQ(one->views.size(), 1u);
+  EXPECT_NE(one, pool);
+  EXPECT_EQ(cv::norm(one->views[0].laser, reference.laser, cv::NORM_INF), 0.0);
+  EXPECT_EQ(one->views[0].ambient.data, pool->views[0].ambient.data);
+  // The target has no laser, hence one view whatever the pool.
+  RenderedScene no_laser = reference;
+  no_laser.laser = cv::Mat();
+  spec.speckle_pool = kPool;
+  EXPECT_EQ(speckle_views(no_laser, spec, "left")->views.size(), 1u);
+
+  spec.speckle_pool = 0;
+  EXPECT_THROW(speckle_views(reference, spec, "left"), SimError);
+  register_backend();
+  for (const char* bad : {"0", "65", "eight"}) {
+    try {
+      drivers::open_camera("sim", "left", {{"speckle_pool", bad}});
+      ADD_FAILURE() << "accepted speckle_pool=" << bad;
+    } catch (const drivers::DeviceError& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kConfig);
+      EXPECT_NE(std::string(e.what()).find("speckle_pool"), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST_F(SimBackend, LaserOnFramesCycleThroughThePoolsSpeckle) {
+  drivers::BackendOptions options = scene_options();
+  options["speckle_pool"] = std::to_string(kPool);
+  options["station"] = "pool";
+  open_with(options, options);
+  auto laser = drivers::open_laser("sim:station=pool");
+  drivers::StereoCapture stereo(*left_, *right_, stereo_config());
+  std::vector<drivers::MeasurementFrames> cycles;
+  for (int i = 0; i < 2 * kPool; ++i) {
+    cycles.push_back(drivers::capture_measurement(stereo, *laser));
+  }
+  EXPECT_EQ(sim(*left_).laser_exposures(), 2u * kPool);
+  EXPECT_EQ(sim(*right_).laser_exposures(), 2u * kPool);
+
+  for (int c = 0; c < 2; ++c) {
+    SimCameraDevice& camera = sim(c == 0 ? *left_ : *right_);
+    const std::string name = c == 0 ? "left" : "right";
+    // What the stripe adds before speckle: the residual lit - dark - layer is speckle and noise.
+    const auto unspeckled = render_unspeckled(camera.options().scene, name);
+    const cv::Mat layer = as_double(mean_dn(unspeckled->laser, camera.view().sensor));
+    const cv::Mat bright = layer > kSpeckleBrightDn;
+    std::vector<std::vector<double>> residual;
+    for (const auto& f : cycles) {
+      const cv::Mat lit = as_double(c == 0 ? f.lit.left.image : f.lit.right.image);
+      const cv::Mat dark = as_double(c == 0 ? f.dark.left.image : f.dark.right.image);
+      residual.push_back(masked_values(lit - dark - layer, bright));
+    }
+    double other_max = 0.0, same_min = 1.0;
+    for (int j = 0; j < kPool; ++j) {
+      for (int k = j + 1; k < kPool; ++k) {
+        other_max = std::max(other_max, std::abs(correlation(residual[j], residual[k])));
+      }
+      same_min = std::min(same_min, correlation(residual[j], residual[j + kPool]));
+    }
+    std::printf(
+        "[  FIGURES ] %s, pool of %d: %d bright stripe pixels; speckle residual correlation "
+        "between views at most %.3f, frames k and k+%d at least %.3f\n",
+        name.c_str(), kPool, cv::countNonZero(bright), other_max, kPool, same_min);
+    EXPECT_GT(cv::countNonZero(bright), 300);
+    EXPECT_LT(other_max, kOtherViewMaxCorrelation);
+    EXPECT_GT(same_min, kSameViewMinCorrelation);
+  }
+}
+
+TEST_F(SimBackend, ProfilesFromAPoolAverageTheSpeckleDown) {
+  const SimRig rig = default_rig();
+  const double diameter_mm = default_cylinder_scene().part.diameter_mm;
+  measure::Pipeline pipeline(measure::trials::rendered_options(measure::FitModel::kCircleAxis));
+  const int pools[2] = {1, kPool};
+  std::vector<double> err[2], unc[2];
+  const auto t0 = Clock::now();
+  const double cpu0 = cpu_seconds();
+  for (int part = 0; part < kParts; ++part) {
+    for (int p = 0; p < 2; ++p) {
+      // Each part is a seed of its own: its own speckle, as another part on the line.
+      const drivers::BackendOptions options = {{"scene", "cylinder"},
+                                               {"seed", std::to_string(100 + part)},
+                                               {"speckle_pool", std::to_string(pools[p])},
+                                               {"station", "profiles"}};
+      open_with(options, options);
+      auto laser = drivers::open_laser("sim:station=profiles");
+      drivers::StereoCapture stereo(*left_, *right_, stereo_config());
+      // Each profile with its own dark pair: a dark pair shared by all would add the same
+      // noise to each, which does not average down.
+      std::vector<measure::StereoFrames> frames;
+      for (int i = 0; i < kProfiles; ++i) {
+        const drivers::MeasurementFrames f = drivers::capture_measurement(stereo, *laser);
+        frames.push_back(
+            {f.lit.left.image, f.lit.right.image, f.dark.left.image, f.dark.right.image});
+      }
+      const measure::Result r =
+          pipeline.measure_profiles(rig.left.camera, rig.right.camera, frames);
+      ASSERT_TRUE(r.valid()) << "part " << part << ", pool " << pools[p] << ": " << r.reason;
+      EXPECT_EQ(r.n_profiles, kProfiles);
+      err[p].push_back(r.diameter_mm - diameter_mm);
+      unc[p].push_back(r.uncertainty_mm);
+    }
+  }
+  const measure::trials::Stats st[2] = {measure::trials::summarise(err[0], unc[0]),
+                                        measure::trials::summarise(err[1], unc[1])};
+  for (int p = 0; p < 2; ++p) {
+    std::printf(
+        "[  FIGURES ] %d profiles from a pool of %d, %d parts: circle-axis mean error %+.4f mm, "
+        "sigma %.4f mm, reported %.4f mm\n",
+        kProfiles, pools[p], st[p].n, st[p].mean, st[p].sigma, st[p].reported);
+  }
+  const double ratio = st[1].sigma / st[0].sigma;
+  std::printf(
+      "[  FIGURES ] sigma ratio pool %d / pool 1: %.2f (limit %.2f); reported / sigma %.2f and "
+      "%.2f; %.1f s, %.1f s of CPU\n",
+      kPool, ratio, kPoolScatterRatioLimit, st[0].ratio(), st[1].ratio(), ms_since(t0) / 1000.0,
+      cpu_seconds() - cpu0);
+  ASSERT_EQ(st[0].n, kParts);
+  ASSERT_EQ(st[1].n, kParts);
+  EXPECT_LE(ratio, kPoolScatterRatioLimit);
+  // With fresh speckle in each profile the fit's reported uncertainty is honest again; a static
+  // part's profiles look independent to the fit and are not, so it reports too little.
+  EXPECT_NEAR(st[1].ratio(), 1.0, kPoolReportedTolerance);
+}
+
+TEST_F(SimBackend, ShowSceneShowsTheTargetUntilThePartComesBack) {
+  drivers::BackendOptions options = scene_options();
+  options["station"] = "calib";
+  open_with(options, options);
+  auto laser = drivers::open_laser("sim:station=calib");
+  drivers::StereoCapture stereo(*left_, *right_, stereo_config());
+  EXPECT_EQ(shown_scene("calib"), SceneKind::kCylinder);
+
+  auto t0 = Clock::now();
+  const double cpu0 = cpu_seconds();
+  show_scene("calib", SceneKind::kTarget);
+  const double first_ms = ms_since(t0);
+  const double first_cpu_s = cpu_seconds() - cpu0;
+  EXPECT_EQ(shown_scene("calib"), SceneKind::kTarget);
+  EXPECT_EQ(shown_scene("calib-other"), SceneKind::kCylinder);
+  EXPECT_EQ(sim(*left_).shown_scene(), SceneKind::kTarget);
+
+  // The laser stays off, as stationctl calibrate captures the target.
+  const drivers::StereoPair pair = stereo.capture();
+  const calib::Target target = calib::paper_target(calib::TargetFeature::kDots);
+  SimSceneSpec target_spec;
+  target_spec.scene = SceneKind::kTarget;
+  std::shared_ptr<const RenderedScene> reference[2];
+  for (int c = 0; c < 2; ++c) {
+    const std::string name = c == 0 ? "left" : "right";
+    reference[c] = render_view(target_spec, name);
+    const cv::Mat noise_free =
+        as_double(expose(*reference[c], 0, {.noise_scale = 0.0, .laser_on = false}));
+    const cv::Mat& image = c == 0 ? pair.left.image : pair.right.image;
+    cv::Scalar mean, sd;
+    cv::meanStdDev(as_double(image) - noise_free, mean, sd);
+    const double model = model_noise_std(*reference[c], false);
+    const calib::DetectionResult detection = calib::detect_target(image, target);
+    std::printf(
+        "[  FIGURES ] %s target frame - noise-free target view: mean %+.4f DN, std %.3f DN "
+        "(model %.3f DN); %zu points detected\n",
+        name.c_str(), mean[0], sd[0], model, detection.points.size());
+    EXPECT_LT(std::abs(mean[0]), kNoiseMeanMaxDn);
+    EXPECT_NEAR(sd[0], model, kNoiseStdTolerance * model);
+    EXPECT_EQ(detection.points.size(), kTargetPoints);
+  }
+
+  // Another station still shows the part.
+  drivers::BackendOptions other_options = scene_options();
+  other_options["station"] = "calib-other";
+  auto other = drivers::open_camera("sim", "left", other_options);
+  other->configure(camera_config());
+  other->start();
+  other->software_trigger();
+  {
+    const cv::Mat frame = as_double(other->grab(kGrabTimeout).image);
+    const cv::Mat part =
+        as_double(expose(sim(*other).view(), 0, {.noise_scale = 0.0, .laser_on = false}));
+    EXPECT_LT(std::abs(cv::mean(frame - part)[0]), kNoiseMeanMaxDn);
+  }
+
+  // A camera opened while the station shows the target shows it at once, in its ROI and format.
+  auto late = drivers::open_camera("sim", "right", options);
+  drivers::CameraConfig config = camera_config();
+  config.roi = {320, 256, 640, 512};
+  config.pixel_format = drivers::PixelFormat::kMono16;
+  late->configure(config);
+  EXPECT_EQ(sim(*late).shown_scene(), SceneKind::kTarget);
+  late->start();
+  late->software_trigger();
+  {
+    const drivers::Frame frame = late->grab(kGrabTimeout);
+    ASSERT_EQ(frame.image.size(), cv::Size(640, 512));
+    ASSERT_EQ(frame.image.type(), CV_16UC1);
+    SensorModel sensor16 = reference[1]->sensor;
+    sensor16.bit_depth = 16;
+    sensor16.read_noise_dn = reference[1]->sensor.read_noise_dn * 65535.0 / 255.0;
+    const cv::Mat radiance = reference[1]->ambient(cv::Rect(320, 256, 640, 512));
+    const cv::Mat noise_free = as_double(expose_radiance(radiance, sensor16, 0, 0.0));
+    cv::Scalar mean, sd;
+    cv::meanStdDev(as_double(frame.image) - noise_free, mean, sd);
+    const double g = sensor16.dn_per_electron();
+    const double model = std::sqrt(g * cv::mean(mean_dn(radiance, sensor16))[0] +
+                                   sensor16.read_noise_dn * sensor16.read_noise_dn + 1.0 / 12.0);
+    std::printf(
+        "[  FIGURES ] camera opened on the target, 640x512 Mono16: frame - noise-free mean "
+        "%+.2f DN, std %.1f DN (model %.1f DN)\n",
+        mean[0], sd[0], model);
+    EXPECT_LT(std::abs(mean[0]), 257.0 * kNoiseMeanMaxDn);
+    EXPECT_NEAR(sd[0], model, kNoiseStdTolerance * model);
+  }
+  late.reset();
+
+  // The part again: the stripe is back, the dark frames show the part's background.
+  t0 = Clock::now();
+  show_scene("calib", SceneKind::kCylinder);
+  const double back_ms = ms_since(t0);
+  EXPECT_EQ(shown_scene("calib"), SceneKind::kCylinder);
+  const drivers::MeasurementFrames frames = drivers::capture_measurement(stereo, *laser);
+  for (int c = 0; c < 2; ++c) {
+    const RenderedScene& view = sim(c == 0 ? *left_ : *right_).view();
+    const cv::Mat laser_dn = as_double(mean_dn(view.laser, view.sensor));
+    const cv::Mat stripe = laser_dn > kStripeMinDn;
+    const cv::Mat lit = as_double(c == 0 ? frames.lit.left.image : frames.lit.right.image);
+    const cv::Mat dark = as_double(c == 0 ? frames.dark.left.image : frames.dark.right.image);
+    const double expected = masked_mean(laser_dn, stripe);
+    EXPECT_NEAR(masked_mean(lit - dark, stripe), expected, kStripeTolerance * expected);
+    const cv::Mat part = as_double(expose(view, 0, {.noise_scale = 0.0, .laser_on = false}));
+    EXPECT_LT(std::abs(cv::mean(dark - part)[0]), kNoiseMeanMaxDn);
+  }
+
+  // The target again: kept from the first time, so nothing is rendered.
+  const auto target_views = sim(*left_).views(SceneKind::kTarget);
+  t0 = Clock::now();
+  show_scene("calib", SceneKind::kTarget);
+  const double again_ms = ms_since(t0);
+  EXPECT_EQ(sim(*left_).views(SceneKind::kTarget), target_views);
+  show_scene("calib", SceneKind::kCylinder);
+  std::printf(
+      "[  FIGURES ] show_scene: target first %.0f ms (both cameras render it, %.2f s of CPU), "
+      "part again %.1f ms, target again %.1f ms\n",
+      first_ms, first_cpu_s, back_ms, again_ms);
 }
 
 }  // namespace
