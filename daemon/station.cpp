@@ -194,6 +194,7 @@ Station::Station(Config config, std::vector<std::string> overrides)
                                                           : 'E';
   m.rtu_data_bits = config_.plc.rtu_data_bits;
   m.rtu_stop_bits = config_.plc.rtu_stop_bits;
+  m.log = [](const std::string& message) { log(Priority::kWarning, "plc: " + message); };
   modbus_ = std::make_unique<ModbusServer>(link_, m);
 
   control_ = std::make_unique<ControlServer>(

@@ -29,7 +29,10 @@ install(FILES sysusers.conf DESTINATION lib/sysusers.d
   RENAME stationd.conf COMPONENT service)
 install(FILES tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME stationd.conf COMPONENT service)
 
-# The configs are another piece of work; until they are written there is nothing to install.
+# The calibration target the product ships (the seed paper's two-plane dot target), for
+# calibration.target_file and for printing; the built-in default is the same target.
+install(FILES target.yaml DESTINATION ${CMAKE_INSTALL_DATADIR}/stationd COMPONENT service)
+
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/stationd.toml)
   # The shipped default, for reference and for `diff` after an upgrade.
   install(FILES stationd.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/stationd COMPONENT service)
@@ -45,9 +48,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/stationd.toml)
         FILES \"${CMAKE_CURRENT_SOURCE_DIR}/stationd.toml\")
     endif()" COMPONENT service)
 endif()
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/stationd.sim.toml)
-  install(FILES stationd.sim.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/stationd COMPONENT service)
-endif()
+install(FILES stationd.sim.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/stationd COMPONENT service)
 
 file(GLOB station_docs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/docs/*.md)
 install(FILES ${station_docs} DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT service)

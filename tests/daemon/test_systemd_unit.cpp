@@ -95,7 +95,7 @@ TEST(SystemdUnit, DeclaresWhatStationdReliesOn) {
               ::testing::MatchesRegex("/.*/bin/stationd --config /.*etc/stationd/stationd.toml"));
   EXPECT_EQ(one(s, "User"), "stationd");
   EXPECT_EQ(one(s, "Group"), "stationd");
-  EXPECT_EQ(one(s, "SupplementaryGroups"), "video gpio");
+  EXPECT_EQ(one(s, "SupplementaryGroups"), "video gpio dialout");
   EXPECT_EQ(one(s, "StateDirectory"), "stationd");
   EXPECT_EQ(one(s, "ConfigurationDirectory"), "stationd");
   EXPECT_EQ(one(s, "RuntimeDirectory"), "stationd");
@@ -103,7 +103,8 @@ TEST(SystemdUnit, DeclaresWhatStationdReliesOn) {
   std::set<std::string> devices;
   for (auto [it, end] = s.equal_range("DeviceAllow"); it != end; ++it) devices.insert(it->second);
   EXPECT_EQ(devices, (std::set<std::string>{"char-gpiochip rw", "char-video4linux rw",
-                                            "char-usb_device rw"}));
+                                            "char-usb_device rw", "char-ttyS rw",
+                                            "char-ttyUSB rw"}));
   EXPECT_EQ(one(s, "AmbientCapabilities"), "CAP_NET_BIND_SERVICE");
   EXPECT_EQ(one(s, "CapabilityBoundingSet"), "CAP_NET_BIND_SERVICE");
   EXPECT_EQ(one(s, "UMask"), "0027");
@@ -197,6 +198,7 @@ TEST(SystemdUnit, InstallPutsEveryFileInItsPlace) {
   // The configs, once they are in the source tree: the sim example under share/, the production
   // one in the sysconf directory that ExecStart names (absolute, so under DESTDIR alone).
   const fs::path source_config = kSourceDir / "systemd/stationd.toml";
+  EXPECT_EQ(slurp(root / "share/stationd/target.yaml"), slurp(kSourceDir / "systemd/target.yaml"));
   if (fs::exists(kSourceDir / "systemd/stationd.sim.toml")) {
     EXPECT_EQ(slurp(root / "share/stationd/stationd.sim.toml"),
               slurp(kSourceDir / "systemd/stationd.sim.toml"));
