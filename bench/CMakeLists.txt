@@ -15,3 +15,12 @@ target_link_libraries(bench_measure PRIVATE station::measure benchmark::benchmar
 add_executable(bench_sim_capture bench_sim_capture.cpp)
 target_link_libraries(bench_sim_capture PRIVATE station::sim station::backends station_test_support
   benchmark::benchmark)
+# Trigger-to-result latency of stationd on the sim, driven over Modbus TCP as a PLC would.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(BENCH_MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+add_executable(bench_plc_latency bench_plc_latency.cpp)
+target_link_libraries(bench_plc_latency PRIVATE station_daemon_plc station_daemon_service
+  station_test_support CLI11::CLI11 PkgConfig::BENCH_MODBUS benchmark::benchmark)
+target_compile_definitions(bench_plc_latency PRIVATE
+  STATION_SIM_CONFIG="${PROJECT_SOURCE_DIR}/systemd/stationd.sim.toml")
+add_dependencies(bench_plc_latency stationd)

@@ -418,6 +418,12 @@ void Station::publish_status() {
 }
 
 json Station::status_json() const {
+  // The link's and the server's figures first: the Modbus thread holds the link's lock when it
+  // calls into the station (on_plc_trigger), so the station's lock is never held while taking it.
+  const PlcCounters c = link_.counters();
+  const std::optional<ModbusStats> modbus_stats =
+      modbus_ ? std::optional<ModbusStats>(modbus_->stats()) : std::nullopt;
+  const int modbus_port = modbus_ ? modbus_->tcp_port() : 0;
   json j;
   std::lock_guard lock(mutex_);
   j["state"] = std::string(to_string(state_));
@@ -435,15 +441,14 @@ json Station::status_json() const {
                    {"invalid_results", invalid_results_},
                    {"capture_failures", capture_failures_},
                    {"refused_requests", refused_requests_}};
-  const PlcCounters c = link_.counters();
   j["plc"] = {{"triggers", c.triggers},
               {"refused_triggers", c.refused_triggers},
               {"result_acks", c.result_acks},
               {"fault_clears", c.fault_clears},
               {"results", c.results}};
-  if (modbus_) {
-    const ModbusStats s = modbus_->stats();
-    j["modbus"] = {{"port", modbus_->tcp_port()},   {"requests", s.requests},
+  if (modbus_stats) {
+    const ModbusStats& s = *modbus_stats;
+    j["modbus"] = {{"port", modbus_port},   {"requests", s.requests},
                    {"exceptions", s.exceptions},    {"malformed", s.malformed},
                    {"clients", s.clients},          {"clients_accepted", s.clients_accepted},
                    {"clients_refused", s.clients_refused}, {"idle_closed", s.idle_closed}};
@@ -826,6 +831,12 @@ json Station::calibrate(const Job& job) {
     if (sim) sim::show_scene(sim_station_name(config_), sim::SceneKind::kCylinder);
     if (!capture_error.empty()) throw std::runtime_error("capturing the target: " + capture_error);
     notifier_.watchdog();
+    // SIGTERM must end stationd within seconds: a calibration in progress is abandoned.
+    const auto abandon_if_stopping = [this] {
+      std::lock_guard lock(mutex_);
+      if (stop_) throw std::runtime_error("stationd is stopping");
+    };
+    abandon_if_stopping();
 
     const calib::Target target = config_.calibration.target_file.empty()
                                      ? calib::paper_target(calib::TargetFeature::kDots)
@@ -903,6 +914,7 @@ json Station::calibrate(const Job& job) {
     report.epipolar_rms_px = s.stereo.epipolar_rms_px;
 
     bool saved = false;
+    abandon_if_stopping();
     if (problems.empty() && !dry_run) {
       report.saved_to = config_.calibration.file;
       calib::save_calibration(config_.calibration.file,
@@ -1043,12 +1055,13 @@ int Station::run() {
     if (!job && config_.measure.free_run_interval_ms > 0 && now >= next_free_run_) {
       next_free_run_ = now + std::chrono::microseconds(static_cast<std::int64_t>(
                                  config_.measure.free_run_interval_ms * 1000.0));
+      const std::uint32_t part = link_.part_id();  // Before the station's lock (lock order).
       std::lock_guard lock(mutex_);
       if (state_ == StationState::kReady && !job_) {
         Job j;
         j.kind = JobKind::kMeasure;
         j.source = "free-run";
-        j.part_number = link_.part_id();
+        j.part_number = part;
         j.part_id = std::to_string(j.part_number);
         job = std::move(j);
         job_running_ = true;
