@@ -1,4 +1,4 @@
-// The calibration file (DESIGN.md): YAML written with cv::FileStorage, saved atomically.
+// The calibration file: YAML written with cv::FileStorage, saved atomically (docs/calibration.md).
 #pragma once
 
 #include <optional>

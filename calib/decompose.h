@@ -15,7 +15,8 @@ struct Decomposition {
 };
 
 // RQ decomposition of P = lambda K [R | t] with the signs fixed so that fx, fy > 0, det R = +1
-// and lambda > 0 (the printed fy formula is wrong; see seed NOTES.md errata).
+// and lambda > 0. Not the seed paper's printed steps (sec. 2.3): its fy = (I3 x gamma3) / |I3| is
+// zero, since gamma3 = I3 / |I3|.
 // Throws CalibError if the left 3x3 block is singular (not a finite camera).
 Decomposition decompose_projection(const ProjectionMatrix& P);
 

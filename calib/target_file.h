@@ -1,4 +1,4 @@
-// The target file (DESIGN.md "Target file"): a calib::Target as YAML through cv::FileStorage.
+// The target file: a calib::Target as YAML through cv::FileStorage (docs/calibration.md).
 #pragma once
 
 #include <optional>

@@ -331,31 +331,31 @@ json Station::handle_control(const json& request, const PeerCredentials& peer) {
     log(Priority::kNotice, "control: measure (part '" + job.part_id + "') from " + who);
     return submit(std::move(job), std::chrono::seconds(120));
   }
+  // The other commands change something: each is logged with who asked, then queued.
+  const auto queue = [&](JobKind kind, std::string what, std::chrono::seconds timeout) {
+    Job job;
+    job.kind = kind;
+    job.source = "stationctl";
+    job.args = request;
+    log(Priority::kNotice, "control: " + what + " from " + who);
+    return submit(std::move(job), timeout);
+  };
+  for (const char* key : {"dry_run", "force"}) {
+    if (request.contains(key) && !request[key].is_boolean()) {
+      return error_reply(std::string(key) + " must be true or false");
+    }
+  }
+  if (request.contains("dir") && !request["dir"].is_string()) {
+    return error_reply("dir must be a string: the directory stationd writes the frames into");
+  }
   if (command == "calibrate") {
-    Job job;
-    job.kind = JobKind::kCalibrate;
-    job.source = "stationctl";
-    job.args = request;
-    log(Priority::kNotice, std::string("control: calibrate") +
-                               (request.value("dry_run", false) ? " --dry-run" : "") + " from " +
-                               who);
-    return submit(std::move(job), std::chrono::seconds(600));
+    return queue(JobKind::kCalibrate,
+                 std::string("calibrate") + (request.value("dry_run", false) ? " --dry-run" : "") +
+                     (request.value("force", false) ? " --force" : ""),
+                 std::chrono::seconds(600));
   }
-  if (command == "snapshot") {
-    Job job;
-    job.kind = JobKind::kSnapshot;
-    job.source = "stationctl";
-    job.args = request;
-    log(Priority::kNotice, "control: snapshot from " + who);
-    return submit(std::move(job), std::chrono::seconds(120));
-  }
-  if (command == "reload") {
-    Job job;
-    job.kind = JobKind::kReload;
-    job.source = "stationctl";
-    log(Priority::kNotice, "control: reload from " + who);
-    return submit(std::move(job), std::chrono::seconds(120));
-  }
+  if (command == "snapshot") return queue(JobKind::kSnapshot, "snapshot", std::chrono::seconds(120));
+  if (command == "reload") return queue(JobKind::kReload, "reload", std::chrono::seconds(120));
   return error_reply("unknown command '" + command +
                      "'; known: status, measure, calibrate, snapshot, reload");
 }

@@ -1,4 +1,4 @@
-// Camera: the interface every camera backend implements (Aravis, V4L2, and later the simulator).
+// Camera: the interface every camera backend implements (Aravis, V4L2, the simulator's sim).
 #pragma once
 
 #include <chrono>

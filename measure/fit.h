@@ -21,7 +21,8 @@ namespace station::measure {
 //    precise on a partial arc: all five ellipse parameters come from the same arc.
 //  - kCircleAxis: the axis direction is known (the fixture holds the part): the points are
 //    projected along it onto a plane normal to it, where they lie on a circle of the part's
-//    radius. Three parameters instead of five, and far tighter (NOTES.md, last section).
+//    radius. Three parameters instead of five, and about five times tighter on a partial arc
+//    (docs/measurement.md, "Fits").
 //  - kCylinder: axis and radius fitted jointly to one or more profiles, for when the axis is not
 //    known; with several profiles along the part it also measures the axis.
 enum class FitModel { kEllipse, kCircleAxis, kCylinder };

@@ -1,4 +1,4 @@
-// The measurement result of DESIGN.md: diameter, uncertainty, decision, and its JSON form.
+// The measurement result: diameter, uncertainty, decision, and its JSON form.
 #pragma once
 
 #include <chrono>

@@ -72,9 +72,9 @@ struct StripeOptions {
   double psf_sigma_px = 0.7;
   // Hysteresis on the stripe's peak over the background (DN, after subtracting the laser-off
   // frame): points down to min_contrast_dn are linked, a polyline must reach start_contrast_dn.
-  // The low threshold follows a stripe into the dim end of the lit arc, where the laser grazes
-  // the part: on the paper rig 15 DN (5 times the noise of a subtracted pixel) keeps 127 degrees
-  // of arc where 30 DN kept 118, and the fits weight the dimmer points down. Without a laser-off
+  // The low threshold, 5 times the noise of a subtracted pixel, follows a stripe into the dim end
+  // of the lit arc where the laser grazes the part, and the fits weight the dimmer points down
+  // (docs/measurement.md, "Stripe centres", has the arc and scatter it gains). Without a laser-off
   // frame every pixel over it is searched, so ambient light above it costs time.
   double min_contrast_dn = 15.0;
   double start_contrast_dn = 60.0;

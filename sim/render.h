@@ -49,24 +49,17 @@ struct RenderedScene {
 // constant), 16 x 16 samples within two pixels of the laser sheet, 4 x 55 samples where regions
 // meet (edges resolved to 1/220 of a pixel's area).
 //
-// The ambient layer is integrated over each half-pixel, blurred at that resolution with the
-// Gaussian PSF of sensor.psf_sigma_px (cv::GaussianBlur, replicated border) and averaged 2 x 2
-// into pixels, which approximates the physical order (lens blur, then integration over the
-// pixel): blurring after full-pixel integration locks edges to pixel centres, and cv::cornerSubPix
-// on the paper's checkerboard then errs by 0.046 px RMS instead of the 0.027 px that finer
-// steps converge to (measured).
-//
-// The laser layer is made the same way: integrated over half-pixels, blurred, averaged 2 x 2. The
-// sheet is narrower than a pixel, so the scene blurs it analytically by kLaserSceneBlurPx, enough
-// for half-pixel samples to hold it without aliasing (CylinderScene::laser_at), and the rest of
-// the PSF, sqrt(psf^2 - 0.25^2), is a convolution. The analytic blur spreads the stripe across
-// its local tangent, which is exact only where the stripe is straight and the surface seen
-// evenly across it; a lens blurs in two dimensions, which pulls a curved stripe's ridge towards
-// its centre of curvature by (blur variance) x curvature / 2. Blurring all of the PSF
-// analytically (as this renderer did before) left that pull out and skewed the stripe where a
-// camera sees the surface at a grazing angle, by up to 0.04 px: at the paper rig's arc ends,
-// enough for a -0.013 mm diameter bias (docs/simulator.md). The layer is then multiplied by the
-// speckle pattern, seeded by speckle_seed: speckle belongs to the scene, not to the exposure.
+// Both layers are integrated over half-pixels, blurred at that resolution with the Gaussian PSF
+// of sensor.psf_sigma_px (cv::GaussianBlur, replicated border) and averaged 2 x 2 into pixels:
+// lens blur, then integration over the pixel, as in a camera, since blurring after full-pixel
+// integration locks edges to pixel centres. The laser sheet is narrower than a pixel, so the
+// scene first widens it analytically by kLaserSceneBlurPx, enough for half-pixel samples to hold
+// it without aliasing (CylinderScene::laser_at), and the rest of the PSF, sqrt(psf^2 - 0.25^2),
+// is a convolution: a lens blurs in two dimensions, which pulls a curved stripe's ridge towards
+// its centre of curvature by (blur variance) x curvature / 2. The laser layer is then multiplied
+// by the speckle pattern, seeded by speckle_seed: speckle belongs to the scene, not to the
+// exposure. docs/simulator.md ("How an image is rendered") has the figures, and why an
+// all-analytic laser blur was given up.
 RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, const Scene& scene,
                            std::uint64_t speckle_seed);
 

@@ -9,7 +9,7 @@
 namespace station::sim {
 
 struct CylinderPart {
-  double diameter_mm = 101.417;  // the paper's part (NOTES.md: mean of 9 measurements)
+  double diameter_mm = 101.417;  // the seed paper's part (sec. 4.2: mean of 9 measurements)
   Eigen::Vector3d axis_point{70.0, 120.0, 70.0};  // centre of the part, world (target) frame, mm
   Eigen::Vector3d axis_direction{0.0, 1.0, 0.0};  // unit
   double length_mm = 200.0;  // flat end caps at axis_point +- length/2 along the axis
