@@ -13,7 +13,7 @@ namespace {
 
 using namespace station;
 
-// Arg 0: camera (0 left, 1 right). The budget is 1 s per 1280 x 1024 render on one
+// Arg 0: camera (0 left, 1 right). The goal's budget is 1 s per 1280 x 1024 render on one
 // core, so OpenCV's own threads are switched off.
 const sim::SimCamera& camera(int k) {
   static const sim::SimRig rig = sim::default_rig();

@@ -1,4 +1,4 @@
-// Published parameters of the seed paper's rig (NOTES.md, "Published numbers").
+// Published parameters of the seed paper's rig (seed paper sec. 4.1, with the corrected right R).
 #include "calib/paper_rig.h"
 
 #include <Eigen/Dense>

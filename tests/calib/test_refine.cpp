@@ -31,7 +31,7 @@ RefineOptions paper_options() {
 }
 
 void expect_exact(const Camera& truth, const RefineOptions& options) {
-  constexpr double kRelTol = 1e-6;  // issue: every parameter back to 1e-6 relative, noise-free
+  constexpr double kRelTol = 1e-6;  // goal: every parameter back to 1e-6 relative, noise-free
   const Point3List world = paper_target().points();
   const CameraCalibration c = calibrate_camera(world, testing::project_all(truth, world),
                                                truth.image_size, options, truth.name);

@@ -13,7 +13,8 @@ namespace station::calib {
 namespace {
 
 TEST(Rig, PaperGeometryMatchesTheNotes) {
-  // NOTES.md: a baseline of about 211 mm and optical axes converging at about 21 degrees.
+  // The seed paper's published poses (sec. 4.1) imply a baseline of about 211 mm and optical axes
+  // converging at about 21 degrees.
   const StereoRig rig = paper_rig();
   const RigGeometry g = rig_geometry(rig.left, rig.right);
   EXPECT_NEAR(g.baseline_mm, 211.0, 2.0);

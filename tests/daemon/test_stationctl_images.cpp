@@ -22,8 +22,8 @@ namespace {
 using ::testing::HasSubstr;
 using json = nlohmann::json;
 
-// Limits of the issue: rms_px at most 0.1, fx and fy within 0.1% of the truth, the principal
-// point within 1 px (renders at the default sensor noise of station-sim).
+// Limits (docs/calibration.md, "How good is good"): rms_px at most 0.1, fx and fy within 0.1% of
+// the truth, the principal point within 1 px (renders at the default sensor noise of station-sim).
 constexpr double kMaxRmsPx = 0.1;
 constexpr double kFocalRel = 0.001;
 constexpr double kPrincipalPx = 1.0;

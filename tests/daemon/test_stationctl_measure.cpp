@@ -65,7 +65,7 @@ class MeasureCli : public ::testing::Test {
 };
 std::string MeasureCli::dir_;
 
-TEST_F(MeasureCli, OnePairGivesTheDiameterAndTheIssuesFields) {
+TEST_F(MeasureCli, OnePairGivesTheDiameterAndTheResultFields) {
   const CtlResult r = run_command(measure() + " --images" + on(2) + " --off" + off(2) +
                                   " --axis 0,1,0 --nominal 101.417 --tolerance 0.2 --json");
   ASSERT_EQ(r.status, 0) << r.err;

@@ -17,7 +17,7 @@
 namespace station::measure {
 namespace {
 
-// Scenario (NOTES.md, last section): the paper's cylinder, diameter 101.417 mm, cut by a laser
+// Scenario (docs/measurement.md, "Fits"): the paper's cylinder, diameter 101.417 mm, cut by a laser
 // plane tilted 0 to 30 degrees from the axis normal; 300 points on a 140-degree lit arc; 3D
 // Gaussian noise of 0.01 mm per coordinate.
 constexpr double kDiameterMm = 101.417;

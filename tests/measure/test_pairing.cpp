@@ -17,8 +17,8 @@
 namespace station::measure {
 namespace {
 
-// Scene: the paper rig (NOTES.md) looking at a cylinder of diameter 101.417 mm lying along the
-// world Y axis 55 mm above the floor plane, cut by a laser plane nearly normal to the baseline
+// Scene: the paper rig (calib/paper_rig.h) looking at a cylinder of diameter 101.417 mm lying along
+// the world Y axis 55 mm above the floor plane, cut by a laser plane nearly normal to the baseline
 // (world Y), tilted 10 degrees; the lit arc spans 140 degrees around the direction of the cameras.
 constexpr double kDiameterMm = 101.417;
 constexpr double kArcDeg = 140.0;

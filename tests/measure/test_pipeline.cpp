@@ -70,9 +70,9 @@ void* realloc(void* p, size_t n) {
 namespace station::measure {
 namespace {
 
-// Scene: the paper rig (NOTES.md), a cylinder of diameter 101.417 mm lying along world Y 55 mm
-// above the floor, a laser plane normal to the baseline tilted `tilt` degrees, 140 degrees of lit
-// arc facing the cameras. Images: 1280 x 1024, 8 bit, a Gaussian stripe of 1/e^2 width 3 px and
+// Scene: the paper rig (calib/paper_rig.h), a cylinder of diameter 101.417 mm lying along world Y
+// 55 mm above the floor, a laser plane normal to the baseline tilted `tilt` degrees, 140 degrees of
+// lit arc facing the cameras. Images: 1280 x 1024, 8 bit, a Gaussian stripe of 1/e^2 width 3 px and
 // 180 DN over a structured ambient of 20 to 80 DN, 2 DN of noise in every frame.
 constexpr double kDiameterMm = 101.417;
 constexpr double kArcDeg = 140.0;

@@ -2,16 +2,16 @@
 // on the analytic painter of test_pipeline.cpp: speckle, pixel integration, shot and read noise,
 // 8-bit frames, the renderer's true calibration (what calib.yaml holds).
 //
-// Scenario (from the issue): the paper rig, the default part (101.417 mm, axis along world Y),
-// laser sheet y = 120 mm, 138 degrees of lit arc, default sensor, speckle contrast 0.1; Steger
-// stripes; circle-axis (axis 0, 1, 0) and ellipse fits. Each of the 30 trials is an independent
-// part: its own speckle (render_clean with the trial's speckle seed) and its own noise (laser-on
-// and laser-off exposures). SensorNoiseOnly repeats the trials with the speckle off, so that the
-// sensor's share and the speckle's share show apart.
+// Scenario (docs/measurement.md, "Goals and gaps"): the paper rig, the default part (101.417 mm,
+// axis along world Y), laser sheet y = 120 mm, 138 degrees of lit arc, default sensor, speckle
+// contrast 0.1; Steger stripes; circle-axis (axis 0, 1, 0) and ellipse fits. Each of the 30 trials
+// is an independent part: its own speckle (render_clean with the trial's speckle seed) and its own
+// noise (laser-on and laser-off exposures). SensorNoiseOnly repeats the trials with the speckle
+// off, so that the sensor's share and the speckle's share show apart.
 //
-// Limits (from the issue): circle-axis |mean error| <= 0.005 mm and 1-sigma <= 0.010 mm; ellipse
-// |mean error| <= 0.03 mm; for both, the mean reported uncertainty within 30% of the sigma seen;
-// stripe centres within 0.05 px RMS of truth.json.
+// Limits (docs/measurement.md, "Goals and gaps"): circle-axis |mean error| <= 0.005 mm and 1-sigma
+// <= 0.010 mm; ellipse |mean error| <= 0.03 mm; for both, the mean reported uncertainty within 30%
+// of the sigma seen; stripe centres within 0.05 px RMS of truth.json.
 //
 // Met: circle-axis |mean| (+0.0017 mm, standard error 0.0047) and ellipse |mean| (+0.029 mm,
 // standard error 0.034, so met in the mean but not shown to 0.03 by 30 trials); both uncertainty
@@ -22,7 +22,7 @@
 // shows why: the speckle multiplies the Cramer-Rao bound of each stripe centre by 2.3, and the
 // scatter by as much; 0.010 mm would need centres better than the sensor's bound alone. A single
 // profile at speckle contrast 0.1 cannot reach 0.010 mm on this geometry. The test asserts the
-// figures met today so that a regression shows, and prints the issue's limits.
+// figures met today so that a regression shows, and prints the goal's limits.
 //
 // The systematic -0.013 mm that these trials showed before (and -0.08 mm at D 20) was the
 // renderer's: it blurred the laser analytically across the stripe's tangent, which skewed the
@@ -71,11 +71,11 @@ constexpr double kSeenNoiseCircleSigmaMm = 0.0112;
 // GAP: met today, with their measured values (build/tests/measure_test_rendered_accuracy).
 // Speckle and noise: circle-axis mean +0.0017, sigma 0.026, reported 0.027; ellipse mean +0.029,
 // sigma 0.19, reported 0.20.
-constexpr double kMetCircleSigmaMm = 0.035;  // issue 0.010
-constexpr double kMetEllipseMeanMm = 0.12;   // issue 0.03; 3.5 standard errors
+constexpr double kMetCircleSigmaMm = 0.035;  // goal 0.010
+constexpr double kMetEllipseMeanMm = 0.12;   // goal 0.03; 3.5 standard errors
 // Speckle off: circle-axis mean +0.0035, sigma 0.0113, reported 0.0109; ellipse mean +0.007,
 // sigma 0.088, reported 0.081.
-constexpr double kMetNoiseCircleSigmaMm = 0.015;  // issue 0.010
+constexpr double kMetNoiseCircleSigmaMm = 0.015;  // goal 0.010
 constexpr double kMetNoiseEllipseMeanMm = 0.05;   // 3 standard errors
 
 using trials::rendered_options;
@@ -199,7 +199,7 @@ class RenderedAccuracy : public ::testing::Test {
         t.ellipse.sigma / std::sqrt(t.ellipse.n), t.ellipse.sigma, t.ellipse.reported);
     auto verdict = [](bool ok) { return ok ? "met" : "NOT MET (gap)"; };
     std::printf(
-        "issue limits: circle |mean| <= %.3f: %s; circle sigma <= %.3f: %s; ellipse |mean| <= "
+        "goal limits: circle |mean| <= %.3f: %s; circle sigma <= %.3f: %s; ellipse |mean| <= "
         "%.3f: %s; reported/seen within %.0f%%: circle %.2f %s, ellipse %.2f %s\n",
         kCircleMeanLimitMm, verdict(std::abs(t.circle.mean) <= kCircleMeanLimitMm),
         kCircleSigmaLimitMm, verdict(t.circle.sigma <= kCircleSigmaLimitMm), kEllipseMeanLimitMm,
@@ -219,10 +219,10 @@ sim::CylinderScene* RenderedAccuracy::scene_ = nullptr;
 sim::CylinderScene* RenderedAccuracy::quiet_scene_ = nullptr;
 sim::StripeTruth* RenderedAccuracy::truth_ = nullptr;
 
-// The issue's stripe limit on rendered images, and what each stage does to the truth: stripe
+// The goal's stripe limit on rendered images, and what each stage does to the truth: stripe
 // centres against truth.json's polylines (RMS, bias along the stripe in tenths, the part of the
 // lit arc covered), pairing, and the triangulated points against the true cylinder.
-// Limits: stripe RMS <= 0.05 px per camera (issue); at least 80% of the truth's lit arc kept;
+// Limits: stripe RMS <= 0.05 px per camera (goal); at least 80% of the truth's lit arc kept;
 // triangulated points within 0.05 mm RMS of the true surface (measured 0.027) and on the laser
 // plane y = 120 within 0.01 mm on average.
 TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
@@ -344,21 +344,21 @@ TEST_F(RenderedAccuracy, NoiseFreeFramesHaveNoBias) {
 
 TEST_F(RenderedAccuracy, ThirtySeeds) {
   const Trials t = run_trials(true);
-  // Met: the issue's limit on the circle-axis mean.
+  // Met: the goal's limit on the circle-axis mean.
   EXPECT_LE(std::abs(t.circle.mean), kCircleMeanLimitMm);
-  // GAP: the limits honestly met today, not the issue's (see the constants at the top).
+  // GAP: the limits honestly met today, not the goal's (see the constants at the top).
   EXPECT_LE(t.circle.sigma, kMetCircleSigmaMm);
   EXPECT_LE(std::abs(t.ellipse.mean), kMetEllipseMeanMm);
-  // Met: the issue's limit.
+  // Met: the goal's limit.
   EXPECT_NEAR(t.circle.ratio(), 1.0, kUncertaintyRatioTolerance);
   EXPECT_NEAR(t.ellipse.ratio(), 1.0, kUncertaintyRatioTolerance);
 }
 
 TEST_F(RenderedAccuracy, SensorNoiseOnly) {
   const Trials t = run_trials(false);
-  // Met: the issue's limit on the circle-axis mean.
+  // Met: the goal's limit on the circle-axis mean.
   EXPECT_LE(std::abs(t.circle.mean), kCircleMeanLimitMm);
-  // GAP: the limits honestly met today, not the issue's (see the constants at the top).
+  // GAP: the limits honestly met today, not the goal's (see the constants at the top).
   EXPECT_LE(t.circle.sigma, kMetNoiseCircleSigmaMm);
   EXPECT_LE(std::abs(t.ellipse.mean), kMetNoiseEllipseMeanMm);
   EXPECT_NEAR(t.circle.ratio(), 1.0, kUncertaintyRatioTolerance);
@@ -419,7 +419,7 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
 // on the same section geometry (a cylinder looks the same wherever along its axis it is cut).
 // Each trial renders both cameras once without speckle and multiplies the laser layer by a new
 // speckle pattern per profile (what render_clean does with a speckle seed), then exposes it
-// with fresh noise. Limits: with kProfiles = 12 profiles per measurement, the issue's circle-axis
+// with fresh noise. Limits: with kProfiles = 12 profiles per measurement, the goal's circle-axis
 // limits, |mean| <= 0.005 mm and sigma <= 0.010 mm, and the reported uncertainty within 30% of
 // the scatter, over 24 trials. Measured: mean +0.0023 mm (standard error 0.0018), sigma 0.0088
 // mm (one profile: 0.0277 over 200 such profiles, / sqrt(12) = 0.0080), reported 0.0081 mm.
@@ -467,7 +467,7 @@ TEST_F(RenderedAccuracy, SeveralProfilesOfAMovingPart) {
   const Stats st = summarise(err, unc);
   std::printf(
       "%d profiles of a moving part, %d trials: circle-axis mean error %+.4f mm (standard error "
-      "%.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); issue limits |mean| <= %.3f, sigma <= "
+      "%.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); goal limits |mean| <= %.3f, sigma <= "
       "%.3f\n",
       kProfiles, kTrials, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported, st.ratio(),
       kCircleMeanLimitMm, kCircleSigmaLimitMm);

@@ -1,10 +1,10 @@
-// The measurement issue's scenarios beyond the default scene (test_rendered_accuracy.cpp): other
+// The measurement goals' scenarios beyond the default scene (test_rendered_accuracy.cpp): other
 // diameters, a tilted laser, and a calibration made from rendered target images.
 //
-// Common to all (from the issue): the paper rig (sim::default_rig()), the cylinder scene of
-// sim::default_cylinder_scene(D, tilt) (axis through (70, 120, 70) along world Y, laser sheet
-// through the axis point, default sensor, speckle contrast 0.1), Steger stripes, circle-axis
-// (known axis (0, 1, 0)) and ellipse fits through measure::Pipeline. Every trial is an
+// Common to all (docs/measurement.md, "Goals and gaps"): the paper rig (sim::default_rig()), the
+// cylinder scene of sim::default_cylinder_scene(D, tilt) (axis through (70, 120, 70) along world Y,
+// laser sheet through the axis point, default sensor, speckle contrast 0.1), Steger stripes,
+// circle-axis (known axis (0, 1, 0)) and ellipse fits through measure::Pipeline. Every trial is an
 // independent part and exposure: render_clean with its own speckle seed, then laser-on and
 // laser-off frames with their own noise seeds, all derived from the trial's seed.
 //
@@ -21,14 +21,15 @@
 //    kSeedsChain seeds with that calibration and, on the same frames, with the true one: the
 //    difference is the calibration's share.
 //
-// Limits (from the issue, for each scenario as for the default scene): circle-axis |mean error|
+// Limits (docs/measurement.md, "Goals and gaps", for each scenario as for the default scene):
+// circle-axis |mean error|
 // <= 0.005 mm and 1-sigma scatter <= 0.010 mm; ellipse |mean error| <= 0.03 mm; for both, the
 // mean reported uncertainty within 30% of the scatter seen. Each scenario prints its figures
 // against these limits (met / NOT MET) and asserts the looser limits that hold today, each marked
-// GAP with the issue's limit next to it.
+// GAP with the goal's limit next to it.
 //
-// Seeds: 30 for the chain (the issue's figure), 12 for each of the seven secondary scenarios
-// (fewer than the issue's 30, to keep the cost down: every trial renders both cameras again,
+// Seeds: 30 for the chain (the goal's figure), 12 for each of the seven secondary scenarios
+// (fewer than the goal's 30, to keep the cost down: every trial renders both cameras again,
 // render_clean being about 0.15 s per camera). The file takes about 1 CPU-minute (80 s with
 // system time; 3 minutes of wall time on the shared build machine at a load of 9 on 2 cores).
 // With 12 seeds a sigma is known to about +-20% and a mean to about 0.3 sigma.
@@ -75,7 +76,7 @@ int seeds_or(int n) {
   return e ? std::atoi(e) : n;
 }
 
-// The issue's limits.
+// The goal's limits.
 constexpr double kCircleMeanLimitMm = 0.005;
 constexpr double kCircleSigmaLimitMm = 0.010;
 constexpr double kEllipseMeanLimitMm = 0.03;
@@ -92,7 +93,7 @@ struct MetLimits {
   double ratio_max;
 };
 
-// GAP: the issue's limits (circle-axis |mean| <= 0.005 mm, sigma <= 0.010 mm; ellipse |mean| <=
+// GAP: the goal's limits (circle-axis |mean| <= 0.005 mm, sigma <= 0.010 mm; ellipse |mean| <=
 // 0.03 mm; reported within 30% of seen) are not all met by any scenario: with independent
 // speckle per part, one profile's circle-axis scatter is 0.018 to 0.08 mm, which is what the
 // stripe's information allows (test_rendered_accuracy.cpp, CentreBoundUnderSpeckle). The limits
@@ -140,11 +141,11 @@ constexpr double kMetArcFraction = 0.8;
 constexpr MetLimits kMetChain{0.015, 0.035, 0.35, 0.45, 0.6, 2.0};
 // The calibration's share (calibrated minus true, mean over the frames): over target seeds 1 to
 // 6 it was -0.0013 to +0.0074 mm for circle-axis (about 0.004 mm RMS, so it alone nearly fills
-// the issue's 0.005 mm) and -0.007 to +0.005 mm for the ellipse. 0.02 mm is a scale error of
+// the goal's 0.005 mm) and -0.007 to +0.005 mm for the ellipse. 0.02 mm is a scale error of
 // 0.02%.
 constexpr double kMetCalibShareCircleMm = 0.02;
 constexpr double kMetCalibShareEllipseMm = 0.03;
-// The calibration itself, the issue's limits for `stationctl calibrate --images` (as in
+// The calibration itself, the goal's limits for `stationctl calibrate --images` (as in
 // tests/daemon/test_stationctl_images.cpp); met: rms 0.014 to 0.017 px, fx and fy within 0.025%,
 // principal points within 0.34 px.
 constexpr double kCalibRmsLimitPx = 0.1;
@@ -354,7 +355,7 @@ void print_series(const char* model, const Series& s, int seeds) {
   if (s.invalid) std::printf("[ figures  ]   first invalid: %s\n", s.first_reason.c_str());
 }
 
-// Prints the figures against the issue's limits and asserts the limits met today.
+// Prints the figures against the goal's limits and asserts the limits met today.
 void report_and_check(const std::string& name, const Series& circle, const Series& ellipse,
                       int seeds, const MetLimits& met, double truth_arc_deg) {
   SCOPED_TRACE(name);
@@ -379,7 +380,7 @@ void report_and_check(const std::string& name, const Series& circle, const Serie
   EXPECT_LE(c.ratio(), met.ratio_max);
   EXPECT_GE(e.ratio(), met.ratio_min);
   EXPECT_LE(e.ratio(), met.ratio_max);
-  // GAP: the issue gives no limit for the arc.
+  // GAP: the goals give no limit for the arc.
   EXPECT_GE(mean_of(circle.arc), kMetArcFraction * truth_arc_deg);
   EXPECT_GE(mean_of(ellipse.arc), kMetArcFraction * truth_arc_deg);
 }
@@ -449,7 +450,7 @@ TEST_F(RenderedScenarios, LaserTilt) {
         "[ figures  ]   major axis error: ellipse %+.3f mm (sigma %.3f), circle-axis %+.3f mm "
         "(sigma %.3f)\n",
         em.mean, em.sigma, cm.mean, cm.sigma);
-    // GAP: the issue gives no limit for the major axis.
+    // GAP: the goals give no limit for the major axis.
     EXPECT_LE(std::abs(em.mean), kMetEllipseMajorMm) << name;
     EXPECT_LE(std::abs(cm.mean), kMetCircleMajorMm) << name;
     std::printf("[ timing   ]   %s: %.1f s\n", name, seconds_since(t0));
@@ -541,7 +542,7 @@ TEST_F(RenderedScenarios, CalibratedFromImages) {
       "[ figures  ]   calibration's share: circle-axis %+.4f mm (sigma %.4f), ellipse "
       "%+.4f mm (sigma %.4f)\n",
       sc.mean, sc.sigma, se.mean, se.sigma);
-  // GAP: the issue gives no separate limit for the calibration's share.
+  // GAP: the goals give no separate limit for the calibration's share.
   EXPECT_LE(std::abs(sc.mean), kMetCalibShareCircleMm);
   EXPECT_LE(std::abs(se.mean), kMetCalibShareEllipseMm);
   std::printf("[ timing   ]   chain: %.1f s\n", seconds_since(t0));

@@ -17,14 +17,14 @@ namespace {
 
 // Scenario: the paper rig, the default part (101.417 mm along world Y at (70, 120, 70)) and
 // laser (sheet y = 120, source 500 mm from the axis), default sensor, left and right cameras.
-// Limits (from the issue): over the well-lit middle of the arc (|angle| < 25 deg from the
-// laser's direction) the stripe peaks 200 DN +- 25% over an ambient of 20 DN +- 25%, and its
-// 1/e^2 width across the stripe is 2.5..3.5 px. Wherever the stripe is bright (peak > 40 DN)
-// and within 45 degrees of the image's vertical: the speckle contrast of its peak is 0.07..0.13;
-// the intensity centroid across the stripe of a noise-free render without speckle lies within
-// 0.02 px of the truth (the issue asks 0.1 px; the 8-bit frame is held to that); with the default
-// speckle, which moves the centroid as real speckle does, the RMS offset stays below 0.05 px and
-// 95% of the rows lie within 0.1 px.
+// Limits (docs/measurement.md, "Goals and gaps"): over the well-lit middle of the arc (|angle| < 25
+// deg from the laser's direction) the stripe peaks 200 DN +- 25% over an ambient of 20 DN +- 25%,
+// and its 1/e^2 width across the stripe is 2.5..3.5 px. Wherever the stripe is bright (peak > 40
+// DN) and within 45 degrees of the image's vertical: the speckle contrast of its peak is
+// 0.07..0.13; the intensity centroid across the stripe of a noise-free render without speckle lies
+// within 0.02 px of the truth (the goal is 0.1 px; the 8-bit frame is held to that); with the
+// default speckle, which moves the centroid as real speckle does, the RMS offset stays below 0.05
+// px and 95% of the rows lie within 0.1 px.
 constexpr double kPeakDn = 200.0;
 constexpr double kAmbientDn = 20.0;
 constexpr double kLevelTolerance = 0.25;
@@ -142,7 +142,7 @@ TEST_F(CylinderRender, TruthArcIsAbout140DegreesAndInsideBothImages) {
   }
 }
 
-TEST_F(CylinderRender, PeakAmbientAndWidthMatchTheIssue) {
+TEST_F(CylinderRender, PeakAmbientAndWidthMatchTheSpecification) {
   for (int k = 0; k < 2; ++k) {
     const CameraRender& r = *flat_[k];
     std::vector<double> peaks, widths, ambient;
@@ -226,7 +226,7 @@ TEST_F(CylinderRender, StripeCentroidLiesOnTheTruth) {
 
 TEST_F(CylinderRender, QuantisedNoiseFreeFramesAgree) {
   // The 8-bit frames (laser on minus laser off, noise-free, no speckle) give the same centroids
-  // to within the issue's 0.1 px: rounding to DN moves them by about 0.01 px.
+  // to within the goal's 0.1 px: rounding to DN moves them by about 0.01 px.
   for (int k = 0; k < 2; ++k) {
     ExposeOptions on;
     on.noise_scale = 0.0;

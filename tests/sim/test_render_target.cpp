@@ -26,7 +26,7 @@ namespace {
 //
 // The area centroid is not the projection of the dot's centre (truth.json's "left"/"right"):
 // perspective moves it, on this rig by 0.045 px on average and 0.068 px at most (measured here),
-// so the "within 0.02 px of the projected centre" cannot hold for 8 mm dots and the
+// so the goal "within 0.02 px of the projected centre" cannot hold for 8 mm dots and the
 // comparison is made against the area centroid instead. The test pins that perspective offset
 // between 0.02 and 0.08 px so that a change of the truth's meaning shows.
 constexpr double kCentroidVsAreaCentroidPx = 0.01;

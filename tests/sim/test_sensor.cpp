@@ -41,7 +41,7 @@ void check_flat(const SensorModel& s, double target_dn, std::uint64_t seed) {
   EXPECT_NEAR(sd[0], expected, kStdTolerance * expected);
 }
 
-TEST(Sensor, DefaultsMatchTheIssue) {
+TEST(Sensor, DefaultsMatchTheSpecification) {
   const SensorModel s;
   EXPECT_EQ(s.bit_depth, 8);
   EXPECT_DOUBLE_EQ(s.full_well_e, 10000.0);
