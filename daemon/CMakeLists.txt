@@ -37,7 +37,7 @@ target_link_libraries(station_daemon_report
   PUBLIC station::options station::calib nlohmann_json::nlohmann_json)
 
 # The station: state, the measurement cycle, calibration on request; everything above joined.
-add_library(station_daemon station.cpp)
+add_library(station_daemon station.cpp station_calibrate.cpp)
 add_library(station::daemon ALIAS station_daemon)
 target_link_libraries(station_daemon
   PUBLIC station_daemon_config station_daemon_store station_daemon_plc station_daemon_service

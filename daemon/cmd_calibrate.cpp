@@ -2,10 +2,10 @@
 #include "daemon/cmd_calibrate.h"
 
 #include <algorithm>
-#include <filesystem>
 #include <cctype>
 #include <charconv>
 #include <cmath>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
@@ -224,9 +224,8 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
     if (!e.overlay().empty()) {
       // Without --report the overlay goes to the temporary directory, not into the caller's
       // working directory unasked; the message says where.
-      const std::string dir = a.report_dir.empty()
-                                  ? std::filesystem::temp_directory_path().string()
-                                  : a.report_dir;
+      const std::string dir =
+          a.report_dir.empty() ? std::filesystem::temp_directory_path().string() : a.report_dir;
       const bool is_left = std::string_view(e.what()).rfind("left", 0) == 0;
       const std::string path = dir + (is_left ? "/left_detection.png" : "/right_detection.png");
       try {
@@ -255,12 +254,12 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
   if (!a.report_dir.empty()) {
     // Residual vectors drawn 100 times longer: a technician sees at a glance whether the
     // calibration is good (short, random arrows) or not (long or systematic ones).
-    calib::save_overlay(a.report_dir + "/left_overlay.png",
-                        calib::draw_detection_overlay(left, s.left, target,
-                                                      s.stereo.left.camera, 100.0));
-    calib::save_overlay(a.report_dir + "/right_overlay.png",
-                        calib::draw_detection_overlay(right, s.right, target,
-                                                      s.stereo.right.camera, 100.0));
+    calib::save_overlay(
+        a.report_dir + "/left_overlay.png",
+        calib::draw_detection_overlay(left, s.left, target, s.stereo.left.camera, 100.0));
+    calib::save_overlay(
+        a.report_dir + "/right_overlay.png",
+        calib::draw_detection_overlay(right, s.right, target, s.stereo.right.camera, 100.0));
   }
   if (!a.out.empty()) {
     calib::save_calibration(a.out, calib::make_calibration_data(s.stereo, report.target_id));
@@ -274,7 +273,8 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
           << s.bias_iterations << " recalibrations)";
     }
     out << "\n";
-    if (!a.report_dir.empty()) out << "report       " << a.report_dir << "/{left,right}_overlay.png\n";
+    if (!a.report_dir.empty())
+      out << "report       " << a.report_dir << "/{left,right}_overlay.png\n";
   }
   return print_report(report, a.json, out, err);
 }
@@ -395,12 +395,13 @@ Command add_calibrate_command(CLI::App& parent) {
                                    "the running stationd)");
                 }
               }
-              return run_online_calibrate(args->socket, args->dry_run, args->force, args->json,
-                                          out, err);
+              return run_online_calibrate(args->socket, args->dry_run, args->force, args->json, out,
+                                          err);
             }
             if (args->dry_run || args->force) {
-              throw UsageError("--dry-run and --force go with the online form (stationd); offline, "
-                               "leave out --out to save nothing");
+              throw UsageError(
+                  "--dry-run and --force go with the online form (stationd); offline, "
+                  "leave out --out to save nothing");
             }
             args->terms_given = terms->count() > 0;
             return run_calibrate(*args, out, err);

@@ -300,8 +300,8 @@ Command add_measure_command(CLI::App& parent) {
   CLI::App* app_ref = app;
   return {app, [args, nominal, tolerance, app_ref](std::ostream& out, std::ostream& err) {
             if (args->calib.empty() && args->images.empty()) {
-              for (const char* name : {"--off", "--model", "--axis", "--nominal", "--tolerance",
-                                       "--overlay"}) {
+              for (const char* name :
+                   {"--off", "--model", "--axis", "--nominal", "--tolerance", "--overlay"}) {
                 if (app_ref->count(name) > 0) {
                   throw UsageError(std::string(name) +
                                    " belongs to the offline form: give --calib C.yaml and "
@@ -311,9 +311,12 @@ Command add_measure_command(CLI::App& parent) {
               }
               return run_online_measure(args->socket, args->part_id, args->json, out, err);
             }
-            if (args->calib.empty()) throw UsageError("--images needs --calib C.yaml, the stereo calibration");
-            if (args->images.empty()) throw UsageError("--calib needs --images L.png R.png, the laser-on images");
-            if (!args->part_id.empty()) throw UsageError("--part goes with the online form (stationd), not with --images");
+            if (args->calib.empty())
+              throw UsageError("--images needs --calib C.yaml, the stereo calibration");
+            if (args->images.empty())
+              throw UsageError("--calib needs --images L.png R.png, the laser-on images");
+            if (!args->part_id.empty())
+              throw UsageError("--part goes with the online form (stationd), not with --images");
             args->nominal_given = nominal->count() > 0;
             args->tolerance_given = tolerance->count() > 0;
             return run_measure(*args, out, err);

@@ -160,19 +160,19 @@ int run_online_calibrate(const std::string& socket, bool dry_run, bool force, bo
     const json& report = reply["report"];
     for (const json& c : report.value("cameras", json::array())) {
       char line[256];
-      std::snprintf(line, sizeof line, "%-6s       RMS %.4f px over %s points\n",
-                    text(c, "name").c_str(),
-                    c.contains("rms_px") && c["rms_px"].is_number() ? c["rms_px"].get<double>()
-                                                                    : NAN,
-                    text(c, "n_points").c_str());
+      std::snprintf(
+          line, sizeof line, "%-6s       RMS %.4f px over %s points\n", text(c, "name").c_str(),
+          c.contains("rms_px") && c["rms_px"].is_number() ? c["rms_px"].get<double>() : NAN,
+          text(c, "n_points").c_str());
       out << line;
     }
     if (report.contains("stereo") && report["stereo"].is_object()) {
       out << "rig          baseline " << mm(report["stereo"], "baseline_mm") << " mm, epipolar RMS "
           << mm(report["stereo"], "epipolar_rms_px") << " px\n";
     }
-    out << "change       " << (reply["change_mm"].is_number() ? mm(reply, "change_mm") + " mm"
-                                                               : std::string("no current calibration"))
+    out << "change       "
+        << (reply["change_mm"].is_number() ? mm(reply, "change_mm") + " mm"
+                                           : std::string("no current calibration"))
         << "\n";
     for (const json& path : reply.value("overlays", json::array())) {
       out << "overlay      " << path.get<std::string>() << "\n";
@@ -195,7 +195,8 @@ int run_online_calibrate(const std::string& socket, bool dry_run, bool force, bo
 
 Command add_status_command(CLI::App& parent) {
   auto args = std::make_shared<OnlineArgs>();
-  CLI::App* app = parent.add_subcommand("status", "Show stationd's state, calibration and last result");
+  CLI::App* app =
+      parent.add_subcommand("status", "Show stationd's state, calibration and last result");
   add_common(app, *args);
   return {app, [args](std::ostream& out, std::ostream& err) {
             const json reply = ask(args->socket, {{"command", "status"}}, std::chrono::seconds(10));
@@ -239,18 +240,18 @@ Command add_reload_command(CLI::App& parent) {
   CLI::App* app = parent.add_subcommand(
       "reload", "Make stationd read its configuration and calibration again (as SIGHUP does)");
   add_common(app, *args);
-  return {app, [args](std::ostream& out, std::ostream& err) {
-            const json reply = ask(args->socket, {{"command", "reload"}}, std::chrono::seconds(150));
-            if (!reply.value("ok", false)) return refused(reply, args->json, out, err);
-            if (args->json) {
-              out << reply.dump() << "\n";
-            } else {
-              out << "reloaded; applied: " << reply.value("applied", json::array()).dump()
-                  << "; need a restart: " << reply.value("need_restart", json::array()).dump()
-                  << "\n";
-            }
-            return kExitOk;
-          }};
+  return {
+      app, [args](std::ostream& out, std::ostream& err) {
+        const json reply = ask(args->socket, {{"command", "reload"}}, std::chrono::seconds(150));
+        if (!reply.value("ok", false)) return refused(reply, args->json, out, err);
+        if (args->json) {
+          out << reply.dump() << "\n";
+        } else {
+          out << "reloaded; applied: " << reply.value("applied", json::array()).dump()
+              << "; need a restart: " << reply.value("need_restart", json::array()).dump() << "\n";
+        }
+        return kExitOk;
+      }};
 }
 
 }  // namespace station::daemon

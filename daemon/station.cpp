@@ -23,6 +23,7 @@
 #include "calib/triangulate.h"
 #include "daemon/log.h"
 #include "daemon/report.h"
+#include "daemon/station_util.h"
 #include "drivers/capture_cycle.h"
 #include "drivers/error.h"
 #include "drivers/registry.h"
@@ -31,16 +32,14 @@
 
 namespace station::daemon {
 
-struct Station::Devices {
-  std::unique_ptr<drivers::TriggerOutput> trigger_output;
-  std::unique_ptr<drivers::Laser> laser;
-  std::unique_ptr<drivers::Camera> left, right;
-  std::unique_ptr<drivers::StereoCapture> stereo;
-};
-
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using detail::compact_utc;
+using detail::error_reply;
+using detail::format_mm;
+using detail::ok_reply;
+using detail::sim_station_name;
 using nlohmann::json;
 
 // A measurement that cannot be captured is retried this often before it is given up as invalid.
@@ -84,29 +83,6 @@ FaultCode fault_of(drivers::ErrorKind kind) {
   return FaultCode::kInternal;
 }
 
-std::string compact_utc(std::chrono::system_clock::time_point t) {
-  const std::time_t s = std::chrono::system_clock::to_time_t(t);
-  std::tm tm{};
-  gmtime_r(&s, &tm);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y%m%dT%H%M%SZ", &tm);
-  return text;
-}
-
-std::string format_mm(double v, int digits = 4) {
-  if (!std::isfinite(v)) return "-";
-  char text[64];
-  std::snprintf(text, sizeof text, "%.*f", digits, v);
-  return text;
-}
-
-json ok_reply(json body = json::object()) {
-  body["ok"] = true;
-  return body;
-}
-
-json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
-
 // The camera options the config gives, with the [sim] section for the sim backend.
 drivers::BackendOptions camera_options(const Config& c, bool left) {
   drivers::BackendOptions o;
@@ -129,11 +105,6 @@ drivers::BackendOptions camera_options(const Config& c, bool left) {
   for (const auto& [k, v] : c.cameras.options) o[k] = v;
   for (const auto& [k, v] : left ? c.cameras.left_options : c.cameras.right_options) o[k] = v;
   return o;
-}
-
-std::string sim_station_name(const Config& c) {
-  const auto it = c.cameras.options.find("station");
-  return it == c.cameras.options.end() ? "default" : it->second;
 }
 
 measure::PipelineOptions pipeline_options(const MeasureConfig& m) {
@@ -198,8 +169,7 @@ Station::Station(Config config, std::vector<std::string> overrides)
   modbus_ = std::make_unique<ModbusServer>(link_, m);
 
   control_ = std::make_unique<ControlServer>(
-      config_.control.socket,
-      [this](const json& request, const PeerCredentials& peer) {
+      config_.control.socket, [this](const json& request, const PeerCredentials& peer) {
         return handle_control(request, peer);
       });
 }
@@ -354,7 +324,8 @@ json Station::handle_control(const json& request, const PeerCredentials& peer) {
                      (request.value("force", false) ? " --force" : ""),
                  std::chrono::seconds(600));
   }
-  if (command == "snapshot") return queue(JobKind::kSnapshot, "snapshot", std::chrono::seconds(120));
+  if (command == "snapshot")
+    return queue(JobKind::kSnapshot, "snapshot", std::chrono::seconds(120));
   if (command == "reload") return queue(JobKind::kReload, "reload", std::chrono::seconds(120));
   return error_reply("unknown command '" + command +
                      "'; known: status, measure, calibrate, snapshot, reload");
@@ -421,16 +392,15 @@ json Station::status_json() const {
   // The link's and the server's figures first: the Modbus thread holds the link's lock when it
   // calls into the station (on_plc_trigger), so the station's lock is never held while taking it.
   const PlcCounters c = link_.counters();
-  const std::optional<ModbusStats> modbus_stats =
-      modbus_ ? std::optional<ModbusStats>(modbus_->stats()) : std::nullopt;
+  const ModbusStats modbus_stats = modbus_ ? modbus_->stats() : ModbusStats{};
   const int modbus_port = modbus_ ? modbus_->tcp_port() : 0;
   json j;
   std::lock_guard lock(mutex_);
   j["state"] = std::string(to_string(state_));
-  j["fault"] = {{"code", static_cast<int>(state_ == StationState::kFault ? fault_ : FaultCode::kNone)},
-                {"name", std::string(to_string(state_ == StationState::kFault ? fault_
-                                                                              : FaultCode::kNone))},
-                {"message", state_ == StationState::kFault ? fault_message_ : std::string()}};
+  j["fault"] = {
+      {"code", static_cast<int>(state_ == StationState::kFault ? fault_ : FaultCode::kNone)},
+      {"name", std::string(to_string(state_ == StationState::kFault ? fault_ : FaultCode::kNone))},
+      {"message", state_ == StationState::kFault ? fault_message_ : std::string()}};
   j["calibrated"] = left_camera_.has_value();
   j["calibration"] = {{"file", config_.calibration.file},
                       {"created", calibration_created_},
@@ -446,12 +416,16 @@ json Station::status_json() const {
               {"result_acks", c.result_acks},
               {"fault_clears", c.fault_clears},
               {"results", c.results}};
-  if (modbus_stats) {
-    const ModbusStats& s = *modbus_stats;
-    j["modbus"] = {{"port", modbus_port},   {"requests", s.requests},
-                   {"exceptions", s.exceptions},    {"malformed", s.malformed},
-                   {"clients", s.clients},          {"clients_accepted", s.clients_accepted},
-                   {"clients_refused", s.clients_refused}, {"idle_closed", s.idle_closed}};
+  if (modbus_) {
+    const ModbusStats& s = modbus_stats;
+    j["modbus"] = {{"port", modbus_port},
+                   {"requests", s.requests},
+                   {"exceptions", s.exceptions},
+                   {"malformed", s.malformed},
+                   {"clients", s.clients},
+                   {"clients_accepted", s.clients_accepted},
+                   {"clients_refused", s.clients_refused},
+                   {"idle_closed", s.idle_closed}};
   }
   j["results_database"] = store_.path();
   j["uptime_s"] = std::chrono::duration<double>(Clock::now() - started_at_).count();
@@ -507,8 +481,8 @@ void Station::open_devices() {
     }
   }
   const cv::Size size = d->left->frame_size();
-  pipeline_->prepare(size, camera_config.pixel_format == drivers::PixelFormat::kMono8 ? CV_8U
-                                                                                     : CV_16U);
+  pipeline_->prepare(size,
+                     camera_config.pixel_format == drivers::PixelFormat::kMono8 ? CV_8U : CV_16U);
   log(Priority::kInfo, "cameras " + d->left->info().id + " and " + d->right->info().id + " (" +
                            c.backend + ", " + std::to_string(size.width) + "x" +
                            std::to_string(size.height) + ", " + c.pixel_format + "), laser " +
@@ -584,10 +558,9 @@ void Station::apply_measure_config() {
   pipeline_options_ = pipeline_options(config_.measure);
   pipeline_ = std::make_unique<measure::Pipeline>(pipeline_options_);
   if (devices_) {
-    pipeline_->prepare(devices_->left->frame_size(),
-                       devices_->left->config().pixel_format == drivers::PixelFormat::kMono8
-                           ? CV_8U
-                           : CV_16U);
+    pipeline_->prepare(
+        devices_->left->frame_size(),
+        devices_->left->config().pixel_format == drivers::PixelFormat::kMono8 ? CV_8U : CV_16U);
   }
 }
 
@@ -738,8 +711,8 @@ json Station::measure(const Job& job) {
   }
   link_.publish(result, job.part_number);
 
-  std::string line = "measurement " + std::to_string(id) + " part '" + result.part_id + "' (" +
-                     job.source + "): ";
+  std::string line =
+      "measurement " + std::to_string(id) + " part '" + result.part_id + "' (" + job.source + "): ";
   if (result.valid()) {
     line += format_mm(result.diameter_mm) + " mm +- " + format_mm(result.uncertainty_mm) + " " +
             std::string(measure::to_string(result.decision));
@@ -793,7 +766,8 @@ json Station::snapshot(const Job& job) {
       for (const auto& [name, image] : images) {
         const std::string path = (std::filesystem::path(dir) / name).string();
         if (!cv::imwrite(path, *image)) {
-          throw std::runtime_error("cannot write " + path + ": check that stationd may write there");
+          throw std::runtime_error("cannot write " + path +
+                                   ": check that stationd may write there");
         }
         files.push_back(path);
       }
@@ -801,149 +775,6 @@ json Station::snapshot(const Job& job) {
     }
   } catch (const std::exception& e) {
     reply = error_reply(std::string("snapshot: ") + e.what());
-  }
-  set_state(left_camera_ ? StationState::kReady : StationState::kNotCalibrated);
-  return reply;
-}
-
-json Station::calibrate(const Job& job) {
-  const bool dry_run = job.args.value("dry_run", false);
-  const bool force = job.args.value("force", false);
-  set_state(StationState::kBusy);  // Triggering paused: the PLC sees busy, not trigger ready.
-  const bool sim = config_.cameras.backend == "sim";
-  json reply;
-  try {
-    // The target is seen with the laser off; on the sim backend the rig shows it on request.
-    devices_->laser->off();
-    if (sim) sim::show_scene(sim_station_name(config_), sim::SceneKind::kTarget);
-    drivers::StereoPair pair;
-    std::string capture_error;
-    for (int attempt = 0; attempt < 3; ++attempt) {
-      try {
-        devices_->stereo->capture();  // The first frame may still show the part.
-        pair = devices_->stereo->capture();
-        capture_error.clear();
-        break;
-      } catch (const drivers::DeviceError& e) {
-        capture_error = e.what();
-      }
-    }
-    if (sim) sim::show_scene(sim_station_name(config_), sim::SceneKind::kCylinder);
-    if (!capture_error.empty()) throw std::runtime_error("capturing the target: " + capture_error);
-    notifier_.watchdog();
-    // SIGTERM must end stationd within seconds: a calibration in progress is abandoned.
-    const auto abandon_if_stopping = [this] {
-      std::lock_guard lock(mutex_);
-      if (stop_) throw std::runtime_error("stationd is stopping");
-    };
-    abandon_if_stopping();
-
-    const calib::Target target = config_.calibration.target_file.empty()
-                                     ? calib::paper_target(calib::TargetFeature::kDots)
-                                     : calib::load_target(config_.calibration.target_file);
-    calib::RefineOptions options;
-    const auto model = calib::parse_distortion_model(config_.calibration.model);
-    options.model = model ? *model : calib::DistortionModel::kPaper;
-    options.terms = options.model == calib::DistortionModel::kNone
-                        ? std::vector<std::string>{}
-                        : std::vector<std::string>{"k1", "k2"};
-    const std::string report_dir =
-        (std::filesystem::path(config_.calibration.report_dir) /
-         compact_utc(std::chrono::system_clock::now()))
-            .string();
-    std::filesystem::create_directories(report_dir);
-    calib::StereoImageCalibration s;
-    try {
-      s = calib::calibrate_from_images(pair.left.image, pair.right.image, target, options);
-    } catch (const calib::TargetDetectionError& e) {
-      std::string where;
-      if (!e.overlay().empty()) {
-        const std::string path = report_dir + "/detection.png";
-        calib::save_overlay(path, e.overlay());
-        where = "; what was found is drawn in " + path;
-      }
-      throw std::runtime_error(std::string(e.what()) + where);
-    }
-    notifier_.watchdog();
-    const std::string left_overlay = report_dir + "/left_overlay.png";
-    const std::string right_overlay = report_dir + "/right_overlay.png";
-    calib::save_overlay(left_overlay, calib::draw_detection_overlay(pair.left.image, s.left, target,
-                                                                    s.stereo.left.camera, 100.0));
-    calib::save_overlay(right_overlay,
-                        calib::draw_detection_overlay(pair.right.image, s.right, target,
-                                                      s.stereo.right.camera, 100.0));
-
-    // The checks: how well each camera fits, and how far the new calibration moves the target's
-    // points from where the current one puts them.
-    std::vector<std::string> problems;
-    const double max_rms = config_.calibration.max_rms_px;
-    for (const calib::CameraCalibration* c : {&s.stereo.left, &s.stereo.right}) {
-      if (!(c->rms_px <= max_rms)) {
-        problems.push_back(c->camera.name + " camera RMS " + format_mm(c->rms_px, 3) +
-                           " px is above calibration.max_rms_px " + format_mm(max_rms, 3));
-      }
-    }
-    std::optional<double> change_mm;
-    if (left_camera_ && right_camera_) {
-      const calib::Point2List lp = s.left.image();
-      const calib::Point2List rp = s.right.image();
-      double worst = 0.0;
-      for (std::size_t i = 0; i < lp.size() && i < rp.size(); ++i) {
-        const auto before = calib::triangulate(*left_camera_, *right_camera_, lp[i], rp[i]);
-        const auto after =
-            calib::triangulate(s.stereo.left.camera, s.stereo.right.camera, lp[i], rp[i]);
-        if (before.valid && after.valid) worst = std::max(worst, (before.point - after.point).norm());
-      }
-      change_mm = worst;
-      if (worst > config_.calibration.max_change_mm && !force) {
-        problems.push_back("the target's points move by up to " + format_mm(worst, 3) +
-                           " mm against the current calibration, above calibration.max_change_mm " +
-                           format_mm(config_.calibration.max_change_mm, 3) +
-                           " (was the rig moved? give --force to accept)");
-      }
-    }
-
-    CalibrationReport report;
-    report.points_file = "stationd capture";
-    report.line_numbers = s.ids;
-    report.point_key = "id";
-    report.options = options;
-    report.target_id = target.id;
-    report.cameras = {s.stereo.left, s.stereo.right};
-    report.rig = s.stereo.geometry;
-    report.epipolar_rms_px = s.stereo.epipolar_rms_px;
-
-    bool saved = false;
-    abandon_if_stopping();
-    if (problems.empty() && !dry_run) {
-      report.saved_to = config_.calibration.file;
-      calib::save_calibration(config_.calibration.file,
-                              calib::make_calibration_data(s.stereo, target.id));
-      saved = true;
-      load_calibration_file();
-      log(Priority::kNotice, "calibration saved to " + config_.calibration.file);
-    }
-    reply = ok_reply();
-    reply["report"] = calibration_json(report);
-    reply["saved"] = saved;
-    reply["saved_to"] = saved ? config_.calibration.file : std::string();
-    reply["dry_run"] = dry_run;
-    reply["accepted"] = problems.empty();
-    reply["problems"] = problems;
-    reply["change_mm"] = change_mm ? json(*change_mm) : json(nullptr);
-    reply["points"] = s.ids.size();
-    reply["overlays"] = {left_overlay, right_overlay};
-    if (!problems.empty()) {
-      reply["ok"] = false;
-      std::string text = "calibration refused, nothing saved: ";
-      for (std::size_t i = 0; i < problems.size(); ++i) text += (i ? "; " : "") + problems[i];
-      reply["error"] = text;
-      log(Priority::kWarning, text);
-    }
-  } catch (const std::exception& e) {
-    if (sim) sim::show_scene(sim_station_name(config_), sim::SceneKind::kCylinder);
-    reply = error_reply(std::string("calibration failed, nothing saved: ") + e.what());
-    log(Priority::kWarning, reply["error"].get<std::string>());
   }
   set_state(left_camera_ ? StationState::kReady : StationState::kNotCalibrated);
   return reply;
@@ -1098,8 +929,8 @@ int Station::run() {
   // SIGTERM: the cycle in progress has finished (jobs run to their end in this thread); the laser
   // goes off, queued requests are answered, and every stored result is already durable.
   notifier_.stopping();
-  log(Priority::kNotice, "stopping: laser off, " + std::to_string(last_id_) +
-                             " is the last measurement id");
+  log(Priority::kNotice,
+      "stopping: laser off, " + std::to_string(last_id_) + " is the last measurement id");
   {
     std::lock_guard lock(mutex_);
     if (job_ && job_->reply) job_->reply->set_value(error_reply("stationd is stopping"));

@@ -7,14 +7,14 @@
 #include <CLI/CLI.hpp>
 
 #include "calib/error.h"
-#include "daemon/cmd_measure.h"
-#include "measure/error.h"
 #include "daemon/cmd_calibrate.h"
 #include "daemon/cmd_history.h"
+#include "daemon/cmd_measure.h"
 #include "daemon/cmd_online.h"
 #include "daemon/cmd_triangulate.h"
 #include "daemon/command.h"
 #include "daemon/control_socket.h"
+#include "measure/error.h"
 
 namespace {
 
@@ -22,17 +22,17 @@ using station::daemon::kExitFailure;
 using station::daemon::kExitUsage;
 
 int run(int argc, char** argv) {
-  CLI::App app{"stationctl: talk to stationd (status, measure, calibrate, snapshot, reload, history), and calibrate, triangulate and measure offline from files", "stationctl"};
+  CLI::App app{
+      "stationctl: talk to stationd (status, measure, calibrate, snapshot, reload, history), and "
+      "calibrate, triangulate and measure offline from files",
+      "stationctl"};
   app.set_version_flag("--version", STATION_VERSION);
   app.require_subcommand(1);
   app.footer("Run 'stationctl <command> --help' for a command's options.");
   const std::vector<station::daemon::Command> commands = {
-      station::daemon::add_calibrate_command(app),
-      station::daemon::add_triangulate_command(app),
-      station::daemon::add_measure_command(app),
-      station::daemon::add_history_command(app),
-      station::daemon::add_status_command(app),
-      station::daemon::add_snapshot_command(app),
+      station::daemon::add_calibrate_command(app), station::daemon::add_triangulate_command(app),
+      station::daemon::add_measure_command(app),   station::daemon::add_history_command(app),
+      station::daemon::add_status_command(app),    station::daemon::add_snapshot_command(app),
       station::daemon::add_reload_command(app),
   };
 

@@ -37,7 +37,8 @@ int main(int argc, char** argv) {
   CLI::App app{"stationd: the stereo laser-line inspection station's service"};
   std::string config_path;
   std::vector<std::string> overrides;
-  app.add_option("--config", config_path, "configuration file (TOML), e.g. /etc/stationd/stationd.toml")
+  app.add_option("--config", config_path,
+                 "configuration file (TOML), e.g. /etc/stationd/stationd.toml")
       ->required();
   app.add_option("--set", overrides,
                  "override one key, section.key=value (repeatable), e.g. --set plc.tcp_port=1502");
@@ -75,9 +76,9 @@ int main(int argc, char** argv) {
         station->request_reload();
         continue;
       }
-      station::daemon::log(Priority::kNotice,
-                           std::string("stationd: ") + (signal_number == SIGINT ? "SIGINT" : "SIGTERM") +
-                               ", stopping");
+      station::daemon::log(Priority::kNotice, std::string("stationd: ") +
+                                                  (signal_number == SIGINT ? "SIGINT" : "SIGTERM") +
+                                                  ", stopping");
       station->request_stop();
       return;
     }

@@ -35,6 +35,7 @@ struct CycleResult {
 // returns or throws. Desyncs, dropped frames and timeouts end the cycle with their kind; a
 // disconnect ends it too, after StereoCapture::reconnect within options.reconnect_timeout. Other
 // errors (a laser that cannot be driven, a configuration refused) are thrown as DeviceError.
-CycleResult run_capture_cycle(StereoCapture& stereo, Laser* laser, const CycleOptions& options = {});
+CycleResult run_capture_cycle(StereoCapture& stereo, Laser* laser,
+                              const CycleOptions& options = {});
 
 }  // namespace station::drivers

@@ -60,4 +60,4 @@ struct BackendRegistrar {
 }  // namespace station::drivers
 
 #define STATION_REGISTER_BACKEND(registration) \
-  static const ::station::drivers::BackendRegistrar station_backend_registrar{registration}
+  static const ::station::drivers::BackendRegistrar station_backend_registrar { registration }
