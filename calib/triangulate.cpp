@@ -1,8 +1,12 @@
 // Linear and reprojection-optimal two-view triangulation.
 #include "calib/triangulate.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
+#include <ceres/jet.h>
+#include <ceres/tiny_solver.h>
 #include <Eigen/Dense>
 
 namespace station::calib {
@@ -15,79 +19,62 @@ std::optional<TriangulationMethod> parse_triangulation_method(std::string_view n
 
 namespace {
 
-// The distorted pixel of a world point and its derivative with respect to the point. The value
-// is camera_to_pixel's; the derivative is written out (autodiff through the paper model's
-// Newton inversion cost twice the rest of the triangulation: bench_measure).
-bool project_with_jacobian(const Camera& cam, const Eigen::Vector3d& Xw, Eigen::Vector2d* uv,
-                           Eigen::Matrix<double, 2, 3>* J) {
-  const Eigen::Vector3d pc = cam.pose.R * Xw + cam.pose.t;
-  const auto intr = cam.intrinsics.as_array();
-  if (!camera_to_pixel(cam.model, intr.data(), cam.dist.data(), pc.data(), &uv->x(), &uv->y())) {
-    return false;
-  }
-  const double iz = 1.0 / pc.z();
-  const double x = pc.x() * iz;
-  const double y = pc.y() * iz;
-  // d(x, y) / d pc for x = X / Z, y = Y / Z.
-  Eigen::Matrix<double, 2, 3> dn;
-  dn << iz, 0.0, -x * iz, 0.0, iz, -y * iz;
-  const Intrinsics& k = cam.intrinsics;
-  Eigen::Matrix2d K2;  // pixel offsets from the principal point per normalised coordinate
-  K2 << k.fx, k.skew, 0.0, k.fy;
-  Eigen::Matrix2d dpix;  // d(u, v) / d(x, y)
-  switch (cam.model) {
-    case DistortionModel::kNone:
-      dpix = K2;
-      break;
-    case DistortionModel::kBrown: {
-      const double k1 = cam.dist[0], k2 = cam.dist[1], p1 = cam.dist[2], p2 = cam.dist[3],
-                   k3 = cam.dist[4];
-      const double r2 = x * x + y * y;
-      const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-      const double dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);  // d radial / d r2
-      Eigen::Matrix2d D;
-      D(0, 0) = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x;
-      D(0, 1) = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y;
-      D(1, 0) = D(0, 1);
-      D(1, 1) = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x;
-      dpix = K2 * D;
-      break;
-    }
-    case DistortionModel::kPaper: {
-      // The measured offsets (a, b) solve a (1 + k1 d^2) = X, b (1 + k2 d^2) = Y for the ideal
-      // offsets (X, Y) = K2 (x, y): d(a, b) / d(X, Y) is the inverse of that map's Jacobian.
-      const double a = uv->x() - k.cx;
-      const double b = uv->y() - k.cy;
-      const double k1 = cam.dist[0], k2 = cam.dist[1];
-      Eigen::Matrix2d F;
-      F(0, 0) = 1.0 + k1 * (3.0 * a * a + b * b);
-      F(0, 1) = 2.0 * k1 * a * b;
-      F(1, 0) = 2.0 * k2 * a * b;
-      F(1, 1) = 1.0 + k2 * (a * a + 3.0 * b * b);
-      dpix = F.inverse() * K2;
-      break;
-    }
-  }
-  *J = dpix * dn * cam.pose.R;
-  return J->allFinite();
-}
+// The reprojection residuals of a world point in both distorted images (observed subtracted), for
+// ceres::TinySolver. The Jacobian is camera_to_pixel's own, differentiated with ceres::Jet, so
+// every distortion model is stated once (calib/distortion.h).
+class TwoViewResiduals {
+ public:
+  using Scalar = double;
+  enum { NUM_RESIDUALS = 4, NUM_PARAMETERS = 3 };
 
-// Reprojection residuals of a world point in both distorted images (observed subtracted), and
-// their 4 x 3 Jacobian.
-bool two_view_residuals(const Camera& left, const Camera& right, const Eigen::Vector2d& left_px,
-                        const Eigen::Vector2d& right_px, const Eigen::Vector3d& X,
-                        Eigen::Vector4d* r, Eigen::Matrix<double, 4, 3>* J) {
-  Eigen::Vector2d ul, ur;
-  Eigen::Matrix<double, 2, 3> Jl, Jr;
-  if (!project_with_jacobian(left, X, &ul, &Jl) || !project_with_jacobian(right, X, &ur, &Jr)) {
-    return false;
+  TwoViewResiduals(const Camera& left, const Camera& right, const Eigen::Vector2d& left_px,
+                   const Eigen::Vector2d& right_px)
+      : cams_{&left, &right}, observed_{left_px, right_px} {}
+
+  // r: 4 values; jacobian: 4 x 3 column-major, or nullptr. False where the point does not
+  // project (behind a camera, or past the fold of the paper model).
+  bool operator()(const double* X, double* r, double* jacobian) const {
+    // TinySolver ignores the return value of a trial step's evaluation: NaN residuals make it
+    // reject the step.
+    std::fill(r, r + 4, std::numeric_limits<double>::quiet_NaN());
+    if (jacobian == nullptr) return residuals(X, r);
+    using Jet = ceres::Jet<double, 3>;
+    const Jet Xj[3] = {Jet(X[0], 0), Jet(X[1], 1), Jet(X[2], 2)};
+    Jet rj[4];
+    if (!residuals(Xj, rj)) return false;
+    for (int i = 0; i < 4; ++i) {
+      r[i] = rj[i].a;
+      for (int k = 0; k < 3; ++k) jacobian[4 * k + i] = rj[i].v[k];
+    }
+    return true;
   }
-  r->head<2>() = ul - left_px;
-  r->tail<2>() = ur - right_px;
-  J->topRows<2>() = Jl;
-  J->bottomRows<2>() = Jr;
-  return true;
-}
+
+ private:
+  template <typename T>
+  bool residuals(const T* X, T* r) const {
+    for (int c = 0; c < 2; ++c) {
+      const Camera& cam = *cams_[c];
+      const Eigen::Matrix3d& R = cam.pose.R;
+      T pc[3];
+      for (int k = 0; k < 3; ++k) {
+        pc[k] = R(k, 0) * X[0] + R(k, 1) * X[1] + R(k, 2) * X[2] + cam.pose.t(k);
+      }
+      const auto intr_d = cam.intrinsics.as_array();
+      T intr[kIntrinsicCount];
+      T dist[5];
+      for (int k = 0; k < kIntrinsicCount; ++k) intr[k] = T(intr_d[k]);
+      for (int k = 0; k < 5; ++k) dist[k] = T(cam.dist[k]);
+      T u, v;
+      if (!camera_to_pixel(cam.model, intr, dist, pc, &u, &v)) return false;
+      r[2 * c] = u - observed_[c].x();
+      r[2 * c + 1] = v - observed_[c].y();
+    }
+    return true;
+  }
+
+  const Camera* cams_[2];
+  Eigen::Vector2d observed_[2];
+};
 
 void fill_errors(const Camera& left, const Camera& right, const Eigen::Vector2d& left_px,
                  const Eigen::Vector2d& right_px, Triangulated* t) {
@@ -152,8 +139,8 @@ Triangulated triangulate_linear(const Camera& left, const Camera& right,
       b(2 * c + k) = xs[c](k) * t(2) - t(k);
     }
   }
-  const Eigen::JacobiSVD<Eigen::Matrix<double, 4, 3>> svd(A, Eigen::ComputeFullU |
-                                                                 Eigen::ComputeFullV);
+  const Eigen::JacobiSVD<Eigen::Matrix<double, 4, 3>> svd(
+      A, Eigen::ComputeFullU | Eigen::ComputeFullV);
   const Eigen::Vector3d sv = svd.singularValues();
   if (!(sv(2) > 1e-12 * sv(0))) return out;  // parallel rays
   out.point = svd.solve(b);
@@ -166,37 +153,22 @@ Triangulated triangulate_optimal(const Camera& left, const Camera& right,
   Triangulated out;
   Eigen::Vector3d X;
   if (!linear_start(left, right, left_px, right_px, &X)) return out;
-  Eigen::Vector4d r, r_try;
-  Eigen::Matrix<double, 4, 3> J, J_try;
+  const TwoViewResiduals residuals(left, right, left_px, right_px);
+  Eigen::Vector4d r;
   // Invalid where the linear point does not project (behind a camera), as triangulate_linear.
-  if (!two_view_residuals(left, right, left_px, right_px, X, &r, &J)) return out;
-  // Gauss-Newton on the summed squared reprojection error from the linear point, which is close
-  // (the errors are a fraction of a pixel). A step that would raise the cost is halved, so the
-  // result is never worse than the start, and the iteration stops once the step is at rounding
-  // level.
-  double cost = r.squaredNorm();
-  for (int it = 0; it < 20; ++it) {
-    const Eigen::Matrix3d H = J.transpose() * J;
-    const Eigen::Vector3d g = J.transpose() * r;
-    Eigen::Vector3d step = -H.ldlt().solve(g);
-    if (!step.allFinite()) break;
-    bool accepted = false;
-    for (int halving = 0; halving < 8; ++halving) {
-      const Eigen::Vector3d X_try = X + step;
-      if (two_view_residuals(left, right, left_px, right_px, X_try, &r_try, &J_try) &&
-          r_try.squaredNorm() <= cost) {
-        X = X_try;
-        r = r_try;
-        J = J_try;
-        cost = r.squaredNorm();
-        accepted = true;
-        break;
-      }
-      step *= 0.5;
-    }
-    // Quadratic convergence: after a step of 1e-11 the error is far below rounding.
-    if (!accepted || step.norm() <= 1e-11 * (X.norm() + 1e-11)) break;
-  }
+  if (!residuals(X.data(), r.data(), nullptr)) return out;
+  // Levenberg-Marquardt on the summed squared reprojection error from the linear point, which is
+  // close (the errors are a fraction of a pixel): a step that raises the cost is rejected, so the
+  // result is never worse than the start. It runs until the step is at rounding level; the cost
+  // change alone would stop it early, the costs being a fraction of a pixel squared.
+  ceres::TinySolver<TwoViewResiduals> solver;
+  solver.options.max_num_iterations = 20;
+  solver.options.gradient_tolerance = 0.0;
+  solver.options.function_tolerance = 0.0;
+  solver.options.parameter_tolerance = 1e-11;
+  solver.Solve(residuals, &X);
+  // A point the solver cannot evaluate is never accepted, so X still projects.
+  if (!X.allFinite() || !residuals(X.data(), r.data(), nullptr)) return out;
   out.point = X;
   out.error_left_px = r.head<2>().norm();
   out.error_right_px = r.tail<2>().norm();

@@ -16,7 +16,7 @@ std::optional<TriangulationMethod> parse_triangulation_method(std::string_view n
 
 struct Triangulated {
   Eigen::Vector3d point = Eigen::Vector3d::Zero();  // world, mm
-  double error_left_px = 0.0;   // reprojection error in each image
+  double error_left_px = 0.0;                       // reprojection error in each image
   double error_right_px = 0.0;
   bool valid = false;  // false: undistortion failed, rays parallel, or point behind a camera
 };
@@ -27,7 +27,7 @@ Triangulated triangulate_linear(const Camera& left, const Camera& right,
                                 const Eigen::Vector2d& left_px, const Eigen::Vector2d& right_px);
 
 // Starts from the linear point and minimises the summed squared reprojection error in both
-// distorted images over X (a few Gauss-Newton steps with the analytic Jacobian).
+// distorted images over X (ceres::TinySolver, the Jacobian by ceres::Jet through the model).
 Triangulated triangulate_optimal(const Camera& left, const Camera& right,
                                  const Eigen::Vector2d& left_px, const Eigen::Vector2d& right_px);
 

@@ -58,9 +58,9 @@ TEST(Brown, UndistortMatchesOpenCvOn1000RandomPixels) {
   const std::vector<double> D(cam.dist.begin(), cam.dist.end());
   // OpenCV's iteration converges to the same point when given enough iterations.
   std::vector<cv::Point2d> cv_norm;
-  cv::undistortPoints(px, cv_norm, K, D, cv::noArray(), cv::noArray(),
-                      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 1000,
-                                       1e-15));
+  cv::undistortPoints(
+      px, cv_norm, K, D, cv::noArray(), cv::noArray(),
+      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 1000, 1e-15));
   double worst_px = 0.0;
   for (int i = 0; i < 1000; ++i) {
     const auto n = cam.undistort({px[i].x, px[i].y});
@@ -136,6 +136,47 @@ TEST(Camera, BehindTheCameraDoesNotProject) {
 TEST(Camera, NonFinitePixelDoesNotUndistort) {
   const Camera cam = testing::brown_camera();
   EXPECT_FALSE(cam.undistort({std::nan(""), 3.0}).has_value());
+}
+
+// Every user of a model's derivative (the refinement, the optimal triangulation) takes it from
+// the templated model with ceres::Jet; through the paper model's Newton inversion as well.
+TEST(Jet, DerivativesMatchCentralDifferencesForEveryModel) {
+  using Jet = ceres::Jet<double, 2>;
+  Camera none = paper_rig().left;
+  none.model = DistortionModel::kNone;
+  Camera strong_paper = paper_rig().left;
+  strong_paper.dist = {-1.3228e-8, 2.2160e-8, 0, 0, 0};
+  for (const Camera& cam :
+       {none, paper_rig().left, strong_paper, testing::brown_camera(), opencv_like_brown()}) {
+    const auto intr_d = cam.intrinsics.as_array();
+    Jet intr[kIntrinsicCount], dist[5];
+    for (int k = 0; k < kIntrinsicCount; ++k) intr[k] = Jet(intr_d[k]);
+    for (int k = 0; k < 5; ++k) dist[k] = Jet(cam.dist[k]);
+    for (const double x : {-0.4, -0.05, 0.0, 0.3}) {
+      for (const double y : {-0.3, 0.0, 0.02, 0.35}) {
+        Jet u, v;
+        ASSERT_TRUE(normalized_to_pixel(cam.model, intr, dist, Jet(x, 0), Jet(y, 1), &u, &v));
+        constexpr double h = 1e-6;
+        double d[2][2];  // d(u, v) / d(x, y) by central differences
+        for (int k = 0; k < 2; ++k) {
+          double up, vp, um, vm;
+          const double dx = k == 0 ? h : 0.0, dy = k == 1 ? h : 0.0;
+          ASSERT_TRUE(normalized_to_pixel(cam.model, intr_d.data(), cam.dist.data(), x + dx, y + dy,
+                                          &up, &vp));
+          ASSERT_TRUE(normalized_to_pixel(cam.model, intr_d.data(), cam.dist.data(), x - dx, y - dy,
+                                          &um, &vm));
+          d[0][k] = (up - um) / (2 * h);
+          d[1][k] = (vp - vm) / (2 * h);
+        }
+        // The derivatives are ~2000 px per unit; differences of h = 1e-6 carry ~1e-4 px/unit of
+        // rounding.
+        for (int k = 0; k < 2; ++k) {
+          EXPECT_NEAR(u.v[k], d[0][k], 1e-3) << to_string(cam.model) << " " << x << " " << y;
+          EXPECT_NEAR(v.v[k], d[1][k], 1e-3) << to_string(cam.model) << " " << x << " " << y;
+        }
+      }
+    }
+  }
 }
 
 TEST(Names, ParseAndPrint) {

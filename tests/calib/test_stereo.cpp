@@ -2,8 +2,8 @@
 #include <cmath>
 #include <random>
 
-#include <Eigen/Dense>
 #include <gtest/gtest.h>
+#include <Eigen/Dense>
 
 #include "calib/stereo.h"
 #include "calib/triangulate.h"
@@ -100,6 +100,45 @@ TEST(Triangulate, OptimalHasTheSmallerReprojectionErrorAndIsMoreAccurate) {
   EXPECT_LT(std::sqrt(err_opt / count), 0.12);  // mm RMS
   std::printf("3D RMS error: linear %.4f mm, optimal %.4f mm\n", std::sqrt(err_lin / count),
               std::sqrt(err_opt / count));
+}
+
+// The optimal point is the minimum of the summed squared reprojection error for every model: its
+// gradient (by central differences, independent of the solver's Jet derivatives) vanishes.
+TEST(Triangulate, OptimalIsTheReprojectionMinimumForEveryModel) {
+  const StereoRig paper = paper_rig();
+  StereoRig none = paper;
+  none.left.model = none.right.model = DistortionModel::kNone;
+  StereoRig brown = paper;
+  brown.left.model = brown.right.model = DistortionModel::kBrown;
+  brown.left.dist = {-0.21, 0.09, 0.0012, -0.0008, -0.015};
+  brown.right.dist = {-0.18, 0.05, -0.0009, 0.0011, 0.01};
+  const Point3List world = paper_target().points();
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n(0.0, 0.3);
+  for (const StereoRig* rig : std::initializer_list<const StereoRig*>{&paper, &none, &brown}) {
+    for (size_t i = 0; i < world.size(); i += 7) {
+      const Eigen::Vector2d l =
+          rig->left.project(world[i]).value() + Eigen::Vector2d(n(rng), n(rng));
+      const Eigen::Vector2d r =
+          rig->right.project(world[i]).value() + Eigen::Vector2d(n(rng), n(rng));
+      const Triangulated t = triangulate_optimal(rig->left, rig->right, l, r);
+      ASSERT_TRUE(t.valid);
+      const auto cost = [&](const Eigen::Vector3d& X) {
+        return (rig->left.project(X).value() - l).squaredNorm() +
+               (rig->right.project(X).value() - r).squaredNorm();
+      };
+      EXPECT_NEAR(cost(t.point),
+                  t.error_left_px * t.error_left_px + t.error_right_px * t.error_right_px, 1e-12);
+      // The cost's curvature is ~20 px^2/mm^2: a gradient under 1e-5 px^2/mm puts the point
+      // within 1e-6 mm of the minimum.
+      constexpr double h = 1e-4;
+      for (int k = 0; k < 3; ++k) {
+        const Eigen::Vector3d e = h * Eigen::Vector3d::Unit(k);
+        EXPECT_LT(std::abs(cost(t.point + e) - cost(t.point - e)) / (2 * h), 1e-5)
+            << to_string(rig->left.model) << " point " << i << " axis " << k;
+      }
+    }
+  }
 }
 
 TEST(Triangulate, DegenerateInputIsInvalidNotANumber) {

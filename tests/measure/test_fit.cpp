@@ -13,6 +13,7 @@
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_cylinder.h"
 #include "measure/fit_ellipse.h"
+#include "measure/robust_least_squares.h"
 
 namespace station::measure {
 namespace {
@@ -266,6 +267,89 @@ TEST(Robust, OutliersAreDownWeighted) {
   FitOptions huber = options_with_axis(s);
   const FitResult h = fit_circle_axis(pts, s.cylinder.direction, huber);
   EXPECT_LT(std::abs(h.diameter_mm - kDiameterMm), std::abs(r.diameter_mm - kDiameterMm));
+}
+
+// A line y = p0 x + p1 through points with outliers, for the robust solver alone; p1 may be held
+// above a lower bound.
+class LineResiduals final : public detail::ResidualModel {
+ public:
+  LineResiduals(std::vector<Eigen::Vector2d> pts, double p1_min) : pts_(pts), p1_min_(p1_min) {}
+  int residual_count() const override { return static_cast<int>(pts_.size()); }
+  int parameter_count() const override { return 2; }
+  bool evaluate(const double* p, double* r, double* jacobian) override {
+    for (size_t i = 0; i < pts_.size(); ++i) {
+      r[i] = p[0] * pts_[i].x() + p[1] - pts_[i].y();
+      if (jacobian != nullptr) {
+        jacobian[2 * i] = pts_[i].x();
+        jacobian[2 * i + 1] = 1.0;
+      }
+    }
+    return true;
+  }
+  void project(double* p) const override { p[1] = std::max(p[1], p1_min_); }
+
+ private:
+  std::vector<Eigen::Vector2d> pts_;
+  double p1_min_;
+};
+
+std::vector<Eigen::Vector2d> line_with_outliers() {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  std::vector<Eigen::Vector2d> pts;
+  for (int i = 0; i < 40; ++i) {
+    const double x = 0.25 * i;
+    pts.emplace_back(x, 0.5 * x + 1.0 + noise(rng) + (i % 10 == 3 ? 4.0 : 0.0));
+  }
+  return pts;
+}
+
+TEST(RobustSolver, ReachesTheMinimumOfTheRobustCost) {
+  LineResiduals model(line_with_outliers(), -1e9);
+  const ceres::HuberLoss huber(0.1);
+  const ceres::CauchyLoss cauchy(0.1);
+  for (const ceres::LossFunction* loss : {static_cast<const ceres::LossFunction*>(nullptr),
+                                          static_cast<const ceres::LossFunction*>(&huber),
+                                          static_cast<const ceres::LossFunction*>(&cauchy)}) {
+    double p[2] = {0.0, 0.0};
+    const detail::RobustSummary summary = detail::solve_robust(&model, loss, 100, p);
+    ASSERT_TRUE(summary.usable) << summary.message;
+    const auto cost = [&](double p0, double p1) {
+      const double q[2] = {p0, p1};
+      std::vector<double> r(40);
+      model.evaluate(q, r.data(), nullptr);
+      double sum = 0.0;
+      for (double ri : r) {
+        double rho[3] = {ri * ri, 1.0, 0.0};
+        if (loss != nullptr) loss->Evaluate(ri * ri, rho);
+        sum += rho[0];
+      }
+      return 0.5 * sum;
+    };
+    EXPECT_NEAR(summary.cost, cost(p[0], p[1]), 1e-12);
+    constexpr double h = 1e-6;
+    EXPECT_LT(std::abs(cost(p[0] + h, p[1]) - cost(p[0] - h, p[1])) / (2 * h), 1e-6);
+    EXPECT_LT(std::abs(cost(p[0], p[1] + h) - cost(p[0], p[1] - h)) / (2 * h), 1e-6);
+    if (loss == nullptr) {
+      // Least squares: the four outliers of +4 pull the line up by about 0.4.
+      EXPECT_GT(p[1], 1.2);
+    } else {
+      // The robust losses ignore them: the true line to the noise.
+      EXPECT_NEAR(p[0], 0.5, 0.01);
+      EXPECT_NEAR(p[1], 1.0, 0.05);
+    }
+  }
+}
+
+TEST(RobustSolver, StaysFeasibleAtABound) {
+  // The free minimum has p1 near 1; held at p1 >= 1.5, the solution lies on the bound.
+  LineResiduals model(line_with_outliers(), 1.5);
+  const ceres::HuberLoss huber(0.1);
+  double p[2] = {0.0, 3.0};
+  const detail::RobustSummary summary = detail::solve_robust(&model, &huber, 100, p);
+  ASSERT_TRUE(summary.usable) << summary.message;
+  EXPECT_GE(p[1], 1.5);
+  EXPECT_LT(p[1], 1.51);
 }
 
 TEST(Degenerate, InvalidWithAReason) {
