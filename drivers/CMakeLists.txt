@@ -1,5 +1,6 @@
 # station::drivers: camera, laser and trigger interfaces, stereo capture, hardware backends.
 add_library(station_drivers
+  backend_options.cpp
   builtin_backends.cpp
   camera.cpp
   capture_cycle.cpp

@@ -5,7 +5,10 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
+#include <vector>
 
+#include "drivers/backend_options.h"
 #include "drivers/error.h"
 #include "drivers/registry.h"
 #include "sim/error.h"
@@ -39,29 +42,11 @@ std::shared_ptr<BackendState> backend_state() {
   return state;
 }
 
-// "station=NAME,state_file=PATH,..." after "sim:"; `allowed` lists the keys this device takes.
-drivers::BackendOptions parse_args(const std::string& what, const std::string& args,
-                                   std::initializer_list<const char*> allowed) {
-  drivers::BackendOptions options = drivers::parse_backend_options(args);
-  for (const auto& [key, value] : options) {
-    bool known = false;
-    std::string keys;
-    for (const char* k : allowed) {
-      known = known || key == k;
-      keys += (keys.empty() ? "" : ", ") + std::string(k);
-    }
-    if (!known) {
-      throw DeviceError(ErrorKind::kConfig, "sim:" + args,
-                        "unknown sim " + what + " option '" + key + "' (" + keys + ")");
-    }
-  }
-  return options;
-}
-
-std::string value_or(const drivers::BackendOptions& options, const char* key,
-                     const std::string& fallback) {
-  const auto it = options.find(key);
-  return it == options.end() ? fallback : it->second;
+// "station=NAME,state_file=PATH,..." after "sim:"; `known` lists the keys this device takes.
+drivers::OptionReader parse_args(const std::string& what, const std::string& args,
+                                 std::vector<std::string> known) {
+  return drivers::OptionReader("sim " + what, drivers::parse_backend_options(args),
+                               std::move(known));
 }
 
 }  // namespace
@@ -92,15 +77,15 @@ void register_backend() {
         });
     drivers::register_laser_backend("sim", [state](const std::string& args) {
       const auto options = parse_args("laser", args, {"station", "state_file", "name"});
+      const std::string station = options.text("station").value_or("default");
       SimLaserOptions o;
-      o.name = value_or(options, "name", value_or(options, "station", "default"));
-      o.state_file = value_or(options, "state_file", "");
-      return std::make_unique<SimLaser>(
-          state->wiring(value_or(options, "station", "default")).light, o);
+      o.name = options.text("name").value_or(station);
+      o.state_file = options.text("state_file").value_or("");
+      return std::make_unique<SimLaser>(state->wiring(station).light, o);
     });
     drivers::register_trigger_output_backend("sim", [state](const std::string& args) {
       const auto options = parse_args("trigger output", args, {"station"});
-      const std::string station = value_or(options, "station", "default");
+      const std::string station = options.text("station").value_or("default");
       return std::make_unique<SimTriggerOutput>(state->wiring(station).trigger_line, station);
     });
   });

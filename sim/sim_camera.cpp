@@ -3,14 +3,15 @@
 #include "sim/sim_camera.h"
 
 #include <algorithm>
-#include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <thread>
 
 #include "calib/target_file.h"
+#include "drivers/backend_options.h"
 #include "sim/camera_rays.h"
 #include "sim/error.h"
 #include "sim/rig_file.h"
@@ -23,39 +24,6 @@ namespace {
 
 using drivers::DeviceError;
 using drivers::ErrorKind;
-
-[[noreturn]] void bad_option(const std::string& key, const std::string& value,
-                             const std::string& expected) {
-  throw DeviceError(ErrorKind::kConfig, "sim",
-                    "backend option " + key + "=" + value + ": " + expected);
-}
-
-double parse_number(const std::string& key, const std::string& value, double lo, double hi) {
-  char* end = nullptr;
-  errno = 0;
-  const double x = std::strtod(value.c_str(), &end);
-  if (value.empty() || end != value.c_str() + value.size() || errno != 0 || !std::isfinite(x) ||
-      x < lo || x > hi) {
-    bad_option(key, value,
-               "expected a number in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-  }
-  return x;
-}
-
-std::uint64_t parse_count(const std::string& key, const std::string& value) {
-  std::uint64_t n = 0;
-  const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), n);
-  if (value.empty() || ec != std::errc() || end != value.data() + value.size()) {
-    bad_option(key, value, "expected a whole number");
-  }
-  return n;
-}
-
-bool parse_switch(const std::string& key, const std::string& value) {
-  if (value == "on" || value == "true" || value == "1") return true;
-  if (value == "off" || value == "false" || value == "0") return false;
-  bad_option(key, value, "expected on or off");
-}
 
 // What the geometry of a view depends on: the rig, the scene and its shape, the camera.
 std::string geometry_key(const SimSceneSpec& spec, const std::string& camera) {
@@ -391,63 +359,33 @@ SimCameraOptions parse_sim_camera_options(const std::string& id,
                       "the simulated rig has the cameras 'left' and 'right', not '" + id + "'");
   }
   o.camera = id;
-  for (const auto& [key, value] : options) {
-    if (key == "rig") {
-      o.scene.rig_path = value;
-    } else if (key == "scene") {
-      if (value == "cylinder") {
-        o.scene.scene = SceneKind::kCylinder;
-      } else if (value == "target") {
-        o.scene.scene = SceneKind::kTarget;
-      } else {
-        bad_option(key, value, "expected cylinder or target");
-      }
-    } else if (key == "target") {
-      const auto feature = calib::parse_target_feature(value);
-      if (!feature) bad_option(key, value, "expected dots or corners");
-      o.scene.target = *feature;
-    } else if (key == "diameter_mm") {
-      o.scene.diameter_mm = parse_number(key, value, 1.0, 1000.0);
-    } else if (key == "laser_tilt_deg") {
-      o.scene.laser_tilt_deg = parse_number(key, value, -60.0, 60.0);
-    } else if (key == "speckle") {
-      o.scene.speckle_contrast = parse_number(key, value, 0.0, 1.0);
-    } else if (key == "seed") {
-      o.scene.seed = parse_count(key, value);
-    } else if (key == "speckle_pool") {
-      const std::uint64_t views = parse_count(key, value);
-      if (views < 1 || views > static_cast<std::uint64_t>(kMaxSpecklePool)) {
-        bad_option(key, value,
-                   "expected 1 to " + std::to_string(kMaxSpecklePool) +
-                       " views of the part (1: the same speckle in every frame)");
-      }
-      o.scene.speckle_pool = static_cast<int>(views);
-    } else if (key == "noise_scale") {
-      o.noise_scale = parse_number(key, value, 0.0, 100.0);
-    } else if (key == "fps") {
-      o.frame_rate_hz = parse_number(key, value, 0.1, 10000.0);
-    } else if (key == "buffers") {
-      const std::uint64_t buffers = parse_count(key, value);
-      if (buffers < 1 || buffers > 1024) bad_option(key, value, "expected 1 to 1024 frames");
-      o.buffers = static_cast<int>(buffers);
-    } else if (key == "faults") {
-      o.faults = parse_faults(value);
-    } else if (key == "link_mbps") {
-      o.link_mbps = parse_number(key, value, 0.0, 1e6);
-    } else if (key == "ptp") {
-      o.ptp = parse_switch(key, value);
-    } else if (key == "serial") {
-      o.serial = value;
-    } else if (key == "station") {
-      o.station = value;
-    } else {
-      throw DeviceError(ErrorKind::kConfig, "sim:" + id,
-                        "unknown sim camera option '" + key +
-                            "' (rig, scene, target, diameter_mm, laser_tilt_deg, speckle, seed, "
-                            "speckle_pool, noise_scale, fps, buffers, faults, link_mbps, ptp, "
-                            "serial, station)");
-    }
+  const drivers::OptionReader r(
+      "sim:" + id, options,
+      {"rig", "scene", "target", "diameter_mm", "laser_tilt_deg", "speckle", "seed", "speckle_pool",
+       "noise_scale", "fps", "buffers", "faults", "link_mbps", "ptp", "serial", "station"});
+  if (const auto v = r.text("rig")) o.scene.rig_path = *v;
+  if (const auto v = r.choice("scene", {"cylinder", "target"})) {
+    o.scene.scene = *v == "target" ? SceneKind::kTarget : SceneKind::kCylinder;
   }
+  if (const auto v = r.choice("target", {"dots", "corners"})) {
+    o.scene.target = *calib::parse_target_feature(*v);
+  }
+  if (const auto v = r.number("diameter_mm", 1.0, 1000.0)) o.scene.diameter_mm = *v;
+  if (const auto v = r.number("laser_tilt_deg", -60.0, 60.0)) o.scene.laser_tilt_deg = *v;
+  if (const auto v = r.number("speckle", 0.0, 1.0)) o.scene.speckle_contrast = *v;
+  if (const auto v = r.count("seed", 0, UINT64_MAX)) o.scene.seed = *v;
+  // 1: the same speckle in every frame.
+  if (const auto v = r.integer("speckle_pool", 1, kMaxSpecklePool)) {
+    o.scene.speckle_pool = static_cast<int>(*v);
+  }
+  if (const auto v = r.number("noise_scale", 0.0, 100.0)) o.noise_scale = *v;
+  if (const auto v = r.number("fps", 0.1, 10000.0)) o.frame_rate_hz = *v;
+  if (const auto v = r.integer("buffers", 1, 1024)) o.buffers = static_cast<int>(*v);
+  if (const auto v = r.text("faults")) o.faults = parse_faults(*v);
+  if (const auto v = r.number("link_mbps", 0.0, 1e6)) o.link_mbps = *v;
+  if (const auto v = r.flag("ptp")) o.ptp = *v;
+  if (const auto v = r.text("serial")) o.serial = *v;
+  if (const auto v = r.text("station")) o.station = *v;
   return o;
 }
 

@@ -15,6 +15,7 @@
 #include "drivers/aravis/aravis_error.h"
 #include "drivers/aravis/gobject_ptr.h"
 #include "drivers/aravis/gvcp_probe.h"
+#include "drivers/backend_options.h"
 
 namespace station::drivers::aravis {
 namespace {
@@ -23,26 +24,6 @@ std::int64_t clock_ns(clockid_t clock) {
   timespec ts{};
   clock_gettime(clock, &ts);
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-
-int parse_int(const std::string& key, const std::string& value, int min, int max) {
-  try {
-    size_t used = 0;
-    const long long v = std::stoll(value, &used);
-    if (used != value.size() || v < min || v > max) throw std::out_of_range(key);
-    return static_cast<int>(v);
-  } catch (const std::exception&) {
-    throw DeviceError(ErrorKind::kConfig, "aravis",
-                      "option " + key + "=" + value + " is not a whole number in [" +
-                          std::to_string(min) + ", " + std::to_string(max) + "]");
-  }
-}
-
-bool parse_bool(const std::string& key, const std::string& value) {
-  if (value == "on" || value == "true" || value == "1" || value == "yes") return true;
-  if (value == "off" || value == "false" || value == "0" || value == "no") return false;
-  throw DeviceError(ErrorKind::kConfig, "aravis",
-                    "option " + key + "=" + value + " must be on or off");
 }
 
 ArvPixelFormat to_arv(PixelFormat format) {
@@ -117,45 +98,36 @@ std::string resolve_device_id(const std::string& id, std::string* seen) {
 }  // namespace
 
 AravisOptions parse_options(const BackendOptions& options) {
+  const OptionReader r("aravis", options,
+                       {"buffers", "packet_size", "packet_delay_ns", "packet_socket",
+                        "socket_buffer", "packet_resend", "packet_timeout_ms", "frame_retention_ms",
+                        "watchdog_ms", "reconnect_backoff_min_ms", "reconnect_backoff_max_ms"});
+  // The reader checks the ranges, so the narrowing casts below cannot overflow.
+  const auto whole = [&r](const char* key, std::int64_t min, std::int64_t max,
+                          std::string_view word = {}) -> std::optional<int> {
+    const auto v = r.integer(key, min, max, word);
+    return v ? std::optional<int>(static_cast<int>(*v)) : std::nullopt;
+  };
   AravisOptions o;
-  for (const auto& [key, value] : options) {
-    if (key == "buffers") {
-      o.buffers = parse_int(key, value, 2, 256);
-    } else if (key == "packet_size") {
-      o.packet_size = value == "auto" ? 0 : parse_int(key, value, 576, 65000);
-    } else if (key == "packet_delay_ns") {
-      o.packet_delay_ns = parse_int(key, value, 0, 1'000'000'000);
-    } else if (key == "packet_socket") {
-      if (value == "auto") {
-        o.packet_socket = PacketSocket::kAuto;
-      } else {
-        o.packet_socket = parse_bool(key, value) ? PacketSocket::kOn : PacketSocket::kOff;
-      }
-    } else if (key == "socket_buffer") {
-      if (value == "auto") {
-        o.socket_buffer_bytes.reset();
-      } else {
-        o.socket_buffer_bytes = parse_int(key, value, 65536, 1 << 30);
-      }
-    } else if (key == "packet_resend") {
-      o.packet_resend = parse_bool(key, value);
-    } else if (key == "packet_timeout_ms") {
-      o.packet_timeout_ms = parse_int(key, value, 1, 10000);
-    } else if (key == "frame_retention_ms") {
-      o.frame_retention_ms = parse_int(key, value, 1, 60000);
-    } else if (key == "watchdog_ms") {
-      o.watchdog_period = std::chrono::milliseconds(parse_int(key, value, 0, 60000));
-    } else if (key == "reconnect_backoff_min_ms") {
-      o.reconnect_backoff_min = std::chrono::milliseconds(parse_int(key, value, 1, 60000));
-    } else if (key == "reconnect_backoff_max_ms") {
-      o.reconnect_backoff_max = std::chrono::milliseconds(parse_int(key, value, 1, 600000));
-    } else {
-      throw DeviceError(ErrorKind::kConfig, "aravis",
-                        "unknown option '" + key +
-                            "'; known: buffers, packet_size, packet_delay_ns, packet_socket, "
-                            "socket_buffer, packet_resend, packet_timeout_ms, frame_retention_ms, "
-                            "watchdog_ms, reconnect_backoff_min_ms, reconnect_backoff_max_ms");
-    }
+  if (const auto v = whole("buffers", 2, 256)) o.buffers = *v;
+  if (r.is("packet_size", "auto")) o.packet_size = 0;
+  if (const auto v = whole("packet_size", 576, 65000, "auto")) o.packet_size = *v;
+  if (const auto v = r.integer("packet_delay_ns", 0, 1'000'000'000)) o.packet_delay_ns = *v;
+  if (const auto v = r.flag("packet_socket", "auto")) {
+    o.packet_socket = *v ? PacketSocket::kOn : PacketSocket::kOff;
+  }
+  if (const auto v = whole("socket_buffer", 65536, 1 << 30, "auto")) o.socket_buffer_bytes = *v;
+  if (const auto v = r.flag("packet_resend")) o.packet_resend = *v;
+  if (const auto v = whole("packet_timeout_ms", 1, 10000)) o.packet_timeout_ms = *v;
+  if (const auto v = whole("frame_retention_ms", 1, 60000)) o.frame_retention_ms = *v;
+  if (const auto v = whole("watchdog_ms", 0, 60000)) {
+    o.watchdog_period = std::chrono::milliseconds(*v);
+  }
+  if (const auto v = whole("reconnect_backoff_min_ms", 1, 60000)) {
+    o.reconnect_backoff_min = std::chrono::milliseconds(*v);
+  }
+  if (const auto v = whole("reconnect_backoff_max_ms", 1, 600000)) {
+    o.reconnect_backoff_max = std::chrono::milliseconds(*v);
   }
   return o;
 }

@@ -10,8 +10,10 @@
 
 #include <cerrno>
 #include <cstring>
+#include <limits>
 #include <thread>
 
+#include "drivers/backend_options.h"
 #include "drivers/v4l2/pixel_convert.h"
 
 namespace station::drivers::v4l2 {
@@ -34,27 +36,16 @@ std::string normalise_path(const std::string& path) {
 }  // namespace
 
 V4l2Options parse_options(const BackendOptions& options) {
+  const OptionReader r("v4l2", options,
+                       {"buffers", "reconnect_backoff_min_ms", "reconnect_backoff_max_ms"});
+  constexpr std::int64_t kIntMax = std::numeric_limits<int>::max();
   V4l2Options o;
-  for (const auto& [key, value] : options) {
-    int number = 0;
-    try {
-      number = std::stoi(value);
-    } catch (const std::exception&) {
-      throw DeviceError(ErrorKind::kConfig, "v4l2",
-                        "option " + key + "=" + value + " is not a whole number");
-    }
-    if (key == "buffers" && number >= 2 && number <= 32) {
-      o.buffers = number;
-    } else if (key == "reconnect_backoff_min_ms" && number > 0) {
-      o.reconnect_backoff_min = std::chrono::milliseconds(number);
-    } else if (key == "reconnect_backoff_max_ms" && number > 0) {
-      o.reconnect_backoff_max = std::chrono::milliseconds(number);
-    } else {
-      throw DeviceError(ErrorKind::kConfig, "v4l2",
-                        "option " + key + "=" + value +
-                            " is unknown or out of range; known: buffers (2..32), "
-                            "reconnect_backoff_min_ms, reconnect_backoff_max_ms");
-    }
+  if (const auto v = r.integer("buffers", 2, 32)) o.buffers = static_cast<int>(*v);
+  if (const auto v = r.integer("reconnect_backoff_min_ms", 1, kIntMax)) {
+    o.reconnect_backoff_min = std::chrono::milliseconds(*v);
+  }
+  if (const auto v = r.integer("reconnect_backoff_max_ms", 1, kIntMax)) {
+    o.reconnect_backoff_max = std::chrono::milliseconds(*v);
   }
   return o;
 }
