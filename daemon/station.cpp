@@ -242,7 +242,7 @@ json Station::submit(Job job, std::chrono::seconds timeout) {
   {
     std::lock_guard lock(mutex_);
     if (stop_) return error_reply("stationd is stopping");
-    const bool measuring = job.kind == JobKind::kMeasure || job.kind == JobKind::kSnapshot;
+    const bool measuring = job.kind == JobKind::kMeasure;
     if (job_ || (job_running_ && state_ == StationState::kBusy)) {
       ++refused_requests_;
       return error_reply("the station is busy with another measurement or command; try again");
@@ -251,15 +251,17 @@ json Station::submit(Job job, std::chrono::seconds timeout) {
       ++refused_requests_;
       std::string why = std::string("the station is ") + std::string(to_string(state_));
       if (state_ == StationState::kFault) why += " (" + fault_message_ + ")";
-      if (state_ == StationState::kNotCalibrated)
-        why += " (" + calibration_problem_ + "; run stationctl calibrate)";
+      if (state_ == StationState::kNotCalibrated) why += " (" + calibration_problem_ + ")";
       return error_reply(why);
     }
-    if (job.kind == JobKind::kCalibrate && state_ != StationState::kReady &&
-        state_ != StationState::kNotCalibrated) {
+    // A calibration, and a snapshot (commissioning looks at the cameras first), need working
+    // cameras but no calibration.
+    if ((job.kind == JobKind::kCalibrate || job.kind == JobKind::kSnapshot) &&
+        state_ != StationState::kReady && state_ != StationState::kNotCalibrated) {
       ++refused_requests_;
-      return error_reply(std::string("cannot calibrate while the station is ") +
-                         std::string(to_string(state_)) +
+      return error_reply(std::string(job.kind == JobKind::kCalibrate ? "cannot calibrate"
+                                                                     : "cannot take a snapshot") +
+                         " while the station is " + std::string(to_string(state_)) +
                          (fault_message_.empty() ? "" : " (" + fault_message_ + ")"));
     }
     job_ = std::move(job);
@@ -537,7 +539,7 @@ void Station::load_calibration_file() {
         created = data.created;
       }
     } catch (const std::exception& e) {
-      problem = std::string(e.what()) + "; run stationctl calibrate";
+      problem = e.what();  // The loader's message says what to do.
     }
   }
   {
