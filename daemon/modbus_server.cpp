@@ -550,13 +550,18 @@ int ModbusServer::Impl::answer(modbus_t* ctx, const std::uint8_t* req, int req_l
   }
   if (broadcast && !check.write) return 0;
   try {
-    refresh_mapping();
-    const int rc = modbus_reply(ctx, req, req_length, mapping);
-    // The PLC sent the write whether or not its reply got through, so it takes effect.
-    if (check.write) {
-      link.write_control(check.address, mapping->tab_registers + check.address, check.count);
+    // A write takes effect before its reply leaves: a PLC that reads after its write's answer
+    // (or another client) sees the write's effect. The values come from the checked PDU: FC6
+    // holds one value at byte 3, FC16 its values from byte 6 on, high byte first; a write lies
+    // wholly inside the control block (check_pdu), so it holds at most kControlCount values.
+    if (check.write && check.count >= 1 && check.count <= kControlCount) {
+      std::uint16_t values[kControlCount] = {};
+      const std::uint8_t* data = pdu[0] == MODBUS_FC_WRITE_SINGLE_REGISTER ? pdu + 3 : pdu + 6;
+      for (int i = 0; i < check.count; ++i) values[i] = be16(data + 2 * i);
+      link.write_control(check.address, values, check.count);
     }
-    return rc;
+    refresh_mapping();
+    return modbus_reply(ctx, req, req_length, mapping);
   } catch (const std::exception& e) {
     log(std::string("Modbus: a request failed inside the station: ") + e.what());
     if (broadcast) return 0;
