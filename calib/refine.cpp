@@ -94,6 +94,11 @@ std::vector<int> free_distortion_indices(const RefineOptions& options) {
 
 }  // namespace
 
+std::vector<std::string> default_terms(DistortionModel model) {
+  if (model == DistortionModel::kNone) return {};
+  return {"k1", "k2"};
+}
+
 void validate_options(const RefineOptions& options) {
   const auto names = distortion_term_names(options.model);
   std::vector<std::string> seen;

@@ -30,6 +30,9 @@ struct RefineOptions {
   DltMethod dlt = DltMethod::kNormalized;
 };
 
+// The distortion terms estimated unless the user names others: k1 k2, none for the `none` model.
+std::vector<std::string> default_terms(DistortionModel model);
+
 // Throws CalibError if a term is unknown for the model or given twice.
 void validate_options(const RefineOptions& options);
 

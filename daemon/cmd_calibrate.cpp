@@ -87,11 +87,6 @@ std::vector<std::string> parse_terms(const std::string& text) {
   return terms;
 }
 
-std::vector<std::string> default_terms(calib::DistortionModel model) {
-  if (model == calib::DistortionModel::kNone) return {};
-  return {"k1", "k2"};
-}
-
 // "1280x1024" -> {1280, 1024}. Every character must belong to one of the two numbers.
 calib::ImageSize parse_image_size(const std::string& text) {
   const std::string bad = "--image-size '" + text +
@@ -162,7 +157,7 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
                      "'; choose paper, brown or none");
   }
   o.model = *model;
-  o.terms = a.terms_given ? parse_terms(a.terms) : default_terms(o.model);
+  o.terms = a.terms_given ? parse_terms(a.terms) : calib::default_terms(o.model);
   o.fix_skew = a.fix_skew;
   o.equal_focal = a.equal_focal;
   const auto loss = calib::parse_loss(lowercase(a.loss));

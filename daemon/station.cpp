@@ -87,17 +87,16 @@ FaultCode fault_of(drivers::ErrorKind kind) {
 drivers::BackendOptions camera_options(const Config& c, bool left) {
   drivers::BackendOptions o;
   if (c.cameras.backend == "sim") {
-    char text[64];
-    std::snprintf(text, sizeof text, "%.17g", c.sim.diameter_mm);
-    o["diameter_mm"] = text;
-    std::snprintf(text, sizeof text, "%.17g", c.sim.laser_tilt_deg);
-    o["laser_tilt_deg"] = text;
-    std::snprintf(text, sizeof text, "%.17g", c.sim.noise_scale);
-    o["noise_scale"] = text;
-    if (c.sim.speckle) {
-      std::snprintf(text, sizeof text, "%.17g", *c.sim.speckle);
-      o["speckle"] = text;
-    }
+    // Every digit of a double, so the sim backend reads back the configured value.
+    const auto number = [](double v) {
+      char text[64];
+      std::snprintf(text, sizeof text, "%.17g", v);
+      return std::string(text);
+    };
+    o["diameter_mm"] = number(c.sim.diameter_mm);
+    o["laser_tilt_deg"] = number(c.sim.laser_tilt_deg);
+    o["noise_scale"] = number(c.sim.noise_scale);
+    if (c.sim.speckle) o["speckle"] = number(*c.sim.speckle);
     o["seed"] = std::to_string(c.sim.seed);
     o["speckle_pool"] = std::to_string(c.sim.speckle_pool);
     if (!c.sim.rig.empty()) o["rig"] = c.sim.rig;

@@ -69,9 +69,7 @@ json Station::calibrate(const Job& job) {
     calib::RefineOptions options;
     const auto model = calib::parse_distortion_model(config_.calibration.model);
     options.model = model ? *model : calib::DistortionModel::kPaper;
-    options.terms = options.model == calib::DistortionModel::kNone
-                        ? std::vector<std::string>{}
-                        : std::vector<std::string>{"k1", "k2"};
+    options.terms = calib::default_terms(options.model);
     const std::string report_dir = (std::filesystem::path(config_.calibration.report_dir) /
                                     compact_utc(std::chrono::system_clock::now()))
                                        .string();
