@@ -1,7 +1,9 @@
 # station::calib: camera models, DLT, decomposition, refinement, stereo rig, target, files.
 add_library(station_calib
+  atomic_file.cpp
   calib_file.cpp
   camera.cpp
+  camera_yaml.cpp
   correspondence_csv.cpp
   cross_validation.cpp
   decompose.cpp

@@ -12,15 +12,9 @@
 //   target_id: paper-two-plane-dots    a string, may be empty
 //   camera_names: [ left, right ]      one name (any key-like name, e.g. camera) or left and right
 //   left:                              one map per camera, keyed by its name
-//      image_size: [ 1280, 1024 ]      width, height (ints); [ 0, 0 ] means unknown
-//      model: pinhole
-//      distortion_model: paper         paper | brown | none
-//      camera_matrix: !!opencv-matrix  3x3 d: fx skew cx / 0 fy cy / 0 0 1
-//      distortion_coefficients: !!opencv-matrix   1xN d: brown N=5 (k1 k2 p1 p2 k3, OpenCV order,
-//                                      usable as-is by cv::projectPoints); paper N=2 (k1 k2);
-//                                      none N=5 zeros, so that OpenCV users can pass it
-//      R: !!opencv-matrix              3x3 d, world to camera (Xc = R Xw + t)
-//      t: !!opencv-matrix              3x1 d, mm
+//      image_size: [ 1280, 1024 ]      the camera's YAML form (calib/camera_yaml.h), with the
+//      model: pinhole                  model key; image_size [ 0, 0 ] means unknown
+//      distortion_model, camera_matrix, distortion_coefficients, R, t
 //      rms_px: <real>                  RMS reprojection error, >= 0
 //      n_points: <int>                 >= 0
 //      std:                            standard deviations; each may be .Nan (not computed)
@@ -38,15 +32,12 @@
 #include "calib/calib_file.h"
 
 #include <fcntl.h>
-#include <sys/stat.h>
-#include <sys/types.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <ctime>
-#include <filesystem>
 #include <set>
 #include <sstream>
 #include <system_error>
@@ -56,6 +47,8 @@
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include "calib/atomic_file.h"
+#include "calib/camera_yaml.h"
 #include "calib/error.h"
 
 #ifndef STATION_VERSION
@@ -68,16 +61,15 @@ namespace {
 
 constexpr const char* kFormat = "stationd-calibration";
 constexpr int kFormatVersion = 1;
-constexpr const char* kCameraModel = "pinhole";
-// Tolerance of the rotation check; a save writes 17 significant digits, so a rotation computed in
-// double precision stays far inside it.
-constexpr double kRotationTolerance = 1e-6;
 // A calibration file is a few kilobytes; refuse to slurp something huge that was passed by mistake.
 constexpr std::size_t kMaxFileBytes = 16u << 20;
 
 constexpr const char* kRecalibrate = "recalibrate with `stationctl calibrate`";
 constexpr const char* kFixField = "fix the field, or recalibrate with `stationctl calibrate`";
 constexpr const char* kAddField = "add the field, or recalibrate with `stationctl calibrate`";
+
+using Checker = YamlChecker;
+using Values = YamlChecker::Values;
 
 // Keys of the top level, which a camera name must not shadow.
 const std::set<std::string>& reserved_keys() {
@@ -95,48 +87,6 @@ std::string num(double v) {
   s << v;
   return s.str();
 }
-
-std::string join(const std::string& parent, const std::string& key) {
-  return parent.empty() ? key : parent + "." + key;
-}
-
-std::string size_text(int rows, int cols) {
-  return std::to_string(rows) + "x" + std::to_string(cols);
-}
-
-// Coefficients the file stores for a model: `none` stores five zeros so that OpenCV users can pass
-// the row to cv::projectPoints like a brown one.
-int stored_distortion_count(DistortionModel model) {
-  return model == DistortionModel::kNone ? 5 : distortion_size(model);
-}
-
-std::string model_terms(DistortionModel model) {
-  std::string terms;
-  for (const auto& t : distortion_term_names(model)) terms += (terms.empty() ? "" : " ") + t;
-  return terms.empty() ? "no coefficients, written as five zeros" : terms;
-}
-
-// Builds CalibErrors that start with the file (or the failed save) and end with what to do.
-class Checker {
- public:
-  Checker(std::string prefix, std::string fix) : prefix_(std::move(prefix)), fix_(std::move(fix)) {}
-
-  [[noreturn]] void fail(const std::string& field, const std::string& problem) const {
-    fail(field, problem, fix_);
-  }
-  [[noreturn]] void fail(const std::string& field, const std::string& problem,
-                         const std::string& fix) const {
-    std::string message = prefix_;
-    if (!field.empty()) message += field + ": ";
-    message += problem;
-    if (!fix.empty()) message += "; " + fix;
-    throw CalibError(message);
-  }
-
- private:
-  std::string prefix_;
-  std::string fix_;
-};
 
 // ---------------------------------------------------------------------------------------------
 // Semantic checks, shared by save (on the data) and load (on what was parsed).
@@ -161,21 +111,6 @@ std::string camera_name_problem(const std::string& name) {
   return {};
 }
 
-void check_finite(const Checker& c, const std::string& field, double v) {
-  if (!std::isfinite(v)) c.fail(field, "must be a finite number, got " + num(v));
-}
-
-void check_finite(const Checker& c, const std::string& field, const Eigen::MatrixXd& m) {
-  for (int i = 0; i < m.rows(); ++i) {
-    for (int j = 0; j < m.cols(); ++j) {
-      if (!std::isfinite(m(i, j))) {
-        c.fail(field, "entry (" + std::to_string(i) + ", " + std::to_string(j) +
-                          ") must be a finite number, got " + num(m(i, j)));
-      }
-    }
-  }
-}
-
 // A standard deviation is NaN (could not be computed) or a finite value >= 0.
 void check_std(const Checker& c, const std::string& field, double v) {
   if (std::isnan(v)) return;
@@ -187,22 +122,11 @@ void check_std(const Checker& c, const std::string& field, double v) {
 }
 
 void check_non_negative(const Checker& c, const std::string& field, double v) {
-  check_finite(c, field, v);
+  c.check_finite(field, v);
   if (v < 0.0) c.fail(field, "cannot be negative, got " + num(v));
 }
 
-void check_rotation(const Checker& c, const std::string& field, const Eigen::Matrix3d& R) {
-  check_finite(c, field, Eigen::MatrixXd(R));
-  const double err = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
-  if (err > kRotationTolerance) {
-    c.fail(field,
-           "not a rotation: max |R^T R - I| = " + num(err) + " exceeds " + num(kRotationTolerance));
-  }
-  const double det = R.determinant();
-  if (det < 0.0) c.fail(field, "not a rotation: det(R) = " + num(det) + " (a reflection)");
-}
-
-void validate_camera(const Checker& c, const CameraRecord& r) {
+void validate_record(const Checker& c, const CameraRecord& r) {
   const Camera& cam = r.camera;
   const std::string& n = cam.name;
   if (const std::string problem = camera_name_problem(n); !problem.empty()) {
@@ -218,16 +142,7 @@ void validate_camera(const Checker& c, const CameraRecord& r) {
                                   std::to_string(size.width) + ", " + std::to_string(size.height) +
                                   " ]");
   }
-  const Intrinsics& k = cam.intrinsics;
-  const std::string km = n + ".camera_matrix";
-  check_finite(c, km, Eigen::MatrixXd(k.matrix()));
-  if (!(k.fx > 0.0)) c.fail(km, "fx must be positive, got " + num(k.fx));
-  if (!(k.fy > 0.0)) c.fail(km, "fy must be positive, got " + num(k.fy));
-  for (int i = 0; i < distortion_size(cam.model); ++i) {
-    check_finite(c, n + ".distortion_coefficients", cam.dist[i]);
-  }
-  check_rotation(c, n + ".R", cam.pose.R);
-  check_finite(c, n + ".t", Eigen::MatrixXd(cam.pose.t));
+  validate_camera(c, cam);
   check_non_negative(c, n + ".rms_px", r.rms_px);
   if (r.n_points < 0)
     c.fail(n + ".n_points", "cannot be negative, got " + std::to_string(r.n_points));
@@ -253,7 +168,7 @@ void validate_data(const Checker& c, const CalibrationData& d) {
     c.fail("camera_names", "a two-camera file names its cameras [ left, right ], got [ " +
                                d.cameras[0].camera.name + ", " + d.cameras[1].camera.name + " ]");
   }
-  for (const auto& r : d.cameras) validate_camera(c, r);
+  for (const auto& r : d.cameras) validate_record(c, r);
   if (n == 2 && !d.rig) {
     c.fail("rig",
            "missing: a file with two cameras needs the rig (the right camera relative to "
@@ -261,116 +176,12 @@ void validate_data(const Checker& c, const CalibrationData& d) {
   }
   if (n == 1 && d.rig) c.fail("rig", "present, but the file has only one camera");
   if (d.rig) {
-    check_rotation(c, "rig.R", d.rig->R);
-    check_finite(c, "rig.t", Eigen::MatrixXd(d.rig->t));
+    c.check_rotation("rig.R", d.rig->R);
+    c.check_finite("rig.t", Eigen::MatrixXd(d.rig->t));
     check_non_negative(c, "rig.baseline_mm", d.rig->baseline_mm);
-    check_finite(c, "rig.convergence_deg", d.rig->convergence_deg);
+    c.check_finite("rig.convergence_deg", d.rig->convergence_deg);
     check_non_negative(c, "rig.epipolar_rms_px", d.epipolar_rms_px);
   }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Reading FileNodes with a field path for the messages.
-
-std::string describe(const cv::FileNode& n) {
-  if (n.isNone()) return "nothing";
-  if (n.isInt()) return "the integer " + std::to_string(static_cast<int>(n));
-  if (n.isReal()) return "the real number " + num(n.real());
-  if (n.isString()) return "the string \"" + n.string() + "\"";
-  if (n.isSeq()) return "a sequence of " + std::to_string(n.size());
-  if (n.isMap()) return "a map";
-  return "an unknown node";
-}
-
-// A map, with each key given once (FileStorage keeps both copies of a repeated key).
-void check_map(const Checker& c, const cv::FileNode& node, const std::string& field,
-               const std::string& expected) {
-  if (!node.isMap()) c.fail(field, "expected " + expected + ", got " + describe(node));
-  std::set<std::string> keys;
-  for (auto it = node.begin(); it != node.end(); ++it) {
-    const std::string key = (*it).name();
-    if (!keys.insert(key).second) c.fail(join(field, key), "the key is given twice");
-  }
-}
-
-cv::FileNode child(const Checker& c, const cv::FileNode& map, const std::string& parent,
-                   const std::string& key) {
-  const cv::FileNode n = map[key];
-  if (n.isNone()) c.fail(join(parent, key), "missing", kAddField);
-  return n;
-}
-
-std::string read_string(const Checker& c, const cv::FileNode& map, const std::string& parent,
-                        const std::string& key) {
-  const cv::FileNode n = child(c, map, parent, key);
-  if (!n.isString()) c.fail(join(parent, key), "expected a string, got " + describe(n));
-  return n.string();
-}
-
-int to_int(const Checker& c, const cv::FileNode& n, const std::string& field) {
-  if (!n.isInt()) c.fail(field, "expected an integer, got " + describe(n));
-  return static_cast<int>(n);
-}
-
-int read_int(const Checker& c, const cv::FileNode& map, const std::string& parent,
-             const std::string& key) {
-  return to_int(c, child(c, map, parent, key), join(parent, key));
-}
-
-enum class Values { kFinite, kStd };
-
-double to_real(const Checker& c, const cv::FileNode& n, const std::string& field, Values values,
-               const std::string& entry = {}) {
-  const std::string where = entry.empty() ? "" : entry + " ";
-  if (!n.isInt() && !n.isReal()) c.fail(field, where + "expected a number, got " + describe(n));
-  const double v = n.real();
-  if (values == Values::kStd) {
-    if (std::isinf(v)) {
-      c.fail(field, where +
-                        "a standard deviation must be finite, or .nan if it was not "
-                        "computed, got " +
-                        num(v));
-    }
-  } else if (!std::isfinite(v)) {
-    c.fail(field, where + "must be a finite number, got " + num(v));
-  }
-  return v;
-}
-
-double read_real(const Checker& c, const cv::FileNode& map, const std::string& parent,
-                 const std::string& key, Values values = Values::kFinite) {
-  return to_real(c, child(c, map, parent, key), join(parent, key), values);
-}
-
-// An !!opencv-matrix map (rows, cols, dt, data in row-major order) of exactly rows x cols.
-Eigen::MatrixXd read_matrix(const Checker& c, const cv::FileNode& map, const std::string& parent,
-                            const std::string& key, int rows, int cols, Values values,
-                            const std::string& size_note = {}) {
-  const std::string field = join(parent, key);
-  const cv::FileNode node = child(c, map, parent, key);
-  const std::string expected = "a " + size_text(rows, cols) + " matrix" + size_note;
-  check_map(c, node, field, expected + " (!!opencv-matrix with rows, cols, dt and data)");
-  const int r = read_int(c, node, field, "rows");
-  const int k = read_int(c, node, field, "cols");
-  const std::string dt = read_string(c, node, field, "dt");
-  if (dt != "d" && dt != "f") {
-    c.fail(field + ".dt", "expected d (double) or f (float), got \"" + dt + "\"");
-  }
-  if (r != rows || k != cols) c.fail(field, "expected " + expected + ", got " + size_text(r, k));
-  const cv::FileNode data = child(c, node, field, "data");
-  const std::size_t count = static_cast<std::size_t>(rows) * cols;
-  if (!data.isSeq() || data.size() != count) {
-    c.fail(field + ".data", "expected a sequence of " + std::to_string(count) + " numbers (" +
-                                size_text(rows, cols) + "), got " + describe(data));
-  }
-  Eigen::MatrixXd m(rows, cols);
-  for (int i = 0; i < rows; ++i) {
-    for (int j = 0; j < cols; ++j) {
-      const std::string entry = "entry (" + std::to_string(i) + ", " + std::to_string(j) + "):";
-      m(i, j) = to_real(c, data[i * cols + j], field, values, entry);
-    }
-  }
-  return m;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -382,82 +193,39 @@ CameraRecord parse_camera(const Checker& c, const cv::FileNode& root, const std:
     c.fail(name, "missing: camera_names lists this camera but the file has no map for it",
            "add the camera's map or remove it from camera_names, or " + std::string(kRecalibrate));
   }
-  check_map(c, node, name, "a map of the camera's fields");
   CameraRecord r;
-  Camera& cam = r.camera;
-  cam.name = name;
-
-  const std::string size_field = name + ".image_size";
-  const cv::FileNode size = child(c, node, name, "image_size");
-  if (!size.isSeq() || size.size() != 2) {
-    c.fail(size_field, "expected [ width, height ], got " + describe(size));
-  }
-  cam.image_size = {to_int(c, size[0], size_field), to_int(c, size[1], size_field)};
-
-  const std::string model = read_string(c, node, name, "model");
-  if (model != kCameraModel) {
-    c.fail(name + ".model", "unknown camera model \"" + model + "\", this stationd knows only \"" +
-                                kCameraModel + "\"");
-  }
-  const std::string dist_name = read_string(c, node, name, "distortion_model");
-  const auto dist_model = parse_distortion_model(dist_name);
-  if (!dist_model) {
-    c.fail(name + ".distortion_model",
-           "unknown distortion model \"" + dist_name + "\", expected paper, brown or none");
-  }
-  cam.model = *dist_model;
-
-  const Eigen::Matrix3d K = read_matrix(c, node, name, "camera_matrix", 3, 3, Values::kFinite);
-  if (K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0) {
-    c.fail(name + ".camera_matrix",
-           "expected [ fx, skew, cx, 0, fy, cy, 0, 0, 1 ]: zeros below the diagonal and a 1 in "
-           "the corner");
-  }
-  cam.intrinsics = Intrinsics::from_matrix(K);
-
-  const int n_dist = stored_distortion_count(cam.model);
-  const std::string dist_note =
-      " for distortion_model " + dist_name + " (" + model_terms(cam.model) + ")";
-  const Eigen::MatrixXd dist =
-      read_matrix(c, node, name, "distortion_coefficients", 1, n_dist, Values::kFinite, dist_note);
-  cam.dist.fill(0.0);
-  for (int i = 0; i < distortion_size(cam.model); ++i) cam.dist[i] = dist(0, i);
-  if (cam.model == DistortionModel::kNone && !dist.isZero(0.0)) {
-    c.fail(name + ".distortion_coefficients",
-           "distortion_model none has no distortion, expected five zeros");
-  }
-
-  cam.pose.R = read_matrix(c, node, name, "R", 3, 3, Values::kFinite);
-  cam.pose.t = read_matrix(c, node, name, "t", 3, 1, Values::kFinite);
-  r.rms_px = read_real(c, node, name, "rms_px");
-  r.n_points = read_int(c, node, name, "n_points");
+  r.camera = read_camera(c, node, name);
+  r.rms_px = c.read_real(node, name, "rms_px");
+  r.n_points = c.read_int(node, name, "n_points");
 
   const std::string std_field = name + ".std";
-  const cv::FileNode sn = child(c, node, name, "std");
-  check_map(c, sn, std_field, "a map of standard deviations");
+  const cv::FileNode sn = c.child(node, name, "std");
+  c.check_map(sn, std_field, "a map of standard deviations");
   ParameterStd& s = r.std;
-  s.fx = read_real(c, sn, std_field, "fx", Values::kStd);
-  s.fy = read_real(c, sn, std_field, "fy", Values::kStd);
-  s.skew = read_real(c, sn, std_field, "skew", Values::kStd);
-  s.cx = read_real(c, sn, std_field, "cx", Values::kStd);
-  s.cy = read_real(c, sn, std_field, "cy", Values::kStd);
+  s.fx = c.read_real(sn, std_field, "fx", Values::kStd);
+  s.fy = c.read_real(sn, std_field, "fy", Values::kStd);
+  s.skew = c.read_real(sn, std_field, "skew", Values::kStd);
+  s.cx = c.read_real(sn, std_field, "cx", Values::kStd);
+  s.cy = c.read_real(sn, std_field, "cy", Values::kStd);
+  const DistortionModel model = r.camera.model;
   const Eigen::MatrixXd sd =
-      read_matrix(c, sn, std_field, "distortion", 1, n_dist, Values::kStd, dist_note);
+      c.read_matrix(sn, std_field, "distortion", 1, stored_distortion_count(model), Values::kStd,
+                    distortion_row_note(model));
   s.dist.fill(0.0);
-  for (int i = 0; i < distortion_size(cam.model); ++i) s.dist[i] = sd(0, i);
-  s.rotation = read_matrix(c, sn, std_field, "rotation", 3, 1, Values::kStd);
-  s.t = read_matrix(c, sn, std_field, "t", 3, 1, Values::kStd);
+  for (int i = 0; i < distortion_size(model); ++i) s.dist[i] = sd(0, i);
+  s.rotation = c.read_matrix(sn, std_field, "rotation", 3, 1, Values::kStd);
+  s.t = c.read_matrix(sn, std_field, "t", 3, 1, Values::kStd);
   return r;
 }
 
 RigGeometry parse_rig(const Checker& c, const cv::FileNode& node, double* epipolar_rms_px) {
-  check_map(c, node, "rig", "a map (R, t, baseline_mm, convergence_deg, epipolar_rms_px)");
+  c.check_map(node, "rig", "a map (R, t, baseline_mm, convergence_deg, epipolar_rms_px)");
   RigGeometry g;
-  g.R = read_matrix(c, node, "rig", "R", 3, 3, Values::kFinite);
-  g.t = read_matrix(c, node, "rig", "t", 3, 1, Values::kFinite);
-  g.baseline_mm = read_real(c, node, "rig", "baseline_mm");
-  g.convergence_deg = read_real(c, node, "rig", "convergence_deg");
-  *epipolar_rms_px = read_real(c, node, "rig", "epipolar_rms_px");
+  g.R = c.read_matrix(node, "rig", "R", 3, 3, Values::kFinite);
+  g.t = c.read_matrix(node, "rig", "t", 3, 1, Values::kFinite);
+  g.baseline_mm = c.read_real(node, "rig", "baseline_mm");
+  g.convergence_deg = c.read_real(node, "rig", "convergence_deg");
+  *epipolar_rms_px = c.read_real(node, "rig", "epipolar_rms_px");
   return g;
 }
 
@@ -473,7 +241,7 @@ std::string yaml_error_text(const cv::Exception& e) {
 }
 
 CalibrationData parse_calibration(const std::string& text, const std::string& path) {
-  const Checker c(path + ": ", kFixField);
+  const Checker c(path, kFixField, kAddField);
   const std::string not_yaml_fix =
       "pass the right file, restore " + path + ".bak, or " + std::string(kRecalibrate);
   // FileStorage would also parse XML or JSON; the contract is YAML, with its header.
@@ -491,17 +259,17 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
   if (!fs.isOpened()) c.fail("", "not valid YAML: cannot be parsed", not_yaml_fix);
   const cv::FileNode root = fs.root();
   if (root.isNone()) c.fail("", "the file has no fields", not_yaml_fix);
-  check_map(c, root, "", "a map of fields at the top level");
+  c.check_map(root, "", "a map of fields at the top level");
 
   // The format comes first so that another YAML file is reported as such, not by its fields.
   const cv::FileNode format = root["format"];
   if (format.isNone() || !format.isString() || format.string() != kFormat) {
     c.fail("format",
-           "expected \"" + std::string(kFormat) + "\", got " + describe(format) +
+           "expected \"" + std::string(kFormat) + "\", got " + describe_node(format) +
                ": this is not a stationd calibration file",
            "pass the right file, or " + std::string(kRecalibrate));
   }
-  const int version = read_int(c, root, "", "format_version");
+  const int version = c.read_int(root, "", "format_version");
   if (version != kFormatVersion) {
     c.fail("format_version",
            "version " + std::to_string(version) + " is not supported, this stationd reads " +
@@ -510,17 +278,17 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
   }
 
   CalibrationData d;
-  d.software_version = read_string(c, root, "", "software_version");
-  d.created = read_string(c, root, "", "created");
-  d.target_id = read_string(c, root, "", "target_id");
+  d.software_version = c.read_string(root, "", "software_version");
+  d.created = c.read_string(root, "", "created");
+  d.target_id = c.read_string(root, "", "target_id");
 
-  const cv::FileNode names = child(c, root, "", "camera_names");
+  const cv::FileNode names = c.child(root, "", "camera_names");
   if (!names.isSeq())
-    c.fail("camera_names", "expected a sequence of names, got " + describe(names));
+    c.fail("camera_names", "expected a sequence of names, got " + describe_node(names));
   std::set<std::string> seen;
   for (std::size_t i = 0; i < names.size(); ++i) {
     const cv::FileNode n = names[static_cast<int>(i)];
-    if (!n.isString()) c.fail("camera_names", "expected names (strings), got " + describe(n));
+    if (!n.isString()) c.fail("camera_names", "expected names (strings), got " + describe_node(n));
     const std::string name = n.string();
     if (const std::string problem = camera_name_problem(name); !problem.empty()) {
       c.fail("camera_names", problem);
@@ -543,33 +311,11 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
 
 // ---------------------------------------------------------------------------------------------
 // Writing.
-
-void write_matrix(cv::FileStorage& fs, const std::string& key, const Eigen::MatrixXd& m) {
-  cv::Mat mat;
-  cv::eigen2cv(m, mat);
-  cv::write(fs, key, mat);
-}
-
-// The model's coefficients, zero-padded to what the file stores for it.
-Eigen::MatrixXd distortion_row(DistortionModel model, const DistortionCoeffs& values) {
-  Eigen::MatrixXd row = Eigen::MatrixXd::Zero(1, stored_distortion_count(model));
-  for (int i = 0; i < distortion_size(model); ++i) row(0, i) = values[i];
-  return row;
-}
-
-void write_camera(cv::FileStorage& fs, const CameraRecord& r) {
+// The record's map: the camera's YAML form, then how well it was estimated.
+void write_record(cv::FileStorage& fs, const CameraRecord& r) {
   const Camera& cam = r.camera;
   fs.startWriteStruct(cam.name, cv::FileNode::MAP);
-  fs.startWriteStruct("image_size", cv::FileNode::SEQ | cv::FileNode::FLOW);
-  cv::write(fs, "", cam.image_size.width);
-  cv::write(fs, "", cam.image_size.height);
-  fs.endWriteStruct();
-  cv::write(fs, "model", std::string(kCameraModel));
-  cv::write(fs, "distortion_model", std::string(to_string(cam.model)));
-  write_matrix(fs, "camera_matrix", cam.intrinsics.matrix());
-  write_matrix(fs, "distortion_coefficients", distortion_row(cam.model, cam.dist));
-  write_matrix(fs, "R", cam.pose.R);
-  write_matrix(fs, "t", cam.pose.t);
+  write_camera(fs, cam);
   cv::write(fs, "rms_px", r.rms_px);
   cv::write(fs, "n_points", r.n_points);
   fs.startWriteStruct("std", cv::FileNode::MAP);
@@ -578,7 +324,7 @@ void write_camera(cv::FileStorage& fs, const CameraRecord& r) {
   cv::write(fs, "skew", r.std.skew);
   cv::write(fs, "cx", r.std.cx);
   cv::write(fs, "cy", r.std.cy);
-  write_matrix(fs, "distortion", distortion_row(cam.model, r.std.dist));
+  write_matrix(fs, "distortion", stored_distortion_row(cam.model, r.std.dist));
   write_matrix(fs, "rotation", r.std.rotation);
   write_matrix(fs, "t", r.std.t);
   fs.endWriteStruct();
@@ -598,7 +344,7 @@ std::string serialize(const CalibrationData& d) {
   fs.startWriteStruct("camera_names", cv::FileNode::SEQ | cv::FileNode::FLOW);
   for (const auto& r : d.cameras) cv::write(fs, "", r.camera.name);
   fs.endWriteStruct();
-  for (const auto& r : d.cameras) write_camera(fs, r);
+  for (const auto& r : d.cameras) write_record(fs, r);
   if (d.rig) {
     fs.startWriteStruct("rig", cv::FileNode::MAP);
     write_matrix(fs, "R", d.rig->R);
@@ -647,152 +393,8 @@ class Fd {
   int fd_;
 };
 
-// Returns 0 or an errno.
-int write_all(int fd, const char* data, std::size_t size) {
-  while (size > 0) {
-    const ssize_t n = ::write(fd, data, size);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      return errno;
-    }
-    data += n;
-    size -= static_cast<std::size_t>(n);
-  }
-  return 0;
-}
-
-// Copies a file for the backup where a hard link is not possible. Returns 0 or an errno; a partial
-// copy is removed.
-int copy_file(const std::string& from, const std::string& to) {
-  Fd in(::open(from.c_str(), O_RDONLY | O_CLOEXEC));
-  if (in.get() < 0) return errno;
-  Fd out(::open(to.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666));
-  if (out.get() < 0) return errno;
-  int err = 0;
-  char buf[1 << 16];
-  while (err == 0) {
-    const ssize_t n = ::read(in.get(), buf, sizeof(buf));
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      err = errno;
-    } else if (n == 0) {
-      break;
-    } else {
-      err = write_all(out.get(), buf, static_cast<std::size_t>(n));
-    }
-  }
-  if (err == 0 && ::fsync(out.get()) != 0) err = errno;
-  if (const int close_err = out.close(); err == 0) err = close_err;
-  if (err != 0) ::unlink(to.c_str());
-  return err;
-}
-
-[[noreturn]] void save_failed(const std::string& path, const std::string& step, int err) {
-  throw CalibError("cannot save calibration " + path + ": " + step + ": " + errno_text(err) +
-                   "; the previous file, if any, is unchanged; check that the directory exists "
-                   "and is writable and that the disk is not full");
-}
-
-// The temporary file beside the target; removed unless it was renamed into place.
-class TempFile {
- public:
-  explicit TempFile(std::string path) : path_(std::move(path)) {}
-  TempFile(const TempFile&) = delete;
-  TempFile& operator=(const TempFile&) = delete;
-  ~TempFile() {
-    fd_.close();
-    if (created_ && !committed_) ::unlink(path_.c_str());
-  }
-  // Returns 0 or an errno.
-  int create() {
-    // The name carries our pid, so a file already there is a leftover of a crashed process.
-    ::unlink(path_.c_str());
-    const int fd = ::open(path_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-    if (fd < 0) return errno;
-    fd_.reset(fd);
-    created_ = true;
-    return 0;
-  }
-  int fd() const { return fd_.get(); }
-  int close() { return fd_.close(); }
-  const std::string& path() const { return path_; }
-  void commit() { committed_ = true; }
-
- private:
-  std::string path_;
-  Fd fd_;
-  bool created_ = false;
-  bool committed_ = false;
-};
-
-void write_atomically(const std::string& path, const std::string& text) {
-  // The existing file, if any: it must be a regular file (renaming over a symbolic link would
-  // replace the link, not what it points to), and the new file keeps its permissions.
-  struct stat old {};
-  bool exists = false;
-  if (::lstat(path.c_str(), &old) == 0) {
-    if (!S_ISREG(old.st_mode)) {
-      throw CalibError("cannot save calibration " + path +
-                       ": it exists and is not a regular file (a directory or a symbolic link); "
-                       "pass the path of a regular file");
-    }
-    exists = true;
-  } else if (errno != ENOENT) {
-    save_failed(path, "cannot inspect it", errno);
-  }
-
-  TempFile tmp(path + ".tmp." + std::to_string(::getpid()));
-  if (const int err = tmp.create(); err != 0) {
-    save_failed(path, "cannot create the temporary file " + tmp.path(), err);
-  }
-  if (exists && ::fchmod(tmp.fd(), old.st_mode & 07777) != 0) {
-    save_failed(path, "cannot set the permissions of " + tmp.path(), errno);
-  }
-  if (const int err = write_all(tmp.fd(), text.data(), text.size()); err != 0) {
-    save_failed(path, "cannot write " + tmp.path(), err);
-  }
-  if (::fsync(tmp.fd()) != 0) save_failed(path, "cannot sync " + tmp.path(), errno);
-  if (const int err = tmp.close(); err != 0) save_failed(path, "cannot close " + tmp.path(), err);
-
-  if (exists) {
-    // A hard link keeps the previous calibration under .bak without copying, and without a
-    // moment in which `path` is missing.
-    const std::string bak = path + ".bak";
-    if (::unlink(bak.c_str()) != 0 && errno != ENOENT) {
-      save_failed(path, "cannot remove the old backup " + bak, errno);
-    }
-    if (::link(path.c_str(), bak.c_str()) != 0) {
-      const int err = errno;
-      if (err != EXDEV && err != EPERM && err != ENOTSUP) {
-        save_failed(path, "cannot keep the previous file as " + bak, err);
-      }
-      if (const int copy_err = copy_file(path, bak); copy_err != 0) {
-        save_failed(path, "cannot copy the previous file to " + bak, copy_err);
-      }
-    }
-  }
-  if (::rename(tmp.path().c_str(), path.c_str()) != 0) {
-    save_failed(path, "cannot rename " + tmp.path() + " over it", errno);
-  }
-  tmp.commit();
-
-  // The rename is durable only once the directory entry is on disk.
-  std::string dir = std::filesystem::path(path).parent_path().string();
-  if (dir.empty()) dir = ".";
-  Fd dir_fd(::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
-  int err = dir_fd.get() < 0 ? errno : 0;
-  // Some file systems cannot sync a directory (EINVAL); the rename is then as durable as it gets.
-  if (err == 0 && ::fsync(dir_fd.get()) != 0 && errno != EINVAL) err = errno;
-  if (err != 0) {
-    throw CalibError(
-        "calibration " + path + " was written, but its directory " + dir +
-        " could not be synced: " + errno_text(err) +
-        "; the new file may be lost on a power failure, check the disk and save again");
-  }
-}
-
 std::string read_whole_file(const std::string& path) {
-  const Checker c(path + ": ", "");
+  const Checker c(path, "", "");
   Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
   if (fd.get() < 0) {
     const int err = errno;
@@ -870,7 +472,7 @@ void save_calibration(const std::string& path, const CalibrationData& data) {
   if (d.created.empty()) d.created = utc_now_iso8601();
   const std::string nothing_written =
       "nothing was written; the calibration produced invalid values, " + std::string(kRecalibrate);
-  validate_data(Checker("cannot save calibration " + path + ": ", nothing_written), d);
+  validate_data(Checker("cannot save calibration " + path, nothing_written, nothing_written), d);
 
   std::string text;
   try {
@@ -895,7 +497,10 @@ void save_calibration(const std::string& path, const CalibrationData& data) {
                      "use printable text that does not start and end with a quote; nothing was "
                      "written");
   }
-  write_atomically(path, text);
+  AtomicWriteOptions options;
+  options.keep_backup = true;
+  options.what = "calibration";
+  write_file_atomically(path, text, options);
 }
 
 CalibrationData load_calibration(const std::string& path) {

@@ -6,10 +6,11 @@
 #include <filesystem>
 #include <system_error>
 
-#include <Eigen/Dense>
 #include <opencv2/core.hpp>
-#include <opencv2/core/eigen.hpp>
 
+#include "calib/atomic_file.h"
+#include "calib/camera_yaml.h"
+#include "calib/error.h"
 #include "calib/yaml_fields.h"
 #include "sim/error.h"
 
@@ -19,8 +20,6 @@ namespace {
 
 constexpr const char* kFormat = "stationd-sim-rig";
 constexpr int kFormatVersion = 1;
-// A rig is ground truth; a save writes 17 significant digits, far inside this.
-constexpr double kRotationTolerance = 1e-6;
 constexpr double kMaxPsfSigmaPx = 20.0;
 constexpr int kMaxImageSide = 16384;
 
@@ -40,6 +39,24 @@ constexpr auto read_real = &Fields::read_real;
 constexpr auto read_int = &Fields::read_int;
 constexpr auto read_string = &Fields::read_string;
 
+constexpr const char* kFixField =
+    "fix the field, or start again from `station-sim rig --out RIG.yaml`";
+constexpr const char* kAddField =
+    "add the field, or start again from `station-sim rig --out RIG.yaml`";
+
+// The calibration file's camera form without its `model` key, which rig files never had.
+constexpr calib::CameraYamlForm kRigCamera{false};
+
+// Runs the shared camera reader or checks, whose CalibError becomes this module's SimError.
+template <class F>
+auto as_sim_error(F&& f) {
+  try {
+    return f();
+  } catch (const calib::CalibError& e) {
+    throw SimError(e.what());
+  }
+}
+
 void validate_camera(const SimCamera& c, const std::string& where, const std::string& name) {
   const calib::Camera& cam = c.camera;
   const auto f = [&](const char* key) { return name + "." + key; };
@@ -48,25 +65,11 @@ void validate_camera(const SimCamera& c, const std::string& where, const std::st
     fail(where, f("image_size"),
          "width and height must be in [1, " + std::to_string(kMaxImageSide) + "]");
   }
-  const auto& in = cam.intrinsics;
-  for (const double v : {in.fx, in.fy, in.skew, in.cx, in.cy}) {
-    check_finite(where, f("camera_matrix"), v);
-  }
-  if (!(in.fx > 0.0) || !(in.fy > 0.0)) {
-    fail(where, f("camera_matrix"), "fx and fy must be positive");
-  }
-  for (int i = 0; i < calib::distortion_size(cam.model); ++i) {
-    check_finite(where, f("distortion_coefficients"), cam.dist[i]);
-  }
-  const Eigen::Matrix3d& R = cam.pose.R;
-  if (!R.allFinite()) fail(where, f("R"), "not finite");
-  const double orth = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
-  if (orth > kRotationTolerance || R.determinant() < 0.0) {
-    fail(where, f("R"),
-         "not a rotation (|R^T R - I| = " + number(orth) + ", det " + number(R.determinant()) +
-             "); give an orthonormal R with det +1");
-  }
-  if (!cam.pose.t.allFinite()) fail(where, f("t"), "not finite");
+  // The messages name the camera by its place in the rig, whatever the Camera calls itself.
+  calib::Camera named = cam;
+  named.name = name;
+  as_sim_error(
+      [&] { calib::validate_camera(calib::YamlChecker(where, kFixField, kAddField), named); });
   const SensorModel& s = c.sensor;
   if (s.bit_depth != 8 && s.bit_depth != 16) fail(where, f("bit_depth"), "must be 8 or 16");
   const auto positive = [&](const char* key, double v) {
@@ -84,93 +87,24 @@ void validate_camera(const SimCamera& c, const std::string& where, const std::st
   }
 }
 
-// An !!opencv-matrix of the given size (cols < 0: any), as doubles, all finite.
-cv::Mat read_matrix(const cv::FileNode& node, int rows, int cols, const std::string& where,
-                    const std::string& field) {
-  const std::string expect = "must be an !!opencv-matrix of " + std::to_string(rows) + "x" +
-                             (cols < 0 ? std::string("N") : std::to_string(cols));
-  if (!node.isMap() || node["data"].empty()) fail(where, field, expect);
-  cv::Mat m;
-  try {
-    node >> m;
-  } catch (const cv::Exception& e) {
-    fail(where, field, expect + " (" + e.msg + ")");
-  }
-  if (m.empty() && rows * cols != 0) fail(where, field, expect);
-  if (m.rows != rows || (cols >= 0 && m.cols != cols) || m.channels() != 1) {
-    fail(where, field, expect + ", not " + std::to_string(m.rows) + "x" + std::to_string(m.cols));
-  }
-  cv::Mat d;
-  m.convertTo(d, CV_64F);
-  if (!cv::checkRange(d)) fail(where, field, "not finite");
-  return d;
-}
-
-void write_camera(cv::FileStorage& fs, const SimCamera& c) {
-  const calib::Camera& cam = c.camera;
-  fs << "{";
-  fs << "image_size"
-     << "[:" << cam.image_size.width << cam.image_size.height << "]";
-  fs << "distortion_model" << std::string(calib::to_string(cam.model));
-  cv::Mat K, R, t;
-  cv::eigen2cv(cam.intrinsics.matrix(), K);
-  cv::eigen2cv(cam.pose.R, R);
-  cv::eigen2cv(cam.pose.t, t);
-  fs << "camera_matrix" << K;
-  const int n = calib::distortion_size(cam.model);
-  cv::Mat dist = cv::Mat::zeros(1, n == 0 ? 5 : n, CV_64F);
-  for (int i = 0; i < n; ++i) dist.at<double>(0, i) = cam.dist[i];
-  fs << "distortion_coefficients" << dist;
-  fs << "R" << R << "t" << t;
+void write_camera(cv::FileStorage& fs, const std::string& key, const SimCamera& c) {
+  fs.startWriteStruct(key, cv::FileNode::MAP);
+  calib::write_camera(fs, c.camera, kRigCamera);
   const SensorModel& s = c.sensor;
   fs << "bit_depth" << s.bit_depth << "exposure_us" << s.exposure_us << "full_well_e"
      << s.full_well_e << "read_noise_dn" << s.read_noise_dn << "psf_sigma_px" << s.psf_sigma_px
      << "gain" << s.gain;
-  fs << "}";
+  fs.endWriteStruct();
 }
 
 SimCamera read_camera(const cv::FileNode& root, const std::string& name, const std::string& where) {
   const cv::FileNode n = require(root, name, where, name);
-  if (!n.isMap()) fail(where, name, "must be a map of the camera's fields");
+  SimCamera c;
+  c.camera = as_sim_error([&] {
+    return calib::read_camera(calib::YamlChecker(where, kFixField, kAddField), n, name, kRigCamera);
+  });
   const auto f = [&](const char* key) { return name + "." + key; };
   const auto field = [&](const char* key) { return require(n, key, where, f(key)); };
-  SimCamera c;
-  calib::Camera& cam = c.camera;
-  cam.name = name;
-  const cv::FileNode size = field("image_size");
-  if (!size.isSeq() || size.size() != 2) {
-    fail(where, f("image_size"), "must be a sequence [width, height]");
-  }
-  cam.image_size = {read_int(size[0], where, f("image_size") + "[0]"),
-                    read_int(size[1], where, f("image_size") + "[1]")};
-  const std::string model_name =
-      read_string(field("distortion_model"), where, f("distortion_model"));
-  const auto model = calib::parse_distortion_model(model_name);
-  if (!model)
-    fail(where, f("distortion_model"), "'" + model_name + "' is not paper, brown or none");
-  cam.model = *model;
-  const cv::Mat K = read_matrix(field("camera_matrix"), 3, 3, where, f("camera_matrix"));
-  if (K.at<double>(1, 0) != 0.0 || K.at<double>(2, 0) != 0.0 || K.at<double>(2, 1) != 0.0 ||
-      K.at<double>(2, 2) != 1.0) {
-    fail(where, f("camera_matrix"), "must be upper triangular with K(2,2) = 1");
-  }
-  Eigen::Matrix3d Ke;
-  cv::cv2eigen(K, Ke);
-  cam.intrinsics = calib::Intrinsics::from_matrix(Ke);
-  const int n_dist = calib::distortion_size(cam.model);
-  const cv::Mat dist =
-      read_matrix(field("distortion_coefficients"), 1, -1, where, f("distortion_coefficients"));
-  if (cam.model == calib::DistortionModel::kNone) {
-    if (dist.cols != 5 || cv::countNonZero(dist) != 0) {
-      fail(where, f("distortion_coefficients"), "must be 1x5 zeros for distortion_model none");
-    }
-  } else if (dist.cols != n_dist) {
-    fail(where, f("distortion_coefficients"),
-         "must have " + std::to_string(n_dist) + " entries for distortion_model " + model_name);
-  }
-  for (int i = 0; i < n_dist; ++i) cam.dist[i] = dist.at<double>(0, i);
-  cv::cv2eigen(read_matrix(field("R"), 3, 3, where, f("R")), cam.pose.R);
-  cv::cv2eigen(read_matrix(field("t"), 3, 1, where, f("t")), cam.pose.t);
   SensorModel& s = c.sensor;
   s.bit_depth = read_int(field("bit_depth"), where, f("bit_depth"));
   s.exposure_us = read_real(field("exposure_us"), where, f("exposure_us"));
@@ -205,20 +139,21 @@ void save_rig(const std::string& path, const SimRig& rig) {
   if (!parent.empty() && !std::filesystem::is_directory(parent, ec)) {
     throw SimError(path + ": the directory does not exist; create it first");
   }
-  cv::FileStorage fs;
+  std::string text;
   try {
-    if (!fs.open(path, cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML)) {
-      throw SimError(path + ": cannot open for writing; check the directory and permissions");
-    }
+    cv::FileStorage fs(
+        "", cv::FileStorage::WRITE | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
     fs << "format" << kFormat << "format_version" << kFormatVersion << "id" << rig.id;
-    fs << "left";
-    write_camera(fs, rig.left);
-    fs << "right";
-    write_camera(fs, rig.right);
-    fs.release();
+    write_camera(fs, "left", rig.left);
+    write_camera(fs, "right", rig.right);
+    text = fs.releaseAndGetString();
   } catch (const cv::Exception& e) {
     throw SimError(path + ": cannot write the rig file: " + e.msg);
   }
+  // A station-sim killed mid-save leaves the old rig or the new one, never half a file.
+  calib::AtomicWriteOptions options;
+  options.what = "rig file";
+  as_sim_error([&] { calib::write_file_atomically(path, text, options); });
 }
 
 SimRig load_rig(const std::string& path) {

@@ -1,6 +1,7 @@
 // Calibration file: round trips, OpenCV compatibility, atomic saves and every load error.
 #include "calib/calib_file.h"
 
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -443,7 +444,7 @@ TEST_F(CalibFileTest, FailedSaveLeavesTheOldFileAndNoTemporary) {
   const std::string path = file("calib.yaml");
   save_calibration(path, PaperRigData());
   const std::string before = ReadText(path);
-  // A non-empty directory where the backup goes: unlink() fails after the temporary was written.
+  // A non-empty directory where the backup goes: the backup fails after the temporary was written.
   fs::create_directories(path + ".bak/keep");
   CalibrationData other = PaperRigData();
   other.target_id = "other";
@@ -455,6 +456,40 @@ TEST_F(CalibFileTest, FailedSaveLeavesTheOldFileAndNoTemporary) {
   }
   EXPECT_EQ(ReadText(path), before);
   EXPECT_TRUE(TempFilesIn(dir_).empty());
+}
+
+TEST_F(CalibFileTest, SaveRemovesTheTemporaryOfAKilledWriter) {
+  const std::string path = file("calib.yaml");
+  // What a writer killed between create and rename leaves: a torn file under its pid, which no
+  // process has any more (a child that has exited and been reaped).
+  const pid_t dead = ::fork();
+  if (dead == 0) ::_exit(0);
+  ::waitpid(dead, nullptr, 0);
+  const std::string torn = path + ".tmp." + std::to_string(dead);
+  WriteText(torn, "%YAML:1.0\n---\nformat: stationd-cal");
+  save_calibration(path, PaperRigData());
+  EXPECT_FALSE(fs::exists(torn));
+  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_EQ(load_calibration(path).cameras.size(), 2u);
+}
+
+TEST_F(CalibFileTest, CameraMapKeepsItsKeyOrder) {
+  // The file's layout is a contract (OpenCV users read it): the camera's own keys, then how well
+  // it was estimated, in this order.
+  const std::string path = file("order.yaml");
+  save_calibration(path, PaperRigData());
+  const std::string text = ReadText(path);
+  std::size_t at = text.find("\nleft:\n");
+  ASSERT_NE(at, std::string::npos);
+  for (const char* key :
+       {"   image_size: [ 1280, 1024 ]\n", "   model: pinhole\n", "   distortion_model: paper\n",
+        "   camera_matrix: !!opencv-matrix\n", "   distortion_coefficients: !!opencv-matrix\n",
+        "   R: !!opencv-matrix\n", "   t: !!opencv-matrix\n",
+        "   rms_px: ", "   n_points: ", "   std:\n"}) {
+    const std::size_t next = text.find(key, at);
+    ASSERT_NE(next, std::string::npos) << key;
+    at = next;
+  }
 }
 
 TEST_F(CalibFileTest, InvalidDataIsNotSaved) {

@@ -1,4 +1,5 @@
 // The rig file: round trip of the default and edited rigs, and the errors of a bad file.
+#include <filesystem>
 #include <string>
 
 #include <gmock/gmock.h>
@@ -99,11 +100,12 @@ TEST(RigFile, ErrorsNameTheFileAndTheField) {
   expect_error("   distortion_model: paper", "   distortion_model: fisheye",
                "left.distortion_model", "not paper, brown or none");
   expect_error("   distortion_model: paper", "   distortion_model: brown",
-               "left.distortion_coefficients", "5 entries");
+               "left.distortion_coefficients",
+               "expected a 1x5 matrix for distortion_model brown (k1 k2 p1 p2 k3), got 1x2");
   expect_error("   image_size: [ 1280, 1024 ]", "   image_size: [ 0, 1024 ]", "left.image_size",
                "[1, 16384]");
   expect_error("   image_size: [ 1280, 1024 ]", "   image_size: 1280", "left.image_size",
-               "[width, height]");
+               "expected [ width, height ]");
   // Not a rotation: the first entry of the left R scaled.
   expect_error("data: [ 1.3570530582141377e-01", "data: [ 2.3570530582141377e-01", "left.R",
                "not a rotation");
@@ -111,6 +113,32 @@ TEST(RigFile, ErrorsNameTheFileAndTheField) {
                "left.camera_matrix", "positive");
   expect_error("      rows: 3\n      cols: 1", "      rows: 2\n      cols: 1", "left.t", "3x1");
   expect_error("right:", "left_again:", "right", "missing");
+  // The camera's keys are read by the calibration file's reader, with its checks.
+  expect_error("   bit_depth: 8\n", "   bit_depth: 8\n   bit_depth: 16\n", "left.bit_depth",
+               "the key is given twice");
+  expect_error("      dt: d", "      dt: u", "left.camera_matrix.dt", "expected d (double) or f");
+  expect_error("   distortion_model: paper", "   distortion_model: none",
+               "left.distortion_coefficients", "got 1x2");
+}
+
+TEST(RigFile, NoneStoresFiveZerosAndSavesAtomically) {
+  const TempDir dir("rig-none");
+  SimRig rig = default_rig();
+  rig.left.camera.model = calib::DistortionModel::kNone;
+  const std::string path = dir.file("none.yaml");
+  testing::write_text(path, "old contents\n");
+  save_rig(path, rig);
+  const std::string text = testing::read_text(path);
+  EXPECT_THAT(text, HasSubstr("   distortion_model: none\n"
+                              "   camera_matrix: !!opencv-matrix"));
+  EXPECT_THAT(text, HasSubstr("      cols: 5\n      dt: d\n      data: [ 0., 0., 0., 0., 0. ]"));
+  EXPECT_EQ(text.find("model: pinhole"), std::string::npos);  // rig files have no model key
+  EXPECT_EQ(load_rig(path).left.camera.model, calib::DistortionModel::kNone);
+  // The rig file keeps no backup, and leaves no temporary.
+  EXPECT_FALSE(std::filesystem::exists(path + ".bak"));
+  for (const auto& e : std::filesystem::directory_iterator(dir.path())) {
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  }
 }
 
 TEST(RigFile, FileErrors) {

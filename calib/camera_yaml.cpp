@@ -1,0 +1,294 @@
+// One camera's YAML form: the typed field readers, the camera's keys, their checks.
+#include "calib/camera_yaml.h"
+
+#include <cmath>
+#include <set>
+#include <sstream>
+#include <utility>
+
+#include <Eigen/Dense>
+#include <opencv2/core.hpp>
+#include <opencv2/core/eigen.hpp>
+
+#include "calib/error.h"
+
+namespace station::calib {
+
+namespace {
+
+constexpr const char* kCameraModel = "pinhole";
+// Tolerance of the rotation check; a save writes 17 significant digits, so a rotation computed in
+// double precision stays far inside it.
+constexpr double kRotationTolerance = 1e-6;
+
+std::string num(double v) {
+  std::ostringstream s;
+  s.precision(10);
+  s << v;
+  return s.str();
+}
+
+std::string size_text(int rows, int cols) {
+  return std::to_string(rows) + "x" + std::to_string(cols);
+}
+
+std::string model_terms(DistortionModel model) {
+  std::string terms;
+  for (const auto& t : distortion_term_names(model)) terms += (terms.empty() ? "" : " ") + t;
+  return terms.empty() ? "no coefficients, written as five zeros" : terms;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// YamlChecker
+
+YamlChecker::YamlChecker(std::string where, std::string fix, std::string add_fix)
+    : prefix_(std::move(where) + ": "), fix_(std::move(fix)), add_fix_(std::move(add_fix)) {}
+
+void YamlChecker::fail(const std::string& field, const std::string& problem) const {
+  fail(field, problem, fix_);
+}
+
+void YamlChecker::fail(const std::string& field, const std::string& problem,
+                       const std::string& fix) const {
+  std::string message = prefix_;
+  if (!field.empty()) message += field + ": ";
+  message += problem;
+  if (!fix.empty()) message += "; " + fix;
+  throw CalibError(message);
+}
+
+void YamlChecker::check_finite(const std::string& field, double v) const {
+  if (!std::isfinite(v)) fail(field, "must be a finite number, got " + num(v));
+}
+
+void YamlChecker::check_finite(const std::string& field, const Eigen::MatrixXd& m) const {
+  for (int i = 0; i < m.rows(); ++i) {
+    for (int j = 0; j < m.cols(); ++j) {
+      if (!std::isfinite(m(i, j))) {
+        fail(field, "entry (" + std::to_string(i) + ", " + std::to_string(j) +
+                        ") must be a finite number, got " + num(m(i, j)));
+      }
+    }
+  }
+}
+
+void YamlChecker::check_rotation(const std::string& field, const Eigen::Matrix3d& R) const {
+  check_finite(field, Eigen::MatrixXd(R));
+  const double err = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (err > kRotationTolerance) {
+    fail(field,
+         "not a rotation: max |R^T R - I| = " + num(err) + " exceeds " + num(kRotationTolerance));
+  }
+  const double det = R.determinant();
+  if (det < 0.0) fail(field, "not a rotation: det(R) = " + num(det) + " (a reflection)");
+}
+
+void YamlChecker::check_map(const cv::FileNode& node, const std::string& field,
+                            const std::string& expected) const {
+  if (!node.isMap()) fail(field, "expected " + expected + ", got " + describe_node(node));
+  std::set<std::string> keys;
+  for (auto it = node.begin(); it != node.end(); ++it) {
+    const std::string key = (*it).name();
+    if (!keys.insert(key).second) fail(join_field(field, key), "the key is given twice");
+  }
+}
+
+cv::FileNode YamlChecker::child(const cv::FileNode& map, const std::string& parent,
+                                const std::string& key) const {
+  const cv::FileNode n = map[key];
+  if (n.isNone()) fail(join_field(parent, key), "missing", add_fix_);
+  return n;
+}
+
+std::string YamlChecker::read_string(const cv::FileNode& map, const std::string& parent,
+                                     const std::string& key) const {
+  const cv::FileNode n = child(map, parent, key);
+  if (!n.isString()) fail(join_field(parent, key), "expected a string, got " + describe_node(n));
+  return n.string();
+}
+
+int YamlChecker::to_int(const cv::FileNode& n, const std::string& field) const {
+  if (!n.isInt()) fail(field, "expected an integer, got " + describe_node(n));
+  return static_cast<int>(n);
+}
+
+int YamlChecker::read_int(const cv::FileNode& map, const std::string& parent,
+                          const std::string& key) const {
+  return to_int(child(map, parent, key), join_field(parent, key));
+}
+
+double YamlChecker::to_real(const cv::FileNode& n, const std::string& field, Values values,
+                            const std::string& entry) const {
+  const std::string where = entry.empty() ? "" : entry + " ";
+  if (!n.isInt() && !n.isReal()) {
+    fail(field, where + "expected a number, got " + describe_node(n));
+  }
+  const double v = n.real();
+  if (values == Values::kStd) {
+    if (std::isinf(v)) {
+      fail(field, where +
+                      "a standard deviation must be finite, or .nan if it was not "
+                      "computed, got " +
+                      num(v));
+    }
+  } else if (!std::isfinite(v)) {
+    fail(field, where + "must be a finite number, got " + num(v));
+  }
+  return v;
+}
+
+double YamlChecker::read_real(const cv::FileNode& map, const std::string& parent,
+                              const std::string& key, Values values) const {
+  return to_real(child(map, parent, key), join_field(parent, key), values);
+}
+
+Eigen::MatrixXd YamlChecker::read_matrix(const cv::FileNode& map, const std::string& parent,
+                                         const std::string& key, int rows, int cols, Values values,
+                                         const std::string& size_note) const {
+  const std::string field = join_field(parent, key);
+  const cv::FileNode node = child(map, parent, key);
+  const std::string expected = "a " + size_text(rows, cols) + " matrix" + size_note;
+  check_map(node, field, expected + " (!!opencv-matrix with rows, cols, dt and data)");
+  const int r = read_int(node, field, "rows");
+  const int k = read_int(node, field, "cols");
+  const std::string dt = read_string(node, field, "dt");
+  if (dt != "d" && dt != "f") {
+    fail(field + ".dt", "expected d (double) or f (float), got \"" + dt + "\"");
+  }
+  if (r != rows || k != cols) fail(field, "expected " + expected + ", got " + size_text(r, k));
+  const cv::FileNode data = child(node, field, "data");
+  const std::size_t count = static_cast<std::size_t>(rows) * cols;
+  if (!data.isSeq() || data.size() != count) {
+    fail(field + ".data", "expected a sequence of " + std::to_string(count) + " numbers (" +
+                              size_text(rows, cols) + "), got " + describe_node(data));
+  }
+  Eigen::MatrixXd m(rows, cols);
+  for (int i = 0; i < rows; ++i) {
+    for (int j = 0; j < cols; ++j) {
+      const std::string entry = "entry (" + std::to_string(i) + ", " + std::to_string(j) + "):";
+      m(i, j) = to_real(data[i * cols + j], field, values, entry);
+    }
+  }
+  return m;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+std::string describe_node(const cv::FileNode& n) {
+  if (n.isNone()) return "nothing";
+  if (n.isInt()) return "the integer " + std::to_string(static_cast<int>(n));
+  if (n.isReal()) return "the real number " + num(n.real());
+  if (n.isString()) return "the string \"" + n.string() + "\"";
+  if (n.isSeq()) return "a sequence of " + std::to_string(n.size());
+  if (n.isMap()) return "a map";
+  return "an unknown node";
+}
+
+std::string join_field(const std::string& parent, const std::string& key) {
+  return parent.empty() ? key : parent + "." + key;
+}
+
+int stored_distortion_count(DistortionModel model) {
+  return model == DistortionModel::kNone ? 5 : distortion_size(model);
+}
+
+Eigen::MatrixXd stored_distortion_row(DistortionModel model, const DistortionCoeffs& values) {
+  Eigen::MatrixXd row = Eigen::MatrixXd::Zero(1, stored_distortion_count(model));
+  for (int i = 0; i < distortion_size(model); ++i) row(0, i) = values[i];
+  return row;
+}
+
+std::string distortion_row_note(DistortionModel model) {
+  return " for distortion_model " + std::string(to_string(model)) + " (" + model_terms(model) + ")";
+}
+
+void write_matrix(cv::FileStorage& fs, const std::string& key, const Eigen::MatrixXd& m) {
+  cv::Mat mat;
+  cv::eigen2cv(m, mat);
+  cv::write(fs, key, mat);
+}
+
+void write_camera(cv::FileStorage& fs, const Camera& cam, const CameraYamlForm& form) {
+  fs.startWriteStruct("image_size", cv::FileNode::SEQ | cv::FileNode::FLOW);
+  cv::write(fs, "", cam.image_size.width);
+  cv::write(fs, "", cam.image_size.height);
+  fs.endWriteStruct();
+  // cv::write rather than operator<<, which would read a string starting with '[' or '{' as the
+  // start of a structure.
+  if (form.model_key) cv::write(fs, "model", std::string(kCameraModel));
+  cv::write(fs, "distortion_model", std::string(to_string(cam.model)));
+  write_matrix(fs, "camera_matrix", cam.intrinsics.matrix());
+  write_matrix(fs, "distortion_coefficients", stored_distortion_row(cam.model, cam.dist));
+  write_matrix(fs, "R", cam.pose.R);
+  write_matrix(fs, "t", cam.pose.t);
+}
+
+Camera read_camera(const YamlChecker& c, const cv::FileNode& node, const std::string& name,
+                   const CameraYamlForm& form) {
+  c.check_map(node, name, "a map of the camera's fields");
+  Camera cam;
+  cam.name = name;
+
+  const std::string size_field = name + ".image_size";
+  const cv::FileNode size = c.child(node, name, "image_size");
+  if (!size.isSeq() || size.size() != 2) {
+    c.fail(size_field, "expected [ width, height ], got " + describe_node(size));
+  }
+  cam.image_size = {c.to_int(size[0], size_field), c.to_int(size[1], size_field)};
+
+  if (form.model_key) {
+    const std::string model = c.read_string(node, name, "model");
+    if (model != kCameraModel) {
+      c.fail(name + ".model", "unknown camera model \"" + model +
+                                  "\", this stationd knows only \"" + kCameraModel + "\"");
+    }
+  }
+  const std::string dist_name = c.read_string(node, name, "distortion_model");
+  const auto dist_model = parse_distortion_model(dist_name);
+  if (!dist_model) {
+    c.fail(name + ".distortion_model",
+           "unknown distortion model \"" + dist_name + "\": it is not paper, brown or none");
+  }
+  cam.model = *dist_model;
+
+  using Values = YamlChecker::Values;
+  const Eigen::Matrix3d K = c.read_matrix(node, name, "camera_matrix", 3, 3, Values::kFinite);
+  if (K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0) {
+    c.fail(name + ".camera_matrix",
+           "expected [ fx, skew, cx, 0, fy, cy, 0, 0, 1 ]: zeros below the diagonal and a 1 in "
+           "the corner");
+  }
+  cam.intrinsics = Intrinsics::from_matrix(K);
+
+  const Eigen::MatrixXd dist =
+      c.read_matrix(node, name, "distortion_coefficients", 1, stored_distortion_count(cam.model),
+                    Values::kFinite, distortion_row_note(cam.model));
+  cam.dist.fill(0.0);
+  for (int i = 0; i < distortion_size(cam.model); ++i) cam.dist[i] = dist(0, i);
+  if (cam.model == DistortionModel::kNone && !dist.isZero(0.0)) {
+    c.fail(name + ".distortion_coefficients",
+           "distortion_model none has no distortion, expected five zeros");
+  }
+
+  cam.pose.R = c.read_matrix(node, name, "R", 3, 3, Values::kFinite);
+  cam.pose.t = c.read_matrix(node, name, "t", 3, 1, Values::kFinite);
+  return cam;
+}
+
+void validate_camera(const YamlChecker& c, const Camera& cam) {
+  const std::string& n = cam.name;
+  const Intrinsics& k = cam.intrinsics;
+  const std::string km = n + ".camera_matrix";
+  c.check_finite(km, Eigen::MatrixXd(k.matrix()));
+  if (!(k.fx > 0.0)) c.fail(km, "fx must be positive, got " + num(k.fx));
+  if (!(k.fy > 0.0)) c.fail(km, "fy must be positive, got " + num(k.fy));
+  for (int i = 0; i < distortion_size(cam.model); ++i) {
+    c.check_finite(n + ".distortion_coefficients", cam.dist[i]);
+  }
+  c.check_rotation(n + ".R", cam.pose.R);
+  c.check_finite(n + ".t", Eigen::MatrixXd(cam.pose.t));
+}
+
+}  // namespace station::calib
