@@ -11,6 +11,8 @@ add_library(station_calib
   detect_dots.cpp
   distortion.cpp
   dlt.cpp
+  image_file.cpp
+  input_file.cpp
   paper_rig.cpp
   perspective_bias.cpp
   refine.cpp

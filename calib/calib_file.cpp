@@ -31,15 +31,16 @@
 // A matrix is accepted with dt d or f; an integer is accepted where a real is expected.
 #include "calib/calib_file.h"
 
-#include <fcntl.h>
-#include <unistd.h>
-
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <ctime>
+#include <filesystem>
 #include <set>
 #include <sstream>
+#include <string_view>
 #include <system_error>
 #include <utility>
 
@@ -50,6 +51,8 @@
 #include "calib/atomic_file.h"
 #include "calib/camera_yaml.h"
 #include "calib/error.h"
+#include "calib/image_file.h"
+#include "calib/input_file.h"
 
 #ifndef STATION_VERSION
 #define STATION_VERSION "0.0.0-unknown"
@@ -62,7 +65,19 @@ namespace {
 constexpr const char* kFormat = "stationd-calibration";
 constexpr int kFormatVersion = 1;
 // A calibration file is a few kilobytes; refuse to slurp something huge that was passed by mistake.
-constexpr std::size_t kMaxFileBytes = 16u << 20;
+constexpr std::size_t kMaxFileBytes = 1u << 20;
+// Image sides of a camera: 65535 at most, and at most ImageLimits' pixel count, so that the
+// calibrated camera's images can be read (calib/image_file.h).
+constexpr int kMaxImageSide = 65535;
+// Cameras whose centres are closer than this (mm), or closer than kCoincidentFraction of their
+// distance from the world origin, cannot triangulate anything.
+constexpr double kMinBaselineMm = 1e-3;
+constexpr double kCoincidentFraction = 1e-6;
+// How closely the rig block must agree with the rig computed from the two camera poses. A save
+// writes 17 significant digits, far inside these.
+constexpr double kRigRotationTolerance = 1e-6;
+constexpr double kRigRelativeTolerance = 1e-6;  // of the cameras' distance from the origin, mm
+constexpr double kRigConvergenceToleranceDeg = 1e-3;
 
 constexpr const char* kRecalibrate = "recalibrate with `stationctl calibrate`";
 constexpr const char* kFixField = "fix the field, or recalibrate with `stationctl calibrate`";
@@ -79,9 +94,8 @@ const std::set<std::string>& reserved_keys() {
   return keys;
 }
 
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
 std::string num(double v) {
+  if (std::isnan(v)) return "nan";  // OpenCV reads .nan as -nan; the sign means nothing
   std::ostringstream s;
   s.precision(10);
   s << v;
@@ -137,6 +151,13 @@ void validate_record(const Checker& c, const CameraRecord& r) {
     c.fail(n + ".image_size", "cannot be negative, got [ " + std::to_string(size.width) + ", " +
                                   std::to_string(size.height) + " ]");
   }
+  if (size.width > kMaxImageSide || size.height > kMaxImageSide ||
+      std::int64_t{size.width} * size.height > ImageLimits{}.max_pixels) {
+    c.fail(n + ".image_size", "[ " + std::to_string(size.width) + ", " +
+                                  std::to_string(size.height) + " ] is beyond the limit of " +
+                                  std::to_string(kMaxImageSide) + " pixels a side and " +
+                                  std::to_string(ImageLimits{}.max_pixels) + " pixels in all");
+  }
   if ((size.width == 0) != (size.height == 0)) {
     c.fail(n + ".image_size", "give both width and height, or [ 0, 0 ] when unknown, got [ " +
                                   std::to_string(size.width) + ", " + std::to_string(size.height) +
@@ -156,6 +177,60 @@ void validate_record(const Checker& c, const CameraRecord& r) {
   for (int i = 0; i < distortion_size(cam.model); ++i) check_std(c, sd + "distortion", s.dist[i]);
   for (int i = 0; i < 3; ++i) check_std(c, sd + "rotation", s.rotation[i]);
   for (int i = 0; i < 3; ++i) check_std(c, sd + "t", s.t[i]);
+}
+
+std::string vector_text(const Eigen::Vector3d& v) {
+  return "[ " + num(v.x()) + ", " + num(v.y()) + ", " + num(v.z()) + " ]";
+}
+
+// The two cameras must be apart, and the rig block must be the rig of the two camera poses
+// (calib::rig_geometry): a hand edit of one without the other would triangulate with either.
+void check_rig_consistency(const Checker& c, const Camera& left, const Camera& right,
+                           const RigGeometry& rig) {
+  const Eigen::Vector3d cl = -left.pose.R.transpose() * left.pose.t;
+  const Eigen::Vector3d cr = -right.pose.R.transpose() * right.pose.t;
+  const double scale = std::max({1.0, cl.norm(), cr.norm()});
+  const double baseline = (cr - cl).norm();
+  const double min_baseline = std::max(kMinBaselineMm, kCoincidentFraction * scale);
+  if (!(baseline >= min_baseline)) {
+    c.fail("right.t",
+           "the cameras coincide: their centres " + vector_text(cl) + " and " + vector_text(cr) +
+               " mm are " + num(baseline) + " mm apart, less than " + num(min_baseline) +
+               " mm; a stereo pair needs a baseline",
+           "recalibrate with `stationctl calibrate`, with images of both cameras");
+  }
+  const RigGeometry expected = rig_geometry(left, right);
+  const std::string fix =
+      "the rig block must be the right camera's pose relative to the left (X_right = R X_left + "
+      "t): restore the file as saved, or recalibrate with `stationctl calibrate`";
+  const double r_error = (rig.R - expected.R).cwiseAbs().maxCoeff();
+  if (r_error > kRigRotationTolerance) {
+    c.fail("rig.R",
+           "contradicts the camera poses (right.R left.R^T): entries differ by up to " +
+               num(r_error) + ", more than " + num(kRigRotationTolerance),
+           fix);
+  }
+  const double t_tolerance = kRigRelativeTolerance * scale;
+  const double t_error = (rig.t - expected.t).norm();
+  if (t_error > t_tolerance) {
+    c.fail("rig.t",
+           "is " + vector_text(rig.t) + " mm, but the camera poses give " +
+               vector_text(expected.t) + " mm (" + num(t_error) + " mm apart, more than " +
+               num(t_tolerance) + ")",
+           fix);
+  }
+  if (std::abs(rig.baseline_mm - expected.baseline_mm) > t_tolerance) {
+    c.fail("rig.baseline_mm",
+           "is " + num(rig.baseline_mm) + " mm, but the camera poses are " +
+               num(expected.baseline_mm) + " mm apart",
+           fix);
+  }
+  if (std::abs(rig.convergence_deg - expected.convergence_deg) > kRigConvergenceToleranceDeg) {
+    c.fail("rig.convergence_deg",
+           "is " + num(rig.convergence_deg) + " deg, but the camera poses give " +
+               num(expected.convergence_deg) + " deg",
+           fix);
+  }
 }
 
 void validate_data(const Checker& c, const CalibrationData& d) {
@@ -181,6 +256,7 @@ void validate_data(const Checker& c, const CalibrationData& d) {
     check_non_negative(c, "rig.baseline_mm", d.rig->baseline_mm);
     c.check_finite("rig.convergence_deg", d.rig->convergence_deg);
     check_non_negative(c, "rig.epipolar_rms_px", d.epipolar_rms_px);
+    check_rig_consistency(c, d.cameras[0].camera, d.cameras[1].camera, *d.rig);
   }
 }
 
@@ -229,17 +305,6 @@ RigGeometry parse_rig(const Checker& c, const cv::FileNode& node, double* epipol
   return g;
 }
 
-// "(12): Missing ':'" from OpenCV's parser becomes "line 12: Missing ':'".
-std::string yaml_error_text(const cv::Exception& e) {
-  // OpenCV 4 puts the parser's "(line): message" into the function-name slot of the exception.
-  const std::string& f = e.func;
-  const auto close = f.find("): ");
-  if (!f.empty() && f[0] == '(' && close != std::string::npos) {
-    return "line " + f.substr(1, close - 1) + ": " + f.substr(close + 3);
-  }
-  return e.err.empty() ? std::string(e.what()) : e.err;
-}
-
 CalibrationData parse_calibration(const std::string& text, const std::string& path) {
   const Checker c(path, kFixField, kAddField);
   const std::string not_yaml_fix =
@@ -247,14 +312,24 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
   // FileStorage would also parse XML or JSON; the contract is YAML, with its header.
   const std::string bom = "\xEF\xBB\xBF";
   const std::size_t start = text.compare(0, bom.size(), bom) == 0 ? bom.size() : 0;
+  if (const std::string kind = binary_content_kind(text); !kind.empty()) {
+    // Not a damaged calibration: restoring a backup would not help.
+    c.fail("", "is not a calibration file (it looks like " + kind + ")",
+           "pass the calibration file, a YAML file written by `stationctl calibrate`");
+  }
+  if (text.find_first_not_of(" \t\r\n") == std::string::npos) {
+    c.fail("", "not a YAML calibration file: the file is empty",
+           "restore " + path + ".bak, or " + std::string(kRecalibrate));
+  }
   if (text.compare(start, 5, "%YAML") != 0) {
     c.fail("", "not a YAML calibration file (it does not start with %YAML:1.0)", not_yaml_fix);
   }
+  check_int_literals(c, text);
   cv::FileStorage fs;
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
   } catch (const cv::Exception& e) {
-    c.fail("", "not valid YAML: " + yaml_error_text(e), not_yaml_fix);
+    c.fail("", "not valid YAML: " + yaml_parse_error(e), not_yaml_fix);
   }
   if (!fs.isOpened()) c.fail("", "not valid YAML: cannot be parsed", not_yaml_fix);
   const cv::FileNode root = fs.root();
@@ -367,63 +442,15 @@ std::string utc_now_iso8601() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// POSIX file handling.
-
-// Closes the descriptor on every path out of a function.
-class Fd {
- public:
-  explicit Fd(int fd = -1) : fd_(fd) {}
-  Fd(const Fd&) = delete;
-  Fd& operator=(const Fd&) = delete;
-  ~Fd() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  int get() const { return fd_; }
-  void reset(int fd) {
-    close();
-    fd_ = fd;
-  }
-  // Returns 0 or the errno of close(), which can report a failed delayed write.
-  int close() {
-    const int fd = std::exchange(fd_, -1);
-    return fd >= 0 && ::close(fd) != 0 ? errno : 0;
-  }
-
- private:
-  int fd_;
-};
+// Reading.
 
 std::string read_whole_file(const std::string& path) {
-  const Checker c(path, "", "");
-  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
-  if (fd.get() < 0) {
-    const int err = errno;
-    if (err == ENOENT) {
-      c.fail("", "cannot open the calibration file: " + errno_text(err),
-             "pass the right path, or create it with `stationctl calibrate`");
-    }
-    c.fail("", "cannot open the calibration file: " + errno_text(err),
-           "check the file's permissions");
+  std::error_code ec;
+  if (!path.empty() && !std::filesystem::exists(path, ec) && !ec) {
+    throw CalibError("calibration file '" + path +
+                     "' does not exist; check the path, or create it with `stationctl calibrate`");
   }
-  std::string text;
-  char buf[1 << 16];
-  for (;;) {
-    const ssize_t n = ::read(fd.get(), buf, sizeof(buf));
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      c.fail("", "cannot read the calibration file: " + errno_text(errno),
-             "pass the path of a readable regular file");
-    }
-    if (n == 0) break;
-    text.append(buf, static_cast<std::size_t>(n));
-    if (text.size() > kMaxFileBytes) {
-      c.fail("",
-             "larger than " + std::to_string(kMaxFileBytes >> 20) +
-                 " MiB, too large to be a calibration file",
-             "pass the right file");
-    }
-  }
-  return text;
+  return read_file_limited(path, "calibration file", kMaxFileBytes);
 }
 
 }  // namespace

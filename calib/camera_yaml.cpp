@@ -1,16 +1,22 @@
 // One camera's YAML form: the typed field readers, the camera's keys, their checks.
 #include "calib/camera_yaml.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <optional>
 #include <set>
 #include <sstream>
+#include <string_view>
 #include <utility>
+#include <vector>
 
 #include <Eigen/Dense>
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
 #include "calib/error.h"
+#include "calib/input_file.h"
 
 namespace station::calib {
 
@@ -22,6 +28,7 @@ constexpr const char* kCameraModel = "pinhole";
 constexpr double kRotationTolerance = 1e-6;
 
 std::string num(double v) {
+  if (std::isnan(v)) return "nan";  // OpenCV reads .nan as -nan; the sign means nothing
   std::ostringstream s;
   s.precision(10);
   s << v;
@@ -172,6 +179,166 @@ Eigen::MatrixXd YamlChecker::read_matrix(const cv::FileNode& map, const std::str
     }
   }
   return m;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Integer literals out of range.
+
+namespace {
+
+// An integer literal's value, if the token is one: [+-] digits, or [+-] 0x hex digits; values
+// beyond +-2^62 are clamped, which is still out of range.
+std::optional<long long> integer_literal(std::string_view token) {
+  if (token.empty()) return std::nullopt;
+  bool negative = false;
+  if (token.front() == '+' || token.front() == '-') {
+    negative = token.front() == '-';
+    token.remove_prefix(1);
+  }
+  int base = 10;
+  if (token.size() > 2 && token[0] == '0' && (token[1] == 'x' || token[1] == 'X')) {
+    base = 16;
+    token.remove_prefix(2);
+  }
+  if (token.empty()) return std::nullopt;
+  long long v = 0;
+  for (const char ch : token) {
+    int d;
+    if (ch >= '0' && ch <= '9') {
+      d = ch - '0';
+    } else if (base == 16 && ch >= 'a' && ch <= 'f') {
+      d = ch - 'a' + 10;
+    } else if (base == 16 && ch >= 'A' && ch <= 'F') {
+      d = ch - 'A' + 10;
+    } else {
+      return std::nullopt;
+    }
+    v = std::min(v * base + d, 1LL << 62);
+  }
+  return negative ? -v : v;
+}
+
+bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r'; }
+
+}  // namespace
+
+void check_int_literals(const YamlChecker& checker, const std::string& text) {
+  struct Key {
+    std::size_t indent;
+    std::string name;
+  };
+  std::vector<Key> stack;  // block-map keys leading to the current line
+  int depth = 0;           // flow nesting ([ and {) carried across lines
+  std::string flow_key;    // the last key seen inside a flow map
+  std::size_t line_start = 0;
+  for (int line_number = 1; line_start <= text.size(); ++line_number) {
+    std::size_t end = text.find('\n', line_start);
+    if (end == std::string::npos) end = text.size();
+    const std::string_view line(text.data() + line_start, end - line_start);
+    line_start = end + 1;
+
+    std::size_t i = 0;
+    while (i < line.size() && line[i] == ' ') ++i;
+    bool first_token = depth == 0;
+    bool first_key_pushed = false;
+    while (i < line.size()) {
+      const char c = line[i];
+      if (is_space(c) || c == ',') {
+        ++i;
+        continue;
+      }
+      if (c == '#') break;  // a comment: '#' at a token's start
+      if (c == '[' || c == '{') {
+        ++depth;
+        ++i;
+        first_token = false;
+        continue;
+      }
+      if (c == ']' || c == '}') {
+        depth = std::max(0, depth - 1);
+        if (depth == 0) flow_key.clear();
+        ++i;
+        continue;
+      }
+      if (c == '-' && depth == 0 && (i + 1 == line.size() || line[i + 1] == ' ')) {
+        ++i;  // a block sequence's item marker
+        continue;
+      }
+      if (c == '"' || c == '\'') {
+        const std::size_t close = line.find(c, i + 1);
+        i = close == std::string_view::npos ? line.size() : close + 1;
+        first_token = false;
+        continue;
+      }
+      // A plain scalar: up to white space, a flow delimiter, or ": ".
+      const std::size_t start = i;
+      while (i < line.size() && !is_space(line[i]) && line[i] != ',' && line[i] != '[' &&
+             line[i] != ']' && line[i] != '{' && line[i] != '}' &&
+             !(line[i] == ':' && (i + 1 == line.size() || is_space(line[i + 1])))) {
+        ++i;
+      }
+      const std::string_view token = line.substr(start, i - start);
+      if (i < line.size() && line[i] == ':') {
+        ++i;
+        if (first_token && !first_key_pushed) {
+          while (!stack.empty() && stack.back().indent >= start) stack.pop_back();
+          stack.push_back({start, std::string(token)});
+          first_key_pushed = true;
+        } else if (depth > 0) {
+          flow_key = std::string(token);
+        }
+        first_token = false;
+        continue;
+      }
+      first_token = false;
+      const auto value = integer_literal(token);
+      if (value &&
+          (*value > std::numeric_limits<int>::max() || *value < std::numeric_limits<int>::min())) {
+        std::string field;
+        for (const auto& k : stack) field = join_field(field, k.name);
+        if (depth > 0 && !flow_key.empty()) field = join_field(field, flow_key);
+        checker.fail(field, "line " + std::to_string(line_number) + ": the integer " +
+                                std::string(token) +
+                                " is out of range (an integer here is at most " +
+                                std::to_string(std::numeric_limits<int>::max()) + ")");
+      }
+    }
+  }
+}
+
+std::string yaml_parse_error(const cv::Exception& e) {
+  const std::string& f = e.func;
+  const auto close = f.find("): ");
+  if (!f.empty() && f[0] == '(' && close != std::string::npos) {
+    return "line " + f.substr(1, close - 1) + ": " + f.substr(close + 3);
+  }
+  return e.err.empty() ? std::string(e.what()) : e.err;
+}
+
+void open_yaml_text(const YamlChecker& c, const std::string& text, const std::string& kind,
+                    cv::FileStorage& fs) {
+  if (const std::string looks = binary_content_kind(text); !looks.empty()) {
+    c.fail("", "is not a " + kind + " (it looks like " + looks + ")",
+           "give the " + kind + ", a YAML text file");
+  }
+  if (text.find_first_not_of(" \t\r\n") == std::string::npos) {
+    c.fail("", "the " + kind + " is empty");
+  }
+  const std::string bom = "\xEF\xBB\xBF";
+  const std::size_t start = text.compare(0, bom.size(), bom) == 0 ? bom.size() : 0;
+  if (text.compare(start, 5, "%YAML") != 0) {
+    c.fail("", "not a YAML " + kind + " (it does not start with %YAML:1.0)");
+  }
+  check_int_literals(c, text);
+  try {
+    fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
+  } catch (const cv::Exception& e) {
+    c.fail("", "not valid YAML: " + yaml_parse_error(e));
+  }
+  if (!fs.isOpened()) c.fail("", "not valid YAML: cannot be parsed");
+  const cv::FileNode root = fs.root();
+  if (root.isNone()) c.fail("", "the " + kind + " has no fields");
+  c.check_map(root, "", "a map of fields at the top level");
 }
 
 // ---------------------------------------------------------------------------------------------

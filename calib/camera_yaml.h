@@ -16,6 +16,7 @@
 #include <string>
 
 #include <Eigen/Core>
+#include <opencv2/core.hpp>
 #include <opencv2/core/persistence.hpp>
 
 #include "calib/camera.h"
@@ -68,6 +69,24 @@ class YamlChecker {
   std::string fix_;
   std::string add_fix_;
 };
+
+// cv::FileStorage wraps an integer literal beyond the range of an int as it parses (99999999999
+// reads as 1215752191), so the text is scanned before it is parsed: an integer literal (decimal or
+// 0x hex) outside [INT_MIN, INT_MAX] fails through `checker`, its field named by the keys leading
+// to it and its line ("left.image_size: line 8: the integer 99999999999 is out of range ...").
+void check_int_literals(const YamlChecker& checker, const std::string& text);
+
+// "line 12: Missing ':'" from a cv::FileStorage parse error, whose line OpenCV 4 puts into the
+// function-name slot of the exception.
+std::string yaml_parse_error(const cv::Exception& e);
+
+// Opens YAML `text` (a whole file) with cv::FileStorage after the checks every YAML file of the
+// project gets, each failing through `checker` (whose fix ends the message): not a binary file
+// (an image given by mistake), not empty, the %YAML header that cv::FileStorage needs, integer
+// literals in range (check_int_literals), parseable YAML (the parser's line kept), a map at the
+// top level with each key once. `kind` names the file in messages ("target file").
+void open_yaml_text(const YamlChecker& checker, const std::string& text, const std::string& kind,
+                    cv::FileStorage& fs);
 
 // How a node looks, for messages: "the string \"x\"", "a map", "nothing", ...
 std::string describe_node(const cv::FileNode& node);

@@ -2,17 +2,14 @@
 #include "calib/correspondence_csv.h"
 
 #include <cctype>
-#include <cerrno>
 #include <charconv>
 #include <cmath>
-#include <cstring>
-#include <filesystem>
-#include <fstream>
-#include <optional>
+#include <sstream>
 #include <string_view>
 #include <system_error>
 
 #include "calib/error.h"
+#include "calib/input_file.h"
 
 namespace station::calib {
 
@@ -162,13 +159,19 @@ bool looks_like_header(const std::vector<std::string_view>& fields) {
   return true;
 }
 
-std::vector<double> parse_row(const std::vector<std::string_view>& fields,
+std::vector<double> parse_row(const std::vector<std::string_view>& fields, const Columns& layout,
                               const std::string& source, int line) {
   std::vector<double> row(fields.size());
   for (size_t i = 0; i < fields.size(); ++i) {
     const std::string column = "column " + std::to_string(i + 1);
     switch (parse_number(fields[i], &row[i])) {
       case NumberStatus::kOk:
+        if (std::abs(row[i]) > kMaxCsvCoordinate) {
+          const bool pixel = layout[i].front() == 'u' || layout[i].front() == 'v';
+          throw CalibError(where(source, line) + shown(fields[i]) + " in " + column + " (" +
+                           std::string(layout[i]) + ") is beyond +-1e6 " + (pixel ? "px" : "mm") +
+                           "; check the value on this line");
+        }
         break;
       case NumberStatus::kEmpty:
         throw CalibError(where(source, line) + column +
@@ -187,6 +190,28 @@ std::vector<double> parse_row(const std::vector<std::string_view>& fields,
   return row;
 }
 
+// std::getline without its unbounded growth: false at the end of the input; throws for a line
+// longer than kMaxCsvLineBytes (a binary file, or a file without line ends).
+bool read_line(std::istream& in, std::string& line, const std::string& source, int line_number) {
+  line.clear();
+  std::streambuf* buf = in.rdbuf();
+  if (buf == nullptr || !in.good()) return false;
+  for (;;) {
+    const int c = buf->sbumpc();
+    if (c == std::char_traits<char>::eof()) {
+      in.setstate(std::ios::eofbit);
+      return !line.empty();
+    }
+    if (c == '\n') return true;
+    line.push_back(static_cast<char>(c));
+    if (line.size() > kMaxCsvLineBytes) {
+      throw CalibError(where(source, line_number) + "the line is longer than " +
+                       std::to_string(kMaxCsvLineBytes) +
+                       " bytes, the limit of a CSV line; is this a CSV file of points?");
+    }
+  }
+}
+
 Table read_table(std::istream& in, const std::string& source,
                  const std::vector<const Columns*>& layouts) {
   Table table;
@@ -194,7 +219,7 @@ Table read_table(std::istream& in, const std::string& source,
   int line_number = 0;
   int layout_line = 0;  // where the layout was fixed: the header or the first data row
   bool from_header = false;
-  while (std::getline(in, line)) {
+  while (read_line(in, line, source, line_number + 1)) {
     ++line_number;
     std::string_view text = line;
     // Spreadsheets on Windows start UTF-8 files with a byte-order mark.
@@ -230,7 +255,7 @@ Table read_table(std::istream& in, const std::string& source,
           std::to_string(layout_line) + ", got " + std::to_string(fields.size()) +
           "; every row needs the same columns");
     }
-    table.rows.push_back(parse_row(fields, source, line_number));
+    table.rows.push_back(parse_row(fields, *table.layout, source, line_number));
     table.lines.push_back(line_number);
   }
   if (in.bad()) {
@@ -245,19 +270,9 @@ Table read_table(std::istream& in, const std::string& source,
   return table;
 }
 
-std::ifstream open_csv(const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) {
-    throw CalibError(path + ": is a directory, not a CSV file; give the path of the file");
-  }
-  // Binary mode: line ends are handled here, so a CRLF file reads the same everywhere.
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    const int err = errno;
-    throw CalibError(path + ": cannot open (" + std::strerror(err != 0 ? err : ENOENT) +
-                     "); check the path and the permissions");
-  }
-  return in;
+// The file whole, within its size limit (calib/input_file.h): regular files only.
+std::string read_csv(const std::string& path, const char* what) {
+  return read_file_limited(path, what, kMaxCsvFileBytes);
 }
 
 }  // namespace
@@ -292,12 +307,12 @@ PixelPairs parse_pixel_pairs_csv(std::istream& in, const std::string& source) {
 }
 
 Correspondences read_correspondence_csv(const std::string& path) {
-  std::ifstream in = open_csv(path);
+  std::istringstream in(read_csv(path, "correspondence CSV"));
   return parse_correspondence_csv(in, path);
 }
 
 PixelPairs read_pixel_pairs_csv(const std::string& path) {
-  std::ifstream in = open_csv(path);
+  std::istringstream in(read_csv(path, "pixel-pair CSV"));
   return parse_pixel_pairs_csv(in, path);
 }
 

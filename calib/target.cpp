@@ -1,12 +1,20 @@
 // Target geometry.
 #include "calib/target.h"
 
+#include <algorithm>
+#include <cstdint>
+#include <limits>
+
 namespace station::calib {
 
 int Target::point_count() const {
-  int n = 0;
-  for (const auto& p : planes) n += p.rows * p.columns;
-  return n;
+  // In 64 bits: rows * columns of an unchecked grid can pass 2^31 (100000 x 100000 would wrap to
+  // 1410065408). A target that validate_target accepts has at most kMaxTargetPoints.
+  std::int64_t n = 0;
+  for (const auto& p : planes) {
+    if (p.rows > 0 && p.columns > 0) n += std::int64_t{p.rows} * p.columns;
+  }
+  return static_cast<int>(std::min<std::int64_t>(n, std::numeric_limits<int>::max()));
 }
 
 Eigen::Vector3d grid_point(const TargetPlane& plane, int row, int column) {

@@ -27,6 +27,8 @@ struct Target {
   double dot_diameter_mm = 0.0;  // for dots
   std::vector<TargetPlane> planes;
 
+  // Sum of rows x columns over the planes, computed without overflow; INT_MAX if larger (only
+  // for a target that validate_target would refuse).
   int point_count() const;
   // All points, plane by plane, row-major within a plane; the index is the point id.
   std::vector<Eigen::Vector3d> points() const;

@@ -4,7 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <filesystem>
+#include <cstdint>
 #include <functional>
 #include <limits>
 #include <map>
@@ -17,7 +17,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "calib/image_file.h"
 #include "calib/perspective_bias.h"
+#include "calib/target_file.h"
 
 namespace station::calib {
 
@@ -678,6 +680,14 @@ DetectionResult identify_target_points(const std::vector<Eigen::Vector2d>& featu
   diag.candidates = static_cast<int>(features_px.size());
   const int n_target = target.point_count();
   const std::string what = "target '" + target.id + "' (" + feature_word(target.feature) + ")";
+  // A target that the target file would refuse: its point list alone could exhaust memory.
+  if (n_target > kMaxTargetPoints) {
+    throw CalibError(what + ": " +
+                     (n_target == std::numeric_limits<int>::max() ? std::string("more than 2^31")
+                                                                  : std::to_string(n_target)) +
+                     " grid points, more than the limit of " + std::to_string(kMaxTargetPoints) +
+                     "; check the target's rows and columns");
+  }
 
   auto fail = [&](DetectionFailure f, const std::string& msg) {
     diag.failure = f;
@@ -687,8 +697,11 @@ DetectionResult identify_target_points(const std::vector<Eigen::Vector2d>& featu
 
   // Components smaller than a tenth of the smallest plane are clutter, not a grid.
   int smallest_plane = std::numeric_limits<int>::max();
-  for (const auto& pl : target.planes)
-    smallest_plane = std::min(smallest_plane, pl.rows * pl.columns);
+  for (const auto& pl : target.planes) {
+    // In 64 bits: a target built in code need not respect the target file's limits.
+    smallest_plane = static_cast<int>(
+        std::min<std::int64_t>(smallest_plane, std::int64_t{pl.rows} * pl.columns));
+  }
   const int min_component = std::max(6, smallest_plane / 10);
 
   LatticeGrower grower(features_px, options.lattice_tolerance);
@@ -1090,17 +1103,9 @@ DetectionResult detect_target(const cv::Mat& image, const Target& target,
 }
 
 cv::Mat load_target_image(const std::string& path) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw CalibError(path + ": no such image file; check the path");
-  }
-  cv::Mat image = cv::imread(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
-  if (image.empty()) {
-    throw CalibError(path +
-                     ": cannot read the image (missing, unreadable or not an image "
-                     "format OpenCV knows); give a PNG, TIFF or PGM file");
-  }
-  return image;
+  // The declared size is checked before decoding (calib/image_file.h); the calibration's size is
+  // not known yet, so the documented maximum applies. Colour is kept for the overlay.
+  return read_image(path, "target image");
 }
 
 void save_overlay(const std::string& path, const cv::Mat& overlay) {

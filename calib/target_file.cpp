@@ -2,17 +2,22 @@
 #include "calib/target_file.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <set>
 #include <system_error>
 #include <utility>
+#include <vector>
 
 #include <Eigen/Dense>
 #include <opencv2/core.hpp>
 
+#include "calib/camera_yaml.h"
 #include "calib/error.h"
+#include "calib/input_file.h"
 #include "calib/yaml_fields.h"
 
 namespace station::calib {
@@ -62,6 +67,18 @@ void validate_plane(const TargetPlane& p, const std::string& where, const std::s
   check_vector(where, prefix + ".axis_v", p.axis_v);
   check_vector(where, prefix + ".first_offset_mm", p.first_offset_mm);
   check_finite(where, prefix + ".pitch_mm", p.pitch_mm);
+  const auto check_extent = [&](const char* key, const Eigen::VectorXd& v) {
+    for (int i = 0; i < v.size(); ++i) {
+      if (std::abs(v[i]) > kMaxTargetCoordinateMm) {
+        fail(where, prefix + "." + key,
+             "entry " + std::to_string(i) + " is " + format_number(v[i]) +
+                 " mm, beyond the limit of +-" + format_number(kMaxTargetCoordinateMm) +
+                 " mm; give the coordinates in mm");
+      }
+    }
+  };
+  check_extent("origin", p.origin);
+  check_extent("first_offset_mm", p.first_offset_mm);
   for (const auto& [name, axis] : {std::pair{"axis_u", p.axis_u}, std::pair{"axis_v", p.axis_v}}) {
     if (std::abs(axis.norm() - 1.0) > kTargetAxisTolerance) {
       fail(where, prefix + "." + name,
@@ -75,9 +92,58 @@ void validate_plane(const TargetPlane& p, const std::string& where, const std::s
          "not perpendicular to axis_u (dot product " + format_number(dot) +
              "); the plane's axes must be orthonormal");
   }
-  if (p.rows < 1) fail(where, prefix + ".rows", "must be at least 1");
-  if (p.columns < 1) fail(where, prefix + ".columns", "must be at least 1");
-  if (!(p.pitch_mm > 0.0)) fail(where, prefix + ".pitch_mm", "must be positive");
+  const auto check_side = [&](const char* key, int n) {
+    if (n < 1 || n > kMaxGridSide) {
+      fail(where, prefix + "." + key,
+           "must be at least 1 and at most " + std::to_string(kMaxGridSide) +
+               " (grid points along one side), got " + std::to_string(n));
+    }
+  };
+  check_side("rows", p.rows);
+  check_side("columns", p.columns);
+  if (!(p.pitch_mm > 0.0) || p.pitch_mm > kMaxPitchMm) {
+    fail(where, prefix + ".pitch_mm",
+         "must be positive and at most " + format_number(kMaxPitchMm) + " mm, got " +
+             format_number(p.pitch_mm) +
+             " mm; give the distance between neighbouring grid points in mm");
+  }
+}
+
+// Two planes sharing a point (the same plane given twice, under another name) would give one
+// target point two ids; the points are compared on a grid of kCoincidentPointMm.
+void check_distinct_points(const Target& target, const std::string& where) {
+  struct Entry {
+    std::array<long long, 3> key;
+    int plane, row, column;
+  };
+  std::vector<Entry> entries;
+  entries.reserve(static_cast<std::size_t>(target.point_count()));
+  for (int k = 0; k < static_cast<int>(target.planes.size()); ++k) {
+    const TargetPlane& pl = target.planes[k];
+    for (int r = 0; r < pl.rows; ++r) {
+      for (int c = 0; c < pl.columns; ++c) {
+        const Eigen::Vector3d p = grid_point(pl, r, c) / kCoincidentPointMm;
+        entries.push_back(
+            {{std::llround(p.x()), std::llround(p.y()), std::llround(p.z())}, k, r, c});
+      }
+    }
+  }
+  std::sort(entries.begin(), entries.end(),
+            [](const Entry& a, const Entry& b) { return a.key < b.key; });
+  for (std::size_t i = 1; i < entries.size(); ++i) {
+    if (entries[i].key != entries[i - 1].key) continue;
+    const Entry& a = entries[i - 1].plane < entries[i].plane ? entries[i - 1] : entries[i];
+    const Entry& b = entries[i - 1].plane < entries[i].plane ? entries[i] : entries[i - 1];
+    const Eigen::Vector3d p = grid_point(target.planes[b.plane], b.row, b.column);
+    const auto point = [&](const Entry& e) {
+      return "planes[" + std::to_string(e.plane) + "] (" + target.planes[e.plane].name +
+             ") point (row " + std::to_string(e.row) + ", column " + std::to_string(e.column) + ")";
+    };
+    fail(where, "planes[" + std::to_string(b.plane) + "]",
+         point(b) + " at [" + format_number(p.x()) + ", " + format_number(p.y()) + ", " +
+             format_number(p.z()) + "] mm coincides with " + point(a) +
+             "; each target point may appear once: is a plane given twice?");
+  }
 }
 
 Eigen::VectorXd read_vector(const cv::FileNode& node, int size, const std::string& where,
@@ -107,6 +173,17 @@ void validate_target(const Target& target, const std::string& where) {
     }
     min_pitch = std::min(min_pitch, target.planes[i].pitch_mm);
   }
+  const std::int64_t points = [&] {
+    std::int64_t n = 0;
+    for (const auto& p : target.planes) n += std::int64_t{p.rows} * p.columns;
+    return n;
+  }();
+  if (points > kMaxTargetPoints) {
+    fail(where, "planes",
+         std::to_string(points) + " grid points in all, more than the limit of " +
+             std::to_string(kMaxTargetPoints));
+  }
+  check_distinct_points(target, where);
   if (target.feature == TargetFeature::kDots) {
     check_finite(where, "dot_diameter_mm", target.dot_diameter_mm);
     if (!(target.dot_diameter_mm > 0.0) || !(target.dot_diameter_mm < min_pitch)) {
@@ -155,19 +232,10 @@ void save_target(const std::string& path, const Target& target) {
 }
 
 Target load_target(const std::string& path) {
-  // Checked first so that OpenCV does not log its own error beside ours.
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw CalibError(path + ": no such target file; check the path");
-  }
+  const std::string text = read_file_limited(path, "target file", kMaxTargetFileBytes);
+  const YamlChecker checker(path, "fix the target file", "add the field to the target file");
   cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) {
-      throw CalibError(path + ": cannot open the target file; check the path");
-    }
-  } catch (const cv::Exception& e) {
-    throw CalibError(path + ": not a valid YAML target file: " + e.msg);
-  }
+  open_yaml_text(checker, text, "target file", fs);
   const cv::FileNode root = fs.root();
   Target t;
   t.id = read_string(require(root, "id", path, "id"), path, "id");
@@ -186,6 +254,7 @@ Target load_target(const std::string& path) {
     const std::string prefix = "planes[" + std::to_string(i) + "]";
     const cv::FileNode n = planes[i];
     if (!n.isMap()) fail(path, prefix, "must be a map");
+    checker.check_map(n, prefix, "a map");
     auto field = [&](const char* key) { return require(n, key, path, prefix + "." + key); };
     auto name = [&](const char* key) { return prefix + "." + key; };
     TargetPlane p;

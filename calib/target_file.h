@@ -1,6 +1,7 @@
 // The target file: a calib::Target as YAML through cv::FileStorage (docs/calibration.md).
 #pragma once
 
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -31,6 +32,16 @@ std::string_view to_string(TargetFeature feature);
 // Parses "dots" or "corners"; nullopt for anything else.
 std::optional<TargetFeature> parse_target_feature(std::string_view name);
 
+// Limits of a target file (docs/calibration.md), far beyond any real target, so that a wrong or
+// hand-mangled file is refused with its numbers instead of exhausting memory or overflowing:
+inline constexpr std::size_t kMaxTargetFileBytes = 1u << 20;  // 1 MiB
+inline constexpr int kMaxGridSide = 1000;                     // rows, columns of one plane
+inline constexpr int kMaxTargetPoints = 100000;               // over all planes
+inline constexpr double kMaxPitchMm = 1000.0;                 // pitch_mm in (0, 1 m]
+inline constexpr double kMaxTargetCoordinateMm = 1e6;         // |origin|, |first_offset_mm| entries
+// Two grid points closer than this (mm) are the same point: a plane given twice.
+inline constexpr double kCoincidentPointMm = 1e-3;
+
 // Tolerance of the unit-length and perpendicularity checks of the plane axes. Target coordinates
 // are ground truth for a calibration, so the file must give them to more digits than this.
 inline constexpr double kTargetAxisTolerance = 1e-6;
@@ -43,9 +54,12 @@ void validate_target(const Target& target, const std::string& where);
 void save_target(const std::string& path, const Target& target);
 
 // Reads and validates every field. Throws CalibError naming the file and the field for a missing
-// file, bad YAML, a missing field, a wrong type or size, a non-finite number, axes that are not
-// unit or not perpendicular, rows or columns below 1, a pitch <= 0, or (dots) a diameter that is
-// not in (0, pitch).
+// file or one that is not a regular file (a directory, a FIFO), a file over kMaxTargetFileBytes,
+// an empty file, bad YAML, a key given twice, a missing field, a wrong type or size, an integer
+// out of range, a non-finite number, axes that are not unit or not perpendicular, rows or columns
+// outside [1, kMaxGridSide], more than kMaxTargetPoints points, a pitch outside (0, kMaxPitchMm],
+// coordinates beyond kMaxTargetCoordinateMm, two planes with a common point (a plane given
+// twice), or (dots) a diameter that is not in (0, pitch).
 Target load_target(const std::string& path);
 
 }  // namespace station::calib

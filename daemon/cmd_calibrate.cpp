@@ -4,7 +4,6 @@
 #include <algorithm>
 #include <cctype>
 #include <charconv>
-#include <cmath>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -41,7 +40,7 @@ struct CalibrateArgs {
   bool fix_skew = false;
   bool equal_focal = false;
   std::string loss = "none";
-  double loss_scale_px = 1.0;
+  std::string loss_scale = "1";  // pixels; parsed by parse_number
   std::string image_size;
   std::string target_id;
   std::string out;
@@ -94,21 +93,22 @@ calib::ImageSize parse_image_size(const std::string& text) {
                           "--image-size 1280x1024";
   const size_t x = text.find_first_of("xX");
   if (x == std::string::npos) throw UsageError(bad);
+  // A generous bound that still catches a typo such as an extra digit.
+  constexpr int kMaxSide = 65536;
+  const std::string range = "--image-size '" + text + "': width and height must be between 1 and " +
+                            std::to_string(kMaxSide) + " pixels";
   auto parse_int = [&](std::string_view s) {
     int v = 0;
     const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-    if (s.empty() || ec != std::errc() || ptr != s.data() + s.size()) throw UsageError(bad);
+    if (s.empty() || ptr != s.data() + s.size()) throw UsageError(bad);
+    if (ec == std::errc::result_out_of_range) throw UsageError(range);  // never wrapped
+    if (ec != std::errc()) throw UsageError(bad);
     return v;
   };
   const std::string_view all = text;
   const int w = parse_int(all.substr(0, x));
   const int h = parse_int(all.substr(x + 1));
-  // A generous bound that still catches a typo such as an extra digit.
-  constexpr int kMaxSide = 65536;
-  if (w <= 0 || h <= 0 || w > kMaxSide || h > kMaxSide) {
-    throw UsageError("--image-size '" + text + "': width and height must be between 1 and " +
-                     std::to_string(kMaxSide) + " pixels");
-  }
+  if (w <= 0 || h <= 0 || w > kMaxSide || h > kMaxSide) throw UsageError(range);
   return {w, h};
 }
 
@@ -164,10 +164,8 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
   if (!loss)
     throw UsageError("--loss: unknown loss '" + a.loss + "'; choose none, huber or cauchy");
   o.loss = *loss;
-  if (!(a.loss_scale_px > 0.0) || !std::isfinite(a.loss_scale_px)) {
-    throw UsageError("--loss-scale must be a positive number of pixels, e.g. --loss-scale 1.5");
-  }
-  o.loss_scale_px = a.loss_scale_px;
+  o.loss_scale_px =
+      parse_number("--loss-scale", a.loss_scale, "pixels", NumberRange::kPositive, "1.5");
   try {
     calib::validate_options(o);
   } catch (const calib::CalibError& e) {
@@ -178,8 +176,8 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
 }
 
 // Prints the report in the form asked for.
-int print_report(const CalibrationReport& report, bool as_json, std::ostream& out,
-                 std::ostream& err) {
+void print_report(const CalibrationReport& report, bool as_json, std::ostream& out,
+                  std::ostream& err) {
   if (as_json) {
     // Replace, not throw, on bytes that are not UTF-8 (a path or target id can hold any).
     out << calibration_json(report).dump(-1, ' ', false,
@@ -190,6 +188,49 @@ int print_report(const CalibrationReport& report, bool as_json, std::ostream& ou
     for (const auto& note : calibration_notes(report)) err << "stationctl: note: " << note << "\n";
   }
   out.flush();
+}
+
+// The files the offline forms read and write, checked against each other before any work.
+void check_files(const CalibrateArgs& a) {
+  std::vector<FileUse> inputs, outputs;
+  if (!a.points.empty()) inputs.push_back({"--points", a.points, a.points});
+  for (const auto& image : a.images) inputs.push_back({"--images", image, image});
+  if (!a.target.empty()) inputs.push_back({"--target", a.target, a.target});
+  if (!a.out.empty()) {
+    outputs.push_back({"--out", a.out, a.out});
+    // Saving over an existing file keeps it as .bak, which replaces whatever had that name.
+    std::error_code ec;
+    if (std::filesystem::exists(a.out, ec)) outputs.push_back({"--out", a.out, a.out + ".bak"});
+  }
+  if (!a.report_dir.empty()) {
+    for (const char* name :
+         {"left_overlay.png", "right_overlay.png", "left_detection.png", "right_detection.png"}) {
+      outputs.push_back(
+          {"--report", a.report_dir, (std::filesystem::path(a.report_dir) / name).string()});
+    }
+  }
+  check_outputs(inputs, outputs);
+  if (!a.out.empty()) check_output_file("--out", a.out);
+}
+
+// Saves the calibration to --out and prints the report. A calibration that cannot be saved is
+// still printed (it may have taken minutes), then the save's error: exit 2, nothing was saved.
+int save_and_print(const CalibrateArgs& a, CalibrationReport& report,
+                   const calib::CalibrationData& data, std::ostream& out, std::ostream& err) {
+  std::string save_error;
+  if (!a.out.empty()) {
+    try {
+      calib::save_calibration(a.out, data);
+      report.saved_to = a.out;
+    } catch (const calib::CalibError& e) {
+      save_error = e.what();
+    }
+  }
+  print_report(report, a.json, out, err);
+  if (!save_error.empty()) {
+    err << "stationctl: " << save_error << "; the calibration printed above was NOT saved\n";
+    return kExitUsage;
+  }
   return kExitOk;
 }
 
@@ -210,24 +251,25 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
   const calib::Target target = calib::load_target(a.target);
   const cv::Mat left = calib::load_target_image(a.images[0]);
   const cv::Mat right = calib::load_target_image(a.images[1]);
-  if (!a.report_dir.empty()) std::filesystem::create_directories(a.report_dir);
   calib::StereoImageCalibration s;
   try {
     s = calib::calibrate_from_images(left, right, target, options);
   } catch (const calib::TargetDetectionError& e) {
     std::string where;
     if (!e.overlay().empty()) {
-      // Without --report the overlay goes to the temporary directory, not into the caller's
-      // working directory unasked; the message says where.
-      const std::string dir =
-          a.report_dir.empty() ? std::filesystem::temp_directory_path().string() : a.report_dir;
+      // Without --report the overlay goes to a new private directory: a fixed name in the shared
+      // temporary directory could be a link planted by another user. The message says where.
       const bool is_left = std::string_view(e.what()).rfind("left", 0) == 0;
-      const std::string path = dir + (is_left ? "/left_detection.png" : "/right_detection.png");
+      const char* name = is_left ? "left_detection.png" : "right_detection.png";
       try {
-        calib::save_overlay(path, e.overlay());
+        const std::string dir =
+            a.report_dir.empty() ? make_private_temp_dir("stationctl-detection") : a.report_dir;
+        const std::string path = (std::filesystem::path(dir) / name).string();
+        write_png(path, e.overlay(), "detection overlay");
         where = "; what was found is drawn in " + path;
-      } catch (const calib::CalibError&) {
-        where = "";
+        if (a.report_dir.empty()) where += " (give --report DIR to choose the directory)";
+      } catch (const calib::CalibError& overlay_error) {
+        where = std::string("; no overlay was drawn: ") + overlay_error.what();
       }
     }
     throw calib::CalibError(std::string(e.what()) + where);
@@ -246,19 +288,23 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
     report.loo = calib::leave_one_out(world, {s.left.image(), s.right.image()},
                                       s.stereo.left.camera.image_size, options);
   }
+  // The overlays are a side output: if they cannot be written, the calibration is still saved
+  // and printed, and the exit status says that only they are missing.
+  std::string overlay_error;
   if (!a.report_dir.empty()) {
-    // Residual vectors drawn 100 times longer: a technician sees at a glance whether the
-    // calibration is good (short, random arrows) or not (long or systematic ones).
-    calib::save_overlay(
-        a.report_dir + "/left_overlay.png",
-        calib::draw_detection_overlay(left, s.left, target, s.stereo.left.camera, 100.0));
-    calib::save_overlay(
-        a.report_dir + "/right_overlay.png",
-        calib::draw_detection_overlay(right, s.right, target, s.stereo.right.camera, 100.0));
-  }
-  if (!a.out.empty()) {
-    calib::save_calibration(a.out, calib::make_calibration_data(s.stereo, report.target_id));
-    report.saved_to = a.out;
+    try {
+      // Residual vectors drawn 100 times longer: a technician sees at a glance whether the
+      // calibration is good (short, random arrows) or not (long or systematic ones).
+      const std::filesystem::path dir = a.report_dir;
+      write_png((dir / "left_overlay.png").string(),
+                calib::draw_detection_overlay(left, s.left, target, s.stereo.left.camera, 100.0),
+                "report overlay");
+      write_png((dir / "right_overlay.png").string(),
+                calib::draw_detection_overlay(right, s.right, target, s.stereo.right.camera, 100.0),
+                "report overlay");
+    } catch (const calib::CalibError& e) {
+      overlay_error = e.what();
+    }
   }
   if (!a.json) {
     out << "detected     " << s.ids.size() << " of " << target.point_count()
@@ -268,10 +314,18 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
           << s.bias_iterations << " recalibrations)";
     }
     out << "\n";
-    if (!a.report_dir.empty())
+    if (!a.report_dir.empty() && overlay_error.empty())
       out << "report       " << a.report_dir << "/{left,right}_overlay.png\n";
   }
-  return print_report(report, a.json, out, err);
+  const int status =
+      save_and_print(a, report, calib::make_calibration_data(s.stereo, report.target_id), out, err);
+  if (!overlay_error.empty()) {
+    err << "stationctl: warning: --report '" << a.report_dir << "': " << overlay_error
+        << "; the calibration itself is " << (report.saved_to.empty() ? "printed" : "saved")
+        << ", only the overlays are missing\n";
+    if (status == kExitOk) return kExitSideOutput;
+  }
+  return status;
 }
 
 int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) {
@@ -279,6 +333,12 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   const calib::RefineOptions options = refine_options(a);
   const calib::ImageSize size =
       a.image_size.empty() ? calib::ImageSize{0, 0} : parse_image_size(a.image_size);
+  if (a.images.empty() && !a.report_dir.empty()) {
+    throw UsageError(
+        "--report goes with --images: the overlays are drawn on the target images; leave it out "
+        "with --points");
+  }
+  check_files(a);
 
   if (!a.images.empty()) return run_calibrate_images(a, options, out, err);
   const calib::Correspondences c = calib::read_correspondence_csv(a.points);
@@ -302,14 +362,10 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   }
   if (a.loo) report.loo = calib::leave_one_out(c.world, c.image, size, options);
 
-  if (!a.out.empty()) {
-    calib::save_calibration(
-        a.out, stereo ? calib::make_calibration_data(*stereo, a.target_id)
-                      : calib::make_calibration_data(report.cameras.front(), a.target_id));
-    report.saved_to = a.out;
-  }
-
-  return print_report(report, a.json, out, err);
+  return save_and_print(a, report,
+                        stereo ? calib::make_calibration_data(*stereo, a.target_id)
+                               : calib::make_calibration_data(report.cameras.front(), a.target_id),
+                        out, err);
 }
 
 }  // namespace
@@ -323,7 +379,9 @@ Command add_calibrate_command(CLI::App& parent) {
   app->footer(
       "CSV layouts (header line optional): X,Y,Z,u,v for one camera, X,Y,Z,uL,vL,uR,vR for a\n"
       "stereo pair; X,Y,Z in target mm, u,v in pixels. Blank lines and # comments are allowed.\n"
-      "Exit status: 0 done, 2 bad options or data, 1 unexpected failure.");
+      "Exit status: 0 done, 2 bad options or data (or --out could not be written: the report is\n"
+      "printed, nothing saved), 4 calibration saved but the --report overlays could not be\n"
+      "written, 1 unexpected failure or stationd refused.");
   CLI::Option* points =
       app->add_option("--points", args->points, "correspondence CSV file")->type_name("FILE.csv");
   CLI::Option* images =
@@ -350,7 +408,7 @@ Command add_calibrate_command(CLI::App& parent) {
   app->add_option("--loss", args->loss, "robust loss: none, huber or cauchy")
       ->capture_default_str()
       ->type_name("LOSS");
-  app->add_option("--loss-scale", args->loss_scale_px,
+  app->add_option("--loss-scale", args->loss_scale,
                   "residual (px) where the robust loss starts to bend")
       ->capture_default_str()
       ->type_name("PX");

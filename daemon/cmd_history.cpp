@@ -30,7 +30,7 @@ struct HistoryArgs {
   std::string config;
   std::string since;
   std::string part;
-  int limit = 100;
+  std::string limit = "100";  // parsed by parse_count
   bool json = false;
   bool csv = false;
   CLI::Option* since_option = nullptr;
@@ -261,6 +261,8 @@ std::string describe(const HistoryQuery& q) {
 }
 
 int run_history(const HistoryArgs& a, std::ostream& out, std::ostream& err) {
+  // Options first: a typo should not wait for a configuration or a database to be read.
+  const int limit = static_cast<int>(parse_count("--limit", a.limit, 1, kMaxLimit));
   // Where the database is, and how to name that source in an error.
   std::string path = kDefaultDatabase;
   std::string source = "";
@@ -277,7 +279,7 @@ int run_history(const HistoryArgs& a, std::ostream& out, std::ostream& err) {
   }
 
   HistoryQuery query;
-  query.limit = a.limit;
+  query.limit = limit;
   if (a.since_option->count() > 0) {
     query.since = parse_since(a.since, std::chrono::system_clock::now());
   }
@@ -369,7 +371,6 @@ Command add_history_command(CLI::App& parent) {
           ->type_name("ID");
   app->add_option("--limit", args->limit, "show at most the newest N results")
       ->capture_default_str()
-      ->check(CLI::Range(1, kMaxLimit))
       ->type_name("N");
   auto* json = app->add_flag("--json", args->json, "print a JSON array of result objects");
   app->add_flag("--csv", args->csv, "print CSV: a header line and one line per result")

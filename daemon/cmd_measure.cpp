@@ -11,11 +11,12 @@
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "calib/calib_file.h"
 #include "calib/error.h"
+#include "calib/image_file.h"
+#include "daemon/report.h"
 #include "measure/error.h"
 #include "measure/pipeline.h"
 
@@ -29,8 +30,7 @@ struct MeasureArgs {
   std::vector<std::string> off;     // left_off, right_off: one pair for all, or one per profile
   std::string model = "circle-axis";
   std::string axis;
-  double nominal_mm = NAN;
-  double tolerance_mm = NAN;
+  std::string nominal, tolerance;  // mm, as typed; parsed by parse_number
   bool nominal_given = false, tolerance_given = false;
   std::string overlay_dir;
   bool json = false;
@@ -38,18 +38,21 @@ struct MeasureArgs {
   std::string part_id;                            // online form
 };
 
-cv::Mat read_image(const std::string& path, const char* what) {
-  if (!std::filesystem::exists(path)) {
-    throw UsageError(std::string(what) + " '" + path + "' does not exist; check the path");
+// A frame of `camera`: its size must be the calibration's (checked from the file's header,
+// before any pixel is decoded), or at most the documented maximum if the calibration has none.
+cv::Mat read_frame(const std::string& path, const std::string& what, const calib::Camera& camera) {
+  calib::ImageLimits limits;
+  if (!camera.image_size.empty()) {
+    limits.expected = cv::Size(camera.image_size.width, camera.image_size.height);
   }
-  cv::Mat m = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (m.empty()) {
-    throw UsageError(std::string(what) + " '" + path +
-                     "' is not an image OpenCV can read; give a PNG (8- or 16-bit grey)");
-  }
-  if (m.channels() == 3) cv::cvtColor(m, m, cv::COLOR_BGR2GRAY);
-  if (m.channels() == 4) cv::cvtColor(m, m, cv::COLOR_BGRA2GRAY);
-  return m;
+  return calib::read_grey_image(path, what, limits);
+}
+
+// "1280 x 1024, 8-bit", for messages about frames that do not match.
+std::string describe(const cv::Mat& image) {
+  const int bits = image.depth() == CV_16U ? 16 : image.depth() == CV_8U ? 8 : 0;
+  return std::to_string(image.cols) + " x " + std::to_string(image.rows) + ", " +
+         (bits ? std::to_string(bits) + "-bit" : std::string("not 8- or 16-bit"));
 }
 
 // "0,1,0" -> unit vector.
@@ -109,12 +112,6 @@ cv::Mat draw_overlay(const cv::Mat& image, const measure::Polylines& stripes,
   return bgr;
 }
 
-void save_png(const std::string& path, const cv::Mat& image) {
-  if (!cv::imwrite(path, image)) {
-    throw UsageError("cannot write overlay '" + path + "'; check that the directory is writable");
-  }
-}
-
 }  // namespace
 
 void print_result(const measure::Result& result, std::ostream& out) {
@@ -143,6 +140,29 @@ void print_result(const measure::Result& result, std::ostream& out) {
 
 namespace {
 
+// left_overlay.png for one pair; left_overlay_1.png, _2, ... for several.
+std::string overlay_path(const std::string& dir, const char* side, size_t i, size_t n_pairs) {
+  const std::string suffix = n_pairs == 1 ? "" : "_" + std::to_string(i + 1);
+  return (std::filesystem::path(dir) / (std::string(side) + "_overlay" + suffix + ".png")).string();
+}
+
+// The overlays must not land on an input (an --images file in the --overlay directory).
+void check_files(const MeasureArgs& a, size_t n_pairs) {
+  std::vector<FileUse> inputs = {{"--calib", a.calib, a.calib}};
+  for (const auto& image : a.images) inputs.push_back({"--images", image, image});
+  for (const auto& image : a.off) inputs.push_back({"--off", image, image});
+  std::vector<FileUse> outputs;
+  if (!a.overlay_dir.empty()) {
+    for (size_t i = 0; i < n_pairs; ++i) {
+      for (const char* side : {"left", "right"}) {
+        outputs.push_back(
+            {"--overlay", a.overlay_dir, overlay_path(a.overlay_dir, side, i, n_pairs)});
+      }
+    }
+  }
+  check_outputs(inputs, outputs);
+}
+
 int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
   measure::PipelineOptions options;
   const auto model = measure::parse_fit_model(a.model);
@@ -161,8 +181,10 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     throw UsageError("give --nominal MM and --tolerance MM together, or neither");
   }
   if (a.nominal_given) {
-    options.tolerance.nominal_mm = a.nominal_mm;
-    options.tolerance.tolerance_mm = a.tolerance_mm;
+    options.tolerance.nominal_mm =
+        parse_number("--nominal", a.nominal, "millimetres", NumberRange::kPositive, "101.4");
+    options.tolerance.tolerance_mm =
+        parse_number("--tolerance", a.tolerance, "millimetres", NumberRange::kNonNegative, "0.2");
   }
   try {
     measure::validate(options);
@@ -188,6 +210,8 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
         std::to_string(n_pairs) + " profiles");
   }
 
+  check_files(a, n_pairs);
+
   const calib::CalibrationData data = calib::load_calibration(a.calib);
   const calib::CameraRecord* left = data.find("left");
   const calib::CameraRecord* right = data.find("right");
@@ -199,11 +223,12 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
   std::vector<measure::StereoFrames> frames(n_pairs);
   for (size_t i = 0; i < n_pairs; ++i) {
     measure::StereoFrames& f = frames[i];
-    f.left = read_image(a.images[2 * i], "left image");
-    f.right = read_image(a.images[2 * i + 1], "right image");
+    f.left = read_frame(a.images[2 * i], "left image", left->camera);
+    f.right = read_frame(a.images[2 * i + 1], "right image", right->camera);
     if (f.left.size() != f.right.size() || f.left.type() != f.right.type()) {
-      throw UsageError("'" + a.images[2 * i] + "' and '" + a.images[2 * i + 1] +
-                       "' differ in size or pixel type; give a left and a right image of the "
+      throw UsageError("'" + a.images[2 * i] + "' (" + describe(f.left) + ") and '" +
+                       a.images[2 * i + 1] + "' (" + describe(f.right) +
+                       ") differ in size or pixel type; give a left and a right image of the "
                        "same capture");
     }
     if (a.off.empty()) continue;
@@ -211,34 +236,42 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     const bool own = a.off.size() == a.images.size();
     const size_t k = own ? i : 0;
     if (own || i == 0) {
-      f.left_off = read_image(a.off[2 * k], "left laser-off image");
-      f.right_off = read_image(a.off[2 * k + 1], "right laser-off image");
+      f.left_off = read_frame(a.off[2 * k], "left laser-off image", left->camera);
+      f.right_off = read_frame(a.off[2 * k + 1], "right laser-off image", right->camera);
     } else {
       f.left_off = frames[0].left_off;
       f.right_off = frames[0].right_off;
     }
     if (f.left_off.size() != f.left.size() || f.right_off.size() != f.right.size() ||
         f.left_off.type() != f.left.type() || f.right_off.type() != f.right.type()) {
-      throw UsageError("the laser-off images '" + a.off[2 * k] + "' and '" + a.off[2 * k + 1] +
-                       "' must have the size and pixel type of the laser-on images '" +
-                       a.images[2 * i] + "' and '" + a.images[2 * i + 1] + "'");
+      throw UsageError("the laser-off images '" + a.off[2 * k] + "' (" + describe(f.left_off) +
+                       ") and '" + a.off[2 * k + 1] + "' (" + describe(f.right_off) +
+                       ") must have the size and pixel type of the laser-on images '" +
+                       a.images[2 * i] + "' (" + describe(f.left) + ") and '" +
+                       a.images[2 * i + 1] + "' (" + describe(f.right) + ")");
     }
   }
 
   measure::Pipeline pipeline(options);
   const measure::Result result = pipeline.measure_profiles(left->camera, right->camera, frames);
 
+  // The overlays are a side output: if they cannot be written, the result is still printed and
+  // the exit status says that only they are missing.
+  std::string overlay_error;
   if (!a.overlay_dir.empty()) {
-    std::filesystem::create_directories(a.overlay_dir);
-    for (size_t i = 0; i < n_pairs && static_cast<int>(i) < pipeline.profiles(); ++i) {
-      // left_overlay.png for one pair; left_overlay_1.png, _2, ... for several.
-      const std::string suffix = n_pairs == 1 ? "" : "_" + std::to_string(i + 1);
-      save_png(a.overlay_dir + "/left_overlay" + suffix + ".png",
-               draw_overlay(frames[i].left, pipeline.left_stripes(static_cast<int>(i)),
-                            pipeline.fit(), left->camera));
-      save_png(a.overlay_dir + "/right_overlay" + suffix + ".png",
-               draw_overlay(frames[i].right, pipeline.right_stripes(static_cast<int>(i)),
-                            pipeline.fit(), right->camera));
+    try {
+      for (size_t i = 0; i < n_pairs && static_cast<int>(i) < pipeline.profiles(); ++i) {
+        write_png(overlay_path(a.overlay_dir, "left", i, n_pairs),
+                  draw_overlay(frames[i].left, pipeline.left_stripes(static_cast<int>(i)),
+                               pipeline.fit(), left->camera),
+                  "overlay");
+        write_png(overlay_path(a.overlay_dir, "right", i, n_pairs),
+                  draw_overlay(frames[i].right, pipeline.right_stripes(static_cast<int>(i)),
+                               pipeline.fit(), right->camera),
+                  "overlay");
+      }
+    } catch (const calib::CalibError& e) {
+      overlay_error = e.what();
     }
   }
 
@@ -249,11 +282,15 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     print_result(result, out);
   }
   out.flush();
+  if (!overlay_error.empty()) {
+    err << "stationctl: warning: --overlay '" << a.overlay_dir << "': " << overlay_error
+        << "; the result above is complete, only the overlays are missing\n";
+  }
   if (!result.valid()) {
     err << "stationctl: no valid measurement: " << result.reason << "\n";
     return kExitInvalidMeasurement;
   }
-  return kExitOk;
+  return overlay_error.empty() ? kExitOk : kExitSideOutput;
 }
 
 }  // namespace
@@ -266,7 +303,8 @@ Command add_measure_command(CLI::App& parent) {
       "(profiles of a moving part) fitted together (offline)");
   app->footer(
       "Exit status: 0 a valid result (pass or fail), 3 no valid result (decision invalid, the\n"
-      "reason printed), 2 bad options or files, 1 unexpected failure.");
+      "reason printed), 4 a valid result printed but the --overlay images could not be written,\n"
+      "2 bad options or files, 1 unexpected failure or stationd refused.");
   app->add_option("--calib", args->calib, "stereo calibration file (offline form)")
       ->type_name("C.yaml");
   app->add_option("--images", args->images,
@@ -284,9 +322,11 @@ Command add_measure_command(CLI::App& parent) {
   app->add_option("--axis", args->axis,
                   "cylinder axis direction X,Y,Z (circle-axis; cylinder start)")
       ->type_name("X,Y,Z");
-  CLI::Option* nominal = app->add_option("--nominal", args->nominal_mm, "nominal diameter, mm");
+  CLI::Option* nominal =
+      app->add_option("--nominal", args->nominal, "nominal diameter, mm")->type_name("MM");
   CLI::Option* tolerance =
-      app->add_option("--tolerance", args->tolerance_mm, "allowed deviation from nominal, mm");
+      app->add_option("--tolerance", args->tolerance, "allowed deviation from nominal, mm")
+          ->type_name("MM");
   app->add_option("--overlay", args->overlay_dir,
                   "write each image with the stripe centres and the fitted curve")
       ->type_name("DIR");

@@ -8,10 +8,8 @@
 
 namespace station::daemon {
 
-// Exit status of a measurement that ran but gave no valid diameter (decision `invalid`).
-inline constexpr int kExitInvalidMeasurement = 3;
-
 // Offline: --calib C --images L R [...]; online (no --calib, no --images): stationd measures.
+// Exit status: command.h's codes, with kExitInvalidMeasurement when the decision is `invalid`.
 Command add_measure_command(CLI::App& parent);
 
 // The text form of a result, as `stationctl measure` prints it.

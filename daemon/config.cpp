@@ -693,6 +693,24 @@ const std::vector<SectionDef>& schema() {
             }},
            {"free_run_interval_ms",
             [](const Field& f, Config& c) { read_free_run(f, c.measure.free_run_interval_ms); }},
+           {"check_nominal_range",
+            [](const Field& f, Config& c) { read_bool(f, c.measure.gates.check_nominal_range); }},
+           {"nominal_range_fraction",
+            [](const Field& f, Config& c) {
+              read_number(f, {0, 1, true}, c.measure.gates.nominal_range_fraction);
+            }},
+           {"stripe_noise_px",
+            [](const Field& f, Config& c) {
+              read_number(f, {0, 5, true}, c.measure.gates.stripe_noise_px);
+            }},
+           {"max_rms_factor",
+            [](const Field& f, Config& c) {
+              read_number(f, {1, 1000}, c.measure.gates.max_rms_factor);
+            }},
+           {"max_plane_rms_factor",
+            [](const Field& f, Config& c) {
+              read_number(f, {1, 1000}, c.measure.gates.max_plane_rms_factor);
+            }},
        }},
       {"sim",
        {
@@ -1061,6 +1079,11 @@ json to_json(const Config& c) {
       {"nominal_mm", nan_json(c.measure.nominal_mm)},
       {"tolerance_mm", nan_json(c.measure.tolerance_mm)},
       {"free_run_interval_ms", c.measure.free_run_interval_ms},
+      {"check_nominal_range", c.measure.gates.check_nominal_range},
+      {"nominal_range_fraction", c.measure.gates.nominal_range_fraction},
+      {"stripe_noise_px", c.measure.gates.stripe_noise_px},
+      {"max_rms_factor", c.measure.gates.max_rms_factor},
+      {"max_plane_rms_factor", c.measure.gates.max_plane_rms_factor},
   };
   j["sim"] = {
       {"diameter_mm", c.sim.diameter_mm},

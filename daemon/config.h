@@ -15,6 +15,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "measure/fit.h"
+#include "measure/pipeline.h"
 
 namespace station::daemon {
 
@@ -89,6 +90,11 @@ struct MeasureConfig {
   double nominal_mm = std::numeric_limits<double>::quiet_NaN();
   double tolerance_mm = std::numeric_limits<double>::quiet_NaN();
   double free_run_interval_ms = 0.0;  // measure.free_run_interval_ms: 0 = off, else 10..3600000
+  // The plausibility gates (docs/measurement.md, "Plausibility gates"), their defaults those of
+  // measure::PlausibilityOptions: measure.check_nominal_range, measure.nominal_range_fraction
+  // (0, 1], measure.stripe_noise_px (0, 5], measure.max_rms_factor and
+  // measure.max_plane_rms_factor [1, 1000].
+  measure::PlausibilityOptions gates;
 };
 
 struct SimConfig {                // [sim]: only read by the sim backend

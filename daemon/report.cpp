@@ -1,11 +1,22 @@
-// JSON and text output of a calibration run.
+// JSON and text output of a calibration run, overlay images, and the output-path checks.
 #include "daemon/report.h"
 
+#include <stdlib.h>
+
+#include <cerrno>
 #include <cmath>
 #include <cstdarg>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <system_error>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "calib/atomic_file.h"
+#include "calib/error.h"
+#include "daemon/command.h"
 
 namespace station::daemon {
 
@@ -95,8 +106,7 @@ json camera_json(const calib::CameraCalibration& c, const std::vector<int>& line
   for (int i : c.outliers) {
     const double r = i < static_cast<int>(c.residuals.size()) ? c.residuals[i].norm() : NAN;
     outliers.push_back(i);
-    details.push_back(
-        {{"index", i}, {key, line_of(lines, i)}, {"residual_px", json_number(r)}});
+    details.push_back({{"index", i}, {key, line_of(lines, i)}, {"residual_px", json_number(r)}});
   }
   j["outliers"] = outliers;
   j["outlier_details"] = details;
@@ -209,7 +219,8 @@ json json_number(double value) { return std::isfinite(value) ? json(value) : jso
 json calibration_json(const CalibrationReport& report) {
   json j;
   json cameras = json::array();
-  for (const auto& c : report.cameras) cameras.push_back(camera_json(c, report.line_numbers, report.point_key));
+  for (const auto& c : report.cameras)
+    cameras.push_back(camera_json(c, report.line_numbers, report.point_key));
   j["cameras"] = cameras;
   if (report.rig) {
     const calib::RigGeometry& g = *report.rig;
@@ -316,6 +327,132 @@ std::vector<std::string> calibration_notes(const CalibrationReport& report) {
     }
   }
   return notes;
+}
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// The form two paths are compared in when one does not exist: symbolic links of the part that
+// exists resolved, "." and ".." removed; the absolute lexical form if even that fails.
+fs::path comparable(const std::string& p) {
+  std::error_code ec;
+  fs::path c = fs::weakly_canonical(p, ec);
+  if (ec || c.empty()) c = fs::absolute(p, ec).lexically_normal();
+  return c;
+}
+
+// "--out 'calib.yaml'", or "--report 'dir' (its left_overlay.png)" for a file in a directory.
+std::string describe(const FileUse& use) {
+  std::string s = use.option + " '" + use.given + "'";
+  if (use.path != use.given) s += " (its " + fs::path(use.path).filename().string() + ")";
+  return s;
+}
+
+}  // namespace
+
+bool same_file(const std::string& a, const std::string& b) {
+  std::error_code ea, eb;
+  if (fs::exists(a, ea) && fs::exists(b, eb)) {
+    std::error_code ec;
+    const bool same = fs::equivalent(a, b, ec);
+    if (!ec) return same;
+  }
+  return comparable(a) == comparable(b);
+}
+
+void check_outputs(const std::vector<FileUse>& inputs, const std::vector<FileUse>& outputs) {
+  for (size_t i = 0; i < outputs.size(); ++i) {
+    const FileUse& out = outputs[i];
+    for (const FileUse& in : inputs) {
+      if (!same_file(out.path, in.path)) continue;
+      throw UsageError(describe(out) + " is the file given to " + describe(in) +
+                       ": writing it would destroy that input; give " + out.option +
+                       " another path");
+    }
+    for (size_t j = i + 1; j < outputs.size(); ++j) {
+      if (!same_file(out.path, outputs[j].path)) continue;
+      throw UsageError(describe(out) + " and " + describe(outputs[j]) +
+                       " name the same file: one output would overwrite the other; give them "
+                       "different paths");
+    }
+  }
+}
+
+void check_output_file(const std::string& option, const std::string& path) {
+  std::error_code ec;
+  if (fs::is_directory(path, ec)) {
+    throw UsageError(option + " '" + path + "' is a directory; give a file name, e.g. " + option +
+                     " " + (fs::path(path) / "calib.yaml").string());
+  }
+  // Not followed: a save replaces a link rather than writing through it, and refuses it.
+  const fs::file_status status = fs::symlink_status(path, ec);
+  if (fs::exists(status) && !fs::is_regular_file(status)) {
+    throw UsageError(option + " '" + path +
+                     "' exists and is not a regular file (a symbolic link, a FIFO, a device...); "
+                     "give the path of a regular file or of a new one");
+  }
+  const fs::path parent = fs::path(path).parent_path();
+  if (parent.empty()) return;  // the working directory
+  if (!fs::exists(parent, ec)) {
+    throw UsageError(option + " '" + path + "': the directory '" + parent.string() +
+                     "' does not exist; create it first or give another path");
+  }
+  if (!fs::is_directory(parent, ec)) {
+    throw UsageError(option + " '" + path + "': '" + parent.string() +
+                     "' is not a directory; give a path in a directory");
+  }
+}
+
+void write_png(const std::string& path, const cv::Mat& image, const std::string& what) {
+  std::vector<uchar> bytes;
+  try {
+    if (image.empty() || !cv::imencode(".png", image, bytes)) {
+      throw calib::CalibError("cannot save " + what + " " + path +
+                              ": the image could not be encoded as PNG");
+    }
+  } catch (const cv::Exception& e) {
+    throw calib::CalibError("cannot save " + what + " " + path + ": " + e.what());
+  }
+  const fs::path dir = fs::path(path).parent_path();
+  std::error_code ec;
+  // The nearest part of the directory that exists must be a directory ("--overlay FILE/x").
+  for (fs::path p = dir; !p.empty(); p = p.parent_path()) {
+    if (!fs::exists(p, ec)) {
+      if (p == p.parent_path()) break;
+      continue;
+    }
+    if (!fs::is_directory(p, ec)) {
+      throw calib::CalibError("cannot save " + what + " " + path + ": " + p.string() +
+                              " is a file, not a directory; give a directory");
+    }
+    break;
+  }
+  if (!dir.empty()) fs::create_directories(dir, ec);
+  if (ec) {
+    throw calib::CalibError("cannot save " + what + " " + path + ": cannot create the directory " +
+                            dir.string() + ": " + ec.message() +
+                            "; give a directory that can be created and written");
+  }
+  calib::AtomicWriteOptions options;
+  options.what = what;
+  calib::write_file_atomically(
+      path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()), options);
+}
+
+std::string make_private_temp_dir(const std::string& prefix) {
+  std::error_code ec;
+  const fs::path base = fs::temp_directory_path(ec);
+  if (ec) {
+    throw calib::CalibError("no temporary directory: " + ec.message() + "; set TMPDIR");
+  }
+  std::string pattern = (base / (prefix + "-XXXXXX")).string();
+  if (::mkdtemp(pattern.data()) == nullptr) {
+    const int err = errno;
+    throw calib::CalibError("cannot create a directory in " + base.string() + ": " +
+                            std::strerror(err) + "; set TMPDIR to a writable directory");
+  }
+  return pattern;
 }
 
 }  // namespace station::daemon

@@ -1,4 +1,5 @@
-// Calibration results as stationctl prints them: one JSON object, or a readable report.
+// What stationctl writes: calibration results (one JSON object, or a readable report), overlay
+// images, and the checks that no output lands on an input or on another output.
 #pragma once
 
 #include <optional>
@@ -7,6 +8,7 @@
 #include <vector>
 
 #include <nlohmann/json_fwd.hpp>
+#include <opencv2/core/mat.hpp>
 
 #include "calib/cross_validation.h"
 #include "calib/refine.h"
@@ -17,14 +19,14 @@ namespace station::daemon {
 // Everything a report says about one calibration run.
 struct CalibrationReport {
   std::string points_file;
-  std::vector<int> line_numbers;  // CSV line (or target point id) of each point
+  std::vector<int> line_numbers;   // CSV line (or target point id) of each point
   std::string point_key = "line";  // what line_numbers hold: "line" (CSV) or "id" (images)
   calib::RefineOptions options;
   std::vector<calib::CameraCalibration> cameras;  // "camera", or "left" and "right"
   std::optional<calib::RigGeometry> rig;          // for a stereo pair
   double epipolar_rms_px = 0.0;
   std::string target_id;
-  std::string saved_to;  // the calibration file written, empty if none
+  std::string saved_to;                   // the calibration file written, empty if none
   std::optional<calib::LeaveOneOut> loo;  // with --loo
 };
 
@@ -42,5 +44,35 @@ std::vector<std::string> calibration_notes(const CalibrationReport& report);
 
 // A double for JSON: null where it is NaN or infinite, since JSON has no such numbers.
 nlohmann::ordered_json json_number(double value);
+
+// A file that a command reads or writes, as the user named it.
+struct FileUse {
+  std::string option;  // "--out", "--images"
+  std::string given;   // the option's value: the file, or the directory for --report, --overlay
+  std::string path;    // the file itself: `given`, or a file in it ("DIR/left_overlay.png")
+};
+
+// Whether two paths name one file: std::filesystem::equivalent where both exist (links
+// followed), else their weakly_canonical forms are equal.
+bool same_file(const std::string& a, const std::string& b);
+
+// Refuses, before any work, an output that names one of the inputs or another output. Throws
+// UsageError naming both options and their values, e.g. "--out 'left.png' is the file given to
+// --images 'left.png': writing it would destroy that input; give --out another path".
+void check_outputs(const std::vector<FileUse>& inputs, const std::vector<FileUse>& outputs);
+
+// Refuses, before any work, an output file (--out) that cannot be saved: a path that is a
+// directory or another file that is not regular (a link is not followed), or whose directory does
+// not exist. Throws UsageError naming the option.
+void check_output_file(const std::string& option, const std::string& path);
+
+// Writes `image` as a PNG file atomically (temporary, rename), creating its directory if needed:
+// a symbolic link planted at the name is refused, never followed, and a reader never sees half a
+// file. Throws calib::CalibError naming `what` and the path.
+void write_png(const std::string& path, const cv::Mat& image, const std::string& what);
+
+// A new directory of this user only (mode 0700), <temporary directory>/<prefix>-XXXXXX, for
+// files that have no place given by the user. Throws calib::CalibError if it cannot be made.
+std::string make_private_temp_dir(const std::string& prefix);
 
 }  // namespace station::daemon

@@ -106,12 +106,15 @@ drivers::BackendOptions camera_options(const Config& c, bool left) {
   return o;
 }
 
-measure::PipelineOptions pipeline_options(const MeasureConfig& m) {
+// The measurement's options; the stripe stage's levels follow the cameras' bit depth.
+measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c) {
   measure::PipelineOptions o;
+  o.stripe.bit_depth = drivers::bit_depth(drivers::parse_pixel_format(c.pixel_format));
   o.model = m.model;
   if (m.axis) o.fit.axis_direction = Eigen::Vector3d((*m.axis)[0], (*m.axis)[1], (*m.axis)[2]);
   o.tolerance.nominal_mm = m.nominal_mm;
   o.tolerance.tolerance_mm = m.tolerance_mm;
+  o.gates = m.gates;
   measure::validate(o);
   return o;
 }
@@ -142,7 +145,7 @@ Station::Station(Config config, std::vector<std::string> overrides)
       store_(config_.results.database),
       started_at_(Clock::now()) {
   last_id_ = store_.last_measurement_id();
-  pipeline_options_ = pipeline_options(config_.measure);
+  pipeline_options_ = pipeline_options(config_.measure, config_.cameras);
   pipeline_ = std::make_unique<measure::Pipeline>(pipeline_options_);
 
   link_.set_trigger_handler([this](std::uint32_t part) { return on_plc_trigger(part); });
@@ -482,8 +485,7 @@ void Station::open_devices() {
     }
   }
   const cv::Size size = d->left->frame_size();
-  pipeline_->prepare(size,
-                     camera_config.pixel_format == drivers::PixelFormat::kMono8 ? CV_8U : CV_16U);
+  pipeline_->prepare(size, drivers::cv_type(camera_config.pixel_format));
   log(Priority::kInfo, "cameras " + d->left->info().id + " and " + d->right->info().id + " (" +
                            c.backend + ", " + std::to_string(size.width) + "x" +
                            std::to_string(size.height) + ", " + c.pixel_format + "), laser " +
@@ -556,12 +558,11 @@ void Station::load_calibration_file() {
 }
 
 void Station::apply_measure_config() {
-  pipeline_options_ = pipeline_options(config_.measure);
+  pipeline_options_ = pipeline_options(config_.measure, config_.cameras);
   pipeline_ = std::make_unique<measure::Pipeline>(pipeline_options_);
   if (devices_) {
-    pipeline_->prepare(
-        devices_->left->frame_size(),
-        devices_->left->config().pixel_format == drivers::PixelFormat::kMono8 ? CV_8U : CV_16U);
+    pipeline_->prepare(devices_->left->frame_size(),
+                       drivers::cv_type(devices_->left->config().pixel_format));
   }
 }
 
@@ -796,7 +797,7 @@ json Station::reload() {
         need_restart.push_back(key);
       }
     }
-    pipeline_options(fresh.measure);  // Throws before anything is replaced.
+    pipeline_options(fresh.measure, config_.cameras);  // Throws before anything is replaced.
     {
       std::lock_guard lock(mutex_);
       config_.measure = fresh.measure;

@@ -28,7 +28,11 @@ int run(int argc, char** argv) {
       "stationctl"};
   app.set_version_flag("--version", STATION_VERSION);
   app.require_subcommand(1);
-  app.footer("Run 'stationctl <command> --help' for a command's options.");
+  app.footer(
+      "Run 'stationctl <command> --help' for a command's options.\n"
+      "Exit status: 0 done; 1 unexpected failure, or stationd refused; 2 bad options, files or\n"
+      "data (the message names them); 3 measure: no valid result; 4 the result was printed and\n"
+      "saved, but a side output (--overlay, --report) could not be written.");
   const std::vector<station::daemon::Command> commands = {
       station::daemon::add_calibrate_command(app), station::daemon::add_triangulate_command(app),
       station::daemon::add_measure_command(app),   station::daemon::add_history_command(app),

@@ -57,4 +57,16 @@ int bytes_per_pixel(PixelFormat format) { return format == PixelFormat::kMono8 ?
 
 int cv_type(PixelFormat format) { return format == PixelFormat::kMono8 ? CV_8UC1 : CV_16UC1; }
 
+int bit_depth(PixelFormat format) {
+  switch (format) {
+    case PixelFormat::kMono8:
+      return 8;
+    case PixelFormat::kMono12:
+      return 12;
+    case PixelFormat::kMono16:
+      return 16;
+  }
+  return 16;
+}
+
 }  // namespace station::drivers

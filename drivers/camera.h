@@ -142,5 +142,7 @@ class Camera {
 int bytes_per_pixel(PixelFormat format);
 // The OpenCV type of Frame::image for a format.
 int cv_type(PixelFormat format);
+// Significant bits of a sample: 8, 12 or 16 (a Mono12 sample is 0..4095 in 16 bits).
+int bit_depth(PixelFormat format);
 
 }  // namespace station::drivers

@@ -43,6 +43,7 @@ void validate(const FitOptions& o) {
   if (o.min_points < 6) fail("min_points", "must be at least 6 (a cylinder has 5 parameters)");
   if (!(o.min_arc_deg >= 0.0 && o.min_arc_deg < 360.0)) fail("min_arc_deg", "must be in [0, 360)");
   if (o.max_iterations < 1) fail("max_iterations", "must be at least 1");
+  if (o.max_points < o.min_points) fail("max_points", "must be at least min_points");
   if (!(o.outlier_sigmas > 0.0)) fail("outlier_sigmas", "must be positive");
   if (o.weight_half_window < 0) fail("weight_half_window", "must be 0 (off) or positive");
   for (const auto* v : {&o.axis_direction, &o.laser_plane_normal}) {
@@ -190,11 +191,18 @@ double arc_span_deg(std::vector<double>* angles) {
   return (2.0 * std::numbers::pi - gap) * 180.0 / std::numbers::pi;
 }
 
-std::string check_points(std::span<const Eigen::Vector3d> points, int min_points) {
-  if (static_cast<int>(points.size()) < min_points) {
+std::string check_points(std::span<const Eigen::Vector3d> points, const FitOptions& options) {
+  if (static_cast<int>(points.size()) < options.min_points) {
     std::ostringstream os;
-    os << "too few points: " << points.size() << " < " << min_points
+    os << "too few points: " << points.size() << " < fit.min_points " << options.min_points
        << " (is the stripe seen by both cameras?)";
+    return os.str();
+  }
+  if (points.size() > static_cast<size_t>(options.max_points)) {
+    std::ostringstream os;
+    os << "too many points for the fit: " << points.size() << " > fit.max_points "
+       << options.max_points
+       << " (a cap on the fit's work); check that the stripes are the laser's, or raise the cap";
     return os.str();
   }
   for (const auto& p : points) {
@@ -357,11 +365,19 @@ void judge_fit(const FitOptions& options, const char* fit_name, const char* cent
                bool covariance_ok, const char* covariance_failure, FitResult* result) {
   if (!(std::isfinite(result->diameter_mm) && result->diameter_mm > 0.0)) {
     result->reason = std::string("the ") + fit_name + " fit gave no finite diameter";
-  } else if (result->arc_deg < options.min_arc_deg) {
+  } else if (!(result->arc_deg >= options.min_arc_deg)) {
     std::ostringstream os;
     os.precision(3);
-    os << "degenerate arc: the points span " << result->arc_deg << " deg < " << options.min_arc_deg
-       << " deg around the " << centre_name;
+    os << "degenerate arc: the points span " << result->arc_deg << " deg < fit.min_arc_deg "
+       << options.min_arc_deg << " deg around the " << centre_name
+       << "; light and view more of the part";
+    result->reason = os.str();
+  } else if (!result->converged) {
+    std::ostringstream os;
+    os << "the " << fit_name << " fit did not converge in fit.max_iterations "
+       << options.max_iterations
+       << " iterations (normal fits take under 50): the points do not settle on one section; "
+          "check the stripes and the calibration";
     result->reason = os.str();
   } else if (!covariance_ok || !std::isfinite(result->uncertainty_mm)) {
     result->reason = covariance_failure;

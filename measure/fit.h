@@ -39,7 +39,13 @@ struct FitOptions {
   // Fewer points than this, or a lit arc narrower than this, give an invalid result.
   int min_points = 30;
   double min_arc_deg = 20.0;
+  // A fit that has not converged after this many iterations (of one round of its solver) is
+  // invalid: normal measurements take 5 to 30 (docs/measurement.md, "Plausibility gates").
   int max_iterations = 100;
+  // More points than this are refused before any work (invalid, naming the cap): a fit costs in
+  // proportion to its points, and a normal profile has a few hundred (a few thousand for a
+  // long stripe on a large sensor, times the profiles fitted together).
+  int max_points = 100000;
   // Residuals past this many robust sigmas are counted as outliers (they stay in the fit, with
   // the robust loss's small weight).
   double outlier_sigmas = 3.0;
@@ -98,6 +104,9 @@ struct FitResult {
       Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   std::optional<SectionEllipse> section;  // the fitted section, where one is defined
   int iterations = 0;
+  // False when a round of the solver stopped at options.max_iterations (the result is then
+  // invalid and says so).
+  bool converged = true;
 };
 
 // Fits one model. ellipse takes exactly one profile; circle-axis and cylinder take one or more.

@@ -121,7 +121,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   validate(options);
   const FitModel model = FitModel::kCircleAxis;
   const int n = static_cast<int>(points.size());
-  if (auto why = detail::check_points(points, options.min_points); !why.empty()) {
+  if (auto why = detail::check_points(points, options); !why.empty()) {
     return detail::invalid_result(model, why, n);
   }
   if (!(axis_direction.allFinite() && axis_direction.norm() > 1e-12)) {
@@ -168,6 +168,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
       return detail::invalid_result(model, "the circle fit failed: " + summary.message, n);
     }
     result.iterations += static_cast<int>(summary.iterations.size());
+    result.converged = result.converged && summary.termination_type != ceres::NO_CONVERGENCE;
     cost = summary.final_cost;
     bool reweighted = false;
     if (round == 0) {

@@ -59,6 +59,7 @@ struct Solution {
   double cost = 0.0;
   double ssr = 0.0;  // unweighted, to compare starts
   int iterations = 0;
+  bool converged = true;
   std::vector<double> residuals;
   Eigen::MatrixXd cov;
   bool cov_ok = false;
@@ -142,6 +143,7 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
       return s;
     }
     s.iterations += static_cast<int>(summary.iterations.size());
+    s.converged = s.converged && summary.termination_type != ceres::NO_CONVERGENCE;
     s.cost = summary.final_cost;
     residuals = cylinder_residuals(local, s.q);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
@@ -172,7 +174,7 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
     if (largest < 0 || profiles[k].size() > profiles[largest].size()) largest = static_cast<int>(k);
   }
   const int n = static_cast<int>(all.size());
-  if (auto why = detail::check_points(all, options.min_points); !why.empty()) {
+  if (auto why = detail::check_points(all, options); !why.empty()) {
     return detail::invalid_result(model, why, n);
   }
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
@@ -228,6 +230,7 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
   FitResult result;
   result.model = model;
   result.iterations = best.iterations;
+  result.converged = best.converged;
   detail::finish_statistics(best.residuals, best.cost, 5, options, &result);
   Eigen::Vector3d axis_point, axis;
   axis_of(best.chart, best.q, &axis_point, &axis);

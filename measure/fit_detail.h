@@ -64,8 +64,9 @@ double arc_span_deg(std::vector<double>* angles);
 // options ask for it: the diameter's from its radius-like parameter's unscaled variance.
 double diameter_uncertainty(double variance, const FitResult& result, const FitOptions& options);
 
-// Common input checks; the reason is empty when the points can be fitted.
-std::string check_points(std::span<const Eigen::Vector3d> points, int min_points);
+// Common input checks (options.min_points, options.max_points, finite coordinates); the reason is
+// empty when the points can be fitted.
+std::string check_points(std::span<const Eigen::Vector3d> points, const FitOptions& options);
 
 // Geyer's initial monotone positive sequence estimate of the integrated autocorrelation time of
 // a series, at least 1.
@@ -103,8 +104,9 @@ void set_laser_section(const Eigen::Vector3d& axis_point, const Eigen::Vector3d&
                        double radius, const std::optional<Eigen::Vector3d>& normal,
                        const Eigen::Vector3d& plane_point, FitResult* result);
 
-// The verdict of a finished fit: not valid when the diameter is not finite and positive, the arc
-// is narrower than options.min_arc_deg ("around `centre_name`"), or the covariance failed
+// The verdict of a finished fit, the first that applies: not valid when the diameter is not
+// finite and positive, the arc is narrower than options.min_arc_deg ("around `centre_name`"), a
+// solver round ran out of options.max_iterations (result->converged), or the covariance failed
 // (`covariance_failure`, also when the uncertainty is not finite). Sets reason and valid.
 void judge_fit(const FitOptions& options, const char* fit_name, const char* centre_name,
                bool covariance_ok, const char* covariance_failure, FitResult* result);

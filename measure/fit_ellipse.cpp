@@ -236,7 +236,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   validate(options);
   const FitModel model = FitModel::kEllipse;
   const int n = static_cast<int>(points.size());
-  if (auto why = detail::check_points(points, options.min_points); !why.empty()) {
+  if (auto why = detail::check_points(points, options); !why.empty()) {
     return detail::invalid_result(model, why, n);
   }
   const PlaneFit plane = fit_plane_robust(points);
@@ -285,6 +285,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
       return detail::invalid_result(model, "the ellipse fit failed: " + summary.message, n);
     }
     result.iterations += summary.iterations;
+    result.converged = result.converged && summary.converged;
     cost = summary.cost;
     residual_model.evaluate(e, residuals.data(), nullptr);
     bool reweighted = false;

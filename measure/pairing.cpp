@@ -5,6 +5,7 @@
 #include <array>
 #include <cmath>
 #include <numbers>
+#include <string>
 
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
@@ -32,6 +33,9 @@ void validate(const PairingOptions& o) {
     throw MeasureError("pairing option min_crossing_angle_deg must be in [0, 90)");
   }
   if (o.max_pairs < 0) throw MeasureError("pairing option max_pairs must not be negative");
+  if (o.max_segment_tests < 1) {
+    throw MeasureError("pairing option max_segment_tests must be at least 1");
+  }
 }
 
 StereoPairer::StereoPairer(const calib::Camera& left, const calib::Camera& right,
@@ -121,6 +125,23 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
   const int stride = options_.max_pairs > 0
                          ? std::max(1, (n_left + options_.max_pairs - 1) / options_.max_pairs)
                          : 1;
+  // The work is known before the search: every left point visited meets every run (each run's
+  // angle range is tested, then one binary search), or every segment with the epipole in view.
+  long long segments = 0;
+  for (const auto& run : runs_) segments += run.last - run.first;
+  const long long visited = (n_left + stride - 1) / stride;
+  const long long per_point = epipole_in_view_ ? segments : static_cast<long long>(runs_.size());
+  stats_.segment_tests = visited * per_point;
+  if (stats_.segment_tests > options_.max_segment_tests) {
+    throw MeasureError(
+        "pairing: " + std::to_string(visited) + " left stripe points against " +
+        std::to_string(per_point) + (epipole_in_view_ ? " right segments" : " right runs") +
+        " is " + std::to_string(stats_.segment_tests) +
+        " tests, more than pairing.max_segment_tests " +
+        std::to_string(options_.max_segment_tests) +
+        ": the stripes are not one laser line (noise, a lamp, reflections); check the images, "
+        "or raise the cap");
+  }
   const double min_sin = std::sin(options_.min_crossing_angle_deg * std::numbers::pi / 180.0);
   const auto all_left = left.all_points();
   for (int i = 0; i < n_left; i += stride) {

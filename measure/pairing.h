@@ -20,6 +20,11 @@ struct PairingOptions {
   double min_crossing_angle_deg = 20.0;
   // At most this many left points are paired, evenly spread along the stripes; 0 pairs all.
   int max_pairs = 0;
+  // Cap on the search's work: left points times the right runs each one is tested against (times
+  // the right segments when the epipole is in view and every segment is tested). A laser stripe
+  // gives a few thousand (300 points x about 10 runs on the paper rig); stripes made of noise give
+  // millions. Past it pair() throws MeasureError naming the cap, in well under a second.
+  long long max_segment_tests = 20000000;
 };
 
 // Throws MeasureError naming the field if an option is out of range.
@@ -39,6 +44,7 @@ struct PairingStats {
   int tangent = 0;           // the crossing is too shallow
   int gap = 0;               // the crossing falls between right points too far apart
   int pairs = 0;
+  long long segment_tests = 0;  // the search's planned work (PairingOptions::max_segment_tests)
 };
 
 // The epipolar lines of all left points pass through the right epipole: they form a pencil, and
@@ -57,6 +63,7 @@ class StereoPairer {
   StereoPairer(const calib::Camera& left, const calib::Camera& right,
                const PairingOptions& options);
 
+  // Throws MeasureError when the search would pass options.max_segment_tests.
   void pair(const Polylines& left, const Polylines& right, std::vector<StripePair>* out);
   const PairingStats& stats() const { return stats_; }
 

@@ -3,10 +3,13 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <sstream>
 #include <string>
 
 #include "measure/error.h"
+#include "measure/plane.h"
 #include "measure/stripe_columns.h"
 #include "measure/stripe_steger.h"
 
@@ -34,13 +37,84 @@ std::string size_mismatch(const char* which, const cv::Mat& image, const calib::
   return os.str();
 }
 
+// A number with `decimals` decimals, for reasons.
+std::string fixed(double v, int decimals = 3) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
+// Runs a stripe extractor, naming the camera in what it throws (a cap, a frame of the wrong type).
+template <typename Extract>
+void on_camera(const char* which, Extract extract) {
+  try {
+    extract();
+  } catch (const MeasureError& e) {
+    throw MeasureError(std::string(which) + " image: " + e.what());
+  }
+}
+
 }  // namespace
+
+void validate(const PlausibilityOptions& o) {
+  auto fail = [](const char* field, const char* what) {
+    throw MeasureError(std::string("gates option ") + field + " " + what);
+  };
+  if (!(o.stripe_noise_px > 0.0 && std::isfinite(o.stripe_noise_px))) {
+    fail("stripe_noise_px", "must be a positive number of pixels");
+  }
+  if (!(o.max_rms_factor >= 0.0 && std::isfinite(o.max_rms_factor))) {
+    fail("max_rms_factor", "must be 0 (off) or positive");
+  }
+  if (!(o.min_rms_limit_mm >= 0.0 && std::isfinite(o.min_rms_limit_mm))) {
+    fail("min_rms_limit_mm", "must be a non-negative number of mm");
+  }
+  if (!(o.max_plane_rms_factor >= 0.0 && std::isfinite(o.max_plane_rms_factor))) {
+    fail("max_plane_rms_factor", "must be 0 (off) or positive");
+  }
+  if (!(o.max_rejected_fraction > 0.0 && o.max_rejected_fraction <= 1.0)) {
+    fail("max_rejected_fraction", "must be in (0, 1] (1 is off)");
+  }
+  if (!(o.nominal_range_fraction >= 0.0 && o.nominal_range_fraction < 1.0)) {
+    fail("nominal_range_fraction", "must be in [0, 1)");
+  }
+  if (!(o.nominal_range_tolerances >= 0.0 && std::isfinite(o.nominal_range_tolerances))) {
+    fail("nominal_range_tolerances", "must be a non-negative number");
+  }
+  if (o.check_nominal_range && o.nominal_range_fraction == 0.0 &&
+      o.nominal_range_tolerances == 0.0) {
+    fail("nominal_range_fraction",
+         "and nominal_range_tolerances are both 0: the range would be the nominal alone; turn "
+         "check_nominal_range off instead");
+  }
+}
+
+std::optional<DiameterRange> plausible_range(const Tolerance& t, const PlausibilityOptions& o) {
+  if (!o.check_nominal_range || !t.configured()) return std::nullopt;
+  const double half = std::max(o.nominal_range_fraction * t.nominal_mm,
+                               o.nominal_range_tolerances * t.tolerance_mm);
+  return DiameterRange{t.nominal_mm - half, t.nominal_mm + half};
+}
+
+double mean_mm_per_px(const calib::Camera& left, const calib::Camera& right,
+                      std::span<const Eigen::Vector3d> points) {
+  if (points.empty()) return std::nan("");
+  double sum = 0.0;
+  for (const calib::Camera* cam : {&left, &right}) {
+    const double f = 0.5 * (std::abs(cam->intrinsics.fx) + std::abs(cam->intrinsics.fy));
+    double depth = 0.0;
+    for (const auto& p : points) depth += std::abs(cam->pose.to_camera(p).z());
+    sum += depth / static_cast<double>(points.size()) / f;
+  }
+  return 0.5 * sum;
+}
 
 void validate(const PipelineOptions& o) {
   validate(o.stripe);
   validate(o.pairing);
   validate(o.fit);
   validate(o.tolerance);
+  validate(o.gates);
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
@@ -117,6 +191,7 @@ Result Pipeline::measure_profiles(const calib::Camera& left, const calib::Camera
     stats_[i] = PipelineStats{};
   }
   profile_count_ = static_cast<int>(frames.size());
+  gates_ = GateFigures{};
   fit_ = FitResult{};
   fit_.model = options_.model;
   Result r;
@@ -153,10 +228,12 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   Polylines& right_lines = right_lines_[i];
 
   auto t = Clock::now();
-  extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe);
+  on_camera("left",
+            [&] { extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe); });
   timings_.stripe_left_ms += ms_since(t);
   t = Clock::now();
-  extract(frames.right, frames.right_off, &right_lines, &stats.right_stripe);
+  on_camera("right",
+            [&] { extract(frames.right, frames.right_off, &right_lines, &stats.right_stripe); });
   timings_.stripe_right_ms += ms_since(t);
   const bool seen_left = !left_lines.empty();
   const bool seen_right = !right_lines.empty();
@@ -198,12 +275,94 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   calib::Point3List& points = points_[i];
   triangulate_pairs(left, right, pairs, options_.triangulation, &points, &stats.triangulation);
   timings_.triangulation_ms += ms_since(t);
+  const TriangulationStats& tri = stats.triangulation;
+  const int lost = tri.invalid + tri.rejected;
+  const double lost_fraction = tri.pairs > 0 ? static_cast<double>(lost) / tri.pairs : 0.0;
+  gates_.rejected_fraction = std::isnan(gates_.rejected_fraction)
+                                 ? lost_fraction
+                                 : std::max(gates_.rejected_fraction, lost_fraction);
+  if (lost_fraction > options_.gates.max_rejected_fraction) {
+    std::ostringstream os;
+    os << "cameras disagree: " << lost << " of " << tri.pairs << " stereo pairs ("
+       << fixed(100.0 * lost_fraction, 0) << "%) do not triangulate (" << tri.invalid
+       << ") or reproject worse than triangulation.max_reprojection_px "
+       << options_.triangulation.max_reprojection_px << " px (" << tri.rejected
+       << "), more than gates.max_rejected_fraction "
+       << fixed(100.0 * options_.gates.max_rejected_fraction, 0)
+       << "%; check that the calibration is this rig's";
+    return os.str();
+  }
   if (static_cast<int>(points.size()) < min_points) {
     std::ostringstream os;
     os << "too few points after triangulation: " << points.size() << " < " << min_points << " ("
        << stats.triangulation.rejected << " pairs reproject worse than "
        << options_.triangulation.max_reprojection_px << " px); check the calibration";
     return os.str();
+  }
+  stats.mm_per_px = mean_mm_per_px(left, right, points);
+  // The laser sheet is a plane: its points off their own plane are what the sheet gate judges.
+  const PlaneFit plane = fit_plane_robust(points);
+  if (plane.valid) stats.plane_rms_mm = plane.rms_mm;
+  return {};
+}
+
+std::string Pipeline::judge(int n, double diameter_mm) {
+  const PlausibilityOptions& o = options_.gates;
+  double weighted = 0.0;
+  int count = 0;
+  int worst = -1;
+  for (int i = 0; i < n; ++i) {
+    const int m = static_cast<int>(points_[i].size());
+    weighted += stats_[i].mm_per_px * m;
+    count += m;
+    if (std::isfinite(stats_[i].plane_rms_mm) &&
+        (worst < 0 || stats_[i].plane_rms_mm > stats_[worst].plane_rms_mm)) {
+      worst = i;
+    }
+  }
+  GateFigures& g = gates_;
+  g.mm_per_px = count > 0 ? weighted / count : std::nan("");
+  g.scatter_mm = o.stripe_noise_px * g.mm_per_px;
+  g.rms_mm = fit_.rms_mm;
+  const std::string scale = "gates.stripe_noise_px " + fixed(o.stripe_noise_px, 3) + " px x " +
+                            fixed(g.mm_per_px, 4) + " mm/px at the points";
+  if (o.max_rms_factor > 0.0) {
+    g.rms_limit_mm = std::max(o.max_rms_factor * g.scatter_mm, o.min_rms_limit_mm);
+    // Also a residual that is not a number: nothing finite may pass as plausible.
+    if (!(g.rms_mm <= g.rms_limit_mm)) {
+      return "fit residual too large: RMS " + fixed(g.rms_mm, 4) + " mm, more than the " +
+             fixed(g.rms_limit_mm, 4) + " mm the stripe noise allows (gates.max_rms_factor " +
+             fixed(o.max_rms_factor, 1) + " x " + scale + ", at least gates.min_rms_limit_mm " +
+             fixed(o.min_rms_limit_mm, 3) +
+             " mm): the points are not one section of the part; check the stripes (exposure, "
+             "bit depth, laser-off frames, reflections) and the calibration";
+    }
+  }
+  if (o.max_plane_rms_factor > 0.0 && worst >= 0) {
+    g.plane_rms_mm = stats_[worst].plane_rms_mm;
+    g.plane_limit_mm = std::max(o.max_plane_rms_factor * g.scatter_mm, o.min_rms_limit_mm);
+    if (g.plane_rms_mm > g.plane_limit_mm) {
+      std::string which =
+          n > 1 ? "profile " + std::to_string(worst + 1) + "'s points lie " : "the points lie ";
+      return "cameras disagree: " + which + fixed(g.plane_rms_mm, 4) +
+             " mm RMS off their plane, more than the " + fixed(g.plane_limit_mm, 4) +
+             " mm a laser sheet allows (gates.max_plane_rms_factor " +
+             fixed(o.max_plane_rms_factor, 1) + " x " + scale +
+             "): the two cameras do not see the same stripe; check that the left and right images "
+             "(and calibrations) are not swapped and that the calibration is this rig's";
+    }
+  }
+  if (const auto range = plausible_range(options_.tolerance, o)) {
+    if (!(diameter_mm >= range->min_mm && diameter_mm <= range->max_mm)) {
+      return "diameter " + fixed(diameter_mm, 3) + " mm is implausibly far from the nominal " +
+             fixed(options_.tolerance.nominal_mm, 3) + " mm (range " + fixed(range->min_mm, 3) +
+             " to " + fixed(range->max_mm, 3) + " mm: the larger of gates.nominal_range_fraction " +
+             fixed(100.0 * o.nominal_range_fraction, 0) +
+             "% of the nominal and gates.nominal_range_tolerances " +
+             fixed(o.nominal_range_tolerances, 1) + " x the tolerance " +
+             fixed(options_.tolerance.tolerance_mm, 3) +
+             " mm); check the part type, the calibration and the stripes";
+    }
   }
   return {};
 }
@@ -219,12 +378,15 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
         std::to_string(n) + " profiles");
   }
   for (int i = 0; i < n; ++i) {
-    if (std::string why = profile(left, right, frames[i], i); !why.empty()) {
-      if (n > 1) {
-        why = "profile " + std::to_string(i + 1) + " of " + std::to_string(n) + ": " + why;
-      }
-      return invalid_result(why);
+    const std::string prefix =
+        n > 1 ? "profile " + std::to_string(i + 1) + " of " + std::to_string(n) + ": " : "";
+    std::string why;
+    try {
+      why = profile(left, right, frames[i], i);
+    } catch (const MeasureError& e) {
+      throw MeasureError(prefix + e.what());
     }
+    if (!why.empty()) return invalid_result(prefix + why);
   }
 
   const auto t = Clock::now();
@@ -232,9 +394,12 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
                       options_.fit);
   timings_.fit_ms = ms_since(t);
 
-  if (!fit_.valid) {
-    Result r = invalid_result(fit_.reason);
+  std::string doubt = fit_.valid ? judge(n, fit_.diameter_mm) : fit_.reason;
+  if (!doubt.empty()) {
+    // The fit's figures stay for diagnosis; the diameter never comes with an invalid result.
+    Result r = invalid_result(std::move(doubt));
     r.n_points = fit_.n_points;
+    r.n_profiles = n;
     r.rms_fit_mm = fit_.rms_mm;
     r.arc_deg = fit_.arc_deg;
     return r;

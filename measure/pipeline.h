@@ -1,8 +1,11 @@
 // The measurement pipeline: two frames (and their laser-off frames) to a diameter and a decision.
 #pragma once
 
+#include <limits>
 #include <memory>
+#include <optional>
 #include <span>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -20,6 +23,52 @@ namespace station::measure {
 class StegerExtractor;
 class ColumnExtractor;
 
+// Plausibility gates: checks after the fit that turn a doubtful measurement into `invalid` with a
+// reason, never into pass or fail (docs/measurement.md, "Plausibility gates", has the figures
+// behind the defaults). Several gates compare with the scatter that the stripe noise alone leaves
+// on the points: stripe_noise_px times the cameras' scale at the points, the mean of depth over
+// focal length (mm per px) over both cameras.
+struct PlausibilityOptions {
+  // The RMS error of a stripe centre, px: the goal's 0.05 px (speckle leaves 0.035 to 0.04 px on
+  // the simulator's renders). Raise it for a rougher surface or a more speckled laser.
+  double stripe_noise_px = 0.05;
+  // Residual gate: invalid when the fit's RMS residual exceeds max_rms_factor times the stripe
+  // noise's scatter and also min_rms_limit_mm. Normal measurements reach 2.3 times it; 0 is off.
+  double max_rms_factor = 10.0;
+  double min_rms_limit_mm = 0.05;
+  // Laser-sheet gate: each profile's points lie in the laser's plane; invalid when one profile's
+  // RMS distance from its own plane exceeds this many times the stripe noise's scatter (and also
+  // min_rms_limit_mm): the two cameras do not see the same stripe (images or calibrations
+  // swapped, another rig's calibration). Normal measurements reach 1.0 times it; 0 is off.
+  double max_plane_rms_factor = 4.0;
+  // Triangulation gate: invalid when more than this share of the pairs do not triangulate or
+  // reproject worse than triangulation.max_reprojection_px (1 is off).
+  double max_rejected_fraction = 0.5;
+  // Nominal gate, with a nominal configured: invalid when the diameter is further from it than
+  // max(nominal_range_fraction x nominal, nominal_range_tolerances x tolerance); such a figure is
+  // a failed measurement or another part type, not a part to reject as undersize or oversize.
+  bool check_nominal_range = true;
+  double nominal_range_fraction = 0.10;
+  double nominal_range_tolerances = 10.0;
+};
+
+// Throws MeasureError naming the field (gates.<name>) for an option out of range.
+void validate(const PlausibilityOptions& options);
+
+// The interval of diameters the nominal gate lets through, or nullopt without a nominal (or with
+// the gate off).
+struct DiameterRange {
+  double min_mm = 0.0;
+  double max_mm = 0.0;
+};
+std::optional<DiameterRange> plausible_range(const Tolerance& tolerance,
+                                             const PlausibilityOptions& options);
+
+// Mean over the points and both cameras of depth / focal length: the mm that one pixel of
+// stripe error is worth at the points, to first order.
+double mean_mm_per_px(const calib::Camera& left, const calib::Camera& right,
+                      std::span<const Eigen::Vector3d> points);
+
 struct PipelineOptions {
   StripeOptions stripe;
   PairingOptions pairing;
@@ -29,6 +78,7 @@ struct PipelineOptions {
   // circle-axis.
   FitOptions fit;
   Tolerance tolerance;
+  PlausibilityOptions gates;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for circle-axis without
@@ -46,6 +96,23 @@ struct PipelineStats {
   StripeStats right_stripe;
   PairingStats pairing;
   TriangulationStats triangulation;
+  double mm_per_px = std::numeric_limits<double>::quiet_NaN();     // mean_mm_per_px of its points
+  double plane_rms_mm = std::numeric_limits<double>::quiet_NaN();  // RMS off their robust plane
+};
+
+// What the gates compared in the last measurement (NaN where a gate was not reached), for
+// diagnosis and for setting their options from a station's normal figures.
+struct GateFigures {
+  static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  double mm_per_px = kNaN;          // over all profiles' points
+  double scatter_mm = kNaN;         // stripe_noise_px x mm_per_px
+  double rms_mm = kNaN;             // the fit's RMS residual
+  double rms_limit_mm = kNaN;       // the residual gate's limit
+  double plane_rms_mm = kNaN;       // the worst profile's RMS off its plane
+  double plane_limit_mm = kNaN;     // the sheet gate's limit
+  double rejected_fraction = kNaN;  // the worst profile's share of pairs lost at triangulation
+  double rms_ratio() const { return rms_mm / scatter_mm; }  // in units of the scatter
+  double plane_ratio() const { return plane_rms_mm / scatter_mm; }
 };
 
 // One measurement: stripe centres in both images (after subtracting the laser-off frames),
@@ -54,9 +121,11 @@ struct PipelineStats {
 // station (it is not thread-safe; use one per thread).
 //
 // The result is `invalid` with a reason, and no diameter, when: an image does not match its
-// calibration, no stripe is found, a stripe is found in one image only, fewer than
-// options.fit.min_points points survive pairing and triangulation, or the fit is degenerate
-// (an arc under options.fit.min_arc_deg, collinear points).
+// calibration, no stripe is found, a stripe is found in one image only, a stage's work cap is hit
+// (the reason names the cap, and the camera for the stripe stage), fewer than
+// options.fit.min_points points survive pairing and triangulation, the fit is degenerate (an arc
+// under options.fit.min_arc_deg, collinear points) or does not converge, or a plausibility gate
+// (PlausibilityOptions) doubts the figure.
 class Pipeline {
  public:
   explicit Pipeline(const PipelineOptions& options = {});
@@ -97,6 +166,7 @@ class Pipeline {
   const calib::Point3List& points(int profile = 0) const { return points_.at(profile); }
   const PipelineStats& stats(int profile = 0) const { return stats_.at(profile); }
   const FitResult& fit() const { return fit_; }
+  const GateFigures& gates() const { return gates_; }
   const StageTimings& timings() const { return timings_; }
 
  private:
@@ -120,7 +190,11 @@ class Pipeline {
   std::vector<calib::Point3List> points_;
   std::vector<PipelineStats> stats_;
   int profile_count_ = 0;
+  // The plausibility gates after a valid fit: the reason of the first that fails, or empty.
+  std::string judge(int n, double diameter_mm);
+
   FitResult fit_;
+  GateFigures gates_;
   StageTimings timings_;
   std::uint64_t next_id_ = 1;
 };

@@ -40,8 +40,8 @@ double robust_cost(const ceres::LossFunction* loss, const Eigen::VectorXd& r) {
 }
 
 // The Gauss-Newton normal equations of the weighted rows: H = J' W J, g = J' W r.
-void normal_equations(const ceres::LossFunction* loss, const Eigen::VectorXd& r,
-                      const RowMatrix& J, Eigen::MatrixXd* H, Eigen::VectorXd* g) {
+void normal_equations(const ceres::LossFunction* loss, const Eigen::VectorXd& r, const RowMatrix& J,
+                      Eigen::MatrixXd* H, Eigen::VectorXd* g) {
   const Eigen::Index p = J.cols();
   H->setZero(p, p);
   g->setZero(p);
@@ -84,7 +84,8 @@ RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss
   double nu = 2.0;
   int blind_steps = 0;
   normal_equations(loss, r, J, &H, &g);
-  for (int it = 0; it < max_iterations; ++it) {
+  int it = 0;
+  for (; it < max_iterations; ++it) {
     ++summary.iterations;
     A = H;
     A.diagonal() += lambda * H.diagonal().cwiseMax(1e-6).cwiseMin(1e32);
@@ -133,6 +134,8 @@ RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss
       nu *= 2.0;
     }
   }
+  // Every stopping rule leaves the loop by a break, before `it` counts the iteration.
+  summary.converged = it < max_iterations;
   summary.cost = cost;
   summary.usable = true;
   return summary;

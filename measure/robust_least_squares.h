@@ -27,6 +27,8 @@ struct RobustSummary {
   std::string message;  // why not
   int iterations = 0;   // as ceres::Solver::Summary::iterations.size(): the start counts
   double cost = 0.0;    // 1/2 sum rho(r^2) at the solution, Ceres' final_cost
+  // False when max_iterations ran out before a stopping rule held (Ceres' NO_CONVERGENCE).
+  bool converged = false;
 };
 
 // Minimises 1/2 sum rho(r_i^2) over x, starting at x (updated), with the loss applied as Ceres

@@ -104,11 +104,13 @@ void validate(const StripeOptions& o) {
   require(o.min_contrast_dn > 0.0, "min_contrast_dn", "must be positive");
   require(o.start_contrast_dn >= o.min_contrast_dn, "start_contrast_dn",
           "must be at least min_contrast_dn");
+  require(o.bit_depth == 0 || (o.bit_depth >= 8 && o.bit_depth <= 16), "bit_depth",
+          "must be 0 (from each frame) or 8 to 16 bits");
   require(o.saturation_dn >= 0.0, "saturation_dn", "must be 0 (from the image depth) or positive");
   require(o.roi.width >= 0 && o.roi.height >= 0, "roi", "must have a non-negative size");
   require(o.min_length_px >= 0.0, "min_length_px", "must not be negative");
   require(o.max_polylines >= 1, "max_polylines", "must be at least 1");
-  require(o.max_gap_px >= 0.0, "max_gap_px", "must not be negative");
+  require(o.max_gap_px >= 0.0 && o.max_gap_px <= 100.0, "max_gap_px", "must be in [0, 100] px");
   require(o.max_join_angle_deg >= 0.0 && o.max_join_angle_deg <= 90.0, "max_join_angle_deg",
           "must be in [0, 90]");
   require(o.smooth_half_window >= 2, "smooth_half_window", "must be at least 2");
@@ -116,6 +118,9 @@ void validate(const StripeOptions& o) {
   require(o.trim_ends_px >= 0.0, "trim_ends_px", "must not be negative");
   require(o.max_step_px > 0.0, "max_step_px", "must be positive");
   require(o.max_skip >= 0, "max_skip", "must not be negative");
+  require(o.max_candidates >= 1, "max_candidates", "must be at least 1");
+  require(o.max_linked_polylines >= 1, "max_linked_polylines", "must be at least 1");
+  require(o.max_join_candidates >= 0, "max_join_candidates", "must not be negative");
 }
 
 void validate_images(const cv::Mat& image, const cv::Mat& background) {
@@ -156,11 +161,49 @@ void subtract_background_exact(const cv::Mat& on, const cv::Mat& off, cv::Mat* d
   if (on.depth() == CV_32F) cv::max(*diff, 0.0, *diff);
 }
 
-double saturation_level(const StripeOptions& options, int depth) {
-  if (options.saturation_dn > 0.0) return options.saturation_dn;
-  if (depth == CV_8U) return 255.0;
-  if (depth == CV_16U) return 65535.0;
-  return std::numeric_limits<double>::infinity();
+FrameDepth frame_depth(const StripeOptions& options, const cv::Mat& image) {
+  FrameDepth d;
+  if (image.depth() == CV_32F) {
+    d.bits = 0;
+    d.saturation = options.saturation_dn > 0.0 ? options.saturation_dn
+                                               : std::numeric_limits<double>::infinity();
+    return d;
+  }
+  if (image.depth() == CV_8U) {
+    if (options.bit_depth > 8) {
+      std::ostringstream os;
+      os << "stripe option bit_depth " << options.bit_depth
+         << " does not fit an 8-bit frame; set bit_depth to 0 (from each frame) or 8, or capture "
+            "in the camera's deeper pixel format";
+      throw MeasureError(os.str());
+    }
+    d.bits = 8;
+  } else {
+    double brightest = 0.0;
+    cv::minMaxLoc(image, nullptr, &brightest);
+    if (options.bit_depth > 0) {
+      d.bits = options.bit_depth;
+      if (brightest > (1 << d.bits) - 1) {
+        std::ostringstream os;
+        os << "stripe: the laser-on frame has pixels up to " << brightest << " DN, more than "
+           << ((1 << d.bits) - 1) << " of the stripe option bit_depth " << d.bits
+           << "; set bit_depth to the camera's pixel format, or 0 (from each frame)";
+        throw MeasureError(os.str());
+      }
+    } else {
+      d.bits = 16;
+      for (int bits : {10, 12, 14}) {
+        if (brightest <= (1 << bits) - 1) {
+          d.bits = bits;
+          break;
+        }
+      }
+    }
+  }
+  const double max_dn = (1 << d.bits) - 1;
+  d.dn_scale = max_dn / 255.0;
+  d.saturation = options.saturation_dn > 0.0 ? options.saturation_dn * d.dn_scale : max_dn;
+  return d;
 }
 
 cv::Rect effective_roi(const StripeOptions& options, cv::Size image_size) {
@@ -328,7 +371,41 @@ bool fit_local_quadratic(std::span<const StripePoint> line, int i, int half, boo
   return true;
 }
 
+void check_candidates(const StripeOptions& options, int candidates, double searched_fraction) {
+  if (candidates <= options.max_candidates) return;
+  std::ostringstream os;
+  os << "stripe: " << candidates << " line candidates";
+  if (searched_fraction < 1.0) {
+    os << " in the first " << std::max(1, static_cast<int>(std::lround(100.0 * searched_fraction)))
+       << "% of the lit area";
+  }
+  os << ", more than max_candidates " << options.max_candidates
+     << ": the frame is lit all over or is noise; check the laser-off frame, the exposure and "
+        "bit_depth, or raise max_candidates";
+  throw MeasureError(os.str());
+}
+
+void check_linked_polylines(const StripeOptions& options, int polylines, bool stopped_early) {
+  if (polylines <= options.max_linked_polylines) return;
+  std::ostringstream os;
+  if (stopped_early) {
+    os << "stripe: more than max_linked_polylines " << options.max_linked_polylines
+       << " linked polylines (linking stopped there)";
+  } else {
+    os << "stripe: " << polylines << " linked polylines, more than max_linked_polylines "
+       << options.max_linked_polylines;
+  }
+  os << ": the frame is noise or full of short streaks rather than one stripe; check the "
+        "laser-off frame, the exposure and bit_depth, or raise max_linked_polylines";
+  throw MeasureError(os.str());
+}
+
 void PolylineCleaner::clean(const StripeOptions& options, Polylines* lines, StripeStats* stats) {
+  if (lines->size() > options.max_linked_polylines) {
+    const int linked = lines->size();
+    lines->clear();  // no partial result beside the error
+    check_linked_polylines(options, linked, false);
+  }
   join(options, lines, stats);
   reject_rough(options, lines, stats);
   keep_longest(options, lines, stats);
@@ -373,32 +450,68 @@ void PolylineCleaner::join(const StripeOptions& options, Polylines* lines, Strip
   const int n = lines->size();
   if (n < 2 || options.max_gap_px <= 0.0) return;
   const double cos_max = std::cos(options.max_join_angle_deg * std::numbers::pi / 180.0);
-  candidates_.clear();
+  // Ends that can be joined are at most max_gap_px apart, so they lie in the same or neighbouring
+  // cells of a grid of that pitch; the ends sorted by cell give each end's neighbours by binary
+  // search.
+  const double cell_px = std::max(options.max_gap_px, 1.0);
+  constexpr std::int64_t kCellsPerRow = std::int64_t{1} << 31;
+  auto cell_of = [&](double x, double y) {
+    const auto cx = static_cast<std::int64_t>(std::floor(x / cell_px)) + (kCellsPerRow >> 1);
+    const auto cy = static_cast<std::int64_t>(std::floor(y / cell_px)) + (kCellsPerRow >> 1);
+    return cy * kCellsPerRow + cx;
+  };
+  ends_.clear();
   for (int a = 0; a < 2 * n; ++a) {
     const auto la = (*lines)[a / 2];
     if (la.size() < 3) continue;
-    const EndGeometry ea = end_geometry(la, a % 2 == 1);
-    for (int b = a + 1; b < 2 * n; ++b) {
-      if (b / 2 == a / 2) continue;
-      const auto lb = (*lines)[b / 2];
-      if (lb.size() < 3) continue;
-      const EndGeometry eb = end_geometry(lb, b % 2 == 1);
-      const double gx = eb.x - ea.x;
-      const double gy = eb.y - ea.y;
-      const double gap = std::hypot(gx, gy);
-      if (gap > options.max_gap_px) continue;
-      // Both ends point at each other and the tangents agree: one curve broken by a gap.
-      if (-(ea.tx * eb.tx + ea.ty * eb.ty) < cos_max) continue;
-      if (gap > 1e-9 && ((ea.tx * gx + ea.ty * gy) / gap < cos_max ||
-                         -(eb.tx * gx + eb.ty * gy) / gap < cos_max)) {
-        continue;
+    const EndGeometry e = end_geometry(la, a % 2 == 1);
+    ends_.push_back({e.x, e.y, e.tx, e.ty, cell_of(e.x, e.y), a});
+  }
+  by_cell_.assign(ends_.begin(), ends_.end());
+  std::sort(by_cell_.begin(), by_cell_.end(), [](const End& l, const End& r) {
+    return l.cell != r.cell ? l.cell < r.cell : l.id < r.id;
+  });
+  candidates_.clear();
+  for (const End& ea : ends_) {
+    for (std::int64_t dy = -1; dy <= 1; ++dy) {
+      for (std::int64_t dx = -1; dx <= 1; ++dx) {
+        const std::int64_t cell = ea.cell + dy * kCellsPerRow + dx;
+        auto it = std::lower_bound(by_cell_.begin(), by_cell_.end(), cell,
+                                   [](const End& e, std::int64_t c) { return e.cell < c; });
+        for (; it != by_cell_.end() && it->cell == cell; ++it) {
+          const End& eb = *it;
+          // Each pair once, as (lower end, higher end), and never two ends of one polyline.
+          if (eb.id <= ea.id || eb.id / 2 == ea.id / 2) continue;
+          const double gx = eb.x - ea.x;
+          const double gy = eb.y - ea.y;
+          const double gap = std::hypot(gx, gy);
+          if (gap > options.max_gap_px) continue;
+          // Both ends point at each other and the tangents agree: one curve broken by a gap.
+          if (-(ea.tx * eb.tx + ea.ty * eb.ty) < cos_max) continue;
+          if (gap > 1e-9 && ((ea.tx * gx + ea.ty * gy) / gap < cos_max ||
+                             -(eb.tx * gx + eb.ty * gy) / gap < cos_max)) {
+            continue;
+          }
+          if (static_cast<int>(candidates_.size()) >= options.max_join_candidates) {
+            std::ostringstream os;
+            os << "stripe: more than max_join_candidates " << options.max_join_candidates
+               << " pairs of polyline ends within max_gap_px " << options.max_gap_px
+               << " px of each other (" << n
+               << " polylines): the frame is noise or full of short streaks; check the laser-off "
+                  "frame and the exposure, or lower max_gap_px";
+            throw MeasureError(os.str());
+          }
+          candidates_.push_back({gap, ea.id, eb.id});
+        }
       }
-      candidates_.push_back({gap, a, b});
     }
   }
   if (candidates_.empty()) return;
   std::sort(candidates_.begin(), candidates_.end(),
-            [](const JoinCandidate& l, const JoinCandidate& r) { return l.gap < r.gap; });
+            [](const JoinCandidate& l, const JoinCandidate& r) {
+              if (l.gap != r.gap) return l.gap < r.gap;
+              return l.end_a != r.end_a ? l.end_a < r.end_a : l.end_b < r.end_b;
+            });
   partner_.assign(2 * n, -1);
   group_.resize(n);
   std::iota(group_.begin(), group_.end(), 0);

@@ -1,6 +1,7 @@
 // Laser stripe types shared by the extractors: sub-pixel points, polylines, options, cleaning.
 #pragma once
 
+#include <cstdint>
 #include <optional>
 #include <span>
 #include <string_view>
@@ -70,16 +71,25 @@ struct StripeOptions {
   // the simulator's sensor and a lens of about f/8 on 5 um pixels; to measure a lens's, image a
   // sharp edge (the calibration target) and fit the edge spread.
   double psf_sigma_px = 0.7;
-  // Hysteresis on the stripe's peak over the background (DN, after subtracting the laser-off
-  // frame): points down to min_contrast_dn are linked, a polyline must reach start_contrast_dn.
+  // Significant bits of the frames, 8..16, or 0 to find them per frame: 8 for 8-bit frames; for
+  // 16-bit frames the smallest of 10, 12, 14 and 16 bits that holds the laser-on frame's brightest
+  // pixel (a Mono12 camera delivers 0..4095 in 16-bit samples). Float frames are taken as 8-bit DN.
+  // Set it when the camera's depth is known: a dim frame can otherwise look shallower than it is.
+  int bit_depth = 0;
+  // Every level below (contrast, saturation) is in 8-bit DN, whatever the frame: it is multiplied
+  // by (2^bits - 1) / 255 for the frame, so that one set of options finds the same stripe in Mono8,
+  // Mono12 and Mono16 frames of one scene.
+  //
+  // Hysteresis on the stripe's peak over the background (after subtracting the laser-off frame):
+  // points down to min_contrast_dn are linked, a polyline must reach start_contrast_dn.
   // The low threshold, 5 times the noise of a subtracted pixel, follows a stripe into the dim end
   // of the lit arc where the laser grazes the part, and the fits weight the dimmer points down
   // (docs/measurement.md, "Stripe centres", has the arc and scatter it gains). Without a laser-off
   // frame every pixel over it is searched, so ambient light above it costs time.
   double min_contrast_dn = 15.0;
   double start_contrast_dn = 60.0;
-  // Raw level from which a pixel counts as saturated; 0 takes the maximum of the image depth
-  // (255 for 8-bit, 65535 for 16-bit; float images are never saturated).
+  // Raw level from which a pixel counts as saturated, 8-bit DN; 0 takes the frame's largest value,
+  // 2^bits - 1 (float frames are never saturated then).
   double saturation_dn = 0.0;
   // Region searched; an empty rectangle is the whole image. Pixels outside it are never read.
   cv::Rect roi;
@@ -99,6 +109,18 @@ struct StripeOptions {
   // px per column, and how many empty columns a polyline may skip.
   double max_step_px = 2.0;
   int max_skip = 3;
+
+  // Caps on the work of one frame, so that a frame without a stripe (noise, a lamp, a frame lit
+  // all over) fails in bounded time instead of running on: when one is passed the extractor throws
+  // MeasureError naming it. The station-sim cylinder (1280 x 1024) gives about 330 line candidates
+  // and 3 to 5 linked polylines per camera; a stripe along the whole diagonal would give some 2000
+  // candidates. Every stripe point is a candidate (Steger) or an image column or row (column
+  // methods), so the points are bounded too. At these caps a frame of noise fails in well under a
+  // second (a normal frame takes a few milliseconds).
+  int max_candidates = 50000;
+  int max_linked_polylines = 1000;
+  // Pairs of polyline ends close enough to be joined: none to a handful on a real stripe.
+  int max_join_candidates = 20000;
 };
 
 // Throws MeasureError naming the field if an option is out of range.
@@ -113,6 +135,7 @@ struct StripeStats {
   int dropped_points = 0;     // points in those polylines
   int trimmed = 0;            // points cut off the polylines' ends
   int points = 0;             // points kept
+  int bit_depth = 0;          // significant bits the levels were scaled for (0: a float frame)
 };
 
 // Background subtraction: max(on - off, 0) per pixel, as CV_32F (saturating at zero, so that
@@ -123,8 +146,22 @@ void subtract_background(const cv::Mat& on, const cv::Mat& off, cv::Mat* out);
 // float otherwise; `diff` shares `on` when there is no background. Used by the extractors.
 void subtract_background_exact(const cv::Mat& on, const cv::Mat& off, cv::Mat* diff);
 
-// The saturation level of options for an image of this depth.
-double saturation_level(const StripeOptions& options, int depth);
+// How the options' 8-bit levels apply to one frame (StripeOptions::bit_depth).
+struct FrameDepth {
+  int bits = 8;               // significant bits; 0 for a float frame
+  double dn_scale = 1.0;      // (2^bits - 1) / 255: the options' levels are multiplied by it
+  double saturation = 255.0;  // raw level from which a pixel is saturated
+};
+// The depth of `image` (the laser-on frame, or the part of it that is searched). Throws
+// MeasureError when options.bit_depth does not fit the frame: more than 8 bits for an 8-bit frame,
+// or a pixel above 2^bit_depth - 1.
+FrameDepth frame_depth(const StripeOptions& options, const cv::Mat& image);
+
+// The caps of StripeOptions: throw MeasureError naming the cap, the count and what to check when
+// a count passes it. `searched_fraction` < 1: the extractor stopped after that share of its search;
+// `stopped_early`: linking stopped at the first polyline over the cap.
+void check_candidates(const StripeOptions& options, int candidates, double searched_fraction);
+void check_linked_polylines(const StripeOptions& options, int polylines, bool stopped_early);
 
 // The ROI of the options clipped to the image; throws MeasureError if nothing is left.
 cv::Rect effective_roi(const StripeOptions& options, cv::Size image_size);
@@ -180,6 +217,16 @@ class PolylineCleaner {
   void trim_ends(const StripeOptions& options, Polylines* lines, StripeStats* stats);
 
   Polylines scratch_;
+  // A polyline end in the join's grid of max_gap_px cells: only ends in neighbouring cells can be
+  // joined, so the search costs in proportion to the ends, not to their square.
+  struct End {
+    double x, y;    // the end point
+    double tx, ty;  // unit tangent pointing out of the polyline
+    std::int64_t cell;
+    int id;  // 2 * polyline + (0 front, 1 back)
+  };
+  std::vector<End> ends_;
+  std::vector<End> by_cell_;
   struct JoinCandidate {
     double gap;
     int end_a;  // 2 * polyline + (0 front, 1 back)

@@ -32,16 +32,17 @@ void ColumnExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
   stats_ = StripeStats{};
   const cv::Mat raw = image(roi);
   subtract_background_exact(raw, background.empty() ? cv::Mat() : background(roi), &diff_);
-  const double saturation = saturation_level(options_, image.depth());
+  const FrameDepth depth = frame_depth(options_, raw);
+  stats_.bit_depth = depth.bits;
   switch (image.depth()) {
     case CV_8U:
-      scan<unsigned char>(diff_, raw, saturation, out, roi.tl());
+      scan<unsigned char>(diff_, raw, depth, out, roi.tl());
       break;
     case CV_16U:
-      scan<unsigned short>(diff_, raw, saturation, out, roi.tl());
+      scan<unsigned short>(diff_, raw, depth, out, roi.tl());
       break;
     default:
-      scan<float>(diff_, raw, saturation, out, roi.tl());
+      scan<float>(diff_, raw, depth, out, roi.tl());
       break;
   }
   stats_.linked_polylines = out->size();
@@ -49,8 +50,10 @@ void ColumnExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
 }
 
 template <typename T>
-void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double saturation,
+void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, const FrameDepth& depth,
                            Polylines* out, cv::Point offset) {
+  const double saturation = depth.saturation;
+  const double min_contrast = options_.min_contrast_dn * depth.dn_scale;
   const bool columns = options_.method == StripeMethod::kColumns;
   const int n_along = columns ? diff.cols : diff.rows;
   const int n_across = columns ? diff.rows : diff.cols;
@@ -58,7 +61,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double satur
   arg_.assign(n_along, 0);
   // A peak of min_contrast_dn or more lies in an active tile: only those are searched (a row
   // or column whose maximum is elsewhere has no stripe point anyway).
-  tiles_.compute(diff, options_.min_contrast_dn);
+  tiles_.compute(diff, min_contrast);
   constexpr int kTile = TileMask::kTile;
   for (int ty = 0; ty < tiles_.tiles_y(); ++ty) {
     const int y0 = ty * kTile;
@@ -99,7 +102,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double satur
   bool open = false;
   for (int a = 0; a < n_along; ++a) {
     const double peak = best_[a];
-    if (peak < options_.min_contrast_dn) continue;
+    if (peak < min_contrast) continue;
     int lo = arg_[a];
     int hi = lo;
     if (saturated(a, lo)) {
@@ -130,7 +133,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double satur
     }
     if (!std::isfinite(floor) || floor < 0.0) floor = 0.0;
     const double top = peak - floor;
-    if (top < options_.min_contrast_dn) continue;
+    if (top < min_contrast) continue;
     const bool clipped = hi > lo || saturated(a, lo);
     // Weighted least squares on ln v, weights v^2, u = k - centre:
     //  - unclipped: ln v = c0 + c1 u + c2 u^2, a free Gaussian;
@@ -145,7 +148,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double satur
       const double s2 = (sigma0 * sigma0 + 1.0 / 12.0) * (1.0 + slope * slope);
       inv_2s2 = 0.5 / s2;
     }
-    const double low = clipped ? std::max(0.02 * top, 2.0) : 0.1 * top;
+    const double low = clipped ? std::max(0.02 * top, 2.0 * depth.dn_scale) : 0.1 * top;
     double m[3][3] = {};
     double r[3] = {};
     int below = 0, above = 0, count = 0;
@@ -199,7 +202,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, double satur
     StripePoint p;
     p.x = (columns ? a : across) + offset.x;
     p.y = (columns ? across : a) + offset.y;
-    p.strength = amplitude;
+    p.strength = amplitude / depth.dn_scale;
     p.width = 4.0 * sigma;
     out->push_back(p);
     ++stats_.candidates;

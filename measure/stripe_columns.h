@@ -35,7 +35,7 @@ class ColumnExtractor {
 
  private:
   template <typename T>
-  void scan(const cv::Mat& diff, const cv::Mat& raw, double saturation, Polylines* out,
+  void scan(const cv::Mat& diff, const cv::Mat& raw, const FrameDepth& depth, Polylines* out,
             cv::Point offset);
 
   StripeOptions options_;

@@ -159,9 +159,7 @@ StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(option
   // refine() reads up to 0.6 px (Newton) + 3 px (Lanczos taps) from a candidate's pixel, and the
   // floor at the side distance (+ rounding).
   margin_px_ = static_cast<int>(std::ceil(std::max(4.0, side_px() + 1.5)));
-  const double scale = sigma_stripe_ / (st2 * std::sqrt(st2));
-  low_threshold_ = options_.min_contrast_dn * scale;
-  high_threshold_ = options_.start_contrast_dn * scale;
+  contrast_to_curvature_ = sigma_stripe_ / (st2 * std::sqrt(st2));
 }
 
 void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, Polylines* out) {
@@ -169,6 +167,11 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
   const cv::Rect roi = effective_roi(options_, image.size());
   out->clear();
   stats_ = StripeStats{};
+  const FrameDepth depth = frame_depth(options_, image(roi));
+  stats_.bit_depth = depth.bits;
+  dn_scale_ = depth.dn_scale;
+  low_threshold_ = options_.min_contrast_dn * dn_scale_ * contrast_to_curvature_;
+  high_threshold_ = options_.start_contrast_dn * dn_scale_ * contrast_to_curvature_;
   const cv::Mat bg = background.empty() ? cv::Mat() : background(roi);
   subtract_background_exact(image(roi), bg, &diff_);
 
@@ -176,19 +179,29 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
   compute_tiles(diff_);
 
   candidates_.clear();
+  const int lit_tiles = static_cast<int>(std::count(active_.begin(), active_.end(), 1));
+  int searched = 0;
   for (int ty = 0; ty < tiles_y_; ++ty) {
     for (int tx = 0; tx < tiles_x_; ++tx) {
       if (!active_[ty * tiles_x_ + tx]) continue;
       find_candidates(cv::Rect(tx * kTile, ty * kTile, kTile, kTile) &
                       cv::Rect(0, 0, buffer_size_.width, buffer_size_.height));
+      ++searched;
+      // Stop at the cap: a frame of noise would otherwise cost the refinement of every pixel.
+      stats_.candidates = static_cast<int>(candidates_.size());
+      check_candidates(options_, stats_.candidates, static_cast<double>(searched) / lit_tiles);
     }
   }
   stats_.candidates = static_cast<int>(candidates_.size());
   for (int i = 0; i < stats_.candidates; ++i) {
     index_.at<int>(candidates_[i].py, candidates_[i].px) = i;
   }
-  link(out, roi.tl());
+  const bool linked_all = link(out, roi.tl());
   for (const auto& c : candidates_) index_.at<int>(c.py, c.px) = -1;
+  if (!linked_all) {
+    out->clear();
+    check_linked_polylines(options_, stats_.linked_polylines, true);
+  }
   cleaner_.clean(options_, out, &stats_);
   correct_curvature_bias(out);
 }
@@ -287,7 +300,7 @@ void StegerExtractor::compute_tiles(const cv::Mat& diff) {
   const int h = diff.rows;
   tiles_x_ = (w + kTile - 1) / kTile;
   tiles_y_ = (h + kTile - 1) / kTile;
-  tiles_.compute(diff, options_.min_contrast_dn);
+  tiles_.compute(diff, options_.min_contrast_dn * dn_scale_);
   active_.resize(tiles_x_ * tiles_y_);
   for (int ty = 0; ty < tiles_y_; ++ty) {
     for (int tx = 0; tx < tiles_x_; ++tx) active_[ty * tiles_x_ + tx] = tiles_.active(tx, ty);
@@ -469,7 +482,7 @@ int StegerExtractor::follow(int start, double dx, double dy) {
   }
 }
 
-void StegerExtractor::link(Polylines* out, const cv::Point& offset) {
+bool StegerExtractor::link(Polylines* out, const cv::Point& offset) {
   const int n = static_cast<int>(candidates_.size());
   order_.resize(n);
   for (int i = 0; i < n; ++i) order_[i] = i;
@@ -499,12 +512,17 @@ void StegerExtractor::link(Polylines* out, const cv::Point& offset) {
   }
   auto emit = [&](int i) {
     const Candidate& c = candidates_[i];
-    out->push_back({c.x + offset.x, c.y + offset.y, c.amplitude, c.width});
+    out->push_back({c.x + offset.x, c.y + offset.y, c.amplitude / dn_scale_, c.width});
   };
   for (int start : order_) {
     if (used_[start]) continue;
     const Candidate& c = candidates_[start];
     if (c.strength < high_threshold_) break;  // sorted: no later point can start a line
+    // One over the cap is enough to fail the frame; linking the rest would only cost time.
+    if (stats_.linked_polylines == options_.max_linked_polylines) {
+      ++stats_.linked_polylines;
+      return false;
+    }
     used_[start] = 1;
     forward_.clear();
     follow(start, -c.ny, c.nx);
@@ -517,6 +535,7 @@ void StegerExtractor::link(Polylines* out, const cv::Point& offset) {
     emit(start);
     for (int i : forward_) emit(i);
   }
+  return true;
 }
 
 Polylines extract_stripes_steger(const cv::Mat& image, const cv::Mat& background,

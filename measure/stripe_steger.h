@@ -18,7 +18,9 @@ namespace station::measure {
 //
 // Derivatives are computed only in 32 x 32 px tiles that contain light above min_contrast_dn
 // (and their neighbours), so a stripe costs in proportion to its length, not to the image.
-// The object keeps its buffers: reuse it from frame to frame.
+// Its levels follow the frame's bit depth (StripeOptions::bit_depth) and it stops with
+// MeasureError at the caps of StripeOptions. The object keeps its buffers: reuse it from frame to
+// frame.
 class StegerExtractor {
  public:
   explicit StegerExtractor(const StripeOptions& options);
@@ -49,14 +51,18 @@ class StegerExtractor {
   void compute_tiles(const cv::Mat& diff);
   void find_candidates(const cv::Rect& tile);
   bool refine(int px, int py, Candidate* c) const;
-  void link(Polylines* out, const cv::Point& offset);
+  // False if it stopped at the first polyline over options.max_linked_polylines.
+  bool link(Polylines* out, const cv::Point& offset);
   int follow(int start, double dx, double dy);
   void correct_curvature_bias(Polylines* lines);
 
   StripeOptions options_;
   double sigma_ = 1.0;
   int radius_ = 4;
-  double low_threshold_ = 0.0;  // on -(second derivative)
+  // A stripe's peak contrast (DN) to -(second derivative) at its centre, for the thresholds.
+  double contrast_to_curvature_ = 0.0;
+  double dn_scale_ = 1.0;       // the frame's DN per 8-bit DN (FrameDepth)
+  double low_threshold_ = 0.0;  // on -(second derivative), in the frame's DN
   double high_threshold_ = 0.0;
   double sigma_stripe_ = 0.75;  // expected profile sigma, width_px / 4
   double expected_st2_ = 1.5;   // its variance after smoothing

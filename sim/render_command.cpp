@@ -1,6 +1,7 @@
 // `station-sim render`: scene set-up, rendering of both cameras, images, truth and calibration.
 #include "sim/render_command.h"
 
+#include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -46,6 +47,9 @@ void validate(const RenderRequest& r) {
   }
   if (r.speckle_contrast && !(*r.speckle_contrast >= 0.0 && *r.speckle_contrast <= 1.0)) {
     throw SimError("--speckle: must be in [0, 1]");
+  }
+  if (r.bit_depth && *r.bit_depth != 8 && *r.bit_depth != 12 && *r.bit_depth != 16) {
+    throw SimError("--bit-depth " + std::to_string(*r.bit_depth) + ": give 8, 12 or 16");
   }
 }
 
@@ -104,7 +108,11 @@ nlohmann::json noise_json(const SimRig& rig, double noise_scale) {
 
 RenderReport run_render(const RenderRequest& request) {
   validate(request);
-  const SimRig rig = request.rig_path.empty() ? default_rig() : load_rig(request.rig_path);
+  SimRig rig = request.rig_path.empty() ? default_rig() : load_rig(request.rig_path);
+  if (request.bit_depth) {
+    rig.left.sensor = with_bit_depth(rig.left.sensor, *request.bit_depth);
+    rig.right.sensor = with_bit_depth(rig.right.sensor, *request.bit_depth);
+  }
   std::error_code ec;
   fs::create_directories(request.out_dir, ec);
   if (ec || !fs::is_directory(request.out_dir)) {
@@ -196,6 +204,21 @@ RenderReport run_render(const RenderRequest& request) {
   write_calibration(file("calib.yaml"), rig, target_id, n_points, &report);
   write_json(file("truth.json"), truth, &report);
   return report;
+}
+
+std::uint64_t parse_seed(const std::string& text, const std::string& option) {
+  std::uint64_t value = 0;
+  const char* first = text.data();
+  const char* last = text.data() + text.size();
+  // from_chars takes no sign for an unsigned type, no spaces and no base prefix.
+  const auto [end, ec] = std::from_chars(first, last, value);
+  if (text.empty() || ec != std::errc() || end != last) {
+    const bool too_big = ec == std::errc::result_out_of_range;
+    throw SimError(option + " '" + text +
+                   "': " + (too_big ? "more than 64 bits; " : "not a whole number; ") +
+                   "give a seed from 0 to 18446744073709551615");
+  }
+  return value;
 }
 
 }  // namespace station::sim

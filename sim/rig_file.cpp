@@ -11,6 +11,7 @@
 #include "calib/atomic_file.h"
 #include "calib/camera_yaml.h"
 #include "calib/error.h"
+#include "calib/input_file.h"
 #include "calib/yaml_fields.h"
 #include "sim/error.h"
 
@@ -22,6 +23,8 @@ constexpr const char* kFormat = "stationd-sim-rig";
 constexpr int kFormatVersion = 1;
 constexpr double kMaxPsfSigmaPx = 20.0;
 constexpr int kMaxImageSide = 16384;
+// A rig file is a few kilobytes.
+constexpr std::size_t kMaxRigFileBytes = 1u << 20;
 
 using Fields = calib::YamlFields<SimError>;
 
@@ -71,7 +74,10 @@ void validate_camera(const SimCamera& c, const std::string& where, const std::st
   as_sim_error(
       [&] { calib::validate_camera(calib::YamlChecker(where, kFixField, kAddField), named); });
   const SensorModel& s = c.sensor;
-  if (s.bit_depth != 8 && s.bit_depth != 16) fail(where, f("bit_depth"), "must be 8 or 16");
+  if (s.bit_depth != 8 && s.bit_depth != 10 && s.bit_depth != 12 && s.bit_depth != 14 &&
+      s.bit_depth != 16) {
+    fail(where, f("bit_depth"), "must be 8, 10, 12, 14 or 16, got " + std::to_string(s.bit_depth));
+  }
   const auto positive = [&](const char* key, double v) {
     check_finite(where, f(key), v);
     if (!(v > 0.0)) fail(where, f(key), "must be positive");
@@ -157,19 +163,12 @@ void save_rig(const std::string& path, const SimRig& rig) {
 }
 
 SimRig load_rig(const std::string& path) {
-  // Checked first so that OpenCV does not log its own error beside ours.
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw SimError(path + ": no such rig file; check the path");
-  }
   cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) {
-      throw SimError(path + ": cannot open the rig file; check the path");
-    }
-  } catch (const cv::Exception& e) {
-    throw SimError(path + ": not a valid YAML rig file: " + e.msg);
-  }
+  as_sim_error([&] {
+    const std::string text = calib::read_file_limited(path, "rig file", kMaxRigFileBytes);
+    calib::open_yaml_text(calib::YamlChecker(path, kFixField, kAddField), text, "rig file", fs);
+    return 0;
+  });
   const cv::FileNode root = fs.root();
   const std::string format = read_string(require(root, "format", path, "format"), path, "format");
   if (format != kFormat) {

@@ -40,7 +40,7 @@ SimRig default_rig();
 //                                     (k1 k2 p1 p2 k3), none N=5 zeros
 //      R: !!opencv-matrix             3x3 world to camera, Xc = R Xw + t
 //      t: !!opencv-matrix             3x1, mm
-//      bit_depth: 8                   8 or 16
+//      bit_depth: 8                   8, 10, 12, 14 or 16
 //      exposure_us: 1000.
 //      full_well_e: 10000.
 //      read_noise_dn: 2.
@@ -49,10 +49,12 @@ SimRig default_rig();
 void save_rig(const std::string& path, const SimRig& rig);
 
 // Reads and validates every field; throws SimError naming the file and the field for a missing
-// file, bad YAML, a missing field, a wrong type or size, a non-finite number, an R that is not a
-// rotation, a camera matrix that is not upper triangular with fx, fy > 0, an unknown distortion
-// model, a wrong number of coefficients, an image size < 1, a bit depth other than 8 or 16, an
-// exposure, full well or gain <= 0, a read noise < 0 or a PSF sigma outside [0, 20] px.
+// file or one that is not a regular file (a directory, a FIFO), a file over 1 MiB, an empty or
+// binary file, bad YAML, a key given twice, an integer out of range, a missing field, a wrong type
+// or size, a non-finite number, an R that is not a rotation, a camera matrix that is not upper
+// triangular with fx, fy > 0, an unknown distortion model, a wrong number of coefficients, an image
+// size < 1, a bit depth other than 8, 10, 12, 14 or 16, an exposure, full well or gain <= 0, a read
+// noise < 0 or a PSF sigma outside [0, 20] px.
 SimRig load_rig(const std::string& path);
 
 // The checks of load_rig for a rig built in code; `where` names it in the messages.

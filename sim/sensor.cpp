@@ -4,10 +4,26 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <string>
 
+#include "sim/error.h"
 #include "sim/seed.h"
 
 namespace station::sim {
+
+bool supported_bit_depth(int bits) {
+  return bits == 8 || bits == 10 || bits == 12 || bits == 14 || bits == 16;
+}
+
+SensorModel with_bit_depth(const SensorModel& sensor, int bits) {
+  if (!supported_bit_depth(bits)) {
+    throw SimError("sensor bit depth " + std::to_string(bits) + " is not one of 8, 10, 12, 14, 16");
+  }
+  SensorModel out = sensor;
+  out.bit_depth = bits;
+  out.read_noise_dn = sensor.read_noise_dn * out.max_dn() / static_cast<double>(sensor.max_dn());
+  return out;
+}
 
 double default_radiance_for_dn(double dn) {
   const SensorModel s;
@@ -34,7 +50,7 @@ cv::Mat mean_dn(const cv::Mat& radiance_e_per_us, const SensorModel& sensor) {
 cv::Mat expose_radiance(const cv::Mat& radiance_e_per_us, const SensorModel& sensor,
                         std::uint64_t seed, double noise_scale) {
   CV_Assert(radiance_e_per_us.type() == CV_32FC1);
-  CV_Assert(sensor.bit_depth == 8 || sensor.bit_depth == 16);
+  CV_Assert(supported_bit_depth(sensor.bit_depth));
   const int depth = sensor.bit_depth == 8 ? CV_8U : CV_16U;
   const double g = sensor.dn_per_electron();
   cv::Mat electrons;
@@ -71,7 +87,9 @@ cv::Mat expose_radiance(const cv::Mat& radiance_e_per_us, const SensorModel& sen
     cv::min(electrons, sensor.full_well_e, electrons);
     dn = electrons * g;
   }
-  // convertTo rounds to nearest and saturates to the type's range, which is [0, max_dn].
+  // convertTo rounds to nearest and saturates to the type's range; a depth short of the type's
+  // clips at max_dn first (which rounds to itself).
+  if (sensor.bit_depth != 8 && sensor.bit_depth != 16) cv::min(dn, sensor.max_dn(), dn);
   cv::Mat out;
   dn.convertTo(out, depth);
   return out;

@@ -1,4 +1,6 @@
 // station-sim: synthetic data of the station's rig: target correspondences and rendered scenes.
+#include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <exception>
 #include <map>
@@ -47,11 +49,12 @@ int main(int argc, char** argv) {
   auto* points = app.add_subcommand(
       "points", "Project the paper's two-plane target into the paper's rig, with image noise");
   double noise_px = 0.0;
-  std::uint64_t points_seed = 1;
+  // Seeds are read as text: CLI11 would wrap -1 into an unsigned (parse_seed says why).
+  std::string points_seed = "1";
   std::string points_out, pixels_out;
   points->add_option("--noise-px", noise_px, "RMS 2D image noise in px (default 0)")
       ->check(CLI::NonNegativeNumber);
-  points->add_option("--seed", points_seed, "noise seed (default 1)");
+  points->add_option("--seed", points_seed, "noise seed, 0 to 2^64 - 1 (default 1)");
   points->add_option("--out", points_out, "X,Y,Z,uL,vL,uR,vR CSV to write")->required();
   points->add_option("--pixels-out", pixels_out, "also write uL,vL,uR,vR (for triangulate)");
 
@@ -66,7 +69,7 @@ int main(int argc, char** argv) {
   const std::map<std::string, station::calib::TargetFeature> variants = {
       {"dots", station::calib::TargetFeature::kDots},
       {"corners", station::calib::TargetFeature::kCorners}};
-  double speckle = -1.0;
+  double speckle = 0.0;
   render->add_option("--scene", request.scene, "target or cylinder")
       ->required()
       ->transform(CLI::CheckedTransformer(scenes, CLI::ignore_case));
@@ -84,7 +87,16 @@ int main(int argc, char** argv) {
       ->add_option("--speckle", speckle,
                    "contrast of the laser speckle on the stripe (default 0.10; 0: none)")
       ->check(CLI::Range(0.0, 1.0));
-  render->add_option("--seed", request.seed, "seed of speckle and sensor noise (default 1)");
+  std::string render_seed = "1";
+  render->add_option("--seed", render_seed,
+                     "seed of speckle and sensor noise, 0 to 2^64 - 1 (default 1)");
+  // Text as well, so that an overflowing number gets the same answer as any other wrong one.
+  std::string bit_depth;
+  render
+      ->add_option("--bit-depth", bit_depth,
+                   "bit depth of both cameras: 8, 12 or 16 (default: the rig's); above 8 a 16-bit "
+                   "PNG holding 0..2^bits - 1")
+      ->check(CLI::IsMember({"8", "12", "16"}));
   render
       ->add_option("--noise-scale", request.noise_scale,
                    "scale of shot and read noise (default 1; 0: noise-free, still quantised)")
@@ -102,9 +114,19 @@ int main(int argc, char** argv) {
     return code == 0 ? 0 : 2;
   }
   try {
-    if (*points) return run_points(noise_px, points_seed, points_out, pixels_out);
+    if (*points) {
+      // CLI11's NonNegativeNumber lets a NaN through.
+      if (!std::isfinite(noise_px)) {
+        throw station::sim::SimError("--noise-px: give a finite number of px >= 0");
+      }
+      return run_points(noise_px, station::sim::parse_seed(points_seed, "--seed"), points_out,
+                        pixels_out);
+    }
     if (*render) {
-      if (speckle >= 0.0) request.speckle_contrast = speckle;
+      // count(), not a sentinel value: a NaN must reach run_render's check, not vanish.
+      if (render->count("--speckle") > 0) request.speckle_contrast = speckle;
+      if (!bit_depth.empty()) request.bit_depth = std::stoi(bit_depth);
+      request.seed = station::sim::parse_seed(render_seed, "--seed");
       return render_and_report(request);
     }
     station::sim::save_rig(rig_out, station::sim::default_rig());

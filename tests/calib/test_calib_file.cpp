@@ -1,6 +1,7 @@
 // Calibration file: round trips, OpenCV compatibility, atomic saves and every load error.
 #include "calib/calib_file.h"
 
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -615,8 +616,8 @@ const char kRig[] =
     "      rows: 3\n"
     "      cols: 1\n"
     "      dt: d\n"
-    "      data: [ -100., 0., 0. ]\n"
-    "   baseline_mm: 100.\n"
+    "      data: [ 10., 0., 0. ]\n"
+    "   baseline_mm: 10.\n"
     "   convergence_deg: 0.\n"
     "   epipolar_rms_px: 0.0625\n";
 
@@ -655,7 +656,7 @@ TEST_F(LoadErrorTest, HandWrittenFilesLoad) {
   EXPECT_TRUE(std::isnan(d.cameras[0].std.cx));  // std may be NaN
   EXPECT_TRUE(std::isnan(d.cameras[0].std.dist[1]));
   ASSERT_TRUE(d.rig.has_value());
-  EXPECT_EQ(d.rig->baseline_mm, 100.0);
+  EXPECT_EQ(d.rig->baseline_mm, 10.0);
   EXPECT_EQ(d.epipolar_rms_px, 0.0625);
   EXPECT_EQ(d.target_id, "paper-two-plane-dots");
 
@@ -668,17 +669,45 @@ TEST_F(LoadErrorTest, HandWrittenFilesLoad) {
 
 TEST_F(LoadErrorTest, MissingFile) {
   const std::string path = file("absent.yaml");
-  const std::string m = LoadError(path);
-  EXPECT_THAT(m, HasSubstr(path + ": cannot open"));
-  EXPECT_THAT(m, HasSubstr("No such file or directory"));
-  EXPECT_THAT(m, HasSubstr("stationctl calibrate"));
+  EXPECT_EQ(LoadError(path), "calibration file '" + path +
+                                 "' does not exist; check the path, or create it with "
+                                 "`stationctl calibrate`");
 }
 
-TEST_F(LoadErrorTest, UnreadableFile) {
-  // A directory opens but cannot be read; unlike chmod, this also holds when the tests run as root.
+TEST_F(LoadErrorTest, DirectoryIsCalledADirectory) {
   const std::string path = file("dir.yaml");
   fs::create_directories(path);
-  EXPECT_THAT(LoadError(path), HasSubstr(path + ": cannot read the calibration file"));
+  EXPECT_EQ(LoadError(path),
+            "calibration file '" + path + "' is a directory, not a file; give the file in it");
+}
+
+TEST_F(LoadErrorTest, FifoIsRefusedWithoutBlocking) {
+  const std::string path = file("fifo.yaml");
+  ASSERT_EQ(::mkfifo(path.c_str(), 0600), 0);
+  ::alarm(60);  // a load blocked on the FIFO fails the test (SIGALRM) instead of hanging it
+  EXPECT_EQ(LoadError(path),
+            "calibration file '" + path + "' is a FIFO, not a regular file; give a regular file");
+  ::alarm(0);
+  EXPECT_THAT(LoadError("/dev/zero"), HasSubstr("is a character device, not a regular file"));
+}
+
+TEST_F(LoadErrorTest, OversizedFileIsRefusedBeforeItIsRead) {
+  const std::string path = file("big.yaml");
+  WriteText(path, GoodStereoText());
+  fs::resize_file(path, (1u << 20) + 1);
+  EXPECT_THAT(LoadError(path), HasSubstr("is 1048577 bytes, more than the limit of 1048576"));
+}
+
+TEST_F(LoadErrorTest, ImageGivenAsCalibrationIsNamedWithoutBackupAdvice) {
+  const std::string path = file("left.png");
+  WriteText(path, std::string("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16));
+  const std::string m = LoadError(path);
+  EXPECT_EQ(m, path +
+                   ": is not a calibration file (it looks like a PNG image); pass the "
+                   "calibration file, a YAML file written by `stationctl calibrate`");
+  EXPECT_THAT(m, Not(HasSubstr(".bak")));
+  EXPECT_THAT(ErrorFor(std::string("abc\0def", 7)), HasSubstr("it looks like a binary file"));
+  EXPECT_THAT(ErrorFor("P5 4 4 255\n0123456789abcdef"), HasSubstr("it looks like a PNM image"));
 }
 
 TEST_F(LoadErrorTest, NotYaml) {
@@ -714,7 +743,7 @@ TEST_F(LoadErrorTest, MissingField) {
               HasSubstr("right.std.fy: missing"));
   EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "target_id", "target_id", "target")),
               HasSubstr("target_id: missing"));
-  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "   baseline_mm: 100.\n", "")),
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "   baseline_mm: 10.\n", "")),
               HasSubstr("rig.baseline_mm: missing"));
   EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "      dt: d\n", "")),
               HasSubstr("left.camera_matrix.dt: missing"));
@@ -847,6 +876,76 @@ TEST_F(LoadErrorTest, MessagesSayWhatToDo) {
               HasSubstr("fix the field, or recalibrate with `stationctl calibrate`"));
   EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "   rms_px: 0.125\n", "")),
               HasSubstr("add the field"));
+}
+
+TEST_F(LoadErrorTest, IntegersOutOfRangeAreRefusedNotWrapped) {
+  // cv::FileStorage alone would read 99999999999 as 1215752191.
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]", "[ 99999999999, 1024 ]")),
+              HasSubstr("left.image_size: line 10: the integer 99999999999 is out of range (an "
+                        "integer here is at most 2147483647)"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "right:", "n_points: 120", "n_points: -3000000000")),
+              HasSubstr("right.n_points: line"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "rows: 3", "rows: 0x100000003")),
+              HasSubstr("left.camera_matrix.rows: line 14: the integer 0x100000003"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "format_version", "1", "4294967297")),
+              HasSubstr("format_version: line 4: the integer 4294967297 is out of range"));
+  // In range but beyond a camera's size.
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]", "[ 70000, 1 ]")),
+              HasSubstr("left.image_size: [ 70000, 1 ] is beyond the limit of 65535 pixels a side "
+                        "and 67108864 pixels in all"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]", "[ 10000, 10000 ]")),
+              HasSubstr("beyond the limit"));
+  // A number that merely contains many digits inside a string is not an integer.
+  const std::string text =
+      Edit(GoodStereoText(), "target_id", "\"paper-two-plane-dots\"", "\"lot 99999999999\"");
+  WriteText(file("s.yaml"), text);
+  EXPECT_EQ(load_calibration(file("s.yaml")).target_id, "lot 99999999999");
+}
+
+TEST_F(LoadErrorTest, NanAnywhereNamesTheField) {
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "rms_px: 0.125", "rms_px: .nan")),
+              HasSubstr("left.rms_px: must be a finite number, got nan"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]", "[ .nan, 1024 ]")),
+              HasSubstr("left.image_size: expected an integer, got the real number nan"));
+  EXPECT_THAT(
+      ErrorFor(Edit(GoodStereoText(), "rig:", "convergence_deg: 0.", "convergence_deg: .nan")),
+      HasSubstr("rig.convergence_deg: must be a finite number, got nan"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "right:", "-127.5", ".nan")),
+              HasSubstr("right.t: entry (0, 0): must be a finite number, got nan"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "[ 10., 0., 0. ]", "[ 10., .nan, 0. ]")),
+              HasSubstr("rig.t: entry (1, 0): must be a finite number, got nan"));
+}
+
+TEST_F(LoadErrorTest, CoincidentCamerasAreRefusedWithTheNumbers) {
+  std::string text = Edit(GoodStereoText(), "right:", "-127.5", "-137.5");
+  text = Edit(text, "rig:", "[ 10., 0., 0. ]", "[ 0., 0., 0. ]");
+  text = Edit(text, "rig:", "baseline_mm: 10.", "baseline_mm: 0.");
+  const std::string m = ErrorFor(text);
+  EXPECT_THAT(m, HasSubstr("right.t: the cameras coincide: their centres [ 589.75, 137.5, "
+                           "14.75 ] and [ 589.75, 137.5, 14.75 ] mm are 0 mm apart, less "
+                           "than 0.001 mm"));
+  // 0.5 um apart is still one camera.
+  EXPECT_THAT(ErrorFor(Edit(Edit(text, "right:", "-137.5", "-137.4995"), "rig:", "[ 0., 0., 0. ]",
+                            "[ 5e-4, 0., 0. ]")),
+              HasSubstr("0.0005 mm apart, less than 0.001 mm"));
+}
+
+TEST_F(LoadErrorTest, RigThatContradictsTheCameraPosesIsRefused) {
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "[ 10., 0., 0. ]", "[ -100., 0., 0. ]")),
+              HasSubstr("rig.t: is [ -100, 0, 0 ] mm, but the camera poses give [ 10, 0, 0 ] mm "
+                        "(110 mm apart"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "baseline_mm: 10.", "baseline_mm: 12.")),
+              HasSubstr("rig.baseline_mm: is 12 mm, but the camera poses are 10 mm apart"));
+  EXPECT_THAT(
+      ErrorFor(Edit(GoodStereoText(), "rig:", "[ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]",
+                    "[ 0., 1., 0., -1., 0., 0., 0., 0., 1. ]")),
+      HasSubstr(
+          "rig.R: contradicts the camera poses (right.R left.R^T): entries differ by up to 1"));
+  EXPECT_THAT(
+      ErrorFor(Edit(GoodStereoText(), "rig:", "convergence_deg: 0.", "convergence_deg: 5.")),
+      HasSubstr("rig.convergence_deg: is 5 deg, but the camera poses give 0 deg"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "rig:", "[ 10., 0., 0. ]", "[ -100., 0., 0. ]")),
+              HasSubstr("restore the file as saved, or recalibrate"));
 }
 
 }  // namespace

@@ -1,6 +1,9 @@
 // Correspondence and pixel-pair CSV parsing: layouts, tolerated formatting, every error message.
 #include "calib/correspondence_csv.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +15,9 @@
 #include <gtest/gtest.h>
 
 #include "calib/error.h"
+#include "calib/paper_rig.h"
+#include "calib/stereo.h"
+#include "calib/target.h"
 
 namespace station::calib {
 namespace {
@@ -200,18 +206,101 @@ TEST_F(CsvFiles, ReadsFilesWithCrlf) {
 
 TEST_F(CsvFiles, FileErrorsNameTheFile) {
   const std::string missing = (dir_ / "missing.csv").string();
-  EXPECT_THAT(error_of([&] { read_correspondence_csv(missing); }),
-              HasSubstr(missing + ": cannot open (No such file or directory)"));
+  EXPECT_EQ(error_of([&] { read_correspondence_csv(missing); }),
+            "correspondence CSV '" + missing + "' does not exist; check the path");
   EXPECT_THAT(error_of([&] { read_pixel_pairs_csv(missing); }),
-              HasSubstr(missing + ": cannot open"));
+              HasSubstr("pixel-pair CSV '" + missing + "' does not exist"));
   EXPECT_THAT(error_of([&] { read_correspondence_csv(dir_.string()); }),
-              HasSubstr(dir_.string() + ": is a directory"));
+              HasSubstr("'" + dir_.string() + "' is a directory, not a file"));
   const std::string bad = write("bad.csv", "1,2,3,4,5\n1,2,3,4,5\n1,2,3,4,5\n\n1,2,3,4\n");
   EXPECT_THAT(error_of([&] { read_correspondence_csv(bad); }),
               HasSubstr(bad + ":5: expected 5 columns"));
   const std::string empty = write("empty.csv", "");
   EXPECT_THAT(error_of([&] { read_correspondence_csv(empty); }),
               HasSubstr(empty + ": no data rows"));
+}
+
+}  // namespace
+}  // namespace station::calib
+
+namespace station::calib {
+namespace {
+
+// The limits of a CSV file are stated in the messages.
+TEST_F(CsvFiles, NonRegularFilesAreRefusedAtOnce) {
+  const std::string pipe = (dir_ / "pipe.csv").string();
+  ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
+  ::alarm(60);  // a reader blocked on the FIFO fails the test (SIGALRM) instead of hanging it
+  EXPECT_EQ(error_of([&] { read_correspondence_csv(pipe); }),
+            "correspondence CSV '" + pipe + "' is a FIFO, not a regular file; give a regular file");
+  EXPECT_THAT(error_of([&] { read_pixel_pairs_csv(pipe); }), HasSubstr("is a FIFO"));
+  // Today /dev/zero would otherwise grow the line buffer to gigabytes before failing.
+  EXPECT_THAT(error_of([&] { read_correspondence_csv("/dev/zero"); }),
+              HasSubstr("'/dev/zero' is a character device, not a regular file"));
+  ::alarm(0);
+}
+
+TEST_F(CsvFiles, FileOverTheSizeLimitIsRefusedBeforeItIsRead) {
+  const std::string path = write("huge.csv", "1,2,3,4,5\n");
+  std::filesystem::resize_file(path, kMaxCsvFileBytes + 1);  // sparse: nothing is written
+  const std::string e = error_of([&] { read_correspondence_csv(path); });
+  EXPECT_THAT(e, HasSubstr("is " + std::to_string(kMaxCsvFileBytes + 1) + " bytes"));
+  EXPECT_THAT(e, HasSubstr("the limit of 67108864 bytes"));
+}
+
+TEST(CorrespondenceCsv, LineOverTheLengthLimitNamesItsLine) {
+  const std::string ok_line = "1,2,3,4," + std::string(kMaxCsvLineBytes - 8 - 1, '0') + "5";
+  ASSERT_EQ(ok_line.size(), kMaxCsvLineBytes);
+  EXPECT_EQ(parse("1,2,3,4,5\n" + ok_line + "\n").image[0][1].y(), 5.0);
+  const std::string e = csv_error("1,2,3,4,5\n" + ok_line + "0\n");
+  EXPECT_THAT(e, HasSubstr("points.csv:2: the line is longer than 4096 bytes"));
+  // A stream without line ends stops at the limit, not at the end of memory.
+  std::string endless(1 << 20, '1');
+  EXPECT_THAT(csv_error(endless), HasSubstr("points.csv:1: the line is longer than 4096 bytes"));
+}
+
+// A wrong but plausible pixel (-5000 px) drags the linear solution until good points fall behind
+// the camera; the failure must name the wrong point, whose line the CSV gives, not the first one.
+TEST(CorrespondenceCsv, WrongPixelOfAStereoFileIsBlamedOnItsLine) {
+  const StereoRig rig = paper_rig();
+  const Point3List world = paper_target().points();
+  std::string text = "X,Y,Z,uL,vL,uR,vR\n# the paper's rig\n";
+  for (size_t i = 0; i < world.size(); ++i) {
+    const Eigen::Vector2d l = *rig.left.project(world[i]);
+    const Eigen::Vector2d r = *rig.right.project(world[i]);
+    std::ostringstream row;
+    row.precision(17);
+    row << world[i].x() << "," << world[i].y() << "," << world[i].z() << ","
+        << (i == 9 ? -5000.0 : l.x()) << "," << l.y() << "," << r.x() << "," << r.y() << "\n";
+    text += row.str();
+  }
+  const Correspondences c = parse(text);
+  ASSERT_EQ(c.line_numbers[9], 12);
+  const std::string e = error_of([&] {
+    calibrate_stereo(c.world, c.image[0], c.image[1], rig.left.image_size, rig.right.image_size,
+                     RefineOptions{});
+  });
+  EXPECT_THAT(e, HasSubstr("left: point 9 does not fit the others: without it the linear "
+                           "solution fits them to "));
+  EXPECT_THAT(e, HasSubstr("check that point's pixel"));
+  EXPECT_THAT(e, ::testing::Not(HasSubstr("point 0")));
+  // Consistent points calibrate as before.
+  Correspondences good = c;
+  good.image[0][9] = *rig.left.project(world[9]);
+  EXPECT_NO_THROW(calibrate_stereo(good.world, good.image[0], good.image[1], rig.left.image_size,
+                                   rig.right.image_size, RefineOptions{}));
+}
+
+TEST(CorrespondenceCsv, AbsurdValueIsBlamedOnItsOwnLine) {
+  std::string text = "X,Y,Z,uL,vL,uR,vR\n";
+  for (int i = 0; i < 10; ++i) text += std::to_string(i) + ",0,0,100,200,300,400\n";
+  text += "# a comment\n\n10,0,0,100,2e9,300,400\n11,0,0,1,2,3,4\n";
+  EXPECT_EQ(csv_error(text),
+            "points.csv:14: '2e9' in column 5 (vL) is beyond +-1e6 px; check the value on this "
+            "line");
+  EXPECT_THAT(csv_error("1e7,0,0,1,2\n"), HasSubstr("points.csv:1: '1e7' in column 1 (X) is "
+                                                    "beyond +-1e6 mm"));
+  EXPECT_EQ(parse("-1e6,0,0,1e6,2\n").world[0].x(), -1e6);
 }
 
 }  // namespace

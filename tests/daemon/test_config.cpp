@@ -127,6 +127,9 @@ TEST_F(ConfigTest, DefaultsFillEveryKeyNotGiven) {
   EXPECT_TRUE(std::isnan(c.measure.nominal_mm));
   EXPECT_TRUE(std::isnan(c.measure.tolerance_mm));
   EXPECT_EQ(c.measure.free_run_interval_ms, 0.0);
+  EXPECT_TRUE(c.measure.gates.check_nominal_range);
+  EXPECT_EQ(c.measure.gates.nominal_range_fraction, 0.10);
+  EXPECT_EQ(c.measure.gates.max_rms_factor, 10.0);
   EXPECT_EQ(c.sim.diameter_mm, 101.417);
   EXPECT_EQ(c.sim.laser_tilt_deg, 0.0);
   EXPECT_FALSE(c.sim.speckle);
@@ -195,6 +198,11 @@ profiles = 6
 nominal_mm = 50.8
 tolerance_mm = 0.02
 free_run_interval_ms = 250
+check_nominal_range = false
+nominal_range_fraction = 0.2
+stripe_noise_px = 0.1
+max_rms_factor = 20
+max_plane_rms_factor = 8
 
 [sim]
 diameter_mm = 40
@@ -258,6 +266,11 @@ TEST_F(ConfigTest, EveryKeyIsRead) {
   EXPECT_EQ(c.measure.nominal_mm, 50.8);
   EXPECT_EQ(c.measure.tolerance_mm, 0.02);
   EXPECT_EQ(c.measure.free_run_interval_ms, 250.0);
+  EXPECT_FALSE(c.measure.gates.check_nominal_range);
+  EXPECT_EQ(c.measure.gates.nominal_range_fraction, 0.2);
+  EXPECT_EQ(c.measure.gates.stripe_noise_px, 0.1);
+  EXPECT_EQ(c.measure.gates.max_rms_factor, 20.0);
+  EXPECT_EQ(c.measure.gates.max_plane_rms_factor, 8.0);
   EXPECT_EQ(c.sim.diameter_mm, 40.0);
   EXPECT_EQ(c.sim.laser_tilt_deg, -12.5);
   EXPECT_EQ(c.sim.speckle, 0.3);
@@ -755,7 +768,7 @@ TEST_F(ConfigTest, ChangedKeysNamesWhatDiffers) {
   EXPECT_THAT(changed_keys(parse(kMinimal), parse(kMinimal, {"cameras.gain_db=0"})),
               ElementsAre("cameras.gain_db"));
   // Every key of the default config differs from the every-key config, and each once.
-  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 50u);
+  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 55u);
 }
 
 TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
@@ -779,7 +792,7 @@ TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
   for (const auto& [section, value] : j.items()) {
     if (value.is_object()) keys += value.size();
   }
-  EXPECT_EQ(keys, 50u);
+  EXPECT_EQ(keys, 55u);
   // Unset values are null, not a made-up number.
   const nlohmann::json d = to_json(parse(kMinimal));
   EXPECT_TRUE(d["cameras"]["exposure_us"].is_null());

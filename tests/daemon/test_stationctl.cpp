@@ -465,7 +465,7 @@ TEST_F(Stationctl, BadInputExitsTwoNamingFileAndLine) {
   const std::string duplicate = write_points("dup.csv", {&rig.left}, dup);
 
   const std::vector<Case> cases = {
-      {"calibrate --points '" + missing + "'", {missing, "cannot open"}},
+      {"calibrate --points '" + missing + "'", {missing, "does not exist"}},
       {"calibrate --points '" + bad_number + "'",
        {bad_number + ":3: 'abc' in column 2 is not a number"}},
       {"calibrate --points '" + columns + "'", {columns + ":2: expected 5 columns", "got 4"}},
@@ -583,8 +583,9 @@ TEST(StationctlLoo, StereoLeaveOneOutFigures) {
         << ',' << r.x() + n(rng) << ',' << r.y() + n(rng) << '\n';
     }
   }
-  const std::string cmd = std::string(STATION_BINARY_DIR) + "/daemon/stationctl calibrate --points '" +
-                          csv + "' --model paper --loo --json 2>/dev/null";
+  const std::string cmd = std::string(STATION_BINARY_DIR) +
+                          "/daemon/stationctl calibrate --points '" + csv +
+                          "' --model paper --loo --json 2>/dev/null";
   FILE* p = popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
   std::string text;

@@ -201,6 +201,9 @@ TEST_F(MeasureCli, BadOptionsAndFilesAreExit2NamingTheProblem) {
   }
   const std::string small = dir_ + "/small.png";
   cv::imwrite(small, cv::Mat(100, 100, CV_8UC1, cv::Scalar(0)));
+  // The calibration's size, but 16-bit where the other images are 8-bit.
+  const std::string deep = dir_ + "/deep.png";
+  cv::imwrite(deep, cv::Mat(1024, 1280, CV_16UC1, cv::Scalar(0)));
   struct Case {
     std::string args, message;
   };
@@ -219,10 +222,18 @@ TEST_F(MeasureCli, BadOptionsAndFilesAreExit2NamingTheProblem) {
       {" --images " + missing + " " + part(2) + "/right.png --axis 0,1,0",
        "left image '" + missing + "' does not exist"},
       {" --images " + part(2) + "/left.png " + text + " --axis 0,1,0",
-       "right image '" + text + "' is not an image OpenCV can read"},
+       "right image '" + text + "' is not a PNG or PNM image"},
+      // The size is checked against the calibration's, from the header.
       {" --images " + part(2) + "/left.png " + small + " --axis 0,1,0",
-       "differ in size or pixel type"},
+       "right image '" + small +
+           "' is 100 x 100 pixels (from its PNG header), but the calibration's images are 1280 x "
+           "1024"},
       {" --images" + on(2) + " --off " + part(2) + "/left_off.png " + small + " --axis 0,1,0",
+       "right laser-off image '" + small + "' is 100 x 100 pixels"},
+      {" --images " + part(2) + "/left.png " + deep + " --axis 0,1,0",
+       "(1280 x 1024, 8-bit) and '" + deep +
+           "' (1280 x 1024, 16-bit) differ in size or pixel type"},
+      {" --images" + on(2) + " --off " + part(2) + "/left_off.png " + deep + " --axis 0,1,0",
        "must have the size and pixel type of the laser-on images"},
       {" --images" + on(2) + " --model sphere", "sphere"},
   };

@@ -200,6 +200,77 @@ TEST(RenderCommand, BadRequestsAreSimErrors) {
   }
 }
 
+TEST(RenderCommand, BitDepthOverridesBothCameras) {
+  // The cylinder at 8 and 12 bits with one seed: the 12-bit images are 16-bit PNGs holding
+  // 0..4095, 4095 / 255 times the 8-bit ones (their sums within 0.5%), and truth.json says so.
+  const TempDir dir("cmd-depth");
+  RenderRequest r;
+  r.scene = SceneKind::kCylinder;
+  r.out_dir = dir.file("d8");
+  run_render(r);
+  r.bit_depth = 12;
+  r.out_dir = dir.file("d12");
+  run_render(r);
+  for (const char* name : {"left.png", "right.png", "left_off.png", "right_off.png"}) {
+    const cv::Mat a = cv::imread(dir.file(std::string("d8/") + name), cv::IMREAD_UNCHANGED);
+    const cv::Mat b = cv::imread(dir.file(std::string("d12/") + name), cv::IMREAD_UNCHANGED);
+    ASSERT_EQ(a.type(), CV_8UC1) << name;
+    ASSERT_EQ(b.type(), CV_16UC1) << name;
+    double hi = 0.0;
+    cv::minMaxLoc(b, nullptr, &hi);
+    EXPECT_LE(hi, 4095.0) << name;
+    const double ratio = cv::sum(b)[0] / cv::sum(a)[0];
+    EXPECT_NEAR(ratio, 4095.0 / 255.0, 0.005 * 4095.0 / 255.0) << name;
+  }
+  const nlohmann::json truth = read_json(dir.file("d12/truth.json"));
+  for (const char* cam : {"left", "right"}) {
+    EXPECT_EQ(truth["rig"][cam]["sensor"]["bit_depth"], 12) << cam;
+    EXPECT_NEAR(truth["rig"][cam]["sensor"]["read_noise_dn"].get<double>(), 2.0 * 4095.0 / 255.0,
+                1e-9)
+        << cam;
+  }
+  r.bit_depth = 16;
+  r.out_dir = dir.file("d16");
+  run_render(r);
+  double hi = 0.0;
+  cv::minMaxLoc(cv::imread(dir.file("d16/left.png"), cv::IMREAD_UNCHANGED), nullptr, &hi);
+  EXPECT_GT(hi, 4095.0);
+  for (const int bits : {0, 10, 14, -1, 24}) {
+    r.bit_depth = bits;
+    try {
+      run_render(r);
+      ADD_FAILURE() << "--bit-depth " << bits << " was accepted";
+    } catch (const SimError& e) {
+      EXPECT_THAT(e.what(), HasSubstr("give 8, 12 or 16")) << bits;
+    }
+  }
+}
+
+TEST(RenderCommand, SeedsAreWholeNumbersOf64Bits) {
+  EXPECT_EQ(parse_seed("0", "--seed"), 0u);
+  EXPECT_EQ(parse_seed("18446744073709551615", "--seed"), 18446744073709551615u);
+  for (const char* bad :
+       {"-1", "-0", "18446744073709551616", "1e3", "0x10", " 5", "5 ", "", "1.5", "+3", "seven"}) {
+    try {
+      parse_seed(bad, "--seed");
+      ADD_FAILURE() << "'" << bad << "' was taken as a seed";
+    } catch (const SimError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(std::string("--seed '") + bad + "'"));
+      EXPECT_THAT(e.what(), HasSubstr("give a seed from 0 to 18446744073709551615"));
+    }
+  }
+  EXPECT_THAT(
+      [] {
+        try {
+          parse_seed("99999999999999999999999", "--seed");
+        } catch (const SimError& e) {
+          return std::string(e.what());
+        }
+        return std::string();
+      }(),
+      HasSubstr("more than 64 bits"));
+}
+
 // The command line itself, when the station-sim binary has been built beside the tests.
 class Cli : public ::testing::Test {
  protected:
@@ -233,6 +304,22 @@ TEST_F(Cli, ExitCodesAndMessages) {
       run("render --scene target --rig " + dir.file("rig.yaml") + " --out " + dir.file("y"), err),
       2);
   EXPECT_THAT(testing::read_text(err), HasSubstr("format_version"));
+  // Negative and overflowing numbers are refused, not wrapped (CLI11 turns -1 into 2^64 - 1).
+  for (const std::string args :
+       {"render --scene target --seed -1", "points --seed -1",
+        "render --scene target --seed 18446744073709551616", "render --scene target --bit-depth -1",
+        "render --scene target --bit-depth 99999999999", "render --scene target --bit-depth 10",
+        "render --scene cylinder --speckle nan", "points --noise-px nan"}) {
+    EXPECT_EQ(run(args + " --out " + dir.file("neg"), err), 2) << args;
+    EXPECT_FALSE(std::filesystem::exists(dir.file("neg/truth.json"))) << args;
+  }
+  EXPECT_THAT(testing::read_text(err), HasSubstr("--noise-px"));
+  EXPECT_EQ(run("render --scene target --seed -1 --out " + dir.file("neg"), err), 2);
+  EXPECT_THAT(testing::read_text(err), HasSubstr("--seed '-1'"));
+  EXPECT_EQ(
+      run("render --scene cylinder --noise-scale 0 --bit-depth 12 --out " + dir.file("b12"), err),
+      0);
+  EXPECT_EQ(cv::imread(dir.file("b12/left.png"), cv::IMREAD_UNCHANGED).type(), CV_16UC1);
   // The older subcommands still work.
   EXPECT_EQ(run("points --out " + dir.file("points.csv"), err), 0);
   EXPECT_EQ(run("rig --out " + dir.file("default-rig.yaml"), err), 0);

@@ -1,4 +1,7 @@
 // The rig file: round trip of the default and edited rigs, and the errors of a bad file.
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <filesystem>
 #include <string>
 
@@ -88,7 +91,13 @@ TEST(RigFile, ErrorsNameTheFileAndTheField) {
                "is not stationd-sim-rig");
   expect_error("format_version: 1", "format_version: 7", "format_version", "not supported");
   expect_error("id: paper-rig\n", "", "id", "missing");
-  expect_error("   bit_depth: 8", "   bit_depth: 12", "left.bit_depth", "8 or 16");
+  expect_error("   bit_depth: 8", "   bit_depth: 9", "left.bit_depth",
+               "must be 8, 10, 12, 14 or 16, got 9");
+  expect_error("   bit_depth: 8", "   bit_depth: 4294967304", "left.bit_depth",
+               "the integer 4294967304 is out of range");
+  expect_error("   image_size: [ 1280, 1024 ]", "   image_size: [ 99999999999, 1024 ]",
+               "left.image_size", "the integer 99999999999 is out of range");
+  expect_error("id: paper-rig\n", "id: paper-rig\nid: other\n", "id", "the key is given twice");
   expect_error("   bit_depth: 8", "   bit_depth: eight", "left.bit_depth", "not an integer");
   expect_error("   exposure_us: 1000.", "   exposure_us: .nan", "left.exposure_us", "finite");
   expect_error("   exposure_us: 1000.", "   exposure_us: 0", "left.exposure_us", "positive");
@@ -139,6 +148,44 @@ TEST(RigFile, NoneStoresFiveZerosAndSavesAtomically) {
   for (const auto& e : std::filesystem::directory_iterator(dir.path())) {
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
   }
+}
+
+TEST(RigFile, EveryBitDepthOfTheSensorIsAccepted) {
+  const TempDir dir("rig-bit-depth");
+  for (const int bits : {8, 10, 12, 14, 16}) {
+    SimRig rig = default_rig();
+    rig.left.sensor.bit_depth = bits;
+    save_rig(dir.file("rig.yaml"), rig);
+    EXPECT_EQ(load_rig(dir.file("rig.yaml")).left.sensor.bit_depth, bits);
+  }
+}
+
+TEST(RigFile, OnlyRegularYamlFilesAreRead) {
+  const TempDir dir("rig-file-kinds");
+  const std::string missing = dir.file("absent.yaml");
+  const auto error_loading = [](const std::string& path) {
+    ::alarm(60);  // a load blocked on a FIFO fails the test (SIGALRM) instead of hanging it
+    std::string message;
+    try {
+      load_rig(path);
+      ADD_FAILURE() << "loaded " << path;
+    } catch (const SimError& e) {
+      message = e.what();
+    }
+    ::alarm(0);
+    return message;
+  };
+  EXPECT_EQ(error_loading(missing), "rig file '" + missing + "' does not exist; check the path");
+  EXPECT_THAT(error_loading(dir.path().string()), HasSubstr("is a directory, not a file"));
+  const std::string pipe = dir.file("pipe.yaml");
+  ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
+  EXPECT_EQ(error_loading(pipe),
+            "rig file '" + pipe + "' is a FIFO, not a regular file; give a regular file");
+  testing::write_text(dir.file("empty.yaml"), "");
+  EXPECT_THAT(error_loading(dir.file("empty.yaml")), HasSubstr("the rig file is empty"));
+  testing::write_text(dir.file("left.png"), std::string("\x89PNG\r\n\x1a\n\0", 9));
+  EXPECT_THAT(error_loading(dir.file("left.png")),
+              HasSubstr("is not a rig file (it looks like a PNG image)"));
 }
 
 TEST(RigFile, FileErrors) {

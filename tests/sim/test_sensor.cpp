@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 
 #include "calib/target.h"
+#include "sim/error.h"
 #include "sim/render.h"
 #include "sim/rig_file.h"
 #include "sim/scene_target.h"
@@ -140,6 +141,61 @@ TEST(Sensor, SixteenBitFrames) {
   const cv::Mat frame = expose_radiance(flat, s, 1, 0.0);
   EXPECT_EQ(frame.type(), CV_16UC1);
   EXPECT_EQ(frame.at<std::uint16_t>(0, 0), static_cast<std::uint16_t>(std::lround(100.0 * 257)));
+}
+
+TEST(Sensor, EveryBitDepthClipsAtItsLargestValue) {
+  EXPECT_TRUE(supported_bit_depth(12));
+  for (const int bits : {0, 7, 9, 11, 15, 17, 32}) {
+    EXPECT_FALSE(supported_bit_depth(bits)) << bits;
+    EXPECT_THROW(with_bit_depth(SensorModel{}, bits), SimError) << bits;
+  }
+  for (const int bits : {8, 10, 12, 14, 16}) {
+    const SensorModel s = with_bit_depth(SensorModel{}, bits);
+    EXPECT_EQ(s.max_dn(), (1 << bits) - 1);
+    // Read noise keeps its size in electrons: 2 DN of 8 bits.
+    EXPECT_DOUBLE_EQ(s.read_noise_dn / s.dn_per_electron(), 2.0 / SensorModel{}.dn_per_electron());
+    // Twice the full well: saturated at 2^bits - 1, with and without noise (which the rounding of a
+    // 16-bit sample alone would let wrap or clip at 65535 instead).
+    const cv::Mat flat(64, 64, CV_32F, cv::Scalar(default_radiance_for_dn(510.0)));
+    for (const double noise : {0.0, 1.0}) {
+      const cv::Mat frame = expose_radiance(flat, s, 3, noise);
+      EXPECT_EQ(frame.type(), bits == 8 ? CV_8UC1 : CV_16UC1);
+      double lo = 0.0, hi = 0.0;
+      cv::minMaxLoc(frame, &lo, &hi);
+      EXPECT_EQ(hi, s.max_dn()) << bits;
+      // Read noise comes after the well, so only the noise-free frame is flat at the top.
+      if (noise == 0.0) {
+        EXPECT_EQ(lo, s.max_dn()) << bits;
+      }
+    }
+  }
+}
+
+TEST(Sensor, TwelveBitFramesAreTheEightBitOnesScaledWithTheirOwnRounding) {
+  // Scenario: the rendered target, exposed with one seed at 8 and 12 bits. The noise draws are the
+  // same, so the 12-bit frame is 4095 / 255 times the 8-bit one but for the 8-bit rounding (0.5 DN
+  // of 8 bits, 8 DN of 12) and its own (0.5 DN); its noise, in 12-bit DN, matches the model.
+  const SimRig rig = default_rig();
+  const TargetScene scene(calib::paper_target());
+  RenderedScene clean = render_clean(CameraRays(rig.left.camera), rig.left.sensor, scene, 1);
+  const cv::Mat f8 = expose(clean, 9);
+  clean.sensor = with_bit_depth(rig.left.sensor, 12);
+  const cv::Mat f12 = expose(clean, 9);
+  ASSERT_EQ(f12.type(), CV_16UC1);
+  double hi = 0.0;
+  cv::minMaxLoc(f12, nullptr, &hi);
+  EXPECT_LE(hi, 4095.0);
+  EXPECT_GT(hi, 255.0 * 4);
+  cv::Mat a, b;
+  f8.convertTo(a, CV_64F, 4095.0 / 255.0);
+  f12.convertTo(b, CV_64F);
+  const cv::Mat unclipped = (f8 < 255) & (f8 > 0);
+  double worst = 0.0;
+  cv::minMaxLoc(cv::abs(a - b), nullptr, &worst, nullptr, nullptr, unclipped);
+  std::printf("12-bit vs 8-bit * 4095 / 255: worst difference %.2f DN\n", worst);
+  EXPECT_LE(worst, 0.5 * 4095.0 / 255.0 + 0.5 + 1e-6);
+  SensorModel s12 = with_bit_depth(SensorModel{}, 12);
+  for (const double dn : {300.0, 2000.0}) check_flat(s12, dn, 14);
 }
 
 }  // namespace
