@@ -168,7 +168,8 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
   }
   std::vector<int> fixed_dist;
   for (int i = 0; i < 5; ++i) {
-    if (std::find(free_dist.begin(), free_dist.end(), i) == free_dist.end()) fixed_dist.push_back(i);
+    if (std::find(free_dist.begin(), free_dist.end(), i) == free_dist.end())
+      fixed_dist.push_back(i);
   }
   const bool dist_constant = free_dist.empty();
   if (dist_constant) {
@@ -203,7 +204,8 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
   cam.intrinsics = Intrinsics{intr[kFx], intr[kFy], intr[kSkew], intr[kCx], intr[kCy]};
   cam.model = options.model;
   for (int i = 0; i < 5; ++i) cam.dist[i] = dist[i] * dist_scale;
-  ceres::AngleAxisToRotationMatrix(rotation.data(), ceres::ColumnMajorAdapter3x3(cam.pose.R.data()));
+  ceres::AngleAxisToRotationMatrix(rotation.data(),
+                                   ceres::ColumnMajorAdapter3x3(cam.pose.R.data()));
   cam.pose.t = t;
 
   // Residuals, RMS and the per-coordinate sigma.
@@ -303,6 +305,77 @@ CameraCalibration calibrate_camera(const Point3List& world, const Point2List& im
     }
   }
   return refine_camera(initial, world, image, options);
+}
+
+namespace {
+
+// RMS reprojection error (px) of the points through a projection matrix; infinite for a point at
+// infinity.
+double dlt_rms_px(const ProjectionMatrix& P, const Point3List& world, const Point2List& image) {
+  double sum = 0.0;
+  for (size_t i = 0; i < world.size(); ++i) {
+    const Eigen::Vector3d x = P * world[i].homogeneous();
+    if (!(std::abs(x.z()) > 0.0)) return std::numeric_limits<double>::infinity();
+    sum += (x.hnormalized() - image[i]).squaredNorm();
+  }
+  return std::sqrt(sum / static_cast<double>(world.size()));
+}
+
+// Above this many points the search below (one linear solution per point) is not worth its time.
+constexpr size_t kMaxPointsForOutlierSearch = 2000;
+
+// One wrong pixel drags the linear solution so far that good points can end up behind the camera,
+// and the failure then names the first of those instead of the wrong one. The point without which
+// the linear solution fits the others far better is the wrong one; empty if there is none.
+std::string find_inconsistent_point(const Point3List& world, const Point2List& image,
+                                    DltMethod method) {
+  if (world.size() < 8 || world.size() > kMaxPointsForOutlierSearch) return {};
+  try {
+    const double all_rms = dlt_rms_px(estimate_projection_dlt(world, image, method), world, image);
+    size_t best = 0;
+    double best_rms = std::numeric_limits<double>::infinity();
+    Point3List w;
+    Point2List p;
+    for (size_t k = 0; k < world.size(); ++k) {
+      w.clear();
+      p.clear();
+      for (size_t i = 0; i < world.size(); ++i) {
+        if (i == k) continue;
+        w.push_back(world[i]);
+        p.push_back(image[i]);
+      }
+      const double rms = dlt_rms_px(estimate_projection_dlt(w, p, method), w, p);
+      if (rms < best_rms) {
+        best_rms = rms;
+        best = k;
+      }
+    }
+    if (!(all_rms > 1.0 && all_rms > 10.0 * best_rms)) return {};
+    std::ostringstream os;
+    os.precision(4);
+    os << "point " << best
+       << " does not fit the others: without it the linear solution fits them to " << best_rms
+       << " px RMS, with it to " << all_rms
+       << " px; check that point's pixel and target coordinates";
+    return os.str();
+  } catch (const CalibError&) {
+    return {};  // degenerate without one point: no single point to blame
+  }
+}
+
+}  // namespace
+
+CameraCalibration calibrate_camera_blaming(const Point3List& world, const Point2List& px,
+                                           ImageSize size, const RefineOptions& options,
+                                           const std::string& name) {
+  try {
+    return calibrate_camera(world, px, size, options, name);
+  } catch (const CalibError&) {
+    // The original failure named a point only because the wrong one had moved it.
+    const std::string culprit = find_inconsistent_point(world, px, options.dlt);
+    if (culprit.empty()) throw;
+    throw CalibError(name + ": " + culprit);
+  }
 }
 
 }  // namespace station::calib

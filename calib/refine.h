@@ -49,7 +49,7 @@ struct CameraCalibration {
   Camera camera;
   Camera initial;  // the linear (DLT) estimate the refinement started from
   int n_points = 0;
-  double rms_px = 0.0;  // sqrt(mean |residual|^2), as OpenCV reports it
+  double rms_px = 0.0;    // sqrt(mean |residual|^2), as OpenCV reports it
   double sigma_px = 0.0;  // per-coordinate residual sigma, sqrt(SSR / (2n - parameters))
   int n_parameters = 0;   // free parameters estimated
   std::vector<Eigen::Vector2d> residuals;  // projected minus observed, px, per point
@@ -68,5 +68,13 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
 CameraCalibration calibrate_camera(const Point3List& world, const Point2List& image,
                                    ImageSize image_size, const RefineOptions& options,
                                    const std::string& name = "camera");
+
+// calibrate_camera for data a user gave: one wrong pixel drags the linear solution so far that
+// good points can end up behind the camera, and the failure then names one of those. When it
+// fails, the point without which the linear solution fits the others far better is blamed instead
+// (searched for up to 2000 points).
+CameraCalibration calibrate_camera_blaming(const Point3List& world, const Point2List& image,
+                                           ImageSize image_size, const RefineOptions& options,
+                                           const std::string& name = "camera");
 
 }  // namespace station::calib

@@ -25,73 +25,6 @@ double line_distance(const Eigen::Vector3d& line, const Eigen::Vector2d& p) {
   return std::abs(line.dot(p.homogeneous())) / line.head<2>().norm();
 }
 
-// RMS reprojection error (px) of the points through a projection matrix; infinite for a point at
-// infinity.
-double dlt_rms_px(const ProjectionMatrix& P, const Point3List& world, const Point2List& image) {
-  double sum = 0.0;
-  for (size_t i = 0; i < world.size(); ++i) {
-    const Eigen::Vector3d x = P * world[i].homogeneous();
-    if (!(std::abs(x.z()) > 0.0)) return std::numeric_limits<double>::infinity();
-    sum += (x.hnormalized() - image[i]).squaredNorm();
-  }
-  return std::sqrt(sum / static_cast<double>(world.size()));
-}
-
-// Above this many points the search below (one linear solution per point) is not worth its time.
-constexpr size_t kMaxPointsForOutlierSearch = 2000;
-
-// One wrong pixel drags the linear solution so far that good points can end up behind the camera,
-// and the failure then names the first of those instead of the wrong one. The point without which
-// the linear solution fits the others far better is the wrong one; empty if there is none.
-std::string find_inconsistent_point(const Point3List& world, const Point2List& image,
-                                    DltMethod method) {
-  if (world.size() < 8 || world.size() > kMaxPointsForOutlierSearch) return {};
-  try {
-    const double all_rms = dlt_rms_px(estimate_projection_dlt(world, image, method), world, image);
-    size_t best = 0;
-    double best_rms = std::numeric_limits<double>::infinity();
-    Point3List w;
-    Point2List p;
-    for (size_t k = 0; k < world.size(); ++k) {
-      w.clear();
-      p.clear();
-      for (size_t i = 0; i < world.size(); ++i) {
-        if (i == k) continue;
-        w.push_back(world[i]);
-        p.push_back(image[i]);
-      }
-      const double rms = dlt_rms_px(estimate_projection_dlt(w, p, method), w, p);
-      if (rms < best_rms) {
-        best_rms = rms;
-        best = k;
-      }
-    }
-    if (!(all_rms > 1.0 && all_rms > 10.0 * best_rms)) return {};
-    std::ostringstream os;
-    os.precision(4);
-    os << "point " << best
-       << " does not fit the others: without it the linear solution fits them to " << best_rms
-       << " px RMS, with it to " << all_rms
-       << " px; check that point's pixel and target coordinates";
-    return os.str();
-  } catch (const CalibError&) {
-    return {};  // degenerate without one point: no single point to blame
-  }
-}
-
-// calibrate_camera, with the blame moved to a point that contradicts the others when there is one.
-CameraCalibration calibrate_one(const Point3List& world, const Point2List& px, ImageSize size,
-                                const RefineOptions& options, const std::string& name) {
-  try {
-    return calibrate_camera(world, px, size, options, name);
-  } catch (const CalibError&) {
-    // The original failure named a point only because the wrong one had moved it.
-    const std::string culprit = find_inconsistent_point(world, px, options.dlt);
-    if (culprit.empty()) throw;
-    throw CalibError(name + ": " + culprit);
-  }
-}
-
 }  // namespace
 
 RigGeometry rig_geometry(const Camera& left, const Camera& right) {
@@ -132,8 +65,8 @@ StereoCalibration calibrate_stereo(const Point3List& world, const Point2List& le
                                    const Point2List& right_px, ImageSize left_size,
                                    ImageSize right_size, const RefineOptions& options) {
   StereoCalibration s;
-  s.left = calibrate_one(world, left_px, left_size, options, "left");
-  s.right = calibrate_one(world, right_px, right_size, options, "right");
+  s.left = calibrate_camera_blaming(world, left_px, left_size, options, "left");
+  s.right = calibrate_camera_blaming(world, right_px, right_size, options, "right");
   s.geometry = rig_geometry(s.left.camera, s.right.camera);
   s.epipolar_rms_px = epipolar_rms_px(s.left.camera, s.right.camera, left_px, right_px);
   return s;

@@ -355,7 +355,8 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
       report.rig = stereo->geometry;
       report.epipolar_rms_px = stereo->epipolar_rms_px;
     } else {
-      report.cameras = {calib::calibrate_camera(c.world, c.image[0], size, options, "camera")};
+      report.cameras = {
+          calib::calibrate_camera_blaming(c.world, c.image[0], size, options, "camera")};
     }
   } catch (const calib::CalibError& e) {
     throw calib::CalibError(a.points + ": " + with_lines(e.what(), c.line_numbers));

@@ -291,6 +291,21 @@ TEST(CorrespondenceCsv, WrongPixelOfAStereoFileIsBlamedOnItsLine) {
                                    rig.right.image_size, RefineOptions{}));
 }
 
+// The same for one camera's file (stationctl calibrate --points with u,v columns).
+TEST(CorrespondenceCsv, WrongPixelOfAOneCameraFileIsBlamedOnItsPoint) {
+  const StereoRig rig = paper_rig();
+  const Point3List world = paper_target().points();
+  Point2List image;
+  for (size_t i = 0; i < world.size(); ++i) image.push_back(*rig.left.project(world[i]));
+  image[9].x() = -5000.0;
+  const std::string e = error_of(
+      [&] { calibrate_camera_blaming(world, image, rig.left.image_size, RefineOptions{}, "left"); });
+  EXPECT_THAT(e, HasSubstr("left: point 9 does not fit the others"));
+  EXPECT_THAT(e, ::testing::Not(HasSubstr("point 0")));
+  image[9] = *rig.left.project(world[9]);
+  EXPECT_NO_THROW(calibrate_camera_blaming(world, image, rig.left.image_size, RefineOptions{}));
+}
+
 TEST(CorrespondenceCsv, AbsurdValueIsBlamedOnItsOwnLine) {
   std::string text = "X,Y,Z,uL,vL,uR,vR\n";
   for (int i = 0; i < 10; ++i) text += std::to_string(i) + ",0,0,100,200,300,400\n";
