@@ -7,6 +7,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 #include <string_view>
 #include <system_error>
 #include <utility>
@@ -144,6 +145,29 @@ std::string binary_content_kind(const std::string& bytes) {
     return "a program";
   if (bytes.find('\0') != std::string::npos) return "a binary file";
   return {};
+}
+
+namespace {
+
+// The form two paths are compared in when one does not exist: symbolic links of the part that
+// exists resolved, "." and ".." removed; the absolute lexical form if even that fails.
+std::filesystem::path comparable(const std::string& p) {
+  std::error_code ec;
+  std::filesystem::path c = std::filesystem::weakly_canonical(p, ec);
+  if (ec || c.empty()) c = std::filesystem::absolute(p, ec).lexically_normal();
+  return c;
+}
+
+}  // namespace
+
+bool same_file(const std::string& a, const std::string& b) {
+  std::error_code ea, eb;
+  if (std::filesystem::exists(a, ea) && std::filesystem::exists(b, eb)) {
+    std::error_code ec;
+    const bool same = std::filesystem::equivalent(a, b, ec);
+    if (!ec) return same;
+  }
+  return comparable(a) == comparable(b);
 }
 
 }  // namespace station::calib

@@ -27,4 +27,8 @@ std::string read_file_limited(const std::string& path, const std::string& what,
 // messages such as "is not a calibration file (it looks like a PNG image)".
 std::string binary_content_kind(const std::string& bytes);
 
+// Whether two paths name one file: by identity (device and inode) where both exist, so that links
+// count, else by their resolved forms, so that an output that does not exist yet is compared too.
+bool same_file(const std::string& a, const std::string& b);
+
 }  // namespace station::calib

@@ -1,6 +1,8 @@
 // JSON and text output of a calibration run, overlay images, and the output-path checks.
 #include "daemon/report.h"
 
+#include "calib/input_file.h"
+
 #include <stdlib.h>
 
 #include <cerrno>
@@ -333,15 +335,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The form two paths are compared in when one does not exist: symbolic links of the part that
-// exists resolved, "." and ".." removed; the absolute lexical form if even that fails.
-fs::path comparable(const std::string& p) {
-  std::error_code ec;
-  fs::path c = fs::weakly_canonical(p, ec);
-  if (ec || c.empty()) c = fs::absolute(p, ec).lexically_normal();
-  return c;
-}
-
 // "--out 'calib.yaml'", or "--report 'dir' (its left_overlay.png)" for a file in a directory.
 std::string describe(const FileUse& use) {
   std::string s = use.option + " '" + use.given + "'";
@@ -351,27 +344,17 @@ std::string describe(const FileUse& use) {
 
 }  // namespace
 
-bool same_file(const std::string& a, const std::string& b) {
-  std::error_code ea, eb;
-  if (fs::exists(a, ea) && fs::exists(b, eb)) {
-    std::error_code ec;
-    const bool same = fs::equivalent(a, b, ec);
-    if (!ec) return same;
-  }
-  return comparable(a) == comparable(b);
-}
-
 void check_outputs(const std::vector<FileUse>& inputs, const std::vector<FileUse>& outputs) {
   for (size_t i = 0; i < outputs.size(); ++i) {
     const FileUse& out = outputs[i];
     for (const FileUse& in : inputs) {
-      if (!same_file(out.path, in.path)) continue;
+      if (!calib::same_file(out.path, in.path)) continue;
       throw UsageError(describe(out) + " is the file given to " + describe(in) +
                        ": writing it would destroy that input; give " + out.option +
                        " another path");
     }
     for (size_t j = i + 1; j < outputs.size(); ++j) {
-      if (!same_file(out.path, outputs[j].path)) continue;
+      if (!calib::same_file(out.path, outputs[j].path)) continue;
       throw UsageError(describe(out) + " and " + describe(outputs[j]) +
                        " name the same file: one output would overwrite the other; give them "
                        "different paths");

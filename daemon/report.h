@@ -52,10 +52,6 @@ struct FileUse {
   std::string path;    // the file itself: `given`, or a file in it ("DIR/left_overlay.png")
 };
 
-// Whether two paths name one file: std::filesystem::equivalent where both exist (links
-// followed), else their weakly_canonical forms are equal.
-bool same_file(const std::string& a, const std::string& b);
-
 // Refuses, before any work, an output that names one of the inputs or another output. Throws
 // UsageError naming both options and their values, e.g. "--out 'left.png' is the file given to
 // --images 'left.png': writing it would destroy that input; give --out another path".

@@ -9,6 +9,7 @@
 #include <CLI/CLI.hpp>
 
 #include "calib/error.h"
+#include "calib/input_file.h"
 #include "calib/target.h"
 #include "sim/error.h"
 #include "sim/render_command.h"
@@ -119,6 +120,11 @@ int main(int argc, char** argv) {
       if (!std::isfinite(noise_px)) {
         throw station::sim::SimError("--noise-px: give a finite number of px >= 0");
       }
+      if (!pixels_out.empty() && station::calib::same_file(points_out, pixels_out)) {
+        throw station::sim::SimError("--out '" + points_out + "' and --pixels-out '" + pixels_out +
+                                     "' name the same file: one would overwrite the other; give "
+                                     "them different paths");
+      }
       return run_points(noise_px, station::sim::parse_seed(points_seed, "--seed"), points_out,
                         pixels_out);
     }
@@ -127,6 +133,17 @@ int main(int argc, char** argv) {
       if (render->count("--speckle") > 0) request.speckle_contrast = speckle;
       if (!bit_depth.empty()) request.bit_depth = std::stoi(bit_depth);
       request.seed = station::sim::parse_seed(render_seed, "--seed");
+      if (!request.rig_path.empty()) {
+        for (const char* name : {"left.png", "right.png", "left_off.png", "right_off.png",
+                                 "truth.json", "calib.yaml", "target.yaml"}) {
+          const std::string written = request.out_dir + "/" + name;
+          if (!station::calib::same_file(request.rig_path, written)) continue;
+          throw station::sim::SimError("--rig '" + request.rig_path + "' is the file --out '" +
+                                       request.out_dir + "' would write as " + name +
+                                       ": rendering would destroy it; give --out another "
+                                       "directory");
+        }
+      }
       return render_and_report(request);
     }
     station::sim::save_rig(rig_out, station::sim::default_rig());

@@ -324,6 +324,20 @@ TEST_F(Cli, ExitCodesAndMessages) {
   EXPECT_EQ(run("points --out " + dir.file("points.csv"), err), 0);
   EXPECT_EQ(run("rig --out " + dir.file("default-rig.yaml"), err), 0);
   EXPECT_NO_THROW(load_rig(dir.file("default-rig.yaml")));
+  // An output that is an input, or two outputs that are one file, are refused before any work.
+  EXPECT_EQ(run("points --out " + dir.file("p.csv") + " --pixels-out " + dir.file("./p.csv"), err),
+            2);
+  EXPECT_THAT(testing::read_text(err), HasSubstr("name the same file"));
+  EXPECT_FALSE(std::filesystem::exists(dir.file("p.csv")));
+  std::filesystem::create_directories(dir.file("r"));
+  std::filesystem::copy_file(dir.file("default-rig.yaml"), dir.file("r/calib.yaml"));
+  const std::string before = testing::read_text(dir.file("r/calib.yaml"));
+  EXPECT_EQ(
+      run("render --scene target --rig " + dir.file("r/calib.yaml") + " --out " + dir.file("r"),
+          err),
+      2);
+  EXPECT_THAT(testing::read_text(err), HasSubstr("would write as calib.yaml"));
+  EXPECT_EQ(testing::read_text(dir.file("r/calib.yaml")), before);
 }
 
 }  // namespace
