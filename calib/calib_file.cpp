@@ -94,14 +94,6 @@ const std::set<std::string>& reserved_keys() {
   return keys;
 }
 
-std::string num(double v) {
-  if (std::isnan(v)) return "nan";  // OpenCV reads .nan as -nan; the sign means nothing
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 // ---------------------------------------------------------------------------------------------
 // Semantic checks, shared by save (on the data) and load (on what was parsed).
 
@@ -129,15 +121,15 @@ std::string camera_name_problem(const std::string& name) {
 void check_std(const Checker& c, const std::string& field, double v) {
   if (std::isnan(v)) return;
   if (!std::isfinite(v)) {
-    c.fail(field,
-           "a standard deviation must be finite, or .nan if it was not computed, got " + num(v));
+    c.fail(field, "a standard deviation must be finite, or .nan if it was not computed, got " +
+                      yaml_number(v));
   }
-  if (v < 0.0) c.fail(field, "a standard deviation cannot be negative, got " + num(v));
+  if (v < 0.0) c.fail(field, "a standard deviation cannot be negative, got " + yaml_number(v));
 }
 
 void check_non_negative(const Checker& c, const std::string& field, double v) {
   c.check_finite(field, v);
-  if (v < 0.0) c.fail(field, "cannot be negative, got " + num(v));
+  if (v < 0.0) c.fail(field, "cannot be negative, got " + yaml_number(v));
 }
 
 void validate_record(const Checker& c, const CameraRecord& r) {
@@ -180,7 +172,7 @@ void validate_record(const Checker& c, const CameraRecord& r) {
 }
 
 std::string vector_text(const Eigen::Vector3d& v) {
-  return "[ " + num(v.x()) + ", " + num(v.y()) + ", " + num(v.z()) + " ]";
+  return "[ " + yaml_number(v.x()) + ", " + yaml_number(v.y()) + ", " + yaml_number(v.z()) + " ]";
 }
 
 // The two cameras must be apart, and the rig block must be the rig of the two camera poses
@@ -195,8 +187,8 @@ void check_rig_consistency(const Checker& c, const Camera& left, const Camera& r
   if (!(baseline >= min_baseline)) {
     c.fail("right.t",
            "the cameras coincide: their centres " + vector_text(cl) + " and " + vector_text(cr) +
-               " mm are " + num(baseline) + " mm apart, less than " + num(min_baseline) +
-               " mm; a stereo pair needs a baseline",
+               " mm are " + yaml_number(baseline) + " mm apart, less than " +
+               yaml_number(min_baseline) + " mm; a stereo pair needs a baseline",
            "recalibrate with `stationctl calibrate`, with images of both cameras");
   }
   const RigGeometry expected = rig_geometry(left, right);
@@ -207,7 +199,7 @@ void check_rig_consistency(const Checker& c, const Camera& left, const Camera& r
   if (r_error > kRigRotationTolerance) {
     c.fail("rig.R",
            "contradicts the camera poses (right.R left.R^T): entries differ by up to " +
-               num(r_error) + ", more than " + num(kRigRotationTolerance),
+               yaml_number(r_error) + ", more than " + yaml_number(kRigRotationTolerance),
            fix);
   }
   const double t_tolerance = kRigRelativeTolerance * scale;
@@ -215,20 +207,20 @@ void check_rig_consistency(const Checker& c, const Camera& left, const Camera& r
   if (t_error > t_tolerance) {
     c.fail("rig.t",
            "is " + vector_text(rig.t) + " mm, but the camera poses give " +
-               vector_text(expected.t) + " mm (" + num(t_error) + " mm apart, more than " +
-               num(t_tolerance) + ")",
+               vector_text(expected.t) + " mm (" + yaml_number(t_error) + " mm apart, more than " +
+               yaml_number(t_tolerance) + ")",
            fix);
   }
   if (std::abs(rig.baseline_mm - expected.baseline_mm) > t_tolerance) {
     c.fail("rig.baseline_mm",
-           "is " + num(rig.baseline_mm) + " mm, but the camera poses are " +
-               num(expected.baseline_mm) + " mm apart",
+           "is " + yaml_number(rig.baseline_mm) + " mm, but the camera poses are " +
+               yaml_number(expected.baseline_mm) + " mm apart",
            fix);
   }
   if (std::abs(rig.convergence_deg - expected.convergence_deg) > kRigConvergenceToleranceDeg) {
     c.fail("rig.convergence_deg",
-           "is " + num(rig.convergence_deg) + " deg, but the camera poses give " +
-               num(expected.convergence_deg) + " deg",
+           "is " + yaml_number(rig.convergence_deg) + " deg, but the camera poses give " +
+               yaml_number(expected.convergence_deg) + " deg",
            fix);
   }
 }

@@ -27,14 +27,6 @@ constexpr const char* kCameraModel = "pinhole";
 // double precision stays far inside it.
 constexpr double kRotationTolerance = 1e-6;
 
-std::string num(double v) {
-  if (std::isnan(v)) return "nan";  // OpenCV reads .nan as -nan; the sign means nothing
-  std::ostringstream s;
-  s.precision(10);
-  s << v;
-  return s.str();
-}
-
 std::string size_text(int rows, int cols) {
   return std::to_string(rows) + "x" + std::to_string(cols);
 }
@@ -46,6 +38,14 @@ std::string model_terms(DistortionModel model) {
 }
 
 }  // namespace
+
+std::string yaml_number(double v) {
+  if (std::isnan(v)) return "nan";  // OpenCV reads .nan as -nan; the sign means nothing
+  std::ostringstream s;
+  s.precision(10);
+  s << v;
+  return s.str();
+}
 
 // ---------------------------------------------------------------------------------------------
 // YamlChecker
@@ -67,7 +67,7 @@ void YamlChecker::fail(const std::string& field, const std::string& problem,
 }
 
 void YamlChecker::check_finite(const std::string& field, double v) const {
-  if (!std::isfinite(v)) fail(field, "must be a finite number, got " + num(v));
+  if (!std::isfinite(v)) fail(field, "must be a finite number, got " + yaml_number(v));
 }
 
 void YamlChecker::check_finite(const std::string& field, const Eigen::MatrixXd& m) const {
@@ -75,7 +75,7 @@ void YamlChecker::check_finite(const std::string& field, const Eigen::MatrixXd& 
     for (int j = 0; j < m.cols(); ++j) {
       if (!std::isfinite(m(i, j))) {
         fail(field, "entry (" + std::to_string(i) + ", " + std::to_string(j) +
-                        ") must be a finite number, got " + num(m(i, j)));
+                        ") must be a finite number, got " + yaml_number(m(i, j)));
       }
     }
   }
@@ -85,11 +85,11 @@ void YamlChecker::check_rotation(const std::string& field, const Eigen::Matrix3d
   check_finite(field, Eigen::MatrixXd(R));
   const double err = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   if (err > kRotationTolerance) {
-    fail(field,
-         "not a rotation: max |R^T R - I| = " + num(err) + " exceeds " + num(kRotationTolerance));
+    fail(field, "not a rotation: max |R^T R - I| = " + yaml_number(err) + " exceeds " +
+                    yaml_number(kRotationTolerance));
   }
   const double det = R.determinant();
-  if (det < 0.0) fail(field, "not a rotation: det(R) = " + num(det) + " (a reflection)");
+  if (det < 0.0) fail(field, "not a rotation: det(R) = " + yaml_number(det) + " (a reflection)");
 }
 
 void YamlChecker::check_map(const cv::FileNode& node, const std::string& field,
@@ -138,10 +138,10 @@ double YamlChecker::to_real(const cv::FileNode& n, const std::string& field, Val
       fail(field, where +
                       "a standard deviation must be finite, or .nan if it was not "
                       "computed, got " +
-                      num(v));
+                      yaml_number(v));
     }
   } else if (!std::isfinite(v)) {
-    fail(field, where + "must be a finite number, got " + num(v));
+    fail(field, where + "must be a finite number, got " + yaml_number(v));
   }
   return v;
 }
@@ -346,7 +346,7 @@ void open_yaml_text(const YamlChecker& c, const std::string& text, const std::st
 std::string describe_node(const cv::FileNode& n) {
   if (n.isNone()) return "nothing";
   if (n.isInt()) return "the integer " + std::to_string(static_cast<int>(n));
-  if (n.isReal()) return "the real number " + num(n.real());
+  if (n.isReal()) return "the real number " + yaml_number(n.real());
   if (n.isString()) return "the string \"" + n.string() + "\"";
   if (n.isSeq()) return "a sequence of " + std::to_string(n.size());
   if (n.isMap()) return "a map";
@@ -449,8 +449,8 @@ void validate_camera(const YamlChecker& c, const Camera& cam) {
   const Intrinsics& k = cam.intrinsics;
   const std::string km = n + ".camera_matrix";
   c.check_finite(km, Eigen::MatrixXd(k.matrix()));
-  if (!(k.fx > 0.0)) c.fail(km, "fx must be positive, got " + num(k.fx));
-  if (!(k.fy > 0.0)) c.fail(km, "fy must be positive, got " + num(k.fy));
+  if (!(k.fx > 0.0)) c.fail(km, "fx must be positive, got " + yaml_number(k.fx));
+  if (!(k.fy > 0.0)) c.fail(km, "fy must be positive, got " + yaml_number(k.fy));
   for (int i = 0; i < distortion_size(cam.model); ++i) {
     c.check_finite(n + ".distortion_coefficients", cam.dist[i]);
   }

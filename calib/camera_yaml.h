@@ -89,6 +89,9 @@ void open_yaml_text(const YamlChecker& checker, const std::string& text, const s
                     cv::FileStorage& fs);
 
 // How a node looks, for messages: "the string \"x\"", "a map", "nothing", ...
+// A number as messages about these files show it: 10 significant digits, NaN as "nan" (OpenCV
+// reads .nan as -nan; the sign means nothing).
+std::string yaml_number(double v);
 std::string describe_node(const cv::FileNode& node);
 // "parent.key", or "key" at the top level.
 std::string join_field(const std::string& parent, const std::string& key);
