@@ -99,9 +99,8 @@ const Scene& scene() {
 }
 
 StripeMethod method_of(int64_t i) { return i == 0 ? StripeMethod::kSteger : StripeMethod::kRows; }
-FitModel model_of(int64_t i) {
-  return i == 0 ? FitModel::kEllipse : (i == 1 ? FitModel::kCircleAxis : FitModel::kCylinder);
-}
+// The i-th model of the table (measure/fit_models.h).
+FitModel model_of(int64_t i) { return fit_models()[static_cast<size_t>(i)].model; }
 
 PipelineOptions options(int64_t method, int64_t model) {
   PipelineOptions o;

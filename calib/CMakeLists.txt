@@ -2,6 +2,7 @@
 add_library(station_calib
   atomic_file.cpp
   calib_file.cpp
+  calibrate_images.cpp
   camera.cpp
   camera_yaml.cpp
   correspondence_csv.cpp
@@ -20,6 +21,9 @@ add_library(station_calib
   target.cpp
   target_detect.cpp
   target_file.cpp
+  target_labels.cpp
+  target_lattice.cpp
+  target_overlay.cpp
   triangulate.cpp
 )
 add_library(station::calib ALIAS station_calib)

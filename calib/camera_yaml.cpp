@@ -415,8 +415,8 @@ Camera read_camera(const YamlChecker& c, const cv::FileNode& node, const std::st
   const std::string dist_name = c.read_string(node, name, "distortion_model");
   const auto dist_model = parse_distortion_model(dist_name);
   if (!dist_model) {
-    c.fail(name + ".distortion_model",
-           "unknown distortion model \"" + dist_name + "\": it is not paper, brown or none");
+    c.fail(name + ".distortion_model", "unknown distortion model \"" + dist_name +
+                                           "\": it is not " + distortion_model_choices());
   }
   cam.model = *dist_model;
 

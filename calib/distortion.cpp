@@ -1,51 +1,59 @@
-// Distortion model names and the pixel-to-ray inversion.
+// The distortion models' table (names, coefficients, solve scales) and the pixel-to-ray inversion.
 #include "calib/distortion.h"
+
+#include <iterator>
 
 #include <Eigen/Dense>
 
 namespace station::calib {
 
-std::string_view to_string(DistortionModel model) {
-  switch (model) {
-    case DistortionModel::kNone:
-      return "none";
-    case DistortionModel::kPaper:
-      return "paper";
-    case DistortionModel::kBrown:
-      return "brown";
+namespace {
+
+// The models' facts; their projections are normalized_to_pixel (distortion.h) and
+// pixel_to_normalized (below).
+constexpr DistortionModelInfo kModels[] = {
+    // The paper's coefficients are ~1e-9 px^-2 and their Jacobian columns ~1e8 times larger than
+    // those of the other parameters: solved in units of 1e-6 px^-2, J^T J stays well conditioned.
+    {DistortionModel::kPaper, "paper", {"k1", "k2"}, 2, 2, 1e-6},
+    {DistortionModel::kBrown, "brown", {"k1", "k2", "p1", "p2", "k3"}, 5, 2, 1.0},
+    {DistortionModel::kNone, "none", {}, 0, 0, 1.0},
+};
+
+}  // namespace
+
+std::span<const DistortionModelInfo> distortion_models() { return kModels; }
+
+const DistortionModelInfo& distortion_info(DistortionModel model) {
+  for (const auto& m : kModels) {
+    if (m.model == model) return m;
   }
-  return "none";
+  return kModels[std::size(kModels) - 1];  // not reached: every model has an entry
 }
 
+std::string distortion_model_choices() {
+  std::string text;
+  const auto n = std::size(kModels);
+  for (size_t i = 0; i < n; ++i) {
+    if (i > 0) text += i + 1 == n ? " or " : ", ";
+    text += kModels[i].name;
+  }
+  return text;
+}
+
+std::string_view to_string(DistortionModel model) { return distortion_info(model).name; }
+
 std::optional<DistortionModel> parse_distortion_model(std::string_view name) {
-  if (name == "none") return DistortionModel::kNone;
-  if (name == "paper") return DistortionModel::kPaper;
-  if (name == "brown") return DistortionModel::kBrown;
+  for (const auto& m : kModels) {
+    if (m.name == name) return m.model;
+  }
   return std::nullopt;
 }
 
-int distortion_size(DistortionModel model) {
-  switch (model) {
-    case DistortionModel::kNone:
-      return 0;
-    case DistortionModel::kPaper:
-      return 2;
-    case DistortionModel::kBrown:
-      return 5;
-  }
-  return 0;
-}
+int distortion_size(DistortionModel model) { return distortion_info(model).size; }
 
 std::vector<std::string> distortion_term_names(DistortionModel model) {
-  switch (model) {
-    case DistortionModel::kNone:
-      return {};
-    case DistortionModel::kPaper:
-      return {"k1", "k2"};
-    case DistortionModel::kBrown:
-      return {"k1", "k2", "p1", "p2", "k3"};
-  }
-  return {};
+  const DistortionModelInfo& m = distortion_info(model);
+  return {m.terms.begin(), m.terms.begin() + m.size};
 }
 
 namespace {

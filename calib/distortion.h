@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -22,8 +23,30 @@ namespace station::calib {
 //  - kNone: a pure pinhole.
 enum class DistortionModel { kNone, kPaper, kBrown };
 
+// What the rest of the code knows of a model, one entry per model in distortion.cpp's table: the
+// name table of the files and the command line, the refinement (calib/refine.cpp) and the camera
+// YAML (calib/camera_yaml.cpp) read it. The projection itself is normalized_to_pixel below and
+// its inverse pixel_to_normalized.
+struct DistortionModelInfo {
+  DistortionModel model;
+  std::string_view name;  // in the calibration and rig files and on the command line
+  // Names of the model's coefficients in storage order; the first `size` of them exist.
+  std::array<std::string_view, 5> terms;
+  int size;
+  int default_terms;  // the first this many terms are estimated unless the user names others
+  // The refinement solves for coefficient / solve_scale, so that the solver and the covariance
+  // see the coefficients in units where their Jacobian columns are like the other parameters'.
+  double solve_scale;
+};
+
+// Every model, in the order the messages list them (paper, brown, none).
+std::span<const DistortionModelInfo> distortion_models();
+const DistortionModelInfo& distortion_info(DistortionModel model);
+// "paper, brown or none": the models' names for messages.
+std::string distortion_model_choices();
+
 std::string_view to_string(DistortionModel model);
-// Parses "none", "paper" or "brown"; nullopt for anything else.
+// Parses a model's name ("none", "paper" or "brown"); nullopt for anything else.
 std::optional<DistortionModel> parse_distortion_model(std::string_view name);
 
 // Number of coefficients the model stores: none 0, paper 2 (k1 k2), brown 5 (k1 k2 p1 p2 k3).

@@ -8,6 +8,7 @@
 #include <Eigen/Dense>
 
 #include "calib/error.h"
+#include "calib/normalize.h"
 
 namespace station::calib {
 
@@ -17,23 +18,6 @@ std::string point_text(const Eigen::Vector3d& p) {
   std::ostringstream os;
   os << "(" << p.x() << ", " << p.y() << ", " << p.z() << ")";
   return os.str();
-}
-
-// Similarity that moves the centroid to the origin and makes the mean distance sqrt(dim).
-template <int D>
-Eigen::Matrix<double, D + 1, D + 1> normalizing_transform(
-    const std::vector<Eigen::Matrix<double, D, 1>>& pts) {
-  Eigen::Matrix<double, D, 1> mean = Eigen::Matrix<double, D, 1>::Zero();
-  for (const auto& p : pts) mean += p;
-  mean /= static_cast<double>(pts.size());
-  double dist = 0.0;
-  for (const auto& p : pts) dist += (p - mean).norm();
-  dist /= static_cast<double>(pts.size());
-  const double s = dist > 0.0 ? std::sqrt(static_cast<double>(D)) / dist : 1.0;
-  Eigen::Matrix<double, D + 1, D + 1> T = Eigen::Matrix<double, D + 1, D + 1>::Identity();
-  T.template topLeftCorner<D, D>() *= s;
-  T.template topRightCorner<D, 1>() = -s * mean;
-  return T;
 }
 
 }  // namespace
@@ -129,8 +113,8 @@ ProjectionMatrix estimate_projection_dlt(const Point3List& world, const Point2Li
     return P;
   }
   // Hartley-Zisserman alg. 7.1: normalise, solve A m = 0 with |m| = 1 by SVD, denormalise.
-  const Eigen::Matrix4d T = normalizing_transform<3>(world);
-  const Eigen::Matrix3d U = normalizing_transform<2>(image);
+  const Eigen::Matrix4d T = normalization<3>(world, Spread::kMeanDistance, std::sqrt(3.0)).matrix();
+  const Eigen::Matrix3d U = normalization<2>(image, Spread::kMeanDistance, std::sqrt(2.0)).matrix();
   Eigen::MatrixXd A(2 * n, 12);
   for (Eigen::Index i = 0; i < n; ++i) {
     const Eigen::Vector4d X = T * world[i].homogeneous();

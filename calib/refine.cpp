@@ -35,16 +35,17 @@ std::string_view to_string(LossKind loss) {
 
 namespace {
 
-// The paper's coefficients are ~1e-9 px^-2 and their Jacobian columns ~1e8 times larger than
-// those of the other parameters; the solver and the covariance see them in units of 1e-6 px^-2
-// so that J^T J stays well conditioned.
-constexpr double kPaperScale = 1e-6;
-
 // Reprojection residual of one world point (Ceres examples, snavely_reprojection_error.h).
 struct ReprojectionError {
   ReprojectionError(const Eigen::Vector3d& X, const Eigen::Vector2d& observed,
                     DistortionModel model, bool equal_focal)
-      : X_(X), observed_(observed), model_(model), equal_focal_(equal_focal) {}
+      : X_(X),
+        observed_(observed),
+        model_(model),
+        // The solver's coefficients are the model's over its solve scale (DistortionModelInfo).
+        terms_(distortion_info(model).size),
+        scale_(distortion_info(model).solve_scale),
+        equal_focal_(equal_focal) {}
 
   template <typename T>
   bool operator()(const T* intr, const T* dist, const T* rotation, const T* t, T* residual) const {
@@ -57,9 +58,8 @@ struct ReprojectionError {
     const T k[kIntrinsicCount] = {intr[kFx], equal_focal_ ? intr[kFx] : intr[kFy], intr[kSkew],
                                   intr[kCx], intr[kCy]};
     T d[5] = {dist[0], dist[1], dist[2], dist[3], dist[4]};
-    if (model_ == DistortionModel::kPaper) {
-      d[0] *= T(kPaperScale);
-      d[1] *= T(kPaperScale);
+    if (scale_ != 1.0) {
+      for (int i = 0; i < terms_; ++i) d[i] *= T(scale_);
     }
     T u, v;
     if (!camera_to_pixel(model_, k, d, pc, &u, &v)) return false;
@@ -77,6 +77,8 @@ struct ReprojectionError {
   Eigen::Vector3d X_;
   Eigen::Vector2d observed_;
   DistortionModel model_;
+  int terms_;
+  double scale_;
   bool equal_focal_;
 };
 
@@ -95,8 +97,9 @@ std::vector<int> free_distortion_indices(const RefineOptions& options) {
 }  // namespace
 
 std::vector<std::string> default_terms(DistortionModel model) {
-  if (model == DistortionModel::kNone) return {};
-  return {"k1", "k2"};
+  std::vector<std::string> terms = distortion_term_names(model);
+  terms.resize(distortion_info(model).default_terms);
+  return terms;
 }
 
 void validate_options(const RefineOptions& options) {
@@ -135,7 +138,7 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
   auto intr = initial.intrinsics.as_array();
   DistortionCoeffs dist{};
   const std::vector<int> free_dist = free_distortion_indices(options);
-  const double dist_scale = options.model == DistortionModel::kPaper ? kPaperScale : 1.0;
+  const double dist_scale = distortion_info(options.model).solve_scale;
   if (initial.model == options.model) {
     for (int i : free_dist) dist[i] = initial.dist[i] / dist_scale;
   }

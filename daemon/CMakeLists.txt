@@ -8,7 +8,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET GLOBAL libmodbus)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
 # The configuration file (TOML) and its validation.
-add_library(station_daemon_config config.cpp)
+add_library(station_daemon_config config.cpp config_fields.cpp config_json.cpp config_schema.cpp)
 target_link_libraries(station_daemon_config
   PUBLIC station::options station::measure station::drivers nlohmann_json::nlohmann_json
   PRIVATE tomlplusplus::tomlplusplus)
@@ -20,7 +20,14 @@ target_link_libraries(station_daemon_store
   PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
 
 # The PLC link: the register map, the handshake and the Modbus TCP / RTU server.
-add_library(station_daemon_plc plc_registers.cpp plc_link.cpp modbus_server.cpp)
+add_library(station_daemon_plc
+  plc_registers.cpp
+  plc_link.cpp
+  modbus_connections.cpp
+  modbus_reply.cpp
+  modbus_request.cpp
+  modbus_server.cpp
+)
 target_link_libraries(station_daemon_plc
   PUBLIC station::options station::measure Threads::Threads
   PRIVATE PkgConfig::MODBUS)
@@ -37,7 +44,14 @@ target_link_libraries(station_daemon_report
   PUBLIC station::options station::calib nlohmann_json::nlohmann_json)
 
 # The station: state, the measurement cycle, calibration on request; everything above joined.
-add_library(station_daemon station.cpp station_calibrate.cpp)
+add_library(station_daemon
+  station.cpp
+  station_calibrate.cpp
+  station_control.cpp
+  station_devices.cpp
+  station_jobs.cpp
+  station_status.cpp
+)
 add_library(station::daemon ALIAS station_daemon)
 target_link_libraries(station_daemon
   PUBLIC station_daemon_config station_daemon_store station_daemon_plc station_daemon_service

@@ -16,6 +16,7 @@
 
 #include "calib/calib_file.h"
 #include "calib/correspondence_csv.h"
+#include "calib/distortion.h"
 #include "calib/cross_validation.h"
 #include "calib/error.h"
 #include "calib/refine.h"
@@ -154,7 +155,7 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
   const auto model = calib::parse_distortion_model(lowercase(a.model));
   if (!model) {
     throw UsageError("--model: unknown distortion model '" + a.model +
-                     "'; choose paper, brown or none");
+                     "'; choose " + calib::distortion_model_choices());
   }
   o.model = *model;
   o.terms = a.terms_given ? parse_terms(a.terms) : calib::default_terms(o.model);
@@ -395,7 +396,7 @@ Command add_calibrate_command(CLI::App& parent) {
   app->add_option("--report", args->report_dir,
                   "with --images: write per-camera overlays (points, ids, residuals x100)")
       ->type_name("DIR");
-  app->add_option("--model", args->model, "distortion model: paper, brown or none")
+  app->add_option("--model", args->model, "distortion model: " + calib::distortion_model_choices())
       ->capture_default_str()
       ->type_name("MODEL");
   CLI::Option* terms =

@@ -163,19 +163,39 @@ void check_files(const MeasureArgs& a, size_t n_pairs) {
   check_outputs(inputs, outputs);
 }
 
+// stationctl's words for a fit model's unmet needs (measure::check_fit_needs).
+const measure::FitNeedMessages& fit_need_messages() {
+  using measure::FitModelInfo;
+  static const measure::FitNeedMessages messages{
+      [](const FitModelInfo& m) {
+        return "--model " + std::string(m.name) +
+               " needs the cylinder's axis direction: give --axis X,Y,Z (world frame of the "
+               "calibration), or use --model " +
+               measure::fit_model_names(
+                   [](const FitModelInfo& o) { return o.axis != measure::AxisUse::kRequired; });
+      },
+      [](const FitModelInfo& m, int profiles) {
+        return "--model " + std::string(m.name) +
+               " fits one section: give one --images pair, or use --model " +
+               measure::fit_model_names([&](const FitModelInfo& o) { return o.takes(profiles); }) +
+               " for " + std::to_string(profiles) + " profiles";
+      }};
+  return messages;
+}
+
 int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
   measure::PipelineOptions options;
-  const auto model = measure::parse_fit_model(a.model);
-  if (!model) {
-    throw UsageError("--model: unknown fit model '" + a.model +
-                     "'; choose ellipse, circle-axis or cylinder");
+  const measure::FitModelInfo* model = measure::find_fit_model(a.model);
+  if (model == nullptr) {
+    throw UsageError("--model: unknown fit model '" + a.model + "'; choose " +
+                     measure::fit_model_choices());
   }
-  options.model = *model;
+  options.model = model->model;
   if (!a.axis.empty()) options.fit.axis_direction = parse_axis(a.axis);
-  if (options.model == measure::FitModel::kCircleAxis && !options.fit.axis_direction) {
-    throw UsageError(
-        "--model circle-axis needs the cylinder's axis direction: give --axis X,Y,Z (world "
-        "frame of the calibration), or use --model ellipse or cylinder");
+  if (std::string why = measure::check_fit_needs(
+          *model, std::nullopt, options.fit.axis_direction.has_value(), fit_need_messages());
+      !why.empty()) {
+    throw UsageError(why);
   }
   if (a.nominal_given != a.tolerance_given) {
     throw UsageError("give --nominal MM and --tolerance MM together, or neither");
@@ -203,11 +223,11 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
         "--images pairs or once per pair: " +
         std::to_string(a.off.size()) + " files for " + std::to_string(n_pairs) + " pairs");
   }
-  if (n_pairs > 1 && options.model == measure::FitModel::kEllipse) {
-    throw UsageError(
-        "--model ellipse fits one section: give one --images pair, or use "
-        "--model circle-axis or cylinder for " +
-        std::to_string(n_pairs) + " profiles");
+  if (std::string why =
+          measure::check_fit_needs(*model, static_cast<int>(n_pairs),
+                                   options.fit.axis_direction.has_value(), fit_need_messages());
+      !why.empty()) {
+    throw UsageError(why);
   }
 
   check_files(a, n_pairs);
@@ -317,7 +337,7 @@ Command add_measure_command(CLI::App& parent) {
                   "pairs, or one per pair")
       ->expected(2, CLI::detail::expected_max_vector_size)
       ->type_name("Loff.png Roff.png");
-  app->add_option("--model", args->model, "fit: ellipse (the paper's), circle-axis, cylinder")
+  app->add_option("--model", args->model, "fit: " + measure::fit_model_choices())
       ->capture_default_str();
   app->add_option("--axis", args->axis,
                   "cylinder axis direction X,Y,Z (circle-axis; cylinder start)")

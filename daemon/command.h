@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/error.h"
+
 namespace CLI {
 class App;
 }  // namespace CLI
@@ -30,9 +32,9 @@ inline constexpr int kExitSideOutput = 4;
 
 // An option value the user got wrong; main prints it and exits with kExitUsage. Errors in data
 // and files come as calib::CalibError and get the same treatment.
-class UsageError : public std::runtime_error {
+class UsageError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit UsageError(const std::string& message) : Error(ErrorCode::kUsage, message) {}
 };
 
 // One subcommand. Each command file has an add_<name>_command(CLI::App&) that declares the

@@ -14,6 +14,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "core/error.h"
 #include "measure/fit.h"
 #include "measure/pipeline.h"
 
@@ -121,9 +122,9 @@ struct Config {
 
 // Every problem found, one per line, each naming the file and line (or the --set argument), the
 // full key, what is wrong and what to give instead.
-class ConfigError : public std::runtime_error {
+class ConfigError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit ConfigError(const std::string& message) : Error(ErrorCode::kConfig, message) {}
 };
 
 // Reads the file (at most 1 MiB), applies the overrides ("section.key=value", the part after

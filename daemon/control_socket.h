@@ -12,6 +12,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/error.h"
+
 namespace station::daemon {
 
 // Who is on the other end of a connection (SO_PEERCRED), for the handler to authorise.
@@ -27,9 +29,9 @@ struct PeerCredentials {
 using ControlHandler =
     std::function<nlohmann::json(const nlohmann::json& request, const PeerCredentials& peer)>;
 
-class ControlError : public std::runtime_error {
+class ControlError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit ControlError(const std::string& message) : Error(ErrorCode::kControl, message) {}
 };
 
 struct ControlServerOptions {

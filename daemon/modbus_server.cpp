@@ -1,131 +1,23 @@
-// ModbusServer: the request checks, the poll loop, TCP framing per client and the RTU line.
+// ModbusServer: the options' checks, opening Modbus TCP and RTU, and the one poll() loop.
 #include "daemon/modbus_server.h"
 
 #include <arpa/inet.h>
-#include <fcntl.h>
 #include <netdb.h>
 #include <netinet/in.h>
-#include <netinet/tcp.h>
 #include <poll.h>
 #include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
-#include <modbus/modbus.h>
-
 #include <algorithm>
-#include <array>
-#include <atomic>
 #include <cerrno>
-#include <cstring>
-#include <mutex>
-#include <thread>
-#include <vector>
+#include <memory>
+
+#include "daemon/modbus_server_impl.h"
 
 namespace station::daemon {
 
 namespace {
-
-using Clock = std::chrono::steady_clock;
-using std::chrono::milliseconds;
-
-constexpr int kMbapLength = 7;  // transaction id 2, protocol id 2, length 2, unit id 1
-constexpr int kMaxTcpAdu = MODBUS_TCP_MAX_ADU_LENGTH;
-constexpr int kMinMbapLengthField = 2;  // unit id and function code
-constexpr int kMaxMbapLengthField = kMaxTcpAdu - kMbapLength + 1;
-constexpr int kRtuOverhead = 3;  // slave address and CRC
-constexpr int kTcpBroadcastUnit = 0xFF;
-constexpr int kAcceptsPerWakeup = 64;  // so a flood of connections cannot starve the clients
-constexpr milliseconds kAcceptPause{100};
-constexpr milliseconds kRtuReopenPeriod{2000};
-constexpr milliseconds kMaxPollWait{1000};
-constexpr int kLogBurst = 20;  // messages per window before the rest are only counted
-constexpr std::chrono::seconds kLogWindow{10};
-
-std::string errno_text(int e) { return std::strerror(e); }
-
-// What a request asks for once it passed the checks, or the exception it gets.
-struct Check {
-  int exception = 0;       // 0 = answer it with modbus_reply
-  bool malformed = false;  // its length does not fit its function code
-  bool write = false;
-  int address = 0;
-  int count = 0;
-};
-
-int be16(const std::uint8_t* p) { return (p[0] << 8) | p[1]; }
-
-bool in_range(int address, int count, int first, int n) {
-  return address >= first && address + count <= first + n;
-}
-
-// Every check is made here so that libmodbus 3.1.6 only ever sees requests it handles well: it
-// trusts the byte counts of a request, and its own quantity errors sleep and flush the line.
-Check check_pdu(const std::uint8_t* pdu, int length) {
-  Check c;
-  const int function = pdu[0];
-  switch (function) {
-    case MODBUS_FC_READ_HOLDING_REGISTERS:
-    case MODBUS_FC_READ_INPUT_REGISTERS: {
-      if (length != 5) return {MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, true};
-      c.address = be16(pdu + 1);
-      c.count = be16(pdu + 3);
-      if (c.count < 1 || c.count > MODBUS_MAX_READ_REGISTERS) {
-        return {MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE};
-      }
-      const bool control = function == MODBUS_FC_READ_HOLDING_REGISTERS &&
-                           in_range(c.address, c.count, kControlAddress, kControlCount);
-      if (!control && !in_range(c.address, c.count, kStatusAddress, kStatusCount)) {
-        return {MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS};
-      }
-      return c;
-    }
-    case MODBUS_FC_WRITE_SINGLE_REGISTER: {
-      if (length != 5) return {MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, true};
-      c.address = be16(pdu + 1);
-      c.count = 1;
-      c.write = true;
-      if (!in_range(c.address, 1, kControlAddress, kControlCount)) {
-        return {MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS};
-      }
-      return c;
-    }
-    case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
-      if (length < 6 || length != 6 + pdu[5]) return {MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, true};
-      c.address = be16(pdu + 1);
-      c.count = be16(pdu + 3);
-      c.write = true;
-      if (c.count < 1 || c.count > MODBUS_MAX_WRITE_REGISTERS || pdu[5] != 2 * c.count) {
-        return {MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE};
-      }
-      if (!in_range(c.address, c.count, kControlAddress, kControlCount)) {
-        return {MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS};
-      }
-      return c;
-    }
-    default:
-      // Coils, diagnostics and read/write multiple (23) among them: the map has only registers,
-      // and 23 would write and read in one step that the handshake does not define.
-      return {MODBUS_EXCEPTION_ILLEGAL_FUNCTION};
-  }
-}
-
-std::string peer_name(const sockaddr_storage& ss) {
-  char host[INET6_ADDRSTRLEN] = "?";
-  int port = 0;
-  if (ss.ss_family == AF_INET) {
-    const auto* a = reinterpret_cast<const sockaddr_in*>(&ss);
-    inet_ntop(AF_INET, &a->sin_addr, host, sizeof host);
-    port = ntohs(a->sin_port);
-    return std::string(host) + ":" + std::to_string(port);
-  }
-  if (ss.ss_family == AF_INET6) {
-    const auto* a = reinterpret_cast<const sockaddr_in6*>(&ss);
-    inet_ntop(AF_INET6, &a->sin6_addr, host, sizeof host);
-    port = ntohs(a->sin6_port);
-  }
-  return "[" + std::string(host) + "]:" + std::to_string(port);
-}
 
 std::string bind_advice(int e, int port) {
   switch (e) {
@@ -194,63 +86,6 @@ void validate(const ModbusServerOptions& o) {
 }
 
 }  // namespace
-
-struct ModbusServer::Impl {
-  struct Client {
-    int fd = -1;
-    std::string peer;
-    std::array<std::uint8_t, kMaxTcpAdu> buffer{};
-    std::size_t used = 0;
-    Clock::time_point last_request;
-    bool closed = false;
-  };
-
-  Impl(PlcLink& l, ModbusServerOptions o) : link(l), options(std::move(o)) {}
-  ~Impl();
-
-  void open_tcp();
-  void open_rtu();
-  void run();
-  void run_once();
-  int poll_timeout_ms(Clock::time_point now) const;
-  void accept_clients(Clock::time_point now);
-  void service_client(Client& c, Clock::time_point now);
-  bool handle_tcp_request(Client& c, const std::uint8_t* adu, int length, Clock::time_point now);
-  void service_rtu(short revents, Clock::time_point now);
-  void lose_rtu(const std::string& why, Clock::time_point now);
-  int answer(modbus_t* ctx, const std::uint8_t* req, int req_length, const std::uint8_t* pdu,
-             int pdu_length, bool broadcast);
-  void refresh_mapping();
-  void drop(Client& c, const std::string& why);
-  void close_idle(Clock::time_point now);
-  void close_all_clients();
-  void log(const std::string& message);
-  template <typename F>
-  void count(F f) {
-    std::lock_guard lock(stats_mutex);
-    f(stats);
-  }
-
-  PlcLink& link;
-  const ModbusServerOptions options;
-  int listen_fd = -1;
-  int bound_port = 0;
-  int wake_fd = -1;
-  modbus_t* tcp = nullptr;  // used only to frame replies on each client's socket
-  modbus_t* rtu = nullptr;
-  bool rtu_open = false;
-  Clock::time_point rtu_reopen_at{};
-  modbus_mapping_t* mapping = nullptr;
-  std::vector<Client> clients;
-  Clock::time_point accept_paused_until{};
-  std::thread thread;
-  std::atomic<bool> stopping{false};
-  mutable std::mutex stats_mutex;
-  ModbusStats stats;
-  Clock::time_point log_window_start{};
-  int log_in_window = 0;
-  int log_suppressed = 0;
-};
 
 ModbusServer::Impl::~Impl() {
   close_all_clients();
@@ -442,211 +277,13 @@ void ModbusServer::Impl::run_once() {
   }
 }
 
-void ModbusServer::Impl::accept_clients(Clock::time_point now) {
-  for (int i = 0; i < kAcceptsPerWakeup; ++i) {
-    sockaddr_storage ss{};
-    socklen_t len = sizeof ss;
-    const int fd =
-        ::accept4(listen_fd, reinterpret_cast<sockaddr*>(&ss), &len, SOCK_NONBLOCK | SOCK_CLOEXEC);
-    if (fd < 0) {
-      const int e = errno;
-      if (e == EAGAIN || e == EWOULDBLOCK) return;
-      if (e == EINTR || e == ECONNABORTED || e == EPROTO) continue;
-      // Out of descriptors or memory: the pending connection stays in the backlog, and polling
-      // the listening socket again at once would only spin.
-      accept_paused_until = now + kAcceptPause;
-      log("Modbus TCP: cannot accept a connection: " + errno_text(e) +
-          "; raise the service's LimitNOFILE= or lower plc.max_clients");
-      return;
-    }
-    const std::string peer = peer_name(ss);
-    const int active = static_cast<int>(
-        std::count_if(clients.begin(), clients.end(), [](const Client& c) { return !c.closed; }));
-    if (active >= options.max_clients) {
-      // Counted and logged before the peer can see the close.
-      count([](ModbusStats& s) { ++s.clients_refused; });
-      log("Modbus TCP: refused " + peer + ": already " + std::to_string(active) +
-          " clients (plc.max_clients); close idle connections in the PLC or raise the limit");
-      ::close(fd);
-      continue;
-    }
-    // Replies are small and a PLC waits for each: no Nagle delay.
-    const int one = 1;
-    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
-    Client c;
-    c.fd = fd;
-    c.peer = peer;
-    c.last_request = now;
-    clients.push_back(std::move(c));
-    count([](ModbusStats& s) {
-      ++s.clients_accepted;
-      ++s.clients;
-    });
-  }
-}
-
-void ModbusServer::Impl::service_client(Client& c, Clock::time_point now) {
-  if (c.closed) return;
-  const ssize_t n = ::recv(c.fd, c.buffer.data() + c.used, c.buffer.size() - c.used, 0);
-  if (n == 0) {
-    drop(c, "");  // the client closed the connection
-    return;
-  }
-  if (n < 0) {
-    if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) return;
-    drop(c, "connection error: " + errno_text(errno));
-    return;
-  }
-  c.used += static_cast<std::size_t>(n);
-  // Take every request that is complete; keep a partial one for the next read.
-  while (c.used >= 6) {
-    const int protocol = be16(&c.buffer[2]);
-    const int length = be16(&c.buffer[4]);
-    if (protocol != 0 || length < kMinMbapLengthField || length > kMaxMbapLengthField) {
-      count([](ModbusStats& s) { ++s.malformed; });
-      drop(c, "sent a frame that is not Modbus TCP (protocol id " + std::to_string(protocol) +
-                  ", length " + std::to_string(length) +
-                  "; a request has protocol id 0 and length 2..254)");
-      return;
-    }
-    const std::size_t adu = 6 + static_cast<std::size_t>(length);
-    if (c.used < adu) return;
-    if (!handle_tcp_request(c, c.buffer.data(), static_cast<int>(adu), now)) {
-      drop(c, std::string("the reply could not be sent (") + modbus_strerror(errno) +
-                  "); a client must read its replies");
-      return;
-    }
-    std::memmove(c.buffer.data(), c.buffer.data() + adu, c.used - adu);
-    c.used -= adu;
-  }
-}
-
-bool ModbusServer::Impl::handle_tcp_request(Client& c, const std::uint8_t* adu, int length,
-                                            Clock::time_point now) {
-  count([](ModbusStats& s) { ++s.requests; });
-  c.last_request = now;
-  modbus_set_socket(tcp, c.fd);
-  const int unit = adu[kMbapLength - 1];
-  int rc = 0;
-  if (unit != options.unit_id && unit != 0 && unit != kTcpBroadcastUnit) {
-    // The answer of a gateway whose target does not exist, rather than a silent timeout.
-    count([](ModbusStats& s) { ++s.exceptions; });
-    rc = modbus_reply_exception(tcp, adu, MODBUS_EXCEPTION_GATEWAY_TARGET);
-  } else {
-    rc = answer(tcp, adu, length, adu + kMbapLength, length - kMbapLength, false);
-  }
-  modbus_set_socket(tcp, -1);
-  return rc >= 0;
-}
-
-int ModbusServer::Impl::answer(modbus_t* ctx, const std::uint8_t* req, int req_length,
-                               const std::uint8_t* pdu, int pdu_length, bool broadcast) {
-  const Check check = check_pdu(pdu, pdu_length);
-  if (check.malformed) count([](ModbusStats& s) { ++s.malformed; });
-  if (check.exception != 0) {
-    if (broadcast) return 0;  // nobody may answer a broadcast
-    count([](ModbusStats& s) { ++s.exceptions; });
-    return modbus_reply_exception(ctx, req, static_cast<unsigned>(check.exception));
-  }
-  if (broadcast && !check.write) return 0;
-  try {
-    // A write takes effect before its reply leaves: a PLC that reads after its write's answer
-    // (or another client) sees the write's effect. The values come from the checked PDU: FC6
-    // holds one value at byte 3, FC16 its values from byte 6 on, high byte first; a write lies
-    // wholly inside the control block (check_pdu), so it holds at most kControlCount values.
-    if (check.write && check.count >= 1 && check.count <= kControlCount) {
-      std::uint16_t values[kControlCount] = {};
-      const std::uint8_t* data = pdu[0] == MODBUS_FC_WRITE_SINGLE_REGISTER ? pdu + 3 : pdu + 6;
-      for (int i = 0; i < check.count; ++i) values[i] = be16(data + 2 * i);
-      link.write_control(check.address, values, check.count);
-    }
-    refresh_mapping();
-    return modbus_reply(ctx, req, req_length, mapping);
-  } catch (const std::exception& e) {
-    log(std::string("Modbus: a request failed inside the station: ") + e.what());
-    if (broadcast) return 0;
-    count([](ModbusStats& s) { ++s.exceptions; });
-    return modbus_reply_exception(ctx, req, MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE);
-  }
-}
-
-void ModbusServer::Impl::refresh_mapping() {
-  // Each block is copied in one locked call, so a read sees one consistent image.
-  link.read_registers(kControlAddress, kControlCount, mapping->tab_registers + kControlAddress);
-  link.read_registers(kStatusAddress, kStatusCount, mapping->tab_registers + kStatusAddress);
-  std::copy_n(mapping->tab_registers + kStatusAddress, kStatusCount, mapping->tab_input_registers);
-}
-
-void ModbusServer::Impl::service_rtu(short revents, Clock::time_point now) {
-  if (!(revents & POLLIN)) {
-    lose_rtu("the device reported an error or hang-up", now);
-    return;
-  }
-  // Room beyond the largest RTU frame: libmodbus bounds a frame by its own limit.
-  std::array<std::uint8_t, 2 * MODBUS_MAX_ADU_LENGTH> req{};
-  const int rc = modbus_receive(rtu, req.data());
-  if (rc == 0) return;  // a frame for another unit id (or that unit's reply) on a shared line
-  if (rc < 0) {
-    const int e = errno;
-    if (e == ECONNRESET || e == EIO || e == EBADF || e == ENXIO || e == ENODEV) {
-      lose_rtu(modbus_strerror(e), now);
-      return;
-    }
-    // A bad CRC, a frame cut short (ETIMEDOUT) or too long: drop the rest of it so that the
-    // next frame starts clean.
-    count([](ModbusStats& s) { ++s.malformed; });
-    modbus_flush(rtu);
-    return;
-  }
-  if (rc < kRtuOverhead + 1) {
-    count([](ModbusStats& s) { ++s.malformed; });
-    return;
-  }
-  const int unit = req[0];
-  if (unit != options.unit_id && unit != MODBUS_BROADCAST_ADDRESS) return;
-  count([](ModbusStats& s) { ++s.requests; });
-  answer(rtu, req.data(), rc, req.data() + 1, rc - kRtuOverhead, unit == MODBUS_BROADCAST_ADDRESS);
-}
-
-void ModbusServer::Impl::lose_rtu(const std::string& why, Clock::time_point now) {
-  modbus_close(rtu);
-  rtu_open = false;
-  rtu_reopen_at = now + kRtuReopenPeriod;
-  log("Modbus RTU: lost " + options.rtu_device + " (" + why + "); reopening every " +
-      std::to_string(kRtuReopenPeriod.count() / 1000) + " s: check the serial adapter");
-}
-
-void ModbusServer::Impl::drop(Client& c, const std::string& why) {
-  if (c.closed) return;
-  count([](ModbusStats& s) { --s.clients; });
-  if (!why.empty()) log("Modbus TCP: closed " + c.peer + ": " + why);
-  ::close(c.fd);
-  c.fd = -1;
-  c.closed = true;
-}
-
-void ModbusServer::Impl::close_idle(Clock::time_point now) {
-  for (Client& c : clients) {
-    if (c.closed || now - c.last_request < options.idle_timeout) continue;
-    count([](ModbusStats& s) { ++s.idle_closed; });
-    drop(c, "no complete request for " + std::to_string(options.idle_timeout.count()) +
-                " ms (the idle timeout, plc.idle_timeout_s)");
-  }
-}
-
-void ModbusServer::Impl::close_all_clients() {
-  for (Client& c : clients) {
-    if (!c.closed) ::close(c.fd);
-  }
-  clients.clear();
-  count([](ModbusStats& s) { s.clients = 0; });
-}
-
 ModbusServer::ModbusServer(PlcLink& link, ModbusServerOptions options)
     : impl_(std::make_unique<Impl>(link, std::move(options))) {
   validate(impl_->options);
   impl_->wake_fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-  if (impl_->wake_fd < 0) throw PlcError("Modbus server: eventfd failed: " + errno_text(errno));
+  if (impl_->wake_fd < 0) {
+    throw PlcError("Modbus server: eventfd failed: " + Impl::errno_text(errno));
+  }
   // Holding registers 0..117 (the gap 3..99 is refused before libmodbus sees a request) and
   // input registers 100..117.
   impl_->mapping = modbus_mapping_new_start_address(0, 0, 0, 0, 0, kStatusAddress + kStatusCount,

@@ -8,6 +8,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/error.h"
 #include "daemon/plc_link.h"
 
 namespace station::daemon {
@@ -42,9 +43,9 @@ struct ModbusStats {
   int clients = 0;  // TCP clients connected now
 };
 
-class PlcError : public std::runtime_error {
+class PlcError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit PlcError(const std::string& message) : Error(ErrorCode::kPlc, message) {}
 };
 
 class ModbusServer {

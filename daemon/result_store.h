@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "core/error.h"
 #include "measure/result.h"
 
 struct sqlite3;
@@ -19,9 +20,9 @@ namespace station::daemon {
 
 // A store that cannot be opened, a refused id, or a failed write (disk full, I/O error). The
 // message names the database file, what went wrong and what to do.
-class StoreError : public std::runtime_error {
+class StoreError : public Error {
  public:
-  using std::runtime_error::runtime_error;
+  explicit StoreError(const std::string& message) : Error(ErrorCode::kStore, message) {}
 };
 
 struct StoredResult {

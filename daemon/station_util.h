@@ -7,29 +7,33 @@
 #include <ctime>
 #include <memory>
 #include <string>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 
 #include "daemon/config.h"
 #include "daemon/station.h"
-#include "drivers/camera.h"
-#include "drivers/laser.h"
-#include "drivers/stereo_capture.h"
-#include "drivers/trigger_output.h"
+#include "drivers/station_devices.h"
+#include "measure/pipeline.h"
 
 namespace station::daemon {
 
-// The devices the station loop owns; opened and closed as a whole.
-struct Station::Devices {
-  std::unique_ptr<drivers::TriggerOutput> trigger_output;
-  std::unique_ptr<drivers::Laser> laser;
-  std::unique_ptr<drivers::Camera> left, right;
-  std::unique_ptr<drivers::StereoCapture> stereo;
+// The devices the station loop owns; opened and closed as a whole (station_devices.cpp).
+struct Station::Devices : drivers::StationDevices {
+  explicit Devices(drivers::StationDevices opened) : StationDevices(std::move(opened)) {}
 };
 
 namespace detail {
 
 using nlohmann::json;
+
+// The measurement's options; the stripe stage's levels follow the cameras' bit depth. Throws
+// MeasureError for options the pipeline refuses (station_jobs.cpp).
+measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c);
+
+// The fault a device failure of this kind puts the station in (docs/register-map.md); defined
+// in station_devices.cpp.
+FaultCode fault_of(drivers::ErrorKind kind);
 
 inline std::string compact_utc(std::chrono::system_clock::time_point t) {
   const std::time_t s = std::chrono::system_clock::to_time_t(t);

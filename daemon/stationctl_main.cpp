@@ -6,20 +6,40 @@
 
 #include <CLI/CLI.hpp>
 
-#include "calib/error.h"
+#include "core/error.h"
 #include "daemon/cmd_calibrate.h"
 #include "daemon/cmd_history.h"
 #include "daemon/cmd_measure.h"
 #include "daemon/cmd_online.h"
 #include "daemon/cmd_triangulate.h"
 #include "daemon/command.h"
-#include "daemon/control_socket.h"
-#include "measure/error.h"
 
 namespace {
 
+using station::ErrorCode;
 using station::daemon::kExitFailure;
 using station::daemon::kExitUsage;
+
+// The exit status of an error that reached main (docs/operations.md, "Exit codes"): the user's
+// options, files and data give 2, stationd's refusal 1; -1 for the other codes, which are
+// reported as unexpected (1), as any other exception.
+int exit_status(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::kCalib:
+    case ErrorCode::kMeasure:
+    case ErrorCode::kUsage:
+      return kExitUsage;
+    case ErrorCode::kControl:
+      return kExitFailure;
+    case ErrorCode::kSim:
+    case ErrorCode::kDevice:
+    case ErrorCode::kConfig:
+    case ErrorCode::kStore:
+    case ErrorCode::kPlc:
+      break;
+  }
+  return -1;
+}
 
 int run(int argc, char** argv) {
   CLI::App app{
@@ -77,18 +97,10 @@ int run(int argc, char** argv) {
 int main(int argc, char** argv) {
   try {
     return run(argc, argv);
-  } catch (const station::calib::CalibError& e) {
-    std::cerr << "stationctl: " << e.what() << "\n";
-    return kExitUsage;
-  } catch (const station::measure::MeasureError& e) {
-    std::cerr << "stationctl: " << e.what() << "\n";
-    return kExitUsage;
-  } catch (const station::daemon::ControlError& e) {
-    std::cerr << "stationctl: " << e.what() << "\n";
-    return kExitFailure;
-  } catch (const station::daemon::UsageError& e) {
-    std::cerr << "stationctl: " << e.what() << "\n";
-    return kExitUsage;
+  } catch (const station::Error& e) {
+    const int status = exit_status(e.code());
+    std::cerr << "stationctl: " << (status < 0 ? "unexpected error: " : "") << e.what() << "\n";
+    return status < 0 ? kExitFailure : status;
   } catch (const std::exception& e) {
     std::cerr << "stationctl: unexpected error: " << e.what() << "\n";
     return kExitFailure;

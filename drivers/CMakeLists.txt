@@ -9,6 +9,7 @@ add_library(station_drivers
   laser_safety.cpp
   recording_laser.cpp
   registry.cpp
+  station_devices.cpp
   stereo_capture.cpp
 )
 add_library(station::drivers ALIAS station_drivers)
@@ -29,6 +30,7 @@ if(STATION_WITH_ARAVIS)
   pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
   target_sources(station_drivers PRIVATE
     aravis/aravis_camera.cpp
+    aravis/aravis_connection.cpp
     aravis/aravis_error.cpp
     aravis/gvcp_probe.cpp
   )

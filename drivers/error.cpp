@@ -38,6 +38,8 @@ std::string compose(const std::string& device, const std::string& message) {
 }  // namespace
 
 DeviceError::DeviceError(ErrorKind kind, std::string device, const std::string& message)
-    : std::runtime_error(compose(device, message)), kind_(kind), device_(std::move(device)) {}
+    : Error(ErrorCode::kDevice, compose(device, message)),
+      kind_(kind),
+      device_(std::move(device)) {}
 
 }  // namespace station::drivers

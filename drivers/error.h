@@ -1,9 +1,10 @@
 // DeviceError: the one exception type of the drivers, with a kind a program can branch on.
 #pragma once
 
-#include <stdexcept>
 #include <string>
 #include <string_view>
+
+#include "core/error.h"
 
 namespace station::drivers {
 
@@ -25,8 +26,8 @@ enum class ErrorKind {
 std::string_view to_string(ErrorKind kind);
 
 // Thrown by every driver call that fails for a reason outside the program: the message names the
-// device and says what a technician can check or change.
-class DeviceError : public std::runtime_error {
+// device and says what a technician can check or change. Its code is ErrorCode::kDevice.
+class DeviceError : public Error {
  public:
   DeviceError(ErrorKind kind, std::string device, const std::string& message);
 

@@ -20,14 +20,15 @@
 #include "drivers/error.h"
 #include "drivers/laser.h"
 #include "drivers/registry.h"
+#include "drivers/station_devices.h"
 #include "drivers/stereo_capture.h"
 
 namespace {
 
 using station::drivers::Camera;
-using station::drivers::CameraConfig;
 using station::drivers::DeviceError;
 using station::drivers::ErrorKind;
+using station::drivers::StationDevice;
 
 constexpr int kExitCyclesFailed = 1;
 constexpr int kExitBadInput = 2;
@@ -109,15 +110,10 @@ void add_backend_options(const char* option, const std::vector<std::string>& ite
   }
 }
 
-// Opens a device, naming the command-line option of a backend the registry does not know.
-template <typename Open>
-auto open_from_option(const char* option, const std::string& value, Open open) {
-  try {
-    return open();
-  } catch (const DeviceError& e) {
-    if (e.kind() != ErrorKind::kNotFound || !e.device().empty()) throw;
-    throw DeviceError(e.kind(), "", std::string(option) + " " + value + ": " + e.what());
-  }
+// Names the command-line option of a backend the registry does not know.
+void blame_option(const char* option, const std::string& value, const DeviceError& e) {
+  if (e.kind() != ErrorKind::kNotFound || !e.device().empty()) return;
+  throw DeviceError(e.kind(), "", std::string(option) + " " + value + ": " + e.what());
 }
 
 std::string join(const std::vector<std::string>& items) {
@@ -161,30 +157,34 @@ int run(const Options& o) {
   station::drivers::BackendOptions right_options = left_options;
   add_backend_options("--left-option", o.left_options, left_options);
   add_backend_options("--right-option", o.right_options, right_options);
-  CameraConfig config;
-  config.pixel_format = station::drivers::parse_pixel_format(o.pixel_format);
-  config.exposure_us = o.exposure_us;
-  config.gain_db = o.gain;
-  config.roi = parse_roi(o.roi);
-  station::drivers::StereoCaptureConfig stereo_config;
-  stereo_config.grab_timeout = std::chrono::milliseconds(o.timeout_ms);
-  stereo_config.max_skew = std::chrono::microseconds(o.max_skew_us);
-  std::unique_ptr<station::drivers::TriggerOutput> trigger_output;
+  station::drivers::StationDeviceSpecs specs;
+  specs.camera_backend = o.backend;
+  specs.left = o.left;
+  specs.right = o.right;
+  specs.left_options = std::move(left_options);
+  specs.right_options = std::move(right_options);
+  specs.laser = o.laser;
+  specs.camera.pixel_format = station::drivers::parse_pixel_format(o.pixel_format);
+  specs.camera.exposure_us = o.exposure_us;
+  specs.camera.gain_db = o.gain;
+  specs.camera.roi = parse_roi(o.roi);
+  specs.stereo.grab_timeout = std::chrono::milliseconds(o.timeout_ms);
+  specs.stereo.max_skew = std::chrono::microseconds(o.max_skew_us);
+  specs.warmup_pairs = o.warmup;
   if (o.trigger == "hardware") {
     if (o.trigger_output.empty()) {
       throw DeviceError(ErrorKind::kConfig, "",
                         "--trigger hardware needs --trigger-output: the line wired to both "
                         "cameras' trigger inputs (gpiod:CHIP:LINE, or sim with --backend sim)");
     }
-    trigger_output = open_from_option("--trigger-output", o.trigger_output, [&] {
-      return station::drivers::open_trigger_output(o.trigger_output);
-    });
-    config.trigger = station::drivers::TriggerMode::kHardware;
-    stereo_config.trigger = station::drivers::StereoTrigger::kHardware;
-    stereo_config.trigger_output = trigger_output.get();
-  } else {
-    config.trigger = station::drivers::TriggerMode::kSoftware;
+    specs.trigger_output = o.trigger_output;
   }
+  specs.on_open_error = [&o](StationDevice which, const DeviceError& e) {
+    if (which == StationDevice::kTriggerOutput)
+      blame_option("--trigger-output", o.trigger_output, e);
+    if (which == StationDevice::kLaser) blame_option("--laser", o.laser, e);
+    if (which == StationDevice::kLeftCamera) blame_option("--backend", o.backend, e);
+  };
 
   // Before any device: a typo in --out should not cost a run of cycles.
   if (!o.out_dir.empty()) {
@@ -198,31 +198,12 @@ int run(const Options& o) {
     }
   }
 
-  // The laser first: if it cannot be driven there is no point in opening cameras.
-  std::unique_ptr<station::drivers::Laser> laser;
-  if (!o.laser.empty()) {
-    laser =
-        open_from_option("--laser", o.laser, [&] { return station::drivers::open_laser(o.laser); });
-  }
-
-  auto left = open_from_option("--backend", o.backend, [&] {
-    return station::drivers::open_camera(o.backend, o.left, left_options);
-  });
-  auto right = station::drivers::open_camera(o.backend, o.right, right_options);
-  for (Camera* camera : {left.get(), right.get()}) {
-    camera->configure(config);
-    camera->start();
-  }
-  station::drivers::StereoCapture stereo(*left, *right, stereo_config);
-  // Many cameras deliver their first frame after AcquisitionStart late or with old settings:
-  // pairs taken and thrown away before the measured cycles.
-  for (int i = 0; i < o.warmup; ++i) {
-    try {
-      stereo.capture();
-    } catch (const DeviceError& e) {
-      if (e.kind() != ErrorKind::kDesync && e.kind() != ErrorKind::kDroppedFrame) throw;
-    }
-  }
+  // The trigger output, the laser, then the cameras, warmed up (drivers/station_devices.h).
+  station::drivers::StationDevices devices = station::drivers::open_station_devices(specs);
+  Camera* const left = devices.left.get();
+  Camera* const right = devices.right.get();
+  station::drivers::Laser* const laser = devices.laser.get();
+  station::drivers::StereoCapture& stereo = *devices.stereo;
   // The report covers the measured cycles only.
   const station::drivers::StereoStatistics after_warmup = stereo.statistics();
   const station::drivers::CameraStatistics left_after_warmup = left->statistics();
@@ -235,7 +216,7 @@ int run(const Options& o) {
   std::vector<std::string> problems;
   const auto t0 = std::chrono::steady_clock::now();
   for (int cycle = 0; cycle < o.cycles; ++cycle) {
-    station::drivers::CycleResult r = station::drivers::run_capture_cycle(stereo, laser.get());
+    station::drivers::CycleResult r = station::drivers::run_capture_cycle(stereo, laser);
     if (r.ok()) {
       ++good;
       worst_skew_ns = std::max(
@@ -252,7 +233,7 @@ int run(const Options& o) {
   }
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  for (Camera* camera : {left.get(), right.get()}) camera->stop();
+  for (Camera* camera : {left, right}) camera->stop();
 
   nlohmann::json report;
   report["backend"] = o.backend;

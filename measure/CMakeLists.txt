@@ -5,13 +5,19 @@ add_library(station_measure
   fit_circle_axis.cpp
   fit_cylinder.cpp
   fit_ellipse.cpp
+  fit_models.cpp
   pairing.cpp
   pipeline.cpp
   plane.cpp
   robust_least_squares.cpp
   result.cpp
-  stripe.cpp
+  stripe_cleaning.cpp
   stripe_columns.cpp
+  stripe_levels.cpp
+  stripe_local_fit.cpp
+  stripe_methods.cpp
+  stripe_options.cpp
+  stripe_polylines.cpp
   stripe_steger.cpp
   triangulate_pairs.cpp
 )

@@ -1,4 +1,4 @@
-// Fit model names, options, dispatch and the helpers shared by the three fits.
+// Fit options, dispatch by model or name, and the helpers shared by the fits.
 #include "measure/fit.h"
 
 #include <algorithm>
@@ -8,31 +8,9 @@
 
 #include "measure/cylinder_section.h"
 #include "measure/error.h"
-#include "measure/fit_circle_axis.h"
-#include "measure/fit_cylinder.h"
 #include "measure/fit_detail.h"
-#include "measure/fit_ellipse.h"
 
 namespace station::measure {
-
-std::string_view to_string(FitModel model) {
-  switch (model) {
-    case FitModel::kEllipse:
-      return "ellipse";
-    case FitModel::kCircleAxis:
-      return "circle-axis";
-    case FitModel::kCylinder:
-      return "cylinder";
-  }
-  return "ellipse";
-}
-
-std::optional<FitModel> parse_fit_model(std::string_view name) {
-  if (name == "ellipse") return FitModel::kEllipse;
-  if (name == "circle-axis") return FitModel::kCircleAxis;
-  if (name == "cylinder") return FitModel::kCylinder;
-  return std::nullopt;
-}
 
 void validate(const FitOptions& o) {
   auto fail = [](const char* field, const char* what) {
@@ -54,49 +32,48 @@ void validate(const FitOptions& o) {
   }
 }
 
+namespace {
+
+// fit_profiles' words for a model's unmet needs (check_fit_needs).
+const FitNeedMessages& library_messages() {
+  static const FitNeedMessages messages{
+      [](const FitModelInfo& m) {
+        return "the " + std::string(m.name) +
+               " model needs the axis direction; configure it or use " +
+               fit_model_names([](const FitModelInfo& o) { return o.axis == AxisUse::kUnused; });
+      },
+      [](const FitModelInfo& m, int profiles) {
+        if (profiles < m.min_profiles) return std::string("no profiles to fit: give at least one");
+        return "the " + std::string(m.name) +
+               " model fits exactly one profile (one laser plane); use " +
+               fit_model_names([](const FitModelInfo& o) {
+                 return o.max_profiles > 1 && o.axis != AxisUse::kRequired;
+               }) +
+               " for several";
+      }};
+  return messages;
+}
+
+}  // namespace
+
 FitResult fit_profiles(FitModel model, std::span<const calib::Point3List> profiles,
                        const FitOptions& options) {
   validate(options);
-  switch (model) {
-    case FitModel::kEllipse:
-      if (profiles.size() != 1) {
-        return detail::invalid_result(model,
-                                      "the ellipse model fits exactly one profile (one laser "
-                                      "plane); use cylinder for several",
-                                      0);
-      }
-      return fit_ellipse(profiles[0], options);
-    case FitModel::kCircleAxis: {
-      if (!options.axis_direction) {
-        return detail::invalid_result(
-            model, "the circle-axis model needs the axis direction; configure it or use ellipse",
-            0);
-      }
-      if (profiles.size() == 1) {
-        return fit_circle_axis(profiles[0], *options.axis_direction, options);
-      }
-      calib::Point3List all;
-      std::vector<int> sizes;
-      for (const auto& p : profiles) {
-        all.insert(all.end(), p.begin(), p.end());
-        sizes.push_back(static_cast<int>(p.size()));
-      }
-      return fit_circle_axis(all, *options.axis_direction, options, sizes);
-    }
-    case FitModel::kCylinder:
-      return fit_cylinder(profiles, options);
-  }
-  return detail::invalid_result(model, "unknown model", 0);
+  const FitModelInfo& info = fit_model_info(model);
+  const std::string why = check_fit_needs(info, static_cast<int>(profiles.size()),
+                                          options.axis_direction.has_value(), library_messages());
+  if (!why.empty()) return detail::invalid_result(model, why, 0);
+  return info.fit(profiles, options);
 }
 
 FitResult fit_by_name(std::string_view model, std::span<const calib::Point3List> profiles,
                       const FitOptions& options) {
-  const auto m = parse_fit_model(model);
-  if (!m) {
-    throw MeasureError("unknown fit model '" + std::string(model) +
-                       "'; choose ellipse, circle-axis or cylinder");
+  const FitModelInfo* info = find_fit_model(model);
+  if (info == nullptr) {
+    throw MeasureError("unknown fit model '" + std::string(model) + "'; choose " +
+                       fit_model_choices());
   }
-  return fit_profiles(*m, profiles, options);
+  return fit_profiles(info->model, profiles, options);
 }
 
 namespace detail {

@@ -1,4 +1,5 @@
-// Section fits of the triangulated stripe: shared options and result, and choice by name.
+// Section fits of the triangulated stripe: shared options and result, and the fit by model or name
+// (the models: measure/fit_models.h).
 #pragma once
 
 #include <limits>
@@ -12,22 +13,9 @@
 #include "calib/dlt.h"
 #include "calib/refine.h"
 #include "measure/cylinder_section.h"
+#include "measure/fit_models.h"
 
 namespace station::measure {
-
-// The three models (docs/measurement.md compares them):
-//  - kEllipse: the seed paper's method (sec. 4.2): the laser plane cuts the cylinder in an
-//    ellipse, whose minor axis is the diameter. Needs nothing but the points, and is the least
-//    precise on a partial arc: all five ellipse parameters come from the same arc.
-//  - kCircleAxis: the axis direction is known (the fixture holds the part): the points are
-//    projected along it onto a plane normal to it, where they lie on a circle of the part's
-//    radius. Three parameters instead of five, and about five times tighter on a partial arc
-//    (docs/measurement.md, "Fits").
-//  - kCylinder: axis and radius fitted jointly to one or more profiles, for when the axis is not
-//    known; with several profiles along the part it also measures the axis.
-enum class FitModel { kEllipse, kCircleAxis, kCylinder };
-std::string_view to_string(FitModel model);  // "ellipse", "circle-axis", "cylinder"
-std::optional<FitModel> parse_fit_model(std::string_view name);
 
 struct FitOptions {
   // Robust loss of the geometric fit; it bends at loss_scale_sigmas robust sigmas, the sigma
@@ -109,7 +97,8 @@ struct FitResult {
   bool converged = true;
 };
 
-// Fits one model. ellipse takes exactly one profile; circle-axis and cylinder take one or more.
+// Fits one model; invalid, with the reason, for a profile count or a missing axis the model does
+// not take (its FitModelInfo).
 FitResult fit_profiles(FitModel model, std::span<const calib::Point3List> profiles,
                        const FitOptions& options);
 

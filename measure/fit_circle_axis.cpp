@@ -8,6 +8,7 @@
 #include <ceres/ceres.h>
 #include <Eigen/Dense>
 
+#include "calib/normalize.h"
 #include "measure/fit_detail.h"
 #include "measure/plane.h"
 
@@ -89,19 +90,14 @@ constexpr double kWeightSectorDeg = 2.0;
 }  // namespace
 
 std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points) {
-  const int n = static_cast<int>(points.size());
-  if (n < 3) return std::nullopt;
-  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
-  for (const auto& p : points) mean += p;
-  mean /= n;
-  double ms = 0.0;
-  for (const auto& p : points) ms += (p - mean).squaredNorm();
-  if (!(ms > 0.0)) return std::nullopt;
-  const double k = std::sqrt(n / ms);
+  if (points.size() < 3) return std::nullopt;
+  // Centred and scaled so that the RMS distance from the centroid is 1.
+  const auto norm = calib::normalization<2>(points, calib::Spread::kRms, 1.0);
+  if (!norm.spread) return std::nullopt;
   Eigen::Matrix3d AtA = Eigen::Matrix3d::Zero();
   Eigen::Vector3d Atb = Eigen::Vector3d::Zero();
   for (const auto& p : points) {
-    const Eigen::Vector2d q = k * (p - mean);
+    const Eigen::Vector2d q = norm.apply(p);
     const Eigen::Vector3d a(q.x(), q.y(), 1.0);
     AtA += a * a.transpose();
     Atb -= a * q.squaredNorm();
@@ -112,7 +108,7 @@ std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points)
   const Eigen::Vector2d centre(-0.5 * def(0), -0.5 * def(1));
   const double r2 = centre.squaredNorm() - def(2);
   if (!(r2 > 0.0) || !std::isfinite(r2)) return std::nullopt;
-  return Circle2d{mean + centre / k, std::sqrt(r2) / k};
+  return Circle2d{norm.unapply(centre), std::sqrt(r2) / norm.scale};
 }
 
 FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
@@ -216,6 +212,21 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
                     "the circle fit's covariance could not be computed (degenerate points)",
                     &result);
   return result;
+}
+
+FitResult fit_circle_axis_profiles(std::span<const calib::Point3List> profiles,
+                                   const FitOptions& options) {
+  if (!options.axis_direction) {
+    return detail::invalid_result(FitModel::kCircleAxis, "the axis direction is not given", 0);
+  }
+  if (profiles.size() == 1) return fit_circle_axis(profiles[0], *options.axis_direction, options);
+  calib::Point3List all;
+  std::vector<int> sizes;
+  for (const auto& p : profiles) {
+    all.insert(all.end(), p.begin(), p.end());
+    sizes.push_back(static_cast<int>(p.size()));
+  }
+  return fit_circle_axis(all, *options.axis_direction, options, sizes);
 }
 
 }  // namespace station::measure

@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 
+#include "calib/dlt.h"
 #include "measure/fit.h"
 
 namespace station::measure {
@@ -32,5 +33,10 @@ std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points)
 FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
                           const Eigen::Vector3d& axis_direction, const FitOptions& options,
                           std::span<const int> profile_sizes = {});
+
+// The same as the circle-axis FitFunction (measure/fit_models.h): all the profiles' points
+// together, about options.axis_direction (required).
+FitResult fit_circle_axis_profiles(std::span<const calib::Point3List> profiles,
+                                   const FitOptions& options);
 
 }  // namespace station::measure

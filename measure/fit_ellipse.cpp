@@ -9,6 +9,7 @@
 
 #include <Eigen/Dense>
 
+#include "calib/normalize.h"
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_detail.h"
 #include "measure/plane.h"
@@ -23,10 +24,11 @@ namespace {
 // the nearest point the distance is stationary in it, so the derivative with respect to the
 // ellipse is exact without differentiating the search (the envelope theorem), and the residual
 // needs no per-point parameter block. The Jacobian is written out (it is what autodiff gave,
-// at a fifth of the cost: bench_measure, BM_Fit/0).
+// at a fifth of the cost: bench_measure, BM_Fit/0). The semi-axes enter as |a| and |b|, so that
+// a step through zero stays an ellipse (the solver has no bounds).
 class EllipseResiduals final : public detail::ResidualModel {
  public:
-  explicit EllipseResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts) {}
+  explicit EllipseResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts), feet_(pts.size()) {}
 
   // Each residual (and its Jacobian row) times its weight; empty: all 1.
   void set_weights(std::span<const double> weights) { weights_ = weights; }
@@ -37,15 +39,22 @@ class EllipseResiduals final : public detail::ResidualModel {
   bool evaluate(const double* e, double* r, double* jacobian) override {
     const double c = std::cos(e[4]);
     const double s = std::sin(e[4]);
-    const double a = e[2];
-    const double b = e[3];
-    for (size_t i = 0; i < pts_.size(); ++i) {
+    const double a = std::abs(e[2]);
+    const double b = std::abs(e[3]);
+    const double sign_a = e[2] < 0.0 ? -1.0 : 1.0;
+    const double sign_b = e[3] < 0.0 ? -1.0 : 1.0;
+    // The solver evaluates the Jacobian at the point whose residuals it has just accepted: the
+    // feet found there are kept.
+    const bool same = feet_valid_ && std::equal(e, e + 5, feet_at_);
+    const size_t n = pts_.size();
+    for (size_t i = 0; i < n; ++i) {
       const double dx = pts_[i].x() - e[0];
       const double dy = pts_[i].y() - e[1];
       const double u = c * dx + s * dy;
       const double v = -s * dx + c * dy;
-      double ct, st;
-      ellipse_foot_point(u, v, a, b, &ct, &st);
+      if (!same) ellipse_foot_point(u, v, a, b, &feet_[i].x(), &feet_[i].y());
+      const double ct = feet_[i].x();
+      const double st = feet_[i].y();
       // Outward unit normal at the foot.
       const double nx = b * ct;
       const double ny = a * st;
@@ -54,28 +63,26 @@ class EllipseResiduals final : public detail::ResidualModel {
       r[i] = w * ((u - a * ct) * nx + (v - b * st) * ny) / norm;
       if (jacobian == nullptr) continue;
       // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
-      // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u).
+      // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u). Column-major.
       const double Nx = w * nx / norm;
       const double Ny = w * ny / norm;
-      double* row = jacobian + 5 * i;
-      row[0] = -c * Nx + s * Ny;
-      row[1] = -s * Nx - c * Ny;
-      row[2] = -Nx * ct;
-      row[3] = -Ny * st;
-      row[4] = Nx * v - Ny * u;
+      jacobian[i] = -c * Nx + s * Ny;
+      jacobian[n + i] = -s * Nx - c * Ny;
+      jacobian[2 * n + i] = -Nx * ct * sign_a;
+      jacobian[3 * n + i] = -Ny * st * sign_b;
+      jacobian[4 * n + i] = Nx * v - Ny * u;
     }
+    std::copy(e, e + 5, feet_at_);
+    feet_valid_ = true;
     return true;
-  }
-
-  // The semi-axes stay positive.
-  void project(double* e) const override {
-    e[2] = std::max(e[2], 1e-9);
-    e[3] = std::max(e[3], 1e-9);
   }
 
  private:
   std::span<const Eigen::Vector2d> pts_;
   std::span<const double> weights_;
+  std::vector<Eigen::Vector2d> feet_;  // (cos t, sin t) of each point's foot at feet_at_
+  double feet_at_[5] = {0, 0, 0, 0, 0};
+  bool feet_valid_ = false;
 };
 
 std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) {
@@ -179,23 +186,19 @@ double ellipse_foot_parameter(double u, double v, double a, double b) {
 }
 
 std::optional<Ellipse2d> fit_ellipse_direct(std::span<const Eigen::Vector2d> points) {
-  const int n = static_cast<int>(points.size());
-  if (n < 5) return std::nullopt;
-  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
-  for (const auto& p : points) mean += p;
-  mean /= n;
-  double ms = 0.0;
-  for (const auto& p : points) ms += (p - mean).squaredNorm();
-  if (!(ms > 0.0)) return std::nullopt;
-  const double k = std::sqrt(2.0 * n / ms);  // scaled so the RMS distance is sqrt(2)
+  if (points.size() < 5) return std::nullopt;
+  // Centred and scaled so that the RMS distance from the centroid is sqrt(2).
+  const auto norm = calib::normalization<2>(points, calib::Spread::kRms, std::sqrt(2.0));
+  if (!norm.spread) return std::nullopt;
   // Halir & Flusser: the design matrix split into its quadratic part D1 and linear part D2, and
   // the scatter matrices S1 = D1'D1, S2 = D1'D2, S3 = D2'D2.
   Eigen::Matrix3d S1 = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d S2 = Eigen::Matrix3d::Zero();
   Eigen::Matrix3d S3 = Eigen::Matrix3d::Zero();
   for (const auto& p : points) {
-    const double x = k * (p.x() - mean.x());
-    const double y = k * (p.y() - mean.y());
+    const Eigen::Vector2d q = norm.apply(p);
+    const double x = q.x();
+    const double y = q.y();
     const Eigen::Vector3d d1(x * x, x * y, y * y);
     const Eigen::Vector3d d2(x, y, 1.0);
     S1 += d1 * d1.transpose();
@@ -226,9 +229,9 @@ std::optional<Ellipse2d> fit_ellipse_direct(std::span<const Eigen::Vector2d> poi
   q << a1, T * a1;
   auto e = conic_to_ellipse(q);
   if (!e) return std::nullopt;
-  e->centre = mean + e->centre / k;
-  e->a /= k;
-  e->b /= k;
+  e->centre = norm.unapply(e->centre);
+  e->a /= norm.scale;
+  e->b /= norm.scale;
   return e;
 }
 
@@ -284,6 +287,9 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     if (!summary.usable) {
       return detail::invalid_result(model, "the ellipse fit failed: " + summary.message, n);
     }
+    // The ellipse of |a| and |b| (EllipseResiduals).
+    e[2] = std::abs(e[2]);
+    e[3] = std::abs(e[3]);
     result.iterations += summary.iterations;
     result.converged = result.converged && summary.converged;
     cost = summary.cost;
@@ -351,6 +357,11 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
                     "the ellipse fit's covariance could not be computed (degenerate points)",
                     &result);
   return result;
+}
+
+FitResult fit_ellipse_profiles(std::span<const calib::Point3List> profiles,
+                               const FitOptions& options) {
+  return fit_ellipse(profiles.front(), options);
 }
 
 }  // namespace station::measure

@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 
+#include "calib/dlt.h"
 #include "measure/fit.h"
 
 namespace station::measure {
@@ -34,9 +35,13 @@ void ellipse_foot_point(double u, double v, double a, double b, double* cos_t, d
 
 // The paper's method (sec. 4.2): the plane through the points (fit_plane_robust), the direct
 // ellipse in it as the start, then the orthogonal distances to the ellipse minimised over centre,
-// semi-axes and angle under a robust loss (detail::solve_robust). The diameter is the minor axis
-// 2b and its uncertainty comes from the 5 x 5 covariance. Invalid, with the reason, for too few
-// points, collinear points, a lit arc under min_arc_deg or a failed fit.
+// semi-axes and angle under a robust loss (detail::solve_robust, ceres::TinySolver). The diameter
+// is the minor axis 2b and its uncertainty comes from the 5 x 5 covariance. Invalid, with the
+// reason, for too few points, collinear points, a lit arc under min_arc_deg or a failed fit.
 FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions& options);
+
+// The same as the ellipse's FitFunction (measure/fit_models.h): of the one profile it takes.
+FitResult fit_ellipse_profiles(std::span<const calib::Point3List> profiles,
+                               const FitOptions& options);
 
 }  // namespace station::measure

@@ -10,8 +10,8 @@
 
 #include "measure/error.h"
 #include "measure/plane.h"
-#include "measure/stripe_columns.h"
-#include "measure/stripe_steger.h"
+#include "measure/stripe_extractor.h"
+#include "measure/stripe_methods.h"
 
 namespace station::measure {
 
@@ -21,6 +21,25 @@ using Clock = std::chrono::steady_clock;
 
 double ms_since(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+// The pipeline's words for a fit model's unmet needs (check_fit_needs).
+const FitNeedMessages& fit_need_messages() {
+  static const FitNeedMessages messages{
+      [](const FitModelInfo& m) {
+        return "the " + std::string(m.name) +
+               " fit needs the part's axis direction (world coordinates); configure it or "
+               "choose the " +
+               fit_model_names([](const FitModelInfo& o) { return o.axis != AxisUse::kRequired; }) +
+               " model";
+      },
+      [](const FitModelInfo& m, int profiles) {
+        return "the " + std::string(m.name) +
+               " model fits one section, from one pair of frames; use " +
+               fit_model_names([&](const FitModelInfo& o) { return o.takes(profiles); }) + " for " +
+               std::to_string(profiles) + " profiles";
+      }};
+  return messages;
 }
 
 bool same_camera(const calib::Camera& a, const calib::Camera& b) {
@@ -118,20 +137,14 @@ void validate(const PipelineOptions& o) {
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
-  if (o.model == FitModel::kCircleAxis && !o.fit.axis_direction) {
-    throw MeasureError(
-        "the circle-axis fit needs the part's axis direction (world coordinates); configure it "
-        "or choose the ellipse or cylinder model");
-  }
+  const std::string why = check_fit_needs(fit_model_info(o.model), std::nullopt,
+                                          o.fit.axis_direction.has_value(), fit_need_messages());
+  if (!why.empty()) throw MeasureError(why);
 }
 
 Pipeline::Pipeline(const PipelineOptions& options) : options_(options) {
   validate(options_);
-  if (options_.stripe.method == StripeMethod::kSteger) {
-    steger_ = std::make_unique<StegerExtractor>(options_.stripe);
-  } else {
-    columns_ = std::make_unique<ColumnExtractor>(options_.stripe);
-  }
+  extractor_ = make_stripe_extractor(options_.stripe);
   ensure_profiles(1);
 }
 
@@ -153,20 +166,14 @@ void Pipeline::ensure_profiles(int n) {
 }
 
 void Pipeline::prepare(cv::Size image_size, int type) {
-  if (steger_) steger_->prepare(image_size, type);
-  if (columns_) columns_->prepare(image_size, type);
+  extractor_->prepare(image_size, type);
   ensure_profiles(1);
 }
 
 void Pipeline::extract(const cv::Mat& image, const cv::Mat& off, Polylines* out,
                        StripeStats* stats) {
-  if (steger_) {
-    steger_->extract(image, off, out);
-    *stats = steger_->stats();
-  } else {
-    columns_->extract(image, off, out);
-    *stats = columns_->stats();
-  }
+  extractor_->extract(image, off, out);
+  *stats = extractor_->stats();
 }
 
 Result Pipeline::measure_pair(const calib::Camera& left, const calib::Camera& right,
@@ -371,11 +378,11 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
                      std::span<const StereoFrames> frames) {
   const int n = static_cast<int>(frames.size());
   if (n == 0) return invalid_result("no frames to measure: give at least one stereo pair");
-  if (n > 1 && options_.model == FitModel::kEllipse) {
-    return invalid_result(
-        "the ellipse model fits one section, from one pair of frames; use "
-        "circle-axis or cylinder for " +
-        std::to_string(n) + " profiles");
+  if (std::string why =
+          check_fit_needs(fit_model_info(options_.model), n,
+                          options_.fit.axis_direction.has_value(), fit_need_messages());
+      !why.empty()) {
+    return invalid_result(std::move(why));
   }
   for (int i = 0; i < n; ++i) {
     const std::string prefix =

@@ -20,9 +20,6 @@
 
 namespace station::measure {
 
-class StegerExtractor;
-class ColumnExtractor;
-
 // Plausibility gates: checks after the fit that turn a doubtful measurement into `invalid` with a
 // reason, never into pass or fail (docs/measurement.md, "Plausibility gates", has the figures
 // behind the defaults). Several gates compare with the scatter that the stripe noise alone leaves
@@ -81,8 +78,8 @@ struct PipelineOptions {
   PlausibilityOptions gates;
 };
 
-// Throws MeasureError naming the field for an option out of range, and for circle-axis without
-// an axis direction.
+// Throws MeasureError naming the field for an option out of range, and for a model without the
+// axis direction it requires (check_fit_needs: circle-axis).
 void validate(const PipelineOptions& options);
 
 // A stereo pair of laser-on frames and their laser-off frames (which may be empty).
@@ -179,8 +176,7 @@ class Pipeline {
                       const StereoFrames& frames, int i);
 
   PipelineOptions options_;
-  std::unique_ptr<StegerExtractor> steger_;
-  std::unique_ptr<ColumnExtractor> columns_;
+  std::unique_ptr<StripeExtractor> extractor_;  // of options_.stripe.method, for both cameras
   std::unique_ptr<StereoPairer> pairer_;
   calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
   // One entry per profile, grown to the most profiles measured and reused.

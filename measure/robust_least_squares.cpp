@@ -1,144 +1,103 @@
-// Levenberg-Marquardt and the covariance of a small dense robust least-squares problem.
+// ceres::TinySolver on a small dense robust least-squares problem, and its covariance.
 #include "measure/robust_least_squares.h"
 
-#include <algorithm>
 #include <cmath>
-#include <limits>
 
+#include <ceres/tiny_solver.h>
 #include <Eigen/Dense>
 
 namespace station::measure::detail {
 
 namespace {
 
-using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// The model's residuals r as sign(r) sqrt(rho(r^2)) = r sqrt(rho(s) / s), s = r^2, and their
+// Jacobian (d/dr: rho'(s) sqrt(s / rho(s))), for TinySolver's plain sum of squares. Both factors
+// are 1 where rho(s) = s (no loss, or inside the Huber loss's bend).
+template <int P>
+struct RobustResiduals {
+  using Scalar = double;
+  enum { NUM_RESIDUALS = Eigen::Dynamic, NUM_PARAMETERS = P };
 
-constexpr double kCostFloor = 1e-12;
-constexpr int kMaxBlindSteps = 8;
+  ResidualModel* model;
+  const ceres::LossFunction* loss;
+  int n;
+  int p;
 
-// rho(s) and rho'(s) of the loss at s = r^2.
-void loss_terms(const ceres::LossFunction* loss, double s, double* rho0, double* rho1) {
-  if (loss == nullptr) {
-    *rho0 = s;
-    *rho1 = 1.0;
-    return;
+  int NumResiduals() const { return n; }
+  int NumParameters() const { return p; }
+
+  bool operator()(const double* x, double* f, double* jacobian) const {
+    if (!model->evaluate(x, f, jacobian)) return false;
+    if (loss == nullptr) return true;
+    for (int i = 0; i < n; ++i) {
+      const double s = f[i] * f[i];
+      if (!(s > 0.0)) continue;
+      double rho[3];
+      loss->Evaluate(s, rho);
+      if (rho[0] == s && rho[1] == 1.0) continue;
+      if (!(rho[0] > 0.0)) continue;
+      const double ratio = std::sqrt(rho[0] / s);
+      f[i] *= ratio;
+      if (jacobian == nullptr) continue;
+      const double d = rho[1] / ratio;
+      for (int k = 0; k < p; ++k) jacobian[k * n + i] *= d;
+    }
+    return true;
   }
-  double rho[3];
-  loss->Evaluate(s, rho);
-  *rho0 = rho[0];
-  *rho1 = rho[1];
-}
+};
 
-double robust_cost(const ceres::LossFunction* loss, const Eigen::VectorXd& r) {
-  double sum = 0.0;
-  for (Eigen::Index i = 0; i < r.size(); ++i) {
-    double rho0, rho1;
-    loss_terms(loss, r(i) * r(i), &rho0, &rho1);
-    sum += rho0;
+template <int P>
+RobustSummary solve_with(ResidualModel* model, const ceres::LossFunction* loss, int max_iterations,
+                         double* x) {
+  RobustSummary summary;
+  const int n = model->residual_count();
+  const int p = model->parameter_count();
+  const RobustResiduals<P> residuals{model, loss, n, p};
+  {
+    Eigen::VectorXd f(n);
+    if (!residuals(x, f.data(), nullptr)) {
+      summary.message = "the residuals cannot be evaluated at the start";
+      return summary;
+    }
+    if (!std::isfinite(f.squaredNorm())) {
+      summary.message = "the cost at the start is not finite";
+      return summary;
+    }
   }
-  return 0.5 * sum;
-}
-
-// The Gauss-Newton normal equations of the weighted rows: H = J' W J, g = J' W r.
-void normal_equations(const ceres::LossFunction* loss, const Eigen::VectorXd& r, const RowMatrix& J,
-                      Eigen::MatrixXd* H, Eigen::VectorXd* g) {
-  const Eigen::Index p = J.cols();
-  H->setZero(p, p);
-  g->setZero(p);
-  for (Eigen::Index i = 0; i < r.size(); ++i) {
-    double rho0, w;
-    loss_terms(loss, r(i) * r(i), &rho0, &w);
-    const auto row = J.row(i);
-    H->selfadjointView<Eigen::Lower>().rankUpdate(row.transpose(), w);
-    *g += (w * r(i)) * row.transpose();
+  ceres::TinySolver<RobustResiduals<P>> solver;
+  // TinySolver's loop takes max_num_iterations - 1 steps. Its other stopping rules (absolute
+  // gradient, cost and cost change) are off: they would stop at scales that depend on the units.
+  // A step under 1e-9 of |x| (0.1 um for a 100 mm part) leaves the diameter within 1e-7 mm of the
+  // minimum on the rendered profiles, about 1e-6 of its uncertainty.
+  solver.options.max_num_iterations = max_iterations + 1;
+  solver.options.gradient_tolerance = 0.0;
+  solver.options.function_tolerance = 0.0;
+  solver.options.cost_threshold = 0.0;
+  solver.options.parameter_tolerance = 1e-9;
+  Eigen::Matrix<double, P, 1> xv = Eigen::Map<const Eigen::VectorXd>(x, p);
+  const auto& result = solver.Solve(residuals, &xv);
+  if (!xv.allFinite()) {
+    summary.message = "the solution is not finite";
+    return summary;
   }
-  *H = H->selfadjointView<Eigen::Lower>();
+  Eigen::Map<Eigen::VectorXd>(x, p) = xv;
+  summary.converged = result.status != ceres::TinySolver<RobustResiduals<P>>::HIT_MAX_ITERATIONS;
+  // TinySolver counts the step it stopped in, and one past the last when it ran out.
+  const int steps = summary.converged ? result.iterations : result.iterations - 1;
+  summary.iterations = 1 + steps;
+  summary.cost = result.final_cost;
+  summary.usable = std::isfinite(summary.cost);
+  if (!summary.usable) summary.message = "the cost at the solution is not finite";
+  return summary;
 }
 
 }  // namespace
 
 RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss,
                            int max_iterations, double* x) {
-  RobustSummary summary;
-  const int n = model->residual_count();
-  const int p = model->parameter_count();
-  Eigen::VectorXd r(n), r_try(n);
-  RowMatrix J(n, p), J_try(n, p);
-  if (!model->evaluate(x, r.data(), J.data())) {
-    summary.message = "the residuals cannot be evaluated at the start";
-    return summary;
-  }
-  double cost = robust_cost(loss, r);
-  if (!std::isfinite(cost)) {
-    summary.message = "the cost at the start is not finite";
-    return summary;
-  }
-  summary.iterations = 1;
-  Eigen::Map<Eigen::VectorXd> xv(x, p);
-  Eigen::VectorXd x_try(p), step(p);
-  Eigen::MatrixXd H(p, p), A(p, p);
-  Eigen::VectorXd g(p);
-  // Damping as Ceres' Levenberg-Marquardt: lambda times diag(H) clamped to [1e-6, 1e32], from
-  // the initial trust region radius 1e4; Nielsen's update of lambda.
-  double lambda = 1e-4;
-  double nu = 2.0;
-  int blind_steps = 0;
-  normal_equations(loss, r, J, &H, &g);
-  int it = 0;
-  for (; it < max_iterations; ++it) {
-    ++summary.iterations;
-    A = H;
-    A.diagonal() += lambda * H.diagonal().cwiseMax(1e-6).cwiseMin(1e32);
-    step = A.ldlt().solve(-g);
-    x_try = xv + step;
-    model->project(x_try.data());
-    step = x_try - xv;
-    const double predicted = -(g.dot(step) + 0.5 * step.dot(H * step));
-    double cost_try = std::numeric_limits<double>::infinity();
-    const bool evaluated =
-        step.allFinite() && model->evaluate(x_try.data(), r_try.data(), J_try.data());
-    if (evaluated) cost_try = robust_cost(loss, r_try);
-    // The cost is summed from residuals that carry the rounding of coordinates of ~100 mm: its
-    // relative noise is ~1e-13, and a step that promises less than 1e-12 of it cannot be checked
-    // against it. Such steps are taken on the quadratic model alone (they change the cost by no
-    // more than its noise), which converges the parameters along weakly determined directions
-    // too, until the step is at rounding level.
-    if (!(predicted > kCostFloor * cost)) {
-      if (!evaluated || !std::isfinite(cost_try) || ++blind_steps > kMaxBlindSteps) break;
-      xv = x_try;
-      r.swap(r_try);
-      J.swap(J_try);
-      cost = cost_try;
-      if (step.norm() <= 1e-10 * (xv.norm() + 1e-10)) break;
-      normal_equations(loss, r, J, &H, &g);
-      continue;
-    }
-    if (std::isfinite(cost_try) && cost_try < cost) {
-      const double reduction = cost - cost_try;
-      const double rho = predicted > 0.0 ? reduction / predicted : 0.0;
-      lambda *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
-      lambda = std::max(lambda, 1e-32);
-      nu = 2.0;
-      xv = x_try;
-      r.swap(r_try);
-      J.swap(J_try);
-      cost = cost_try;
-      // Converged to rounding: the fits' Ceres tolerances (1e-10) were far looser.
-      if (step.norm() <= 1e-12 * (xv.norm() + 1e-12)) break;
-      normal_equations(loss, r, J, &H, &g);
-      if (!(g.lpNorm<Eigen::Infinity>() > 0.0)) break;
-    } else {
-      // No decrease: damp harder, until the step is at rounding level.
-      if (step.norm() <= 1e-12 * (xv.norm() + 1e-12) || lambda > 1e16) break;
-      lambda *= nu;
-      nu *= 2.0;
-    }
-  }
-  // Every stopping rule leaves the loop by a break, before `it` counts the iteration.
-  summary.converged = it < max_iterations;
-  summary.cost = cost;
-  summary.usable = true;
-  return summary;
+  // The ellipse's five parameters in fixed-size matrices; any other count in dynamic ones.
+  if (model->parameter_count() == 5) return solve_with<5>(model, loss, max_iterations, x);
+  return solve_with<Eigen::Dynamic>(model, loss, max_iterations, x);
 }
 
 bool robust_covariance(ResidualModel* model, const ceres::LossFunction* loss, const double* x,
@@ -147,12 +106,14 @@ bool robust_covariance(ResidualModel* model, const ceres::LossFunction* loss, co
   const int p = model->parameter_count();
   if (n < p) return false;
   Eigen::VectorXd r(n);
-  RowMatrix J(n, p);
+  Eigen::MatrixXd J(n, p);
   if (!model->evaluate(x, r.data(), J.data())) return false;
-  for (int i = 0; i < n; ++i) {
-    double rho0, rho1;
-    loss_terms(loss, r(i) * r(i), &rho0, &rho1);
-    J.row(i) *= std::sqrt(rho1);
+  if (loss != nullptr) {
+    for (int i = 0; i < n; ++i) {
+      double rho[3];
+      loss->Evaluate(r(i) * r(i), rho);
+      J.row(i) *= std::sqrt(rho[1]);
+    }
   }
   if (!J.allFinite()) return false;
   // The singular values and right vectors of J are those of R in J = Q R.

@@ -1,5 +1,5 @@
-// Dense robust least squares for the fits' handful of parameters: Levenberg-Marquardt and the
-// covariance, without building a ceres::Problem.
+// Dense robust least squares for the fits' handful of parameters: ceres::TinySolver on the
+// robust cost, and the covariance, without building a ceres::Problem.
 #pragma once
 
 #include <string>
@@ -15,11 +15,10 @@ class ResidualModel {
   virtual ~ResidualModel() = default;
   virtual int residual_count() const = 0;
   virtual int parameter_count() const = 0;
-  // r: residual_count() values; jacobian: residual_count() x parameter_count(), row-major, or
-  // nullptr when only the residuals are wanted. False if they cannot be evaluated at x.
+  // r: residual_count() values; jacobian: residual_count() x parameter_count(), column-major (as
+  // ceres::TinySolver passes it), or nullptr when only the residuals are wanted. False if they
+  // cannot be evaluated at x.
   virtual bool evaluate(const double* x, double* r, double* jacobian) = 0;
-  // Moves x back into the feasible set (lower bounds, as Ceres' projection onto the box).
-  virtual void project(double* /*x*/) const {}
 };
 
 struct RobustSummary {
@@ -27,21 +26,24 @@ struct RobustSummary {
   std::string message;  // why not
   int iterations = 0;   // as ceres::Solver::Summary::iterations.size(): the start counts
   double cost = 0.0;    // 1/2 sum rho(r^2) at the solution, Ceres' final_cost
-  // False when max_iterations ran out before a stopping rule held (Ceres' NO_CONVERGENCE).
+  // False when max_iterations ran out before the step fell under the tolerance (Ceres'
+  // NO_CONVERGENCE).
   bool converged = false;
 };
 
-// Minimises 1/2 sum rho(r_i^2) over x, starting at x (updated), with the loss applied as Ceres
-// does (each row weighted by rho'(r^2); rho'' <= 0 for the Huber and Cauchy losses, so Ceres'
-// second-order correction is zero). Converges to rounding, tighter than the fits' Ceres
-// tolerances, so the minimum is the one Ceres finds from the same start. `loss` may be nullptr.
+// Minimises 1/2 sum rho(r_i^2) over x, starting at x (updated), by ceres::TinySolver's
+// Levenberg-Marquardt on the residuals sign(r_i) sqrt(rho(r_i^2)), whose squares sum to the
+// robust cost: the minimum is the one Ceres finds from the same start, each row weighted by
+// rho'(r^2) / sqrt(rho(r^2) / r^2) in the Jacobian (1 for residuals inside the loss's bend). It
+// stops when a step is under 1e-9 of |x|. `loss` may be nullptr.
 RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss,
                            int max_iterations, double* x);
 
-// (J^T J)^-1 at x with the loss's row weights, as ceres::Covariance with DENSE_SVD computes it:
-// the singular values of the weighted Jacobian, those under 1e-6 of the largest dropped for a
-// pseudo-inverse (min_reciprocal_condition_number 1e-12, null_space_rank -1); without
-// `pseudo_inverse` it fails under 1e-7 (Ceres' default 1e-14). False if it cannot be computed.
+// (J^T J)^-1 at x with the loss's row weights sqrt(rho'(r^2)), as ceres::Covariance with
+// DENSE_SVD computes it: the singular values of the weighted Jacobian, those under 1e-6 of the
+// largest dropped for a pseudo-inverse (min_reciprocal_condition_number 1e-12, null_space_rank
+// -1); without `pseudo_inverse` it fails under 1e-7 (Ceres' default 1e-14). False if it cannot be
+// computed.
 bool robust_covariance(ResidualModel* model, const ceres::LossFunction* loss, const double* x,
                        bool pseudo_inverse, Eigen::MatrixXd* covariance);
 

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/Core>
+
 #include "measure/error.h"
 
 namespace station::measure {
@@ -149,20 +151,28 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, const FrameD
       inv_2s2 = 0.5 / s2;
     }
     const double low = clipped ? std::max(0.02 * top, 2.0 * depth.dn_scale) : 0.1 * top;
-    double m[3][3] = {};
-    double r[3] = {};
+    // The normal equations' lower triangle (m10 the row 1, column 0 entry) and right-hand side.
+    double m00 = 0.0, m10 = 0.0, m11 = 0.0, m20 = 0.0, m21 = 0.0, m22 = 0.0;
+    double r0 = 0.0, r1 = 0.0, r2 = 0.0;
     int below = 0, above = 0, count = 0;
     for (int k = k0; k <= k1; ++k) {
       const double v = value(a, k) - floor;
       if (v < low || v <= 0.0 || saturated(a, k)) continue;
       const double u = k - centre;
       const double w = v * v;
-      const double f[3] = {1.0, u, u * u};
+      const double u2 = u * u;
       const double lv = std::log(v) + inv_2s2 * u * u;
-      for (int p = 0; p < 3; ++p) {
-        r[p] += w * f[p] * lv;
-        for (int q = 0; q < 3; ++q) m[p][q] += w * f[p] * f[q];
-      }
+      const double wu = w * u;
+      const double wu2 = w * u2;
+      m00 += w;
+      m10 += wu;
+      m11 += wu * u;
+      m20 += wu2;
+      m21 += wu2 * u;
+      m22 += wu2 * u2;
+      r0 += w * lv;
+      r1 += wu * lv;
+      r2 += wu2 * lv;
       ++count;
       if (k < lo) ++below;
       if (k > hi) ++above;
@@ -171,21 +181,22 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, const FrameD
     if (clipped) {
       // Centred only with unclipped samples on both sides.
       if (below == 0 || above == 0) continue;
-      const double det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-      if (!(det > 1e-12 * m[0][0] * m[1][1])) continue;
-      const double c[2] = {(m[1][1] * r[0] - m[0][1] * r[1]) / det,
-                           (m[0][0] * r[1] - m[1][0] * r[0]) / det};
+      const double det = m00 * m11 - m10 * m10;
+      if (!(det > 1e-12 * m00 * m11)) continue;
+      const double c[2] = {(m11 * r0 - m10 * r1) / det, (m00 * r1 - m10 * r0) / det};
       shift = c[1] / (2.0 * inv_2s2);
       sigma = std::sqrt(0.5 / inv_2s2);
       amplitude = std::exp(c[0] + c[1] * c[1] / (4.0 * inv_2s2));
     } else {
       if (count < 3) continue;
-      double c[3];
-      if (!solve_spd3(m, r, c)) continue;
-      if (!(c[2] < 0.0)) continue;
-      shift = -c[1] / (2.0 * c[2]);
-      sigma = std::sqrt(-0.5 / c[2]);
-      amplitude = std::exp(c[0] - c[1] * c[1] / (4.0 * c[2]));
+      Eigen::Matrix3d m;
+      m << m00, m10, m20, m10, m11, m21, m20, m21, m22;
+      Eigen::Vector3d c;
+      if (!solve_spd3(m, Eigen::Vector3d(r0, r1, r2), &c)) continue;
+      if (!(c(2) < 0.0)) continue;
+      shift = -c(1) / (2.0 * c(2));
+      sigma = std::sqrt(-0.5 / c(2));
+      amplitude = std::exp(c(0) - c(1) * c(1) / (4.0 * c(2)));
     }
     if (std::abs(shift) > half) continue;
     const double across = centre + shift;

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "measure/stripe.h"
+#include "measure/stripe_extractor.h"
 
 namespace station::measure {
 
@@ -19,19 +20,17 @@ namespace station::measure {
 //
 // Cheaper than Steger (one pass over the image, no filtering) but blind to a second stripe in the
 // same column and biased for stripes steeper than about 45 degrees to the scan direction.
-class ColumnExtractor {
+class ColumnExtractor final : public StripeExtractor {
  public:
   // options.method must be kColumns or kRows.
   explicit ColumnExtractor(const StripeOptions& options);
 
-  // Same contract as StegerExtractor::extract.
-  void extract(const cv::Mat& image, const cv::Mat& background, Polylines* out);
+  // As StripeExtractor::extract and prepare.
+  void extract(const cv::Mat& image, const cv::Mat& background, Polylines* out) override;
+  void prepare(cv::Size image_size, int type) override;
 
-  // Allocates the buffers for images of this size and type (as StegerExtractor::prepare).
-  void prepare(cv::Size image_size, int type);
-
-  const StripeStats& stats() const { return stats_; }
-  const StripeOptions& options() const { return options_; }
+  const StripeStats& stats() const override { return stats_; }
+  const StripeOptions& options() const override { return options_; }
 
  private:
   template <typename T>

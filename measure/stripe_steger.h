@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "measure/stripe.h"
+#include "measure/stripe_extractor.h"
 
 namespace station::measure {
 
@@ -21,20 +22,16 @@ namespace station::measure {
 // Its levels follow the frame's bit depth (StripeOptions::bit_depth) and it stops with
 // MeasureError at the caps of StripeOptions. The object keeps its buffers: reuse it from frame to
 // frame.
-class StegerExtractor {
+class StegerExtractor final : public StripeExtractor {
  public:
   explicit StegerExtractor(const StripeOptions& options);
 
-  // `image`: laser on; `background`: laser off, or empty. One channel, 8U, 16U or 32F, same size
-  // and type. The polylines come back in full-image pixel coordinates, longest first.
-  void extract(const cv::Mat& image, const cv::Mat& background, Polylines* out);
+  // As StripeExtractor::extract and prepare.
+  void extract(const cv::Mat& image, const cv::Mat& background, Polylines* out) override;
+  void prepare(cv::Size image_size, int type) override;
 
-  // Allocates and touches every buffer for images of this size and type (CV_8U, CV_16U or
-  // CV_32F), so that the first frame is as fast as the next ones.
-  void prepare(cv::Size image_size, int type);
-
-  const StripeStats& stats() const { return stats_; }
-  const StripeOptions& options() const { return options_; }
+  const StripeStats& stats() const override { return stats_; }
+  const StripeOptions& options() const override { return options_; }
   double sigma_px() const { return sigma_; }
 
  private:

@@ -10,7 +10,11 @@ add_library(station_sim
   seed.cpp
   sensor.cpp
   sim_camera.cpp
+  sim_camera_options.cpp
+  sim_faults.cpp
   sim_laser.cpp
+  sim_views.cpp
+  sim_wiring.cpp
   synthetic_points.cpp
   truth.cpp
 )

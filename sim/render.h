@@ -58,8 +58,8 @@ struct RenderedScene {
 // is a convolution: a lens blurs in two dimensions, which pulls a curved stripe's ridge towards
 // its centre of curvature by (blur variance) x curvature / 2. The laser layer is then multiplied
 // by the speckle pattern, seeded by speckle_seed: speckle belongs to the scene, not to the
-// exposure. docs/simulator.md ("How an image is rendered") has the figures, and why an
-// all-analytic laser blur was given up.
+// exposure. docs/simulator.md ("How an image is rendered") has the figures, and why the blur
+// is split between the scene and the convolution.
 RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, const Scene& scene,
                            std::uint64_t speckle_seed);
 

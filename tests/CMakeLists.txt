@@ -87,6 +87,10 @@ if(TARGET stationctl)
       target_link_libraries(${t} PRIVATE station::daemon)
     endif()
   endforeach()
+  # test_error.cpp catches every module's error type as station::Error (core/error.h).
+  if(TARGET daemon_test_error)
+    target_link_libraries(daemon_test_error PRIVATE station::drivers station::measure)
+  endif()
 endif()
 
 # stationd's integration tests (tests/daemon/test_stationd*.cpp) drive it as a PLC does, with a

@@ -20,6 +20,7 @@
 
 #include "calib/atomic_file.h"
 #include "calib/error.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -29,33 +30,20 @@ using ::testing::HasSubstr;
 
 class AtomicFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::path(::testing::TempDir()) / ("atomic-file-" + std::to_string(::getpid())) /
-           info->name();
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
   void TearDown() override {
-    std::error_code ec;
-    fs::permissions(dir_, fs::perms::owner_all, fs::perm_options::add, ec);
-    fs::remove_all(dir_, ec);
+    std::error_code ec;  // a test may leave the directory read-only
+    fs::permissions(dir_.path(), fs::perms::owner_all, fs::perm_options::add, ec);
   }
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  std::string file(const std::string& name) const { return dir_.file(name); }
 
-  static std::string read(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-  }
+  static std::string read(const std::string& path) { return test_support::read_text(path); }
   static void write(const std::string& path, const std::string& text) {
-    std::ofstream(path, std::ios::binary) << text;
+    test_support::write_text(path, text);
   }
   // Names in the directory that look like temporaries of `name`.
   std::vector<std::string> temporaries(const std::string& name) const {
     std::vector<std::string> out;
-    for (const auto& e : fs::directory_iterator(dir_)) {
+    for (const auto& e : fs::directory_iterator(dir_.path())) {
       const std::string n = e.path().filename().string();
       if (n.rfind(name + ".tmp.", 0) == 0) out.push_back(n);
     }
@@ -80,7 +68,7 @@ class AtomicFileTest : public ::testing::Test {
     return pid;
   }
 
-  fs::path dir_;
+  test_support::TempDir dir_{"atomic-file"};
 };
 
 AtomicWriteOptions with_backup() {
@@ -200,9 +188,9 @@ TEST_F(AtomicFileTest, AReadOnlyDirectoryLeavesTheOldFile) {
   if (::geteuid() == 0) GTEST_SKIP() << "root writes into read-only directories";
   const std::string path = file("h.yaml");
   write(path, "old\n");
-  fs::permissions(dir_, fs::perms::owner_read | fs::perms::owner_exec);
+  fs::permissions(dir_.path(), fs::perms::owner_read | fs::perms::owner_exec);
   EXPECT_THAT(error_of(path, "new\n", with_backup()), HasSubstr("Permission denied"));
-  fs::permissions(dir_, fs::perms::owner_all);
+  fs::permissions(dir_.path(), fs::perms::owner_all);
   EXPECT_EQ(read(path), "old\n");
   EXPECT_TRUE(temporaries("h.yaml").empty());
 }

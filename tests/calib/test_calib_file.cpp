@@ -24,6 +24,7 @@
 #include "calib/paper_rig.h"
 #include "calib/stereo.h"
 #include "calib/target.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -40,20 +41,9 @@ const double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 class CalibFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() / ("stationd_calib_file_" + std::to_string(::getpid()) + "_" +
-                                        info->test_suite_name() + "_" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  std::string file(const std::string& name) const { return dir_.file(name); }
 
-  fs::path dir_;
+  test_support::TempDir dir_;
 };
 
 std::string ReadText(const std::string& path) {
@@ -425,7 +415,7 @@ TEST_F(CalibFileTest, SavingOverAFileKeepsTheOldOneAsBackup) {
   const std::string second_text = ReadText(path);
   save_calibration(path, first);
   EXPECT_EQ(ReadText(path + ".bak"), second_text);
-  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_TRUE(TempFilesIn(dir_.path()).empty());
 }
 
 TEST_F(CalibFileTest, SavingIntoAMissingDirectoryThrowsAndNamesThePath) {
@@ -438,7 +428,7 @@ TEST_F(CalibFileTest, SavingIntoAMissingDirectoryThrowsAndNamesThePath) {
     EXPECT_THAT(e.what(), HasSubstr("No such file or directory"));
   }
   EXPECT_FALSE(fs::exists(path));
-  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_TRUE(TempFilesIn(dir_.path()).empty());
 }
 
 TEST_F(CalibFileTest, FailedSaveLeavesTheOldFileAndNoTemporary) {
@@ -456,7 +446,7 @@ TEST_F(CalibFileTest, FailedSaveLeavesTheOldFileAndNoTemporary) {
     EXPECT_THAT(e.what(), HasSubstr(path + ".bak"));
   }
   EXPECT_EQ(ReadText(path), before);
-  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_TRUE(TempFilesIn(dir_.path()).empty());
 }
 
 TEST_F(CalibFileTest, SaveRemovesTheTemporaryOfAKilledWriter) {
@@ -470,7 +460,7 @@ TEST_F(CalibFileTest, SaveRemovesTheTemporaryOfAKilledWriter) {
   WriteText(torn, "%YAML:1.0\n---\nformat: stationd-cal");
   save_calibration(path, PaperRigData());
   EXPECT_FALSE(fs::exists(torn));
-  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_TRUE(TempFilesIn(dir_.path()).empty());
   EXPECT_EQ(load_calibration(path).cameras.size(), 2u);
 }
 
@@ -532,7 +522,7 @@ TEST_F(CalibFileTest, InvalidDataIsNotSaved) {
     EXPECT_THROW(save_calibration(path, d), CalibError);
   }
   EXPECT_FALSE(fs::exists(path));
-  EXPECT_TRUE(TempFilesIn(dir_).empty());
+  EXPECT_TRUE(TempFilesIn(dir_.path()).empty());
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@
 #include "calib/paper_rig.h"
 #include "calib/stereo.h"
 #include "calib/target.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -51,18 +52,12 @@ std::string csv_error(const std::string& text) {
 
 class CsvFiles : public ::testing::Test {
  protected:
-  void SetUp() override {
-    std::string pattern = (std::filesystem::temp_directory_path() / "csv_test_XXXXXX").string();
-    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
   std::string write(const std::string& name, const std::string& text) {
-    const std::string path = (dir_ / name).string();
+    const std::string path = dir_.file(name);
     std::ofstream(path, std::ios::binary) << text;
     return path;
   }
-  std::filesystem::path dir_;
+  test_support::TempDir dir_{"csv_test"};
 };
 
 TEST(CorrespondenceCsv, MonoWithHeader) {
@@ -205,13 +200,13 @@ TEST_F(CsvFiles, ReadsFilesWithCrlf) {
 }
 
 TEST_F(CsvFiles, FileErrorsNameTheFile) {
-  const std::string missing = (dir_ / "missing.csv").string();
+  const std::string missing = dir_.file("missing.csv");
   EXPECT_EQ(error_of([&] { read_correspondence_csv(missing); }),
             "correspondence CSV '" + missing + "' does not exist; check the path");
   EXPECT_THAT(error_of([&] { read_pixel_pairs_csv(missing); }),
               HasSubstr("pixel-pair CSV '" + missing + "' does not exist"));
-  EXPECT_THAT(error_of([&] { read_correspondence_csv(dir_.string()); }),
-              HasSubstr("'" + dir_.string() + "' is a directory, not a file"));
+  EXPECT_THAT(error_of([&] { read_correspondence_csv(dir_.path().string()); }),
+              HasSubstr("'" + dir_.path().string() + "' is a directory, not a file"));
   const std::string bad = write("bad.csv", "1,2,3,4,5\n1,2,3,4,5\n1,2,3,4,5\n\n1,2,3,4\n");
   EXPECT_THAT(error_of([&] { read_correspondence_csv(bad); }),
               HasSubstr(bad + ":5: expected 5 columns"));
@@ -228,7 +223,7 @@ namespace {
 
 // The limits of a CSV file are stated in the messages.
 TEST_F(CsvFiles, NonRegularFilesAreRefusedAtOnce) {
-  const std::string pipe = (dir_ / "pipe.csv").string();
+  const std::string pipe = dir_.file("pipe.csv");
   ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
   ::alarm(60);  // a reader blocked on the FIFO fails the test (SIGALRM) instead of hanging it
   EXPECT_EQ(error_of([&] { read_correspondence_csv(pipe); }),

@@ -1,11 +1,16 @@
-// Distortion models: brown against OpenCV, paper round trip, project/undistort inverses.
+// Distortion models: brown against OpenCV, paper round trip, project/undistort inverses, and the
+// models' table.
 #include <random>
+#include <set>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
 
 #include "calib/camera.h"
 #include "calib/paper_rig.h"
+#include "calib/refine.h"
 #include "tests/calib/synthetic.h"
 
 namespace station::calib {
@@ -187,6 +192,36 @@ TEST(Names, ParseAndPrint) {
   EXPECT_EQ(distortion_size(DistortionModel::kBrown), 5);
   EXPECT_EQ(distortion_size(DistortionModel::kPaper), 2);
   EXPECT_EQ(distortion_size(DistortionModel::kNone), 0);
+}
+
+// The model table (distortion.cpp) is where the names, coefficients and solve scales live: each
+// model once, its entry consistent with itself, and the figures the files and the refinement use.
+TEST(Table, OneConsistentEntryPerModel) {
+  std::set<DistortionModel> seen;
+  for (const DistortionModelInfo& m : distortion_models()) {
+    EXPECT_TRUE(seen.insert(m.model).second) << m.name;
+    EXPECT_EQ(&distortion_info(m.model), &m) << m.name;
+    EXPECT_EQ(parse_distortion_model(m.name), m.model) << m.name;
+    EXPECT_GE(m.size, 0) << m.name;
+    EXPECT_LE(m.size, static_cast<int>(DistortionCoeffs().size())) << m.name;
+    EXPECT_LE(m.default_terms, m.size) << m.name;
+    EXPECT_GT(m.solve_scale, 0.0) << m.name;
+    for (int i = 0; i < static_cast<int>(m.terms.size()); ++i) {
+      EXPECT_EQ(m.terms[i].empty(), i >= m.size) << m.name << " term " << i;
+    }
+  }
+  EXPECT_EQ(seen.size(), 3u);
+  EXPECT_EQ(distortion_model_choices(), "paper, brown or none");
+  EXPECT_EQ(distortion_term_names(DistortionModel::kBrown),
+            (std::vector<std::string>{"k1", "k2", "p1", "p2", "k3"}));
+  EXPECT_EQ(distortion_term_names(DistortionModel::kPaper), (std::vector<std::string>{"k1", "k2"}));
+  EXPECT_TRUE(distortion_term_names(DistortionModel::kNone).empty());
+  EXPECT_EQ(default_terms(DistortionModel::kBrown), (std::vector<std::string>{"k1", "k2"}));
+  EXPECT_EQ(default_terms(DistortionModel::kPaper), (std::vector<std::string>{"k1", "k2"}));
+  EXPECT_TRUE(default_terms(DistortionModel::kNone).empty());
+  // The paper's coefficients (~1e-9 px^-2) are solved in units of 1e-6 px^-2.
+  EXPECT_EQ(distortion_info(DistortionModel::kPaper).solve_scale, 1e-6);
+  EXPECT_EQ(distortion_info(DistortionModel::kBrown).solve_scale, 1.0);
 }
 
 }  // namespace

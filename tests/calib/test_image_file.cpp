@@ -17,6 +17,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "calib/error.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -55,14 +56,7 @@ std::string png_declaring(std::uint32_t width, std::uint32_t height) {
 
 class ImageFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) / ("image-file-" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  std::string file(const std::string& name) const { return dir_.file(name); }
   std::string write(const std::string& name, const std::string& bytes) const {
     std::ofstream(file(name), std::ios::binary) << bytes;
     return file(name);
@@ -86,7 +80,7 @@ class ImageFileTest : public ::testing::Test {
     return message;
   }
 
-  fs::path dir_;
+  test_support::TempDir dir_{"image-file"};
 };
 
 cv::Mat ramp(cv::Size size, int type, double scale) {
@@ -194,7 +188,7 @@ TEST_F(ImageFileTest, FifoAndDirectoryAreRefused) {
   const std::string pipe = file("pipe.png");
   ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
   EXPECT_THAT(error_of([&] { read_grey_image(pipe, "image"); }), HasSubstr("is a FIFO"));
-  EXPECT_THAT(error_of([&] { read_grey_image(dir_.string(), "image"); }),
+  EXPECT_THAT(error_of([&] { read_grey_image(dir_.path().string(), "image"); }),
               HasSubstr("is a directory"));
 }
 

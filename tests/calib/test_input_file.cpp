@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "calib/error.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -21,14 +22,7 @@ using ::testing::HasSubstr;
 
 class InputFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) / ("input-file-" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  std::string file(const std::string& name) const { return dir_.file(name); }
   std::string write(const std::string& name, const std::string& text) const {
     std::ofstream(file(name), std::ios::binary) << text;
     return file(name);
@@ -50,7 +44,7 @@ class InputFileTest : public ::testing::Test {
     return message;
   }
 
-  fs::path dir_;
+  test_support::TempDir dir_{"input-file"};
 };
 
 TEST_F(InputFileTest, ReadsARegularFileWhole) {
@@ -80,7 +74,7 @@ TEST_F(InputFileTest, MissingFileIsNamed) {
 }
 
 TEST_F(InputFileTest, DirectoryIsCalledADirectory) {
-  const std::string path = dir_.string();
+  const std::string path = dir_.path().string();
   EXPECT_EQ(error_of([&] { read_file_limited(path, "target file", 10); }),
             "target file '" + path + "' is a directory, not a file; give the file in it");
 }

@@ -14,6 +14,7 @@
 
 #include "calib/error.h"
 #include "calib/target.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
@@ -43,14 +44,7 @@ std::string replaced(std::string text, const std::string& from, const std::strin
 
 class TargetFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) / ("target-file-" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  std::string file(const std::string& name) const { return dir_.file(name); }
   std::string write(const std::string& text) const {
     const std::string path = file("target.yaml");
     std::ofstream(path, std::ios::binary) << text;
@@ -71,7 +65,7 @@ class TargetFileTest : public ::testing::Test {
   }
   std::string error_for(const std::string& text) const { return error_loading(write(text)); }
 
-  fs::path dir_;
+  test_support::TempDir dir_{"target-file"};
 };
 
 TEST_F(TargetFileTest, TheHandWrittenTargetLoads) {
@@ -178,7 +172,7 @@ TEST_F(TargetFileTest, EmptyAndNonYamlFilesGetClearMessages) {
 TEST_F(TargetFileTest, OnlyRegularFilesWithinTheSizeLimitAreRead) {
   const std::string missing = file("absent.yaml");
   EXPECT_EQ(error_loading(missing), "target file '" + missing + "' does not exist; check the path");
-  EXPECT_THAT(error_loading(dir_.string()), HasSubstr("is a directory, not a file"));
+  EXPECT_THAT(error_loading(dir_.path().string()), HasSubstr("is a directory, not a file"));
   const std::string pipe = file("pipe.yaml");
   ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
   EXPECT_EQ(error_loading(pipe),

@@ -36,12 +36,21 @@
 #include <nlohmann/json.hpp>
 
 #include "tests/support/child_process.h"
+#include "tests/support/files.h"
+#include "tests/support/run_command.h"
 
 namespace station::daemon::harness {
 
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
+using test_support::CommandResult;
+using test_support::describe;
+using test_support::read_text;
+using test_support::run_command;
+using test_support::shell_quote;
+using test_support::TempDir;
+using test_support::write_text;
 
 // Every step a test waits for gets this long: the machine may be loaded by other tests.
 inline constexpr auto kStepTimeout = 60s;
@@ -107,23 +116,6 @@ inline std::string plc_script() { return source_dir() + "/scripts/plc_handshake.
 // Debian's pymodbus is installed for the system interpreter, not for one found first on PATH.
 inline constexpr const char* kPython = "/usr/bin/python3";
 
-inline std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-inline void write_file(const std::string& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-  if (!out) throw std::runtime_error("cannot write " + path);
-}
-
-inline std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
 // Polls `done` until it holds or `timeout` passes; the last answer.
 template <typename F>
 bool wait_until(F done, std::chrono::milliseconds timeout,
@@ -138,71 +130,6 @@ bool wait_until(F done, std::chrono::milliseconds timeout,
 
 inline double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
-}
-
-// Where each test keeps its files: TempDir()/stationd_it_<pid>/<test>. Removed when the test
-// passed; kept, and named on stdout, when it failed, so that stationd's log can be read.
-class ScratchDir {
- public:
-  ScratchDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "test";
-    if (name.size() > 48) name.resize(48);  // the control socket's path must fit sun_path
-    path_ = std::filesystem::path(::testing::TempDir()) /
-            ("stationd_it_" + std::to_string(::getpid())) / name;
-    std::filesystem::remove_all(path_);
-    std::filesystem::create_directories(path_);
-  }
-  ~ScratchDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    if (info && info->result()->Failed()) {
-      std::printf("[ scratch  ] kept %s\n", path_.c_str());
-      return;
-    }
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-    std::filesystem::remove(path_.parent_path(), ec);  // only if no other test's dir is left
-  }
-  ScratchDir(const ScratchDir&) = delete;
-  ScratchDir& operator=(const ScratchDir&) = delete;
-
-  std::string path(const std::string& name = "") const {
-    return name.empty() ? path_.string() : (path_ / name).string();
-  }
-
- private:
-  std::filesystem::path path_;
-};
-
-struct CommandResult {
-  int status = -1;  // exit status; -1 when killed (by `timeout` too: it exits 124 then)
-  std::string out, err;
-};
-
-// Runs `command` under /bin/sh, at most `timeout` (coreutils timeout, then SIGKILL). stderr goes
-// through a file of its own, so that commands may run from several threads at once.
-inline CommandResult run(const std::string& command, std::chrono::seconds timeout = 120s) {
-  static std::atomic<int> counter{0};
-  const std::string err_file =
-      (std::filesystem::path(::testing::TempDir()) /
-       ("stationd_it_err_" + std::to_string(::getpid()) + "_" + std::to_string(counter++) + ".txt"))
-          .string();
-  const std::string line = "timeout -k 5 " + std::to_string(timeout.count()) + " sh -c " +
-                           quote(command) + " 2>" + quote(err_file);
-  CommandResult r;
-  FILE* p = ::popen(line.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  while (const std::size_t k = std::fread(buf, 1, sizeof buf, p)) r.out.append(buf, k);
-  const int st = ::pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  r.err = slurp(err_file);
-  std::filesystem::remove(err_file);
-  return r;
-}
-
-inline std::string describe(const CommandResult& r) {
-  return "exit " + std::to_string(r.status) + "\n--- stdout\n" + r.out + "--- stderr\n" + r.err;
 }
 
 // A TCP port nobody listens on now: bound to 127.0.0.1:0 and released.
@@ -415,14 +342,14 @@ class Plc {
 class Stationd {
  public:
   // `sets`: --set items beyond the port; `env`: KEY=VALUE items for stationd's environment.
-  explicit Stationd(const ScratchDir& scratch, std::vector<std::string> sets = {},
+  explicit Stationd(const TempDir& scratch, std::vector<std::string> sets = {},
                     std::vector<std::string> env = {})
       : sets_(std::move(sets)),
         env_(std::move(env)),
-        state_dir_(scratch.path("state")),
-        run_dir_(scratch.path("run")),
-        config_(scratch.path("stationd.toml")),
-        log_dir_(scratch.path()) {
+        state_dir_(scratch.file("state")),
+        run_dir_(scratch.file("run")),
+        config_(scratch.file("stationd.toml")),
+        log_dir_(scratch.path().string()) {
     std::filesystem::create_directories(state_dir_);
     std::filesystem::create_directories(run_dir_);
     if (!std::filesystem::exists(config_)) {
@@ -504,11 +431,13 @@ class Stationd {
 
   // stationctl with `args` (quoted already) and --socket this station's socket appended.
   CommandResult stationctl(const std::string& args, std::chrono::seconds timeout = 200s) {
-    return run(quote(stationctl_binary()) + " " + args + " --socket " + quote(socket()), timeout);
+    return run_command(
+        shell_quote(stationctl_binary()) + " " + args + " --socket " + shell_quote(socket()),
+        timeout);
   }
   CommandResult history() {
-    return run(quote(stationctl_binary()) + " history --json --limit 100000 --database " +
-               quote(database()));
+    return run_command(shell_quote(stationctl_binary()) +
+                       " history --json --limit 100000 --database " + shell_quote(database()));
   }
   // The history as a JSON array (ascending ids); ADD_FAILURE and [] if it cannot be read.
   json history_json() {
@@ -554,7 +483,7 @@ class Stationd {
   std::string log_path() const {
     return log_dir_ + "/stationd-" + std::to_string(starts_) + ".log";
   }
-  std::string log() const { return slurp(log_path()); }
+  std::string log() const { return read_text(log_path()); }
   // Waits until the current log holds `text`.
   bool wait_log(const std::string& text, std::chrono::milliseconds timeout = kStepTimeout) {
     return wait_until([&] { return log().find(text) != std::string::npos; }, timeout, 100ms);

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -36,12 +37,6 @@ const std::string kBinary = STATION_BINARY_DIR "/daemon/stationctl";
 const std::string kCommaQuotes = "B,2 \"quoted\"";
 const std::string kNewline = "line\nbreak";
 const std::string kSql = "'; DROP TABLE results; --";
-
-std::string sh_quote(const std::string& s) {
-  std::string q = "'";
-  for (const char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
 
 Result result(std::uint64_t id, const std::string& part, const std::string& captured_at,
               Decision decision, double diameter_mm) {
@@ -124,9 +119,8 @@ std::vector<std::vector<std::string>> parse_csv(const std::string& text) {
 class History : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = ::testing::TempDir() + "history_test_" + std::to_string(getpid());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    scratch_ = std::make_unique<test_support::TempDir>("history_test");
+    dir_ = scratch_->path().string();
     ResultStore store(fixed_db());
     store.append(result(1, "A-1", "2026-12-16T09:59:59.999999Z", Decision::kPass, 20.0012),
                  "2026-12-01T08:00:00.000000Z");
@@ -139,20 +133,22 @@ class History : public ::testing::Test {
     store.append(result(5, kSql, "2026-12-17T12:00:00.000000Z", Decision::kFailLow, 19.9),
                  "2026-12-01T08:00:00.000000Z");
   }
-  static void TearDownTestSuite() { fs::remove_all(dir_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
 
   static std::string fixed_db() { return dir_ + "/fixed.db"; }
 
   static CommandResult history(const std::string& args) {
-    return test_support::run_command(sh_quote(kBinary) + " history " + args);
+    return test_support::run_command(test_support::shell_quote(kBinary) + " history " + args);
   }
   static CommandResult history_of(const std::string& db, const std::string& args) {
-    return history("--database " + sh_quote(db) + " " + args);
+    return history("--database " + test_support::shell_quote(db) + " " + args);
   }
 
+  static std::unique_ptr<test_support::TempDir> scratch_;
   static std::string dir_;
 };
 
+std::unique_ptr<test_support::TempDir> History::scratch_;
 std::string History::dir_;
 
 TEST_F(History, PrintsATableOldestFirst) {
@@ -278,9 +274,11 @@ TEST_F(History, SinceTakesDurationsBackFromNow) {
 
 TEST_F(History, PartSelectsExactlyThatPartEvenWhenItLooksLikeSql) {
   EXPECT_THAT(json_ids(history_of(fixed_db(), "--json --part A-1")), ElementsAre(1, 3));
-  EXPECT_THAT(json_ids(history_of(fixed_db(), "--json --part " + sh_quote(kSql))), ElementsAre(5));
-  EXPECT_THAT(json_ids(history_of(fixed_db(), "--json --part " + sh_quote(kCommaQuotes))),
-              ElementsAre(2));
+  EXPECT_THAT(json_ids(history_of(fixed_db(), "--json --part " + test_support::shell_quote(kSql))),
+              ElementsAre(5));
+  EXPECT_THAT(
+      json_ids(history_of(fixed_db(), "--json --part " + test_support::shell_quote(kCommaQuotes))),
+      ElementsAre(2));
   EXPECT_THAT(json_ids(history_of(fixed_db(), "--json --part A-1 --since 2026-12-16T10:00:00Z")),
               ElementsAre(3));
   const CommandResult none = history_of(fixed_db(), "--part nobody");
@@ -335,13 +333,14 @@ TEST_F(History, TakesTheDatabaseFromTheConfig) {
       << "[measure]\naxis = [0, 1, 0]\n\n[results]\ndatabase = \"results.db\"\n";
   // A relative results.database resolves against the config's directory outside systemd.
   const CommandResult run = test_support::run_command(
-      "env -u STATE_DIRECTORY -u RUNTIME_DIRECTORY " + sh_quote(kBinary) +
-      " history --json --config " + sh_quote(config_dir + "/stationd.toml"));
+      "env -u STATE_DIRECTORY -u RUNTIME_DIRECTORY " + test_support::shell_quote(kBinary) +
+      " history --json --config " + test_support::shell_quote(config_dir + "/stationd.toml"));
   EXPECT_EQ(run.status, 0) << run.err;
   EXPECT_THAT(json_ids(run), ElementsAre(1, 2, 3, 4, 5));
 
   std::ofstream(config_dir + "/broken.toml") << "[results\ndatabase = 3\n";
-  const CommandResult broken = history("--config " + sh_quote(config_dir + "/broken.toml"));
+  const CommandResult broken =
+      history("--config " + test_support::shell_quote(config_dir + "/broken.toml"));
   EXPECT_EQ(broken.status, 2);
   EXPECT_THAT(broken.err, HasSubstr("--config"));
   EXPECT_THAT(broken.err, HasSubstr("broken.toml"));
@@ -355,20 +354,25 @@ TEST_F(History, ErrorsExitTwoAndNameTheOption) {
   const std::string text_file = dir_ + "/notes.txt";
   std::ofstream(text_file) << "this is not a database, it is a list of parts\n";
   const std::vector<Case> cases = {
-      {"--database " + sh_quote(missing),
+      {"--database " + test_support::shell_quote(missing),
        "--database: no result database at " + missing +
            ": is results.database right? stationd creates it on its first measurement"},
-      {"--database " + sh_quote(text_file), text_file + " is not a result database: "},
-      {"--database " + sh_quote(fixed_db()) + " --since yesterday", "--since: 'yesterday'"},
-      {"--database " + sh_quote(fixed_db()) + " --since 2026-13-01", "--since: '2026-13-01'"},
-      {"--database " + sh_quote(fixed_db()) + " --since 2026-12-16T25:00:00Z", "--since"},
-      {"--database " + sh_quote(fixed_db()) + " --since 2026-12-16T10:00:00", "must end in Z"},
-      {"--database " + sh_quote(fixed_db()) + " --since 3w", "unknown unit 'w'"},
-      {"--database " + sh_quote(fixed_db()) + " --limit 0", "--limit"},
-      {"--database " + sh_quote(fixed_db()) + " --limit 1000001", "--limit"},
-      {"--database " + sh_quote(fixed_db()) + " --limit many", "--limit"},
-      {"--database " + sh_quote(fixed_db()) + " --json --csv", "--json"},
-      {"--database " + sh_quote(fixed_db()) + " --config x.toml", "--config"},
+      {"--database " + test_support::shell_quote(text_file),
+       text_file + " is not a result database: "},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --since yesterday",
+       "--since: 'yesterday'"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --since 2026-13-01",
+       "--since: '2026-13-01'"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --since 2026-12-16T25:00:00Z",
+       "--since"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --since 2026-12-16T10:00:00",
+       "must end in Z"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --since 3w", "unknown unit 'w'"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --limit 0", "--limit"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --limit 1000001", "--limit"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --limit many", "--limit"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --json --csv", "--json"},
+      {"--database " + test_support::shell_quote(fixed_db()) + " --config x.toml", "--config"},
   };
   for (const auto& c : cases) {
     const CommandResult run = history(c.args);

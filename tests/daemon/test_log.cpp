@@ -25,6 +25,7 @@
 #include <gtest/gtest.h>
 
 #include "daemon/log.h"
+#include "tests/support/files.h"
 
 namespace station::daemon {
 namespace {
@@ -35,12 +36,7 @@ std::string temp_dir() {
   return dir;
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using test_support::read_text;
 
 // Points stderr at a file for the lifetime of the object (JOURNAL_STREAM is cleared meanwhile).
 class StderrToFile {
@@ -58,7 +54,7 @@ class StderrToFile {
     ::close(saved_);
     ::unsetenv("JOURNAL_STREAM");
   }
-  std::string text() const { return slurp(path_); }
+  std::string text() const { return read_text(path_); }
   // "DEVICE:INODE" of the file stderr now is, as systemd puts it into JOURNAL_STREAM.
   std::string stream_id(long long inode_offset = 0) const {
     struct stat st {};
@@ -268,7 +264,7 @@ TEST(Log, FieldsGoToTheJournalOnlyWhenStderrIsTheJournal) {
   EXPECT_EQ(fields.count("_PID"), 0u);
   EXPECT_EQ(fields.at("NOTE"), "two\nlines");
   EXPECT_EQ(fields.count("CODE_FILE"), 0u) << "the location would always be log.cpp";
-  EXPECT_EQ(slurp(stderr_path), "") << "the entry went to stderr as well";
+  EXPECT_EQ(read_text(stderr_path), "") << "the entry went to stderr as well";
 }
 
 }  // namespace

@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -21,6 +22,8 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include "tests/support/files.h"
 
 namespace station::daemon {
 namespace {
@@ -138,21 +141,15 @@ class RawDb {
   sqlite3* db_ = nullptr;
 };
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using test_support::read_text;
 
 class ResultStoreTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = ::testing::TempDir() + "result_store_test_" + std::to_string(getpid());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    scratch_ = std::make_unique<test_support::TempDir>("result_store_test");
+    dir_ = scratch_->path().string();
   }
-  static void TearDownTestSuite() { fs::remove_all(dir_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
 
   // A database file of this test alone.
   static std::string db(const std::string& name = "") {
@@ -160,9 +157,11 @@ class ResultStoreTest : public ::testing::Test {
     return dir_ + "/" + info->name() + name + ".db";
   }
 
+  static std::unique_ptr<test_support::TempDir> scratch_;
   static std::string dir_;
 };
 
+std::unique_ptr<test_support::TempDir> ResultStoreTest::scratch_;
 std::string ResultStoreTest::dir_;
 
 TEST_F(ResultStoreTest, RoundTripsEveryFieldIncludingNaNAndInvalidResults) {
@@ -253,7 +252,7 @@ TEST_F(ResultStoreTest, UsesWalAndSchemaVersionOneWithIndexes) {
   EXPECT_TRUE(fs::exists(db() + "-wal"));
   EXPECT_TRUE(fs::exists(db() + "-shm"));
   // Bytes 18 and 19 of the header are 2 in WAL mode (sqlite.org/fileformat.html).
-  const std::string header = slurp(db()).substr(0, 100);
+  const std::string header = read_text(db()).substr(0, 100);
   ASSERT_EQ(header.size(), 100u);
   EXPECT_EQ(header[18], 2);
   EXPECT_EQ(header[19], 2);
@@ -347,7 +346,7 @@ TEST_F(ResultStoreTest, RefusesAFileThatIsNotADatabaseAndLeavesItAlone) {
     std::ofstream out(path);
     for (int i = 0; i < 100; ++i) out << "line " << i << " of a text file\n";
   }
-  const std::string before = slurp(path);
+  const std::string before = read_text(path);
   for (const auto mode : {ResultStore::Mode::kReadWrite, ResultStore::Mode::kReadOnly}) {
     try {
       ResultStore store(path, mode);
@@ -357,7 +356,7 @@ TEST_F(ResultStoreTest, RefusesAFileThatIsNotADatabaseAndLeavesItAlone) {
       EXPECT_THAT(e.what(), HasSubstr("move it away or set results.database to another file"));
     }
   }
-  EXPECT_EQ(slurp(path), before);
+  EXPECT_EQ(read_text(path), before);
 }
 
 TEST_F(ResultStoreTest, RefusesAnotherProgramsDatabaseWithoutSwitchingItToWal) {

@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <random>
 #include <sstream>
 #include <string>
@@ -21,6 +22,8 @@
 #include "calib/paper_rig.h"
 #include "calib/stereo.h"
 #include "calib/target.h"
+#include "tests/support/files.h"
+#include "tests/support/run_command.h"
 
 namespace station::daemon {
 namespace {
@@ -39,18 +42,7 @@ constexpr double kEndToEndMm = 1e-3;         // calibrate, save, load, triangula
 
 const std::string kBinary = STATION_BINARY_DIR "/daemon/stationctl";
 
-struct CtlRun {
-  int status = -1;
-  std::string out;
-  std::string err;
-};
-
-std::string slurp(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using CtlRun = test_support::CommandResult;
 
 std::string number(double v) {
   char buffer[64];
@@ -61,27 +53,16 @@ std::string number(double v) {
 class Stationctl : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    std::string pattern =
-        (std::filesystem::temp_directory_path() / "stationctl_test_XXXXXX").string();
-    ASSERT_NE(mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
+    dir_ = std::make_unique<test_support::TempDir>("stationctl_test");
   }
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() { dir_.reset(); }
 
-  static std::string path(const std::string& name) { return (dir_ / name).string(); }
+  static std::string path(const std::string& name) { return dir_->file(name); }
 
-  // Runs stationctl with `args` (already shell-quoted where needed).
+  // Runs stationctl with `args` (already shell-quoted where needed). A signal (a crash) leaves
+  // status -1, which every test treats as a failure.
   static CtlRun stationctl(const std::string& args) {
-    const std::string out = path("stdout.txt");
-    const std::string err = path("stderr.txt");
-    const std::string command = "'" + kBinary + "' " + args + " >'" + out + "' 2>'" + err + "'";
-    const int raw = std::system(command.c_str());
-    CtlRun r;
-    // A signal (a crash) leaves status -1, which every test treats as a failure.
-    r.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    return r;
+    return test_support::run_command(test_support::shell_quote(kBinary) + " " + args);
   }
 
   static json parse_json(const CtlRun& r) {
@@ -124,10 +105,10 @@ class Stationctl : public ::testing::Test {
 
   static calib::Point3List target() { return calib::paper_target().points(); }
 
-  static std::filesystem::path dir_;
+  static std::unique_ptr<test_support::TempDir> dir_;
 };
 
-std::filesystem::path Stationctl::dir_;
+std::unique_ptr<test_support::TempDir> Stationctl::dir_;
 
 void expect_keys(const json& j, const std::vector<std::string>& keys) {
   for (const auto& k : keys) EXPECT_TRUE(j.contains(k)) << "missing key " << k << " in " << j;
@@ -586,13 +567,9 @@ TEST(StationctlLoo, StereoLeaveOneOutFigures) {
   const std::string cmd = std::string(STATION_BINARY_DIR) +
                           "/daemon/stationctl calibrate --points '" + csv +
                           "' --model paper --loo --json 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string text;
-  char buf[4096];
-  while (size_t k = fread(buf, 1, sizeof buf, p)) text.append(buf, k);
-  ASSERT_EQ(pclose(p), 0);
-  const auto j = nlohmann::json::parse(text);
+  const test_support::CommandResult run = test_support::run_command(cmd);
+  ASSERT_EQ(run.status, 0) << test_support::describe(run);
+  const auto j = nlohmann::json::parse(run.out);
   const auto& loo = j.at("leave_one_out");
   ASSERT_EQ(loo.at("rms_px").size(), 2u);
   for (const auto& v : loo.at("rms_px")) {

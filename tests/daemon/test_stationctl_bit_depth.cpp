@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -34,13 +35,13 @@ const std::string kBin = STATION_BINARY_DIR;
 class BitDepth : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = test_support::make_temp_dir("stationctl_bit_depth");
-    ASSERT_FALSE(dir_.empty());
+    scratch_ = std::make_unique<test_support::TempDir>("stationctl_bit_depth");
+    dir_ = scratch_->path().string();
     const CommandResult r = run_command(kBin + "/sim/station-sim render --scene cylinder --out " +
                                         dir_ + "/render >/dev/null");
     ASSERT_EQ(r.status, 0) << r.err;
   }
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
 
   // Captures one cycle in `format` and measures it; returns the JSON result.
   static json capture_and_measure(const std::string& format, double* seconds) {
@@ -66,8 +67,10 @@ class BitDepth : public ::testing::Test {
     }
   }
 
+  static std::unique_ptr<test_support::TempDir> scratch_;
   static std::string dir_;
 };
+std::unique_ptr<test_support::TempDir> BitDepth::scratch_;
 std::string BitDepth::dir_;
 
 TEST_F(BitDepth, Mono8Mono12AndMono16GiveTheSameDiameter) {

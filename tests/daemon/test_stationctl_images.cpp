@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <string>
 
 #include <gmock/gmock.h>
@@ -38,17 +39,19 @@ class CalibrateImages : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     // A directory of its own per process: CTest runs the tests of this suite in parallel.
-    dir_ = test_support::make_temp_dir("stationctl_images");
-    ASSERT_FALSE(dir_.empty());
+    scratch_ = std::make_unique<test_support::TempDir>("stationctl_images");
+    dir_ = scratch_->path().string();
     for (const char* variant : {"dots", "corners"}) {
       const CtlResult r = run_command(kSim + " render --scene target --variant " + variant +
                                       " --seed 3 --out " + dir_ + "/" + variant + " >/dev/null");
       ASSERT_EQ(r.status, 0) << r.err;
     }
   }
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
+  static std::unique_ptr<test_support::TempDir> scratch_;
   static std::string dir_;
 };
+std::unique_ptr<test_support::TempDir> CalibrateImages::scratch_;
 std::string CalibrateImages::dir_;
 
 void expect_close_to_truth(const std::string& scene_dir, const json& out) {

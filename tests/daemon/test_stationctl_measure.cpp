@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <string>
 
 #include <gmock/gmock.h>
@@ -40,8 +41,8 @@ class MeasureCli : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     // A directory of its own per process: CTest runs the tests of this suite in parallel.
-    dir_ = test_support::make_temp_dir("stationctl_measure");
-    ASSERT_FALSE(dir_.empty());
+    scratch_ = std::make_unique<test_support::TempDir>("stationctl_measure");
+    dir_ = scratch_->path().string();
     for (int seed : {2, 3, 4}) {
       const CtlResult r =
           run_command(kSim + " render --scene cylinder --seed " + std::to_string(seed) + " --out " +
@@ -49,7 +50,7 @@ class MeasureCli : public ::testing::Test {
       ASSERT_EQ(r.status, 0) << r.err;
     }
   }
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
 
   static std::string part(int seed) { return dir_ + "/part" + std::to_string(seed); }
   static std::string on(int seed) {
@@ -61,8 +62,10 @@ class MeasureCli : public ::testing::Test {
   static std::string calib() { return " --calib " + part(2) + "/calib.yaml"; }
   static std::string measure() { return kCtl + " measure" + calib(); }
 
+  static std::unique_ptr<test_support::TempDir> scratch_;
   static std::string dir_;
 };
+std::unique_ptr<test_support::TempDir> MeasureCli::scratch_;
 std::string MeasureCli::dir_;
 
 TEST_F(MeasureCli, OnePairGivesTheDiameterAndTheResultFields) {

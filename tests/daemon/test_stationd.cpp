@@ -29,16 +29,16 @@ constexpr std::uint32_t kFirstPart = 5001;
 
 // scripts/plc_handshake.py --json against the station.
 CommandResult plc_handshake(const Stationd& s, int cycles, std::uint32_t first_part) {
-  return run(std::string(kPython) + " " + quote(plc_script()) + " --json --port " +
-                 std::to_string(s.port()) + " --cycles " + std::to_string(cycles) +
-                 " --first-part " + std::to_string(first_part),
-             std::chrono::seconds(60 + 60 * cycles));
+  return run_command(std::string(kPython) + " " + shell_quote(plc_script()) + " --json --port " +
+                         std::to_string(s.port()) + " --cycles " + std::to_string(cycles) +
+                         " --first-part " + std::to_string(first_part),
+                     std::chrono::seconds(60 + 60 * cycles));
 }
 
 // 100 handshake cycles through the Python PLC: every result a measurement of the sim part, ids
 // consecutive, part ids echoed, the same results in the store, and the heartbeat counting.
 TEST(Stationd, HundredHandshakeCyclesMatchTheStore) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir, {"measure.profiles=1"});  // the count of cycles matters here, not precision
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -119,7 +119,7 @@ TEST(Stationd, HundredHandshakeCyclesMatchTheStore) {
 // mbpoll, a second client: the result block by FC 3 and FC 4 (1-based and 0-based references),
 // the same values as stationctl's result; writes to the status block refused, to HR 0 taken.
 TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -130,12 +130,12 @@ TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
 
   const std::string tcp = "mbpoll -m tcp -p " + std::to_string(s.port()) + " -a 1 -1 -o 5 ";
   // Holding registers, 1-based references 101..118 (protocol addresses 100..117).
-  const CommandResult hr = run(tcp + "-t 4 -r 101 -c 18 127.0.0.1");
+  const CommandResult hr = run_command(tcp + "-t 4 -r 101 -c 18 127.0.0.1");
   ASSERT_EQ(hr.status, 0) << describe(hr);
   const auto hv = mbpoll_values(hr.out);
   ASSERT_EQ(hv.size(), 18u) << hr.out;
   // Input registers, 0-based (-0): the same block.
-  const CommandResult ir = run(tcp + "-0 -t 3 -r 100 -c 18 127.0.0.1");
+  const CommandResult ir = run_command(tcp + "-0 -t 3 -r 100 -c 18 127.0.0.1");
   ASSERT_EQ(ir.status, 0) << describe(ir);
   const auto iv = mbpoll_values(ir.out);
   ASSERT_EQ(iv.size(), 18u) << ir.out;
@@ -167,21 +167,21 @@ TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
   EXPECT_EQ(b.major_axis_um(), std::llround(result["major_axis_mm"].get<double>() * 1000.0));
 
   // The 32-bit views mbpoll offers: -B is high word first, as the integers are.
-  const CommandResult d = run(tcp + "-0 -B -t 4:int -r 107 127.0.0.1");
+  const CommandResult d = run_command(tcp + "-0 -B -t 4:int -r 107 127.0.0.1");
   ASSERT_EQ(d.status, 0) << describe(d);
   const auto dv = mbpoll_values(d.out);
   ASSERT_EQ(dv.size(), 1u) << d.out;
   EXPECT_EQ(std::stoll(dv[0].second), b.diameter_um());
 
   // A write into the status block: exception 2.
-  const CommandResult bad = run(tcp + "-0 -t 4 -r 100 127.0.0.1 5");
+  const CommandResult bad = run_command(tcp + "-0 -t 4 -r 100 127.0.0.1 5");
   EXPECT_NE(bad.status, 0) << describe(bad);
   EXPECT_THAT(bad.out + bad.err, HasSubstr("Illegal data address"));
   // HR 0 = trigger enable: written, read back, and trigger ready comes on.
-  const CommandResult w = run(tcp + "-0 -t 4 -r 0 127.0.0.1 1");
+  const CommandResult w = run_command(tcp + "-0 -t 4 -r 0 127.0.0.1 1");
   EXPECT_EQ(w.status, 0) << describe(w);
   EXPECT_THAT(w.out, HasSubstr("Written 1 references"));
-  const CommandResult back = run(tcp + "-0 -t 4 -r 0 -c 3 127.0.0.1");
+  const CommandResult back = run_command(tcp + "-0 -t 4 -r 0 -c 3 127.0.0.1");
   ASSERT_EQ(back.status, 0) << describe(back);
   const auto bv = mbpoll_values(back.out);
   ASSERT_EQ(bv.size(), 3u) << back.out;
@@ -195,22 +195,22 @@ TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
 // The PLC on a serial line: a pseudo-terminal pair from socat, mbpoll as the RTU master reading
 // the block and driving a whole handshake.
 TEST(Stationd, ModbusRtuHandshakeThroughAPseudoTerminal) {
-  ScratchDir dir;
-  const std::string plc_end = dir.path("plc"), station_end = dir.path("station");
+  TempDir dir;
+  const std::string plc_end = dir.file("plc"), station_end = dir.file("station");
   test_support::ChildProcess socat(
       {"socat", "-d", "-d", "pty,raw,echo=0,link=" + plc_end, "pty,raw,echo=0,link=" + station_end},
-      dir.path("socat.log"));
+      dir.file("socat.log"));
   ASSERT_TRUE(wait_until(
       [&] { return std::filesystem::exists(plc_end) && std::filesystem::exists(station_end); },
       kStepTimeout))
-      << slurp(dir.path("socat.log"));
+      << read_text(dir.file("socat.log"));
   Stationd s(dir, {"plc.rtu_device=" + station_end, "measure.profiles=1"});
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
 
   const std::string rtu = "mbpoll -m rtu -b 19200 -P even -a 1 -1 -o 2 -0 ";
   auto read_block = [&](StatusBlock& b) -> ::testing::AssertionResult {
-    const CommandResult r = run(rtu + "-t 4 -r 100 -c 18 " + quote(plc_end));
+    const CommandResult r = run_command(rtu + "-t 4 -r 100 -c 18 " + shell_quote(plc_end));
     if (r.status != 0) return ::testing::AssertionFailure() << describe(r);
     const auto v = mbpoll_values(r.out);
     if (v.size() != 18u) return ::testing::AssertionFailure() << r.out;
@@ -220,7 +220,7 @@ TEST(Stationd, ModbusRtuHandshakeThroughAPseudoTerminal) {
     return ::testing::AssertionSuccess();
   };
   auto write_control = [&](const std::string& values) -> ::testing::AssertionResult {
-    const CommandResult r = run(rtu + "-t 4 -r 0 " + quote(plc_end) + " " + values);
+    const CommandResult r = run_command(rtu + "-t 4 -r 0 " + shell_quote(plc_end) + " " + values);
     if (r.status != 0) return ::testing::AssertionFailure() << values << ": " << describe(r);
     return ::testing::AssertionSuccess();
   };
@@ -265,7 +265,7 @@ TEST(Stationd, ModbusRtuHandshakeThroughAPseudoTerminal) {
 // stationctl snapshot writes the four frames of a capture cycle; stationctl status --json has
 // the fields its documentation names, with this station's figures.
 TEST(Stationd, SnapshotWritesFourFramesAndStatusDescribesTheStation) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
   ASSERT_TRUE(s.start_and_wait());
 
@@ -283,8 +283,8 @@ TEST(Stationd, SnapshotWritesFourFramesAndStatusDescribesTheStation) {
   EXPECT_EQ(j["fault"]["name"], "none");
 
   ASSERT_TRUE(s.calibrate());
-  const std::string snapshots = dir.path("snapshot");
-  const CommandResult snap = s.stationctl("snapshot --json --dir " + quote(snapshots));
+  const std::string snapshots = dir.file("snapshot");
+  const CommandResult snap = s.stationctl("snapshot --json --dir " + shell_quote(snapshots));
   ASSERT_EQ(snap.status, 0) << describe(snap) << s.log();
   const json files = json::parse(snap.out)["files"];
   ASSERT_EQ(files.size(), 4u) << snap.out;

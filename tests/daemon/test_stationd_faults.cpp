@@ -99,7 +99,7 @@ const std::vector<std::uint8_t> kReadStatusPdu = {0x03, 0x00, 100, 0x00, 18};  /
 // Writes and reads outside the map get exception 2 and change nothing; an unsupported function
 // gets exception 1; 8 clients connected at once are all answered, and a ninth is refused.
 TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
   ASSERT_TRUE(s.start_and_wait());
 
@@ -143,8 +143,8 @@ TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
       modbus_free(raw);
     }
     // mbpoll says so too.
-    const CommandResult m = run("mbpoll -m tcp -p " + std::to_string(s.port()) +
-                                " -a 1 -1 -o 5 -0 -t 4 -r 3 127.0.0.1 7");
+    const CommandResult m = run_command("mbpoll -m tcp -p " + std::to_string(s.port()) +
+                                        " -a 1 -1 -o 5 -0 -t 4 -r 3 127.0.0.1 7");
     ++exceptions;
     EXPECT_NE(m.status, 0) << describe(m);
     EXPECT_THAT(m.out + m.err, HasSubstr("Illegal data address"));
@@ -201,13 +201,13 @@ TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
   std::string script;
   for (int i = 0; i < kClients; ++i) {
     script += "timeout -s INT 2 " + poll + " > " +
-              quote(dir.path("mbpoll" + std::to_string(i) + ".txt")) + " 2>&1 &\n";
+              shell_quote(dir.file("mbpoll" + std::to_string(i) + ".txt")) + " 2>&1 &\n";
   }
   script += "wait\n";
-  const CommandResult all = run(script);
+  const CommandResult all = run_command(script);
   ASSERT_EQ(all.status, 0) << describe(all);
   for (int i = 0; i < kClients; ++i) {
-    const std::string out = slurp(dir.path("mbpoll" + std::to_string(i) + ".txt"));
+    const std::string out = read_text(dir.file("mbpoll" + std::to_string(i) + ".txt"));
     const auto values = mbpoll_values(out);
     EXPECT_GE(values.size(), 18u * 5) << "mbpoll " << i << ": " << out;
     EXPECT_THAT(out, ::testing::Not(HasSubstr("failed"))) << "mbpoll " << i;
@@ -218,7 +218,7 @@ TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
 // A PLC that raises the trigger and disappears: the measurement finishes, result valid comes on
 // with its part id, and the next PLC runs its cycles from where the station is.
 TEST(StationdFaults, PlcVanishingMidHandshakeLeavesNoStuckState) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -239,8 +239,9 @@ TEST(StationdFaults, PlcVanishingMidHandshakeLeavesNoStuckState) {
   EXPECT_FALSE(result.has(status::kTriggerReady)) << hex16(result.word());
 
   // Another PLC program takes over and runs three cycles.
-  const CommandResult r = run(std::string(kPython) + " " + quote(plc_script()) + " --json --port " +
-                              std::to_string(s.port()) + " --cycles 3 --first-part 32");
+  const CommandResult r =
+      run_command(std::string(kPython) + " " + shell_quote(plc_script()) + " --json --port " +
+                  std::to_string(s.port()) + " --cycles 3 --first-part 32");
   ASSERT_EQ(r.status, 0) << describe(r) << s.log();
   const std::vector<json> rows = json_lines(r.out);
   ASSERT_EQ(rows.size(), 4u) << r.out;
@@ -259,7 +260,7 @@ TEST(StationdFaults, PlcVanishingMidHandshakeLeavesNoStuckState) {
 // Random bytes, cut headers and impossible lengths on the Modbus port while a PLC runs its
 // cycles: each garbage connection is answered or closed by the server, and every cycle completes.
 TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir, {"measure.profiles=1"});
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -267,9 +268,9 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
   std::optional<CommandResult> handshake;
   std::atomic<bool> done{false};
   std::jthread plc([&] {
-    handshake = run(std::string(kPython) + " " + quote(plc_script()) + " --json --port " +
-                    std::to_string(s.port()) + " --cycles " + std::to_string(kCycles) +
-                    " --first-part 100");
+    handshake = run_command(std::string(kPython) + " " + shell_quote(plc_script()) +
+                            " --json --port " + std::to_string(s.port()) + " --cycles " +
+                            std::to_string(kCycles) + " --first-part 100");
     done = true;
   });
 
@@ -358,7 +359,7 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
 // fault 1 (camera disconnected) without trigger ready, then, with nothing done, ready again, and
 // the measurement ids go on without a gap.
 TEST(StationdFaults, CameraDisconnectShowsFaultOneThenRecoversByItself) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir, {"cameras.left_options.faults=disconnect@30:3000ms",
                    "cameras.reconnect_timeout_ms=500", "measure.profiles=1"});
   ASSERT_TRUE(s.start_and_wait());
@@ -419,9 +420,9 @@ TEST(StationdFaults, CameraDisconnectShowsFaultOneThenRecoversByItself) {
 // off, trigger ready off, a trigger refused and counted, stationctl measure refused with the
 // reason, and an empty history.
 TEST(StationdFaults, NotCalibratedRefusesMeasurements) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
-  write_file(s.calibration_file(), "%YAML:1.0\n---\nleft:\n   camera_matrix: [ 1, 2\n");
+  write_text(s.calibration_file(), "%YAML:1.0\n---\nleft:\n   camera_matrix: [ 1, 2\n");
   ASSERT_TRUE(s.start_and_wait());
 
   Plc plc(s.port());
@@ -478,7 +479,7 @@ TEST(StationdFaults, NotCalibratedRefusesMeasurements) {
   check(1, "calibration");
 
   // Commissioning looks at the cameras before there is a calibration: a snapshot needs none.
-  const CommandResult snap = s.stationctl("snapshot --json --dir " + quote(dir.path("snap")));
+  const CommandResult snap = s.stationctl("snapshot --json --dir " + shell_quote(dir.file("snap")));
   EXPECT_EQ(snap.status, 0) << "a snapshot is refused on a station without calibration: "
                             << describe(snap);
 

@@ -118,11 +118,11 @@ class NotifyListener {
 // READY=1 once the PLC link answers, STATUS= with the state, WATCHDOG=1 at half of
 // WATCHDOG_USEC, STOPPING=1 on SIGTERM, all from stationd's own pid.
 TEST(StationdSignals, NotifiesReadyStatusWatchdogAndStopping) {
-  ScratchDir dir;
-  NotifyListener manager(dir.path("notify.sock"));
+  TempDir dir;
+  NotifyListener manager(dir.file("notify.sock"));
   // WATCHDOG_PID is left unset: the child's pid is not known before its exec (sd_watchdog_enabled
   // then takes the watchdog as meant for this process).
-  Stationd s(dir, {}, {"NOTIFY_SOCKET=" + dir.path("notify.sock"), "WATCHDOG_USEC=2000000"});
+  Stationd s(dir, {}, {"NOTIFY_SOCKET=" + dir.file("notify.sock"), "WATCHDOG_USEC=2000000"});
   s.start();
   ASSERT_TRUE(wait_until([&] { return manager.find("READY=1") || !s.running(); }, kStartTimeout))
       << s.log();
@@ -181,15 +181,16 @@ TEST(StationdSignals, NotifiesReadyStatusWatchdogAndStopping) {
 // SIGTERM while the free run measures: stationd finishes the cycle, switches the laser off and
 // exits 0 within 2 s (5 s allowed on a loaded machine); every stored measurement is whole.
 TEST(StationdSignals, SigtermDuringFreeRunLeavesTheLaserOffAndEveryResultWhole) {
-  ScratchDir dir;
-  const std::string laser_file = dir.path("laser");
+  TempDir dir;
+  const std::string laser_file = dir.file("laser");
   Stationd s(dir, {"laser.spec=sim:state_file=" + laser_file, "measure.free_run_interval_ms=10"});
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
   ASSERT_TRUE(wait_until([&] { return s.status()["counters"]["measurements"] >= 5; }, kStepTimeout))
       << s.status().dump();
   // SIGTERM while the laser is on, in the middle of a capture cycle.
-  ASSERT_TRUE(wait_until([&] { return slurp(laser_file).substr(0, 1) == "1"; }, kStepTimeout, 1ms))
+  ASSERT_TRUE(
+      wait_until([&] { return read_text(laser_file).substr(0, 1) == "1"; }, kStepTimeout, 1ms))
       << "the laser never came on";
   double seconds = 0;
   const std::optional<int> st = s.stop(30s, &seconds);
@@ -198,7 +199,7 @@ TEST(StationdSignals, SigtermDuringFreeRunLeavesTheLaserOffAndEveryResultWhole) 
   ASSERT_TRUE(st && WIFEXITED(*st)) << wait_status_text(st);
   EXPECT_EQ(WEXITSTATUS(*st), 0);
   EXPECT_LT(seconds, kSigtermLimitS);
-  EXPECT_EQ(slurp(laser_file).substr(0, 1), "0") << "the laser was left on";
+  EXPECT_EQ(read_text(laser_file).substr(0, 1), "0") << "the laser was left on";
 
   // Every record complete and consistent. A capture that timed out on a loaded machine may be
   // invalid, with its reason; the cycle SIGTERM came into (the last one) ran to its end.
@@ -225,7 +226,7 @@ TEST(StationdSignals, SigtermDuringFreeRunLeavesTheLaserOffAndEveryResultWhole) 
 // SIGKILL at increasing delays into `stationctl calibrate --force`: the calibration file is
 // always one that loads (the old one or the new one), and a restarted stationd is calibrated.
 TEST(StationdSignals, SigkillDuringCalibrationLeavesALoadableCalibration) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir);
   ASSERT_TRUE(s.start_and_wait());
   const auto t0 = Clock::now();
@@ -239,15 +240,15 @@ TEST(StationdSignals, SigkillDuringCalibrationLeavesALoadableCalibration) {
   for (const double fraction : {0.1, 0.4, 0.7, 0.85, 1.0, 1.15}) {
     const double delay_s = std::max(0.2, fraction * calibrate_s);
     SCOPED_TRACE("kill " + std::to_string(delay_s) + " s into the calibration");
-    const std::string before = slurp(s.calibration_file());
+    const std::string before = read_text(s.calibration_file());
     {
       test_support::ChildProcess ctl(
           {stationctl_binary(), "calibrate", "--force", "--json", "--socket", s.socket()},
-          dir.path("calibrate.log"));
+          dir.file("calibrate.log"));
       std::this_thread::sleep_for(std::chrono::duration<double>(delay_s));
       s.kill9();
     }
-    const std::string after = slurp(s.calibration_file());
+    const std::string after = read_text(s.calibration_file());
     EXPECT_NO_THROW(calib::load_calibration(s.calibration_file()));
     summary += " " + std::to_string(delay_s).substr(0, 4) +
                " s: " + (after == before ? "old" : "new") + ";";
@@ -267,7 +268,7 @@ TEST(StationdSignals, SigkillDuringCalibrationLeavesALoadableCalibration) {
 // SIGKILL right after the PLC saw result valid: the result is in the store, and the restarted
 // station continues with the next id.
 TEST(StationdSignals, SigkillAfterResultValidKeepsThatResult) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir, {"measure.profiles=1"});
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -301,7 +302,7 @@ TEST(StationdSignals, SigkillAfterResultValidKeepsThatResult) {
 // SIGHUP applies a changed nominal diameter to the next result; a broken file keeps the running
 // configuration, measurements go on, and the log says what is wrong where.
 TEST(StationdSignals, SighupReloadsTheNominalAndKeepsItOnABrokenFile) {
-  ScratchDir dir;
+  TempDir dir;
   Stationd s(dir, {"measure.profiles=1"});
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
@@ -313,12 +314,12 @@ TEST(StationdSignals, SighupReloadsTheNominalAndKeepsItOnABrokenFile) {
   json r = measure("1");
   EXPECT_DOUBLE_EQ(r.value("nominal_mm", 0.0), 101.417);
 
-  const std::string original = slurp(s.config_path());
+  const std::string original = read_text(s.config_path());
   const std::string key = "nominal_mm = 101.417";
   ASSERT_NE(original.find(key), std::string::npos);
   std::string changed = original;
   changed.replace(changed.find(key), key.size(), "nominal_mm = 101.5");
-  write_file(s.config_path(), changed);
+  write_text(s.config_path(), changed);
   s.signal(SIGHUP);
   ASSERT_TRUE(s.wait_log("keys applied")) << s.log();
   r = measure("2");
@@ -331,7 +332,7 @@ TEST(StationdSignals, SighupReloadsTheNominalAndKeepsItOnABrokenFile) {
   std::string broken = changed;
   broken.replace(broken.find("nominal_mm = 101.5"), std::string("nominal_mm = 101.5").size(),
                  "nominal_mm = \"big\"");
-  write_file(s.config_path(), broken);
+  write_text(s.config_path(), broken);
   std::size_t line = 1;
   for (std::size_t i = 0; i < broken.find("nominal_mm = \"big\""); ++i) line += broken[i] == '\n';
   s.signal(SIGHUP);

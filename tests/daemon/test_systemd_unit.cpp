@@ -15,6 +15,7 @@
 #include <gtest/gtest.h>
 
 #include "tests/support/child_process.h"
+#include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
 namespace station::daemon {
@@ -32,22 +33,8 @@ const std::string kUnit = kBinaryDir + "/systemd/stationd.service";  // as CMake
 const std::string kStationd = kBinaryDir + "/daemon/stationd";
 const fs::path kSourceDir = fs::path(STATION_TEST_DATA_DIR).parent_path().parent_path();
 
-std::string slurp(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-std::string scratch_dir(const std::string& name) {
-  const fs::path dir =
-      fs::path(::testing::TempDir()) / ("station_unit_" + std::to_string(getpid())) / name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
-
-std::string quote(const std::string& s) { return "'" + s + "'"; }
+using test_support::read_text;
+using test_support::shell_quote;
 
 // Every "Key=value" of the unit, in order (comments and section headers left out).
 std::multimap<std::string, std::string> settings(const std::string& text) {
@@ -70,7 +57,7 @@ std::string one(const std::multimap<std::string, std::string>& s, const std::str
 // A copy of the unit in a scratch directory whose ExecStart runs `program` (systemd-analyze
 // verify checks that the binary exists, and the installed path is not there in a build).
 std::string unit_copy(const std::string& dir, const std::string& program) {
-  std::string text = slurp(kUnit);
+  std::string text = read_text(kUnit);
   const std::regex exec_start(R"(^ExecStart=\S+)", std::regex::multiline);
   text = std::regex_replace(text, exec_start, "ExecStart=" + program);
   const std::string path = dir + "/stationd.service";
@@ -82,7 +69,7 @@ std::string systemd_analyze() { return find_program("systemd-analyze", {"/usr/bi
 
 TEST(SystemdUnit, DeclaresWhatStationdReliesOn) {
   ASSERT_TRUE(fs::exists(kUnit)) << kUnit << " was not configured";
-  const std::string text = slurp(kUnit);
+  const std::string text = read_text(kUnit);
   EXPECT_FALSE(std::regex_search(text, std::regex("@[A-Z_]+@"))) << "a placeholder is left";
   const auto s = settings(text);
   EXPECT_EQ(one(s, "Type"), "notify");
@@ -115,8 +102,9 @@ TEST(SystemdUnit, SystemdAnalyzeVerifyPasses) {
   const std::string analyze = systemd_analyze();
   if (analyze.empty()) GTEST_SKIP() << "systemd-analyze not found (Debian package systemd)";
   ASSERT_TRUE(fs::exists(kStationd)) << kStationd << " is not built";
-  const std::string unit = unit_copy(scratch_dir("verify"), kStationd);
-  const auto r = run_command(quote(analyze) + " verify " + quote(unit));
+  const test_support::TempDir scratch_verify("verify");
+  const std::string unit = unit_copy(scratch_verify.path().string(), kStationd);
+  const auto r = run_command(shell_quote(analyze) + " verify " + shell_quote(unit));
   EXPECT_EQ(r.status, 0) << r.err;
   // Unknown keys and bad values are warnings with status 0: none may name our unit.
   EXPECT_THAT(r.out + r.err, ::testing::Not(HasSubstr("stationd.service"))) << r.out << r.err;
@@ -126,9 +114,10 @@ TEST(SystemdUnit, SystemdAnalyzeVerifyCatchesAMissingProgram) {
   // The check above can fail: the same unit with a program that is not there is refused.
   const std::string analyze = systemd_analyze();
   if (analyze.empty()) GTEST_SKIP() << "systemd-analyze not found (Debian package systemd)";
-  const std::string dir = scratch_dir("verify_missing");
+  const test_support::TempDir scratch_verify_missing("verify_missing");
+  const std::string dir = scratch_verify_missing.path().string();
   const std::string unit = unit_copy(dir, dir + "/no-such-stationd");
-  const auto r = run_command(quote(analyze) + " verify " + quote(unit));
+  const auto r = run_command(shell_quote(analyze) + " verify " + shell_quote(unit));
   EXPECT_NE(r.status, 0);
   EXPECT_THAT(r.err, HasSubstr("no-such-stationd"));
 }
@@ -136,7 +125,8 @@ TEST(SystemdUnit, SystemdAnalyzeVerifyCatchesAMissingProgram) {
 // The overall exposure that `systemd-analyze security --offline=true` gives the unit at `path`,
 // or a negative number with the output in `failure`.
 double exposure_of(const std::string& analyze, const std::string& path, std::string& failure) {
-  const auto r = run_command(quote(analyze) + " security --offline=true --no-pager " + quote(path));
+  const auto r = run_command(shell_quote(analyze) + " security --offline=true --no-pager " +
+                             shell_quote(path));
   const std::regex overall(R"(Overall exposure level for stationd\.service: ([0-9]+\.[0-9]+))");
   std::smatch m;
   if (r.status != 0 || !std::regex_search(r.out, m, overall)) {
@@ -150,13 +140,15 @@ TEST(SystemdUnit, SecurityExposureIsAtMost2) {
   const std::string analyze = systemd_analyze();
   if (analyze.empty()) GTEST_SKIP() << "systemd-analyze not found (Debian package systemd)";
   std::string failure;
+  const test_support::TempDir scratch_security("security");
   const double exposure =
-      exposure_of(analyze, unit_copy(scratch_dir("security"), kStationd), failure);
+      exposure_of(analyze, unit_copy(scratch_security.path().string(), kStationd), failure);
   ASSERT_GE(exposure, 0.0) << failure;
   EXPECT_LE(exposure, kMaxExposure);
 
   // The score reads the settings: the same service without its hardening is far past the limit.
-  const std::string bare = scratch_dir("security_bare") + "/stationd.service";
+  const test_support::TempDir scratch_security_bare("security_bare");
+  const std::string bare = scratch_security_bare.path().string() + "/stationd.service";
   std::ofstream(bare) << "[Service]\nType=notify\nExecStart=" << kStationd << "\n";
   const double bare_exposure = exposure_of(analyze, bare, failure);
   ASSERT_GE(bare_exposure, 0.0) << failure;
@@ -166,23 +158,25 @@ TEST(SystemdUnit, SecurityExposureIsAtMost2) {
 TEST(SystemdUnit, InstallPutsEveryFileInItsPlace) {
   const std::string cmake = find_program("cmake");
   if (cmake.empty()) GTEST_SKIP() << "cmake not found";
-  const std::string destdir = scratch_dir("install");
+  const test_support::TempDir scratch_install("install");
+  const std::string destdir = scratch_install.path().string();
   const std::string prefix = "/opt/stationd-test";
-  const std::string install = "DESTDIR=" + quote(destdir) + " " + quote(cmake) + " --install " +
-                              quote(kBinaryDir) + " --component service --prefix " + prefix;
+  const std::string install = "DESTDIR=" + shell_quote(destdir) + " " + shell_quote(cmake) +
+                              " --install " + shell_quote(kBinaryDir) +
+                              " --component service --prefix " + prefix;
   auto r = run_command(install);
   ASSERT_EQ(r.status, 0) << r.out << r.err;
   const fs::path root = fs::path(destdir) / prefix.substr(1);
 
   // Under the prefix: sysusers, tmpfiles, the example configs, the documentation.
-  EXPECT_EQ(slurp(root / "lib/sysusers.d/stationd.conf"),
-            slurp(kSourceDir / "systemd/sysusers.conf"));
-  EXPECT_EQ(slurp(root / "lib/tmpfiles.d/stationd.conf"),
-            slurp(kSourceDir / "systemd/tmpfiles.conf"));
+  EXPECT_EQ(read_text(root / "lib/sysusers.d/stationd.conf"),
+            read_text(kSourceDir / "systemd/sysusers.conf"));
+  EXPECT_EQ(read_text(root / "lib/tmpfiles.d/stationd.conf"),
+            read_text(kSourceDir / "systemd/tmpfiles.conf"));
   for (const auto& entry : fs::directory_iterator(kSourceDir / "docs")) {
     if (entry.path().extension() != ".md") continue;
     const fs::path installed = root / "share/doc/stationd" / entry.path().filename();
-    EXPECT_TRUE(fs::exists(installed) && slurp(installed) == slurp(entry.path()))
+    EXPECT_TRUE(fs::exists(installed) && read_text(installed) == read_text(entry.path()))
         << installed << " is missing or differs (a new doc needs a rebuild to be globbed)";
   }
   EXPECT_TRUE(fs::exists(root / "share/doc/stationd/operations.md"));
@@ -193,29 +187,30 @@ TEST(SystemdUnit, InstallPutsEveryFileInItsPlace) {
     if (entry.path().filename() == "stationd.service") units.push_back(entry.path());
   ASSERT_EQ(units.size(), 1u);
   EXPECT_THAT(units[0].string(), ::testing::EndsWith("lib/systemd/system/stationd.service"));
-  EXPECT_EQ(slurp(units[0]), slurp(kUnit));
+  EXPECT_EQ(read_text(units[0]), read_text(kUnit));
 
   // The configs, once they are in the source tree: the sim example under share/, the production
   // one in the sysconf directory that ExecStart names (absolute, so under DESTDIR alone).
   const fs::path source_config = kSourceDir / "systemd/stationd.toml";
-  EXPECT_EQ(slurp(root / "share/stationd/target.yaml"), slurp(kSourceDir / "systemd/target.yaml"));
+  EXPECT_EQ(read_text(root / "share/stationd/target.yaml"),
+            read_text(kSourceDir / "systemd/target.yaml"));
   if (fs::exists(kSourceDir / "systemd/stationd.sim.toml")) {
-    EXPECT_EQ(slurp(root / "share/stationd/stationd.sim.toml"),
-              slurp(kSourceDir / "systemd/stationd.sim.toml"));
+    EXPECT_EQ(read_text(root / "share/stationd/stationd.sim.toml"),
+              read_text(kSourceDir / "systemd/stationd.sim.toml"));
   }
   if (fs::exists(source_config)) {
-    const auto s = settings(slurp(kUnit));
+    const auto s = settings(read_text(kUnit));
     const std::string exec_start = one(s, "ExecStart");
     const std::string config = exec_start.substr(exec_start.find("--config ") + 9);
     const fs::path installed = fs::path(destdir) / config.substr(1);
-    EXPECT_EQ(slurp(installed), slurp(source_config)) << installed;
-    EXPECT_EQ(slurp(root / "share/stationd/stationd.toml"), slurp(source_config));
+    EXPECT_EQ(read_text(installed), read_text(source_config)) << installed;
+    EXPECT_EQ(read_text(root / "share/stationd/stationd.toml"), read_text(source_config));
 
     // A site's edited config survives the next install.
     std::ofstream(installed, std::ios::app) << "# edited on site\n";
     r = run_command(install);
     ASSERT_EQ(r.status, 0) << r.out << r.err;
-    EXPECT_THAT(slurp(installed), ::testing::EndsWith("# edited on site\n"));
+    EXPECT_THAT(read_text(installed), ::testing::EndsWith("# edited on site\n"));
     EXPECT_THAT(r.out, HasSubstr("Keeping: " + installed.string()));
   }
 }

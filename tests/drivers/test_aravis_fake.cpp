@@ -31,12 +31,12 @@
 #include "drivers/recording_laser.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "tests/support/private_netns.h"
 
 #if STATION_DRIVERS_WITH_ARAVIS
 #include "tests/support/child_process.h"
 #include "tests/support/fake_gv_camera.h"
 #endif
+#include "tests/support/network_environment.h"
 
 namespace station::drivers {
 namespace {
@@ -44,34 +44,9 @@ namespace {
 using std::chrono::milliseconds;
 using Clock = std::chrono::steady_clock;
 
-struct NetworkSetup {
-  bool two_addresses = false;
-  std::string reason;
-};
-
-NetworkSetup& network() {
-  static NetworkSetup setup;
-  return setup;
-}
-
-// Runs before any test, while the process has one thread (Aravis starts its threads later).
-class PrivateNetworkEnvironment : public ::testing::Environment {
- public:
-  void SetUp() override {
-    const auto result = test_support::enter_private_network_namespace({"127.0.0.2/8"});
-    network().two_addresses = result.ok;
-    network().reason = result.reason;
-    if (!result.ok) {
-      std::fprintf(stderr,
-                   "[  NOTE    ] no private network namespace (%s): single-camera tests run on "
-                   "127.0.0.1, stereo tests are skipped\n",
-                   result.reason.c_str());
-    }
-  }
-};
-
-[[maybe_unused]] ::testing::Environment* const kNetworkEnvironment =
-    ::testing::AddGlobalTestEnvironment(new PrivateNetworkEnvironment);
+const test_support::PrivateNetworkEnvironment* const kNetwork =
+    test_support::add_private_network_environment(
+        {"127.0.0.2/8"}, "single-camera tests run on 127.0.0.1, stereo tests are skipped");
 
 #if STATION_DRIVERS_WITH_ARAVIS
 
@@ -122,7 +97,7 @@ class AravisFake : public ::testing::Test {
 
   // False (with the reason recorded as a skip) where only one address exists.
   bool start_pair(int lost_per_thousand = 0) {
-    if (!network().two_addresses) return false;
+    if (!kNetwork->ok()) return false;
     start_left(lost_per_thousand);
     right_fake_ =
         std::make_unique<test_support::FakeGvCamera>("127.0.0.2", "RIGHT01", lost_per_thousand);
@@ -274,7 +249,7 @@ TEST_F(AravisFake, SingleCameraDeliversConfiguredFormatAndCounts) {
 }
 
 TEST_F(AravisFake, HundredStereoCyclesLoseNothing) {
-  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << network().reason;
+  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << kNetwork->reason();
   auto left = open("127.0.0.1", test_config());
   auto right = open("127.0.0.2", test_config());
   StereoCapture stereo(*left, *right, stereo_config());
@@ -359,7 +334,7 @@ TEST_F(AravisFake, HundredStereoCyclesLoseNothing) {
 // is reported as kDroppedFrame (never handed out, never paired with the wrong partner), and the
 // capture goes on.
 TEST_F(AravisFake, PacketLossIsCountedResentForAndNeverMispairs) {
-  if (!start_pair(10)) GTEST_SKIP() << "needs two addresses: " << network().reason;
+  if (!start_pair(10)) GTEST_SKIP() << "needs two addresses: " << kNetwork->reason();
   auto left = open("127.0.0.1", test_config());
   auto right = open("127.0.0.2", test_config());
   StereoCapture stereo(*left, *right, stereo_config());
@@ -408,7 +383,7 @@ TEST_F(AravisFake, PacketLossIsCountedResentForAndNeverMispairs) {
 // and reports as a skip; the project's own fake cameras serve resends through their relay
 // (tests/sim/test_fake_gv_server.cpp, FakeGv.PacketResendCompletesEveryFrameAtOnePercentLoss).
 TEST_F(AravisFake, PacketResendCompletesEveryFrameAtOnePercentLoss) {
-  if (!start_pair(10)) GTEST_SKIP() << "needs two addresses: " << network().reason;
+  if (!start_pair(10)) GTEST_SKIP() << "needs two addresses: " << kNetwork->reason();
   auto left = open("127.0.0.1", test_config());
   auto right = open("127.0.0.2", test_config());
   StereoCapture stereo(*left, *right, stereo_config());
@@ -442,7 +417,7 @@ TEST_F(AravisFake, PacketResendCompletesEveryFrameAtOnePercentLoss) {
 }
 
 TEST_F(AravisFake, DisconnectIsReportedFastAndCaptureResumesAfterRestart) {
-  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << network().reason;
+  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << kNetwork->reason();
   auto left = open("127.0.0.1", test_config());
   auto right = open("127.0.0.2", test_config());
   StereoCapture stereo(*left, *right, stereo_config());
@@ -500,7 +475,7 @@ TEST_F(AravisFake, DisconnectIsReportedFastAndCaptureResumesAfterRestart) {
 
 // The station-capture tool end to end: the report's figures and the four PNG files.
 TEST_F(AravisFake, StationCaptureReportsAndWritesFrames) {
-  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << network().reason;
+  if (!start_pair()) GTEST_SKIP() << "needs two addresses: " << kNetwork->reason();
   const std::string tool = std::string(STATION_BINARY_DIR) + "/drivers/station-capture";
   if (access(tool.c_str(), X_OK) != 0) GTEST_SKIP() << "build station-capture first: " << tool;
   const std::string dir = ::testing::TempDir() + "/station-capture-" + std::to_string(getpid());

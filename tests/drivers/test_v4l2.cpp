@@ -31,9 +31,10 @@
 #if STATION_DRIVERS_WITH_V4L2
 #include <linux/videodev2.h>
 
-#include "tests/support/child_process.h"
 #include "drivers/v4l2/pixel_convert.h"
 #include "drivers/v4l2/v4l2_camera.h"
+#include "tests/support/child_process.h"
+#include "tests/support/files.h"
 #endif
 
 namespace station::drivers {
@@ -150,12 +151,7 @@ std::int64_t monotonic_now_ns() {
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+using test_support::read_text;
 
 std::string last_lines(const std::string& text, std::size_t max_chars = 1500) {
   return text.size() <= max_chars ? text : "..." + text.substr(text.size() - max_chars);
@@ -180,7 +176,7 @@ int run_and_read(const std::vector<std::string>& argv, const std::string& out_pa
     if (output != nullptr) *output = e.what();
     return -1;
   }
-  if (output != nullptr) *output = slurp(out_path);
+  if (output != nullptr) *output = read_text(out_path);
   return code;
 }
 
@@ -280,13 +276,14 @@ class PipeWireSession {
                                    "--address=unix:path=" + dir_ + "/bus"},
           dir_ + "/dbus.log");
       if (!wait_for_path(dir_ + "/bus", *dbus_, std::chrono::seconds(5))) {
-        return "dbus-daemon --session did not come up: " + last_lines(slurp(dir_ + "/dbus.log"));
+        return "dbus-daemon --session did not come up: " +
+               last_lines(read_text(dir_ + "/dbus.log"));
       }
       pipewire_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{programs_["pipewire"]}, dir_ + "/pipewire.log");
       if (!wait_for_path(dir_ + "/pipewire-0", *pipewire_, std::chrono::seconds(5))) {
         return "the pipewire daemon did not create " + dir_ +
-               "/pipewire-0: " + last_lines(slurp(dir_ + "/pipewire.log"));
+               "/pipewire-0: " + last_lines(read_text(dir_ + "/pipewire.log"));
       }
       wireplumber_ = std::make_unique<test_support::ChildProcess>(
           std::vector<std::string>{programs_["wireplumber"]}, dir_ + "/wireplumber.log");
@@ -298,14 +295,14 @@ class PipeWireSession {
     while (true) {
       if (!wireplumber_->running()) {
         return "wireplumber exited (it links the shim's stream to the source): " +
-               last_lines(slurp(dir_ + "/wireplumber.log"));
+               last_lines(read_text(dir_ + "/wireplumber.log"));
       }
       run_and_read({programs_["pw-cli"], "ls", "Client"}, dir_ + "/clients.txt",
                    std::chrono::seconds(5), &out);
       if (out.find("application.name = \"WirePlumber\"") != std::string::npos) break;
       if (std::chrono::steady_clock::now() > deadline) {
         return "wireplumber did not register with pipewire within 10 s: " +
-               last_lines(slurp(dir_ + "/wireplumber.log"));
+               last_lines(read_text(dir_ + "/wireplumber.log"));
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
@@ -337,7 +334,7 @@ class PipeWireSession {
     while (true) {
       if (!source_->running()) {
         return "the GStreamer source (" + caps +
-               " ! pipewiresink) exited: " + last_lines(slurp(log));
+               " ! pipewiresink) exited: " + last_lines(read_text(log));
       }
       run_and_read({programs_["pw-cli"], "ls", "Node"}, dir_ + "/nodes.txt",
                    std::chrono::seconds(5), &out);
@@ -345,7 +342,7 @@ class PipeWireSession {
       if (!serial_.empty()) break;
       if (std::chrono::steady_clock::now() > deadline) {
         return "node " + std::string(kNodeName) +
-               " did not appear within 15 s: " + last_lines(slurp(log));
+               " did not appear within 15 s: " + last_lines(read_text(log));
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }

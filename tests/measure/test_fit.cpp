@@ -269,28 +269,26 @@ TEST(Robust, OutliersAreDownWeighted) {
   EXPECT_LT(std::abs(h.diameter_mm - kDiameterMm), std::abs(r.diameter_mm - kDiameterMm));
 }
 
-// A line y = p0 x + p1 through points with outliers, for the robust solver alone; p1 may be held
-// above a lower bound.
+// A line y = p0 x + p1 through points with outliers, for the robust solver alone.
 class LineResiduals final : public detail::ResidualModel {
  public:
-  LineResiduals(std::vector<Eigen::Vector2d> pts, double p1_min) : pts_(pts), p1_min_(p1_min) {}
+  explicit LineResiduals(std::vector<Eigen::Vector2d> pts) : pts_(pts) {}
   int residual_count() const override { return static_cast<int>(pts_.size()); }
   int parameter_count() const override { return 2; }
   bool evaluate(const double* p, double* r, double* jacobian) override {
-    for (size_t i = 0; i < pts_.size(); ++i) {
+    const size_t n = pts_.size();
+    for (size_t i = 0; i < n; ++i) {
       r[i] = p[0] * pts_[i].x() + p[1] - pts_[i].y();
       if (jacobian != nullptr) {
-        jacobian[2 * i] = pts_[i].x();
-        jacobian[2 * i + 1] = 1.0;
+        jacobian[i] = pts_[i].x();  // column-major
+        jacobian[n + i] = 1.0;
       }
     }
     return true;
   }
-  void project(double* p) const override { p[1] = std::max(p[1], p1_min_); }
 
  private:
   std::vector<Eigen::Vector2d> pts_;
-  double p1_min_;
 };
 
 std::vector<Eigen::Vector2d> line_with_outliers() {
@@ -305,7 +303,7 @@ std::vector<Eigen::Vector2d> line_with_outliers() {
 }
 
 TEST(RobustSolver, ReachesTheMinimumOfTheRobustCost) {
-  LineResiduals model(line_with_outliers(), -1e9);
+  LineResiduals model(line_with_outliers());
   const ceres::HuberLoss huber(0.1);
   const ceres::CauchyLoss cauchy(0.1);
   for (const ceres::LossFunction* loss : {static_cast<const ceres::LossFunction*>(nullptr),
@@ -341,15 +339,20 @@ TEST(RobustSolver, ReachesTheMinimumOfTheRobustCost) {
   }
 }
 
-TEST(RobustSolver, StaysFeasibleAtABound) {
-  // The free minimum has p1 near 1; held at p1 >= 1.5, the solution lies on the bound.
-  LineResiduals model(line_with_outliers(), 1.5);
+TEST(RobustSolver, ARoundOutOfIterationsHasNotConverged) {
+  // The robust loss makes the line's fit nonlinear: one step does not reach the minimum.
+  LineResiduals model(line_with_outliers());
   const ceres::HuberLoss huber(0.1);
-  double p[2] = {0.0, 3.0};
-  const detail::RobustSummary summary = detail::solve_robust(&model, &huber, 100, p);
-  ASSERT_TRUE(summary.usable) << summary.message;
-  EXPECT_GE(p[1], 1.5);
-  EXPECT_LT(p[1], 1.51);
+  double p[2] = {0.0, 0.0};
+  const detail::RobustSummary one = detail::solve_robust(&model, &huber, 1, p);
+  ASSERT_TRUE(one.usable) << one.message;
+  EXPECT_FALSE(one.converged);
+  EXPECT_EQ(one.iterations, 2);  // the start and the one step
+  double q[2] = {0.0, 0.0};
+  const detail::RobustSummary enough = detail::solve_robust(&model, &huber, 100, q);
+  EXPECT_TRUE(enough.converged);
+  EXPECT_GT(enough.iterations, 2);
+  EXPECT_LT(enough.iterations, 100);
 }
 
 TEST(Degenerate, InvalidWithAReason) {

@@ -190,7 +190,7 @@ TEST(Caps, EachCapNamesItselfAndItsValue) {
   const StripeStats s = normal.stats();
   std::printf("normal frame: %d candidates, %d linked polylines, %d joined, %d points\n",
               s.candidates, s.linked_polylines, s.joined, s.points);
-  // The defaults' margins, as stripe.h states them.
+  // The defaults' margins, as stripe_options.h states them.
   EXPECT_LT(s.candidates * 60, defaults.max_candidates);
   EXPECT_LT(s.linked_polylines * 100, defaults.max_linked_polylines);
   ASSERT_GE(s.linked_polylines, 2);

@@ -54,14 +54,14 @@
 #include "drivers/error.h"
 #include "drivers/registry.h"
 #include "drivers/stereo_capture.h"
-#include "tests/support/child_process.h"
-#include "tests/support/private_netns.h"
 #include "measure/pipeline.h"
 #include "sim/error.h"
 #include "sim/render.h"
 #include "sim/rig_file.h"
 #include "sim/sensor.h"
 #include "sim/sim_laser.h"
+#include "tests/support/child_process.h"
+#include "tests/support/network_environment.h"
 
 #if STATION_SIM_WITH_FAKE_GV
 #include "sim/fake_gv_server.h"
@@ -75,31 +75,10 @@ using drivers::LaserState;
 using std::chrono::milliseconds;
 using Clock = std::chrono::steady_clock;
 
-struct NetworkSetup {
-  bool ok = false;
-  std::string reason;
-};
-
-NetworkSetup& network() {
-  static NetworkSetup setup;
-  return setup;
-}
-
-// Runs before any test, while the process has one thread (Aravis and OpenCV start theirs later).
-class PrivateNetworkEnvironment : public ::testing::Environment {
- public:
-  void SetUp() override {
-    const auto result =
-        // 127.0.1.x: where the ArvGvFakeCameras behind the relays listen.
-        test_support::enter_private_network_namespace(
-            {"127.0.0.2/8", "127.0.0.3/8", "127.0.1.1/8", "127.0.1.2/8"});
-    network().ok = result.ok;
-    network().reason = result.reason;
-  }
-};
-
-[[maybe_unused]] ::testing::Environment* const kNetworkEnvironment =
-    ::testing::AddGlobalTestEnvironment(new PrivateNetworkEnvironment);
+// 127.0.1.x: where the ArvGvFakeCameras behind the relays listen.
+const test_support::PrivateNetworkEnvironment* const kNetwork =
+    test_support::add_private_network_environment(
+        {"127.0.0.2/8", "127.0.0.3/8", "127.0.1.1/8", "127.0.1.2/8"});
 
 #if STATION_SIM_WITH_FAKE_GV
 
@@ -202,7 +181,7 @@ Servers& servers() {
 class FakeGv : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!network().ok) GTEST_SKIP() << "no private network namespace: " << network().reason;
+    if (!kNetwork->ok()) GTEST_SKIP() << "no private network namespace: " << kNetwork->reason();
     laser_ = std::make_unique<SimLaser>(nullptr, SimLaserOptions{"fake-gv", laser_file()});
     for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) {
       s->start();
@@ -782,7 +761,7 @@ TEST_F(FakeGv, SettingsPersistBetweenClientsUntilReset) {
 }
 
 TEST(FakeGvServerErrors, AddressesAreChecked) {
-  if (!network().ok) GTEST_SKIP() << "no private network namespace: " << network().reason;
+  if (!kNetwork->ok()) GTEST_SKIP() << "no private network namespace: " << kNetwork->reason();
   FakeGvServerConfig config;
   config.address = "127.0.0.9x";
   EXPECT_THROW(FakeGvServer(config, std::make_shared<RenderedScene>()), SimError);

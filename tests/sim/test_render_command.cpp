@@ -18,16 +18,17 @@
 #include "sim/error.h"
 #include "sim/render_command.h"
 #include "sim/rig_file.h"
-#include "tests/sim/file_util.h"
+#include "tests/support/files.h"
+#include "tests/support/run_command.h"
 
 namespace station::sim {
 namespace {
 
+using test_support::TempDir;
 using ::testing::HasSubstr;
-using testing::TempDir;
 
 nlohmann::json read_json(const std::string& path) {
-  return nlohmann::json::parse(testing::read_text(path));
+  return nlohmann::json::parse(test_support::read_text(path));
 }
 
 Eigen::Vector2d uv(const nlohmann::json& j) { return {j[0].get<double>(), j[1].get<double>()}; }
@@ -149,10 +150,10 @@ TEST(RenderCommand, SameSeedSameBytes) {
     run_render(r);
   }
   for (const char* name : {"left.png", "right_off.png", "truth.json"}) {
-    const std::string a = testing::read_text(dir.file(std::string("a/") + name));
-    EXPECT_EQ(a, testing::read_text(dir.file(std::string("b/") + name))) << name;
+    const std::string a = test_support::read_text(dir.file(std::string("a/") + name));
+    EXPECT_EQ(a, test_support::read_text(dir.file(std::string("b/") + name))) << name;
     if (std::string(name) != "truth.json") {
-      EXPECT_NE(a, testing::read_text(dir.file(std::string("c/") + name))) << name;
+      EXPECT_NE(a, test_support::read_text(dir.file(std::string("c/") + name))) << name;
     }
   }
 }
@@ -189,7 +190,7 @@ TEST(RenderCommand, BadRequestsAreSimErrors) {
   r.diameter_mm = 0.0;
   r.scene = SceneKind::kCylinder;
   EXPECT_THROW(run_render(r), SimError);
-  testing::write_text(dir.file("plain-file"), "x");
+  test_support::write_text(dir.file("plain-file"), "x");
   r.diameter_mm = 100.0;
   r.out_dir = dir.file("plain-file/out");
   try {
@@ -278,66 +279,63 @@ class Cli : public ::testing::Test {
     binary_ = std::string(STATION_BINARY_DIR) + "/sim/station-sim";
     if (!std::filesystem::exists(binary_)) GTEST_SKIP() << binary_ << " is not built";
   }
-  int run(const std::string& args, const std::string& err_file) const {
-    const std::string cmd = binary_ + " " + args + " >/dev/null 2>" + err_file;
-    const int status = std::system(cmd.c_str());
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  // The exit status of station-sim with `args`; its standard error is kept for err().
+  int run(const std::string& args) {
+    last_ = test_support::run_command(binary_ + " " + args + " >/dev/null");
+    return last_.status;
   }
+  const std::string& err() const { return last_.err; }
   std::string binary_;
+  test_support::CommandResult last_;
 };
 
 TEST_F(Cli, ExitCodesAndMessages) {
   const TempDir dir("cli");
-  const std::string err = dir.file("stderr");
-  EXPECT_EQ(run("render --scene cylinder --noise-scale 0 --out " + dir.file("ok"), err), 0);
+  EXPECT_EQ(run("render --scene cylinder --noise-scale 0 --out " + dir.file("ok")), 0);
   EXPECT_TRUE(std::filesystem::exists(dir.file("ok/left_off.png")));
-  EXPECT_EQ(run("render --scene sphere --out " + dir.file("x"), err), 2);
-  EXPECT_EQ(run("render --scene target --variant rings --out " + dir.file("x"), err), 2);
-  EXPECT_EQ(run("render --scene target", err), 2);
-  EXPECT_EQ(run("render --scene cylinder --laser-tilt-deg 80 --out " + dir.file("x"), err), 2);
-  EXPECT_EQ(run("render --scene target --rig " + dir.file("absent.yaml") + " --out x", err), 2);
-  testing::write_text(dir.file("file"), "x");
-  EXPECT_EQ(run("render --scene target --out " + dir.file("file/out"), err), 2);
-  EXPECT_THAT(testing::read_text(err), HasSubstr("cannot create the output directory"));
-  testing::write_text(dir.file("rig.yaml"), "%YAML:1.0\n---\nformat: stationd-sim-rig\n");
-  EXPECT_EQ(
-      run("render --scene target --rig " + dir.file("rig.yaml") + " --out " + dir.file("y"), err),
-      2);
-  EXPECT_THAT(testing::read_text(err), HasSubstr("format_version"));
+  EXPECT_EQ(run("render --scene sphere --out " + dir.file("x")), 2);
+  EXPECT_EQ(run("render --scene target --variant rings --out " + dir.file("x")), 2);
+  EXPECT_EQ(run("render --scene target"), 2);
+  EXPECT_EQ(run("render --scene cylinder --laser-tilt-deg 80 --out " + dir.file("x")), 2);
+  EXPECT_EQ(run("render --scene target --rig " + dir.file("absent.yaml") + " --out x"), 2);
+  test_support::write_text(dir.file("file"), "x");
+  EXPECT_EQ(run("render --scene target --out " + dir.file("file/out")), 2);
+  EXPECT_THAT(err(), HasSubstr("cannot create the output directory"));
+  test_support::write_text(dir.file("rig.yaml"), "%YAML:1.0\n---\nformat: stationd-sim-rig\n");
+  EXPECT_EQ(run("render --scene target --rig " + dir.file("rig.yaml") + " --out " + dir.file("y")),
+            2);
+  EXPECT_THAT(err(), HasSubstr("format_version"));
   // Negative and overflowing numbers are refused, not wrapped (CLI11 turns -1 into 2^64 - 1).
   for (const std::string args :
        {"render --scene target --seed -1", "points --seed -1",
         "render --scene target --seed 18446744073709551616", "render --scene target --bit-depth -1",
         "render --scene target --bit-depth 99999999999", "render --scene target --bit-depth 10",
         "render --scene cylinder --speckle nan", "points --noise-px nan"}) {
-    EXPECT_EQ(run(args + " --out " + dir.file("neg"), err), 2) << args;
+    EXPECT_EQ(run(args + " --out " + dir.file("neg")), 2) << args;
     EXPECT_FALSE(std::filesystem::exists(dir.file("neg/truth.json"))) << args;
   }
-  EXPECT_THAT(testing::read_text(err), HasSubstr("--noise-px"));
-  EXPECT_EQ(run("render --scene target --seed -1 --out " + dir.file("neg"), err), 2);
-  EXPECT_THAT(testing::read_text(err), HasSubstr("--seed '-1'"));
-  EXPECT_EQ(
-      run("render --scene cylinder --noise-scale 0 --bit-depth 12 --out " + dir.file("b12"), err),
-      0);
+  EXPECT_THAT(err(), HasSubstr("--noise-px"));
+  EXPECT_EQ(run("render --scene target --seed -1 --out " + dir.file("neg")), 2);
+  EXPECT_THAT(err(), HasSubstr("--seed '-1'"));
+  EXPECT_EQ(run("render --scene cylinder --noise-scale 0 --bit-depth 12 --out " + dir.file("b12")),
+            0);
   EXPECT_EQ(cv::imread(dir.file("b12/left.png"), cv::IMREAD_UNCHANGED).type(), CV_16UC1);
   // The older subcommands still work.
-  EXPECT_EQ(run("points --out " + dir.file("points.csv"), err), 0);
-  EXPECT_EQ(run("rig --out " + dir.file("default-rig.yaml"), err), 0);
+  EXPECT_EQ(run("points --out " + dir.file("points.csv")), 0);
+  EXPECT_EQ(run("rig --out " + dir.file("default-rig.yaml")), 0);
   EXPECT_NO_THROW(load_rig(dir.file("default-rig.yaml")));
   // An output that is an input, or two outputs that are one file, are refused before any work.
-  EXPECT_EQ(run("points --out " + dir.file("p.csv") + " --pixels-out " + dir.file("./p.csv"), err),
-            2);
-  EXPECT_THAT(testing::read_text(err), HasSubstr("name the same file"));
+  EXPECT_EQ(run("points --out " + dir.file("p.csv") + " --pixels-out " + dir.file("./p.csv")), 2);
+  EXPECT_THAT(err(), HasSubstr("name the same file"));
   EXPECT_FALSE(std::filesystem::exists(dir.file("p.csv")));
   std::filesystem::create_directories(dir.file("r"));
   std::filesystem::copy_file(dir.file("default-rig.yaml"), dir.file("r/calib.yaml"));
-  const std::string before = testing::read_text(dir.file("r/calib.yaml"));
+  const std::string before = test_support::read_text(dir.file("r/calib.yaml"));
   EXPECT_EQ(
-      run("render --scene target --rig " + dir.file("r/calib.yaml") + " --out " + dir.file("r"),
-          err),
+      run("render --scene target --rig " + dir.file("r/calib.yaml") + " --out " + dir.file("r")),
       2);
-  EXPECT_THAT(testing::read_text(err), HasSubstr("would write as calib.yaml"));
-  EXPECT_EQ(testing::read_text(dir.file("r/calib.yaml")), before);
+  EXPECT_THAT(err(), HasSubstr("would write as calib.yaml"));
+  EXPECT_EQ(test_support::read_text(dir.file("r/calib.yaml")), before);
 }
 
 }  // namespace

@@ -10,14 +10,14 @@
 
 #include "sim/error.h"
 #include "sim/rig_file.h"
-#include "tests/sim/file_util.h"
+#include "tests/support/files.h"
 
 namespace station::sim {
 namespace {
 
+using test_support::TempDir;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
-using testing::TempDir;
 
 void expect_same(const SimCamera& a, const SimCamera& b) {
   EXPECT_EQ(a.camera.name, b.camera.name);
@@ -76,8 +76,8 @@ void expect_error(const std::string& from, const std::string& to, const std::str
   const TempDir dir("rig-error");
   save_rig(dir.file("good.yaml"), default_rig());
   const std::string path = dir.file("bad.yaml");
-  testing::write_text(path,
-                      testing::replace_first(testing::read_text(dir.file("good.yaml")), from, to));
+  test_support::write_text(
+      path, test_support::replace_first(test_support::read_text(dir.file("good.yaml")), from, to));
   try {
     load_rig(path);
     ADD_FAILURE() << "no error for " << field << " (" << to << ")";
@@ -135,9 +135,9 @@ TEST(RigFile, NoneStoresFiveZerosAndSavesAtomically) {
   SimRig rig = default_rig();
   rig.left.camera.model = calib::DistortionModel::kNone;
   const std::string path = dir.file("none.yaml");
-  testing::write_text(path, "old contents\n");
+  test_support::write_text(path, "old contents\n");
   save_rig(path, rig);
-  const std::string text = testing::read_text(path);
+  const std::string text = test_support::read_text(path);
   EXPECT_THAT(text, HasSubstr("   distortion_model: none\n"
                               "   camera_matrix: !!opencv-matrix"));
   EXPECT_THAT(text, HasSubstr("      cols: 5\n      dt: d\n      data: [ 0., 0., 0., 0., 0. ]"));
@@ -181,9 +181,9 @@ TEST(RigFile, OnlyRegularYamlFilesAreRead) {
   ASSERT_EQ(::mkfifo(pipe.c_str(), 0600), 0);
   EXPECT_EQ(error_loading(pipe),
             "rig file '" + pipe + "' is a FIFO, not a regular file; give a regular file");
-  testing::write_text(dir.file("empty.yaml"), "");
+  test_support::write_text(dir.file("empty.yaml"), "");
   EXPECT_THAT(error_loading(dir.file("empty.yaml")), HasSubstr("the rig file is empty"));
-  testing::write_text(dir.file("left.png"), std::string("\x89PNG\r\n\x1a\n\0", 9));
+  test_support::write_text(dir.file("left.png"), std::string("\x89PNG\r\n\x1a\n\0", 9));
   EXPECT_THAT(error_loading(dir.file("left.png")),
               HasSubstr("is not a rig file (it looks like a PNG image)"));
 }
@@ -191,7 +191,7 @@ TEST(RigFile, OnlyRegularYamlFilesAreRead) {
 TEST(RigFile, FileErrors) {
   const TempDir dir("rig-file-errors");
   EXPECT_THROW(load_rig(dir.file("absent.yaml")), SimError);
-  testing::write_text(dir.file("bad.yaml"), "%YAML:1.0\n---\nleft: {unclosed\n");
+  test_support::write_text(dir.file("bad.yaml"), "%YAML:1.0\n---\nleft: {unclosed\n");
   EXPECT_THROW(load_rig(dir.file("bad.yaml")), SimError);
   EXPECT_THROW(save_rig(dir.file("no-such-dir/rig.yaml"), default_rig()), SimError);
   SimRig rig = default_rig();

@@ -14,7 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "tests/support/child_process.h"
-#include "tests/sim/file_util.h"
+#include "tests/support/files.h"
 
 namespace station::sim {
 namespace {
@@ -61,8 +61,8 @@ class StationCaptureSim : public ::testing::Test {
     r.status = test_support::run_program(
         {"/bin/sh", "-c", "'" + kTool + "' " + args + " >'" + out + "' 2>'" + err + "'"},
         std::chrono::seconds(120));
-    r.out = testing::read_text(out);
-    r.err = testing::read_text(err);
+    r.out = test_support::read_text(out);
+    r.err = test_support::read_text(err);
     return r;
   }
 
@@ -77,7 +77,7 @@ class StationCaptureSim : public ::testing::Test {
     }
   }
 
-  testing::TempDir dir_{"station-capture"};
+  test_support::TempDir dir_{"station-capture"};
 };
 
 // Rows or columns with at least one pixel of `mask` set, whichever is more: the stripe's extent

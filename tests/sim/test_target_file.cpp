@@ -6,12 +6,12 @@
 
 #include "calib/error.h"
 #include "calib/target_file.h"
-#include "tests/sim/file_util.h"
+#include "tests/support/files.h"
 
 namespace station::calib {
 namespace {
 
-using sim::testing::TempDir;
+using test_support::TempDir;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 
@@ -58,7 +58,7 @@ TEST(TargetFile, PaperTargetsRoundTripExactly) {
     save_target(path, t);
     expect_same(load_target(path), t);
     EXPECT_EQ(load_target(path).point_count(), 120);
-    const std::string text = sim::testing::read_text(path);
+    const std::string text = test_support::read_text(path);
     EXPECT_EQ(text.find("dot_diameter_mm") != std::string::npos, f == TargetFeature::kDots);
   }
 }
@@ -66,7 +66,7 @@ TEST(TargetFile, PaperTargetsRoundTripExactly) {
 TEST(TargetFile, ReadsHandWrittenFlowStyle) {
   const TempDir dir("target-hand");
   const std::string path = dir.file("t.yaml");
-  sim::testing::write_text(path, kHandWritten);
+  test_support::write_text(path, kHandWritten);
   const Target t = load_target(path);
   EXPECT_EQ(t.id, "bench-target");
   EXPECT_EQ(t.planes[1].name, "wall");
@@ -79,7 +79,7 @@ void expect_error(const std::string& from, const std::string& to, const std::str
                   const std::string& problem) {
   const TempDir dir("target-error");
   const std::string path = dir.file("bad.yaml");
-  sim::testing::write_text(path, sim::testing::replace_first(kHandWritten, from, to));
+  test_support::write_text(path, test_support::replace_first(kHandWritten, from, to));
   try {
     load_target(path);
     ADD_FAILURE() << "no error for " << field << " (" << to << ")";
@@ -116,7 +116,7 @@ TEST(TargetFile, FileErrors) {
   const TempDir dir("target-file-errors");
   EXPECT_THROW(load_target(dir.file("absent.yaml")), CalibError);
   const std::string bad = dir.file("bad.yaml");
-  sim::testing::write_text(bad, "%YAML:1.0\n---\nid: [unclosed\n");
+  test_support::write_text(bad, "%YAML:1.0\n---\nid: [unclosed\n");
   try {
     load_target(bad);
     ADD_FAILURE() << "bad YAML accepted";
