@@ -10,7 +10,7 @@ if(TARGET station_drivers)
 endif()
 
 add_executable(bench_measure bench_measure.cpp)
-target_link_libraries(bench_measure PRIVATE station::measure benchmark::benchmark)
+target_link_libraries(bench_measure PRIVATE station::measure opencv_imgproc benchmark::benchmark)
 # Stereo cycles from the simulated rig: the sim backend and the project's fake GigE cameras.
 add_executable(bench_sim_capture bench_sim_capture.cpp)
 target_link_libraries(bench_sim_capture PRIVATE station::sim station::backends station_test_support

@@ -1,12 +1,19 @@
 // Measurement speed: one measurement from four 1280 x 1024 frames, and its stages apart.
+#include <malloc.h>
+
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <random>
+#include <utility>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 #include <Eigen/Geometry>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "calib/paper_rig.h"
 #include "measure/cylinder_section.h"
@@ -211,6 +218,100 @@ void BM_Fit(benchmark::State& state) {
   state.SetLabel(std::string(to_string(model)));
 }
 BENCHMARK(BM_Fit)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond);
+
+// Several profiles of one part fitted together (circle-axis), as stationd measures with
+// measure.profiles = N: the time per part and, in the counter, per profile. The same four frames
+// stand for every profile: the time does not depend on the speckle.
+void BM_MeasureProfiles(benchmark::State& state) {
+  const Scene& s = scene();
+  const auto n = static_cast<size_t>(state.range(0));
+  const std::vector<StereoFrames> frames(n, StereoFrames{s.left, s.right, s.left_off, s.right_off});
+  Pipeline pipeline(options(0, 1));
+  Result r;
+  double total_ms = 0.0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    r = pipeline.measure_profiles(s.rig.left, s.rig.right, frames);
+    total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                    .count();
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["profile_ms"] =
+      total_ms / (static_cast<double>(state.iterations()) * static_cast<double>(n));
+  state.counters["points"] = r.n_points;
+  state.SetLabel(r.model + (r.valid() ? "" : " INVALID: " + r.reason));
+}
+BENCHMARK(BM_MeasureProfiles)->Arg(1)->Arg(12)->Unit(benchmark::kMillisecond);
+
+// The reference for the stripe stage: a plain OpenCV stripe extraction on the same four frames,
+// which does less than ours (no sub-pixel ridge model, no linking, no cleaning): the laser-off
+// frame subtracted (saturating), an 8-bit Gaussian blur of the stripe's scale, and across the
+// stripe the brightest pixel refined by a parabola through its neighbours (in each image row: this
+// scene's stripe runs down the image, as BM_Stripes/1's row method assumes). On one thread, as
+// the stripe stage runs. Read the ratio of BM_Stripes/0 to this from one run.
+void BM_OpenCvStripeReference(benchmark::State& state) {
+  const Scene& s = scene();
+  const int threads = cv::getNumThreads();
+  cv::setNumThreads(1);
+  cv::Mat diff, blurred;
+  std::vector<double> peaks;
+  int found = 0;
+  for (auto _ : state) {
+    found = 0;
+    for (const auto& [image, off] : {std::pair{&s.left, &s.left_off}, {&s.right, &s.right_off}}) {
+      cv::subtract(*image, *off, diff);  // saturates at 0 for 8-bit frames
+      cv::GaussianBlur(diff, blurred, cv::Size(0, 0), 1.0);
+      peaks.assign(blurred.rows, std::numeric_limits<double>::quiet_NaN());
+      for (int y = 0; y < blurred.rows; ++y) {
+        const unsigned char* row = blurred.ptr<unsigned char>(y);
+        cv::Point at;
+        cv::minMaxLoc(blurred.row(y), nullptr, nullptr, nullptr, &at);  // vectorised in OpenCV
+        const int x = at.x;
+        if (row[x] < 20 || x == 0 || x + 1 >= blurred.cols) continue;
+        const double a = row[x - 1], b = row[x], c = row[x + 1];
+        const double den = a - 2.0 * b + c;
+        peaks[y] = x + (den < 0.0 ? 0.5 * (a - c) / den : 0.0);
+        ++found;
+      }
+      benchmark::DoNotOptimize(peaks.data());
+    }
+  }
+  cv::setNumThreads(threads);
+  state.counters["points"] = found;
+}
+BENCHMARK(BM_OpenCvStripeReference)->Unit(benchmark::kMicrosecond);
+
+// A station's start: a new pipeline, prepare() for the frame size, then measurements. Counters:
+// the first measurement's time and the tenth's (ms), and the heap in use after the 20th minus
+// after the 10th (bytes, glibc's mallinfo2): buffers are sized once, so it stays at 0.
+void BM_FirstAndTenthMeasurement(benchmark::State& state) {
+  const Scene& s = scene();
+  using Clock = std::chrono::steady_clock;
+  double first_ms = 0.0, tenth_ms = 0.0, growth = 0.0;
+  for (auto _ : state) {
+    Pipeline pipeline(options(0, 0));
+    pipeline.prepare(s.left.size(), s.left.type());
+    std::size_t heap_at_10 = 0;
+    for (int i = 1; i <= 20; ++i) {
+      const auto t0 = Clock::now();
+      const Result r =
+          pipeline.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off);
+      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+      benchmark::DoNotOptimize(r);
+      if (i == 1) first_ms += ms;
+      if (i == 10) {
+        tenth_ms += ms;
+        heap_at_10 = ::mallinfo2().uordblks;
+      }
+      if (i == 20) growth += static_cast<double>(::mallinfo2().uordblks) - heap_at_10;
+    }
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["first_ms"] = first_ms / n;
+  state.counters["tenth_ms"] = tenth_ms / n;
+  state.counters["heap_growth_B"] = growth / n;
+}
+BENCHMARK(BM_FirstAndTenthMeasurement)->Unit(benchmark::kMillisecond)->Iterations(5);
 
 }  // namespace
 
