@@ -43,13 +43,16 @@ class BitDepth : public ::testing::Test {
   }
   static void TearDownTestSuite() { scratch_.reset(); }
 
-  // Captures one cycle in `format` and measures it; returns the JSON result.
+  // Captures one cycle in `format` and measures it; returns the JSON result. Two software
+  // triggers back to back are stamped apart by however long a loaded host takes between them,
+  // more than station-capture's default 10 ms on two busy cores: the skew is not what this test
+  // is about, so it allows 100 ms (frame ids and the stale check still pair the frames).
   static json capture_and_measure(const std::string& format, double* seconds) {
     const std::string out = dir_ + "/" + format;
     const CommandResult c =
         run_command(kBin +
                     "/drivers/station-capture --backend sim --left left --right right --laser sim "
-                    "--cycles 1 --option scene=cylinder --pixel-format " +
+                    "--cycles 1 --option scene=cylinder --max-skew-us 100000 --pixel-format " +
                     format + " --out " + out + " >/dev/null");
     EXPECT_EQ(c.status, 0) << c.err;
     const auto start = std::chrono::steady_clock::now();

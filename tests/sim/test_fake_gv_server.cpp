@@ -236,7 +236,12 @@ TEST_F(FakeGv, NoiseFreeFramesEqualTheRenderByteForByte) {
   for (FakeGvServer* s : {servers().left.get(), servers().right.get()}) s->set_noise_scale(0.0);
   auto left = open("127.0.0.1");
   auto right = open("SIMGV-R");
-  drivers::StereoCapture stereo(*left, *right, stereo_config());
+  // What is tested is the frames' bytes, not their timing: two software triggers sent through
+  // two relays drift apart on a loaded host (80.4 ms was seen on two busy cores), so the skew
+  // limit is wide here; frame ids and the stale check still pair the frames.
+  drivers::StereoCaptureConfig config = stereo_config();
+  config.max_skew = milliseconds(500);
+  drivers::StereoCapture stereo(*left, *right, config);
   warm_up(stereo);
   for (int cycle = 0; cycle < 3; ++cycle) {
     const auto frames = drivers::capture_measurement(stereo, *laser_);
