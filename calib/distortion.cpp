@@ -5,6 +5,8 @@
 
 #include <Eigen/Dense>
 
+#include "core/text.h"
+
 namespace station::calib {
 
 namespace {
@@ -31,13 +33,7 @@ const DistortionModelInfo& distortion_info(DistortionModel model) {
 }
 
 std::string distortion_model_choices() {
-  std::string text;
-  const auto n = std::size(kModels);
-  for (size_t i = 0; i < n; ++i) {
-    if (i > 0) text += i + 1 == n ? " or " : ", ";
-    text += kModels[i].name;
-  }
-  return text;
+  return choice_list(kModels, &DistortionModelInfo::name);
 }
 
 std::string_view to_string(DistortionModel model) { return distortion_info(model).name; }

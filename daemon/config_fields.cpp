@@ -106,14 +106,7 @@ std::string render(const toml::node& node) {
 }
 
 std::string quote_list(std::span<const std::string_view> names) {
-  std::string out;
-  std::size_t i = 0;
-  for (std::string_view n : names) {
-    if (i > 0) out += (i + 1 == names.size()) ? " or " : ", ";
-    out += "\"" + std::string(n) + "\"";
-    ++i;
-  }
-  return out;
+  return choice_list(names, std::identity{}, "\"");
 }
 
 namespace {

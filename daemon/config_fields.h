@@ -19,6 +19,7 @@
 
 #include <toml++/toml.h>
 
+#include "core/text.h"
 #include "daemon/config.h"
 
 namespace station::daemon::config_detail {
@@ -156,13 +157,8 @@ void read_string(const Field& f, std::string& out, std::string_view if_empty = {
 template <typename T>
 void read_choice(const Field& f, std::string_view noun,
                  std::initializer_list<std::pair<std::string_view, T>> choices, T& out) {
-  std::string list;
-  std::size_t i = 0;
-  for (const auto& c : choices) {
-    if (i > 0) list += (i + 1 == choices.size()) ? " or " : ", ";
-    list += "\"" + std::string(c.first) + "\"";
-    ++i;
-  }
+  const std::string list =
+      choice_list(choices, [](const auto& c) { return c.first; }, "\"");
   const auto* v = f.node.as_string();
   if (!v) {
     f.wrong_type(list);

@@ -7,6 +7,7 @@
 #include <sstream>
 #include <utility>
 
+#include "core/text.h"
 #include "drivers/error.h"
 
 namespace station::drivers {
@@ -160,12 +161,7 @@ std::optional<std::string> OptionReader::choice(
   const std::string* value = find(key);
   if (value == nullptr) return std::nullopt;
   if (std::find(allowed.begin(), allowed.end(), *value) != allowed.end()) return *value;
-  std::string give;
-  std::size_t i = 0;
-  for (const std::string_view a : allowed) {
-    give += (i == 0 ? "" : i + 1 == allowed.size() ? " or " : ", ") + std::string(a);
-    ++i;
-  }
+  const std::string give = choice_list(allowed);
   refuse(key, "not one of the choices", give);
 }
 

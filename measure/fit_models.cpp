@@ -5,6 +5,7 @@
 #include <array>
 #include <vector>
 
+#include "core/text.h"
 #include "measure/fit.h"
 #include "measure/fit_circle_axis.h"
 #include "measure/fit_cylinder.h"
@@ -69,12 +70,7 @@ std::string fit_model_names(const std::function<bool(const FitModelInfo&)>& keep
     if (!keep || keep(m)) names.push_back(m.name);
   }
   if (order == NameOrder::kAlphabetical) std::sort(names.begin(), names.end());
-  std::string out;
-  for (size_t i = 0; i < names.size(); ++i) {
-    if (i > 0) out += i + 1 == names.size() ? " or " : ", ";
-    out.append(quote).append(names[i]).append(quote);
-  }
-  return out;
+  return choice_list(names, std::identity{}, quote);
 }
 
 std::string fit_model_choices(std::string_view quote, NameOrder order) {

@@ -4,6 +4,7 @@
 
 #include <array>
 
+#include "core/text.h"
 #include "measure/error.h"
 #include "measure/stripe_columns.h"
 #include "measure/stripe_options.h"
@@ -61,14 +62,7 @@ std::optional<StripeMethod> parse_stripe_method(std::string_view name) {
   return std::nullopt;
 }
 
-std::string stripe_method_choices() {
-  std::string out;
-  for (size_t i = 0; i < kMethods.size(); ++i) {
-    if (i > 0) out += i + 1 == kMethods.size() ? " or " : ", ";
-    out += kMethods[i].name;
-  }
-  return out;
-}
+std::string stripe_method_choices() { return choice_list(kMethods, &StripeMethodInfo::name); }
 
 std::unique_ptr<StripeExtractor> make_stripe_extractor(const StripeOptions& options) {
   const StripeMethodInfo* m = find_stripe_method(options.method);
