@@ -13,6 +13,7 @@ add_library(station_measure
   result.cpp
   stripe_cleaning.cpp
   stripe_columns.cpp
+  stripe_curvature.cpp
   stripe_levels.cpp
   stripe_local_fit.cpp
   stripe_methods.cpp

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "measure/stripe.h"
+#include "measure/stripe_curvature.h"
 #include "measure/stripe_extractor.h"
 
 namespace station::measure {
@@ -51,7 +52,6 @@ class StegerExtractor final : public StripeExtractor {
   // False if it stopped at the first polyline over options.max_linked_polylines.
   bool link(Polylines* out, const cv::Point& offset);
   int follow(int start, double dx, double dy);
-  void correct_curvature_bias(Polylines* lines);
 
   StripeOptions options_;
   double sigma_ = 1.0;
@@ -87,7 +87,7 @@ class StegerExtractor final : public StripeExtractor {
   std::vector<char> used_;
   std::vector<int> forward_;
   std::vector<int> backward_;
-  std::vector<std::pair<double, double>> shifts_;
+  CurvatureCorrection curvature_;
   PolylineCleaner cleaner_;
   StripeStats stats_;
 };
