@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
@@ -73,20 +74,117 @@ bool laser_near(const CornerSample* c[4]) {
 
 int psf_kernel_size(double sigma) { return 2 * static_cast<int>(std::ceil(4.0 * sigma)) + 1; }
 
-void blur(cv::Mat& image, double sigma) {
-  if (sigma <= 0.0) return;
-  const int k = psf_kernel_size(sigma);
-  cv::GaussianBlur(image, image, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+// Buffers of one thread's renders, sized once and reused: the half-pixel layers are tens of MB,
+// and fresh pages cost the kernel about as much as the work of filling them.
+struct Scratch {
+  std::vector<CornerSample> corners;
+  cv::Mat edge, near;
+  cv::Mat ambient2;
+  cv::Mat laser2;  // zero outside laser2_dirty
+  cv::Rect laser2_dirty;
+  cv::Mat blurred;
+  cv::Mat noise;
+  std::vector<float> reference_row;
+};
+
+Scratch& scratch() {
+  thread_local Scratch s;
+  return s;
 }
 
-}  // namespace
+// The bounding box of the samples of `layer` (CV_32F) whose bits differ from `value`; empty when
+// there are none. Rows equal to `value` throughout are found by memcmp.
+cv::Rect differing_box(const cv::Mat& layer, float value, std::vector<float>& reference_row) {
+  reference_row.assign(static_cast<size_t>(layer.cols), value);
+  const size_t row_bytes = reference_row.size() * sizeof(float);
+  std::uint32_t bits;
+  std::memcpy(&bits, &value, sizeof bits);
+  const auto differs = [bits](float v) {
+    std::uint32_t b;
+    std::memcpy(&b, &v, sizeof b);
+    return b != bits;
+  };
+  int x0 = layer.cols, x1 = 0, y0 = layer.rows, y1 = 0;
+  for (int y = 0; y < layer.rows; ++y) {
+    const float* row = layer.ptr<float>(y);
+    if (std::memcmp(row, reference_row.data(), row_bytes) == 0) continue;
+    int first = 0;
+    while (!differs(row[first])) ++first;
+    int last = layer.cols - 1;
+    while (!differs(row[last])) --last;
+    x0 = std::min(x0, first);
+    x1 = std::max(x1, last + 1);
+    y0 = std::min(y0, y);
+    y1 = y + 1;
+  }
+  return x1 > x0 ? cv::Rect(x0, y0, x1 - x0, y1 - y0) : cv::Rect();
+}
 
-cv::Mat speckle_pattern(cv::Size size, double contrast, std::uint64_t seed) {
-  cv::Mat z(size, CV_32F);
+// The part of a half-pixel layer to blur when only `box` differs from the layer's uniform value:
+// the box grown by the kernel's radius and two samples more, so that the region's edge blurs to
+// the uniform value's blur, on even rows and columns (whole pixels) and with its columns on
+// multiples of 64: the filters' SIMD loops then split every row of it as they split the whole
+// image's, and each sample is computed exactly as a blur of the whole layer computes it.
+cv::Rect blur_region(const cv::Rect& box, int radius, cv::Size size) {
+  const int margin = radius + 2;
+  int x0 = std::max(0, box.x - margin) / 64 * 64;
+  int x1 = std::min(size.width, (box.x + box.width + margin + 63) / 64 * 64);
+  int y0 = std::max(0, box.y - margin) & ~1;
+  int y1 = std::min(size.height, (box.y + box.height + margin + 1) & ~1);
+  return {x0, y0, x1 - x0, y1 - y0};
+}
+
+// A layer's pixel image (2 x 2 means of half-pixels) after the lens blur of sigma (half-pixels,
+// replicated border), as cv::GaussianBlur of the whole layer and cv::resize(INTER_AREA) give it,
+// where `layer` equals `uniform` outside `box`: only the region around the box is filtered, and
+// the rest of the image takes the value that the filters give a uniform neighbourhood (read off
+// the region's edge, so it is the filters' own rounding). `blurred` is scratch.
+cv::Mat blur_and_bin(const cv::Mat& layer, const cv::Rect& box, float uniform, double sigma,
+                     cv::Mat& blurred) {
+  const cv::Size size(layer.cols / 2, layer.rows / 2);
+  cv::Mat out(size, CV_32F);
+  if (box.empty() && uniform == 0.0f) {
+    out = cv::Scalar(0);  // zeros blur and average to zeros
+    return out;
+  }
+  const int radius = sigma > 0.0 ? psf_kernel_size(sigma) / 2 : 0;
+  const cv::Rect roi = blur_region(box.empty() ? cv::Rect(0, 0, 1, 1) : box, radius, layer.size());
+  if (sigma > 0.0) {
+    const int k = psf_kernel_size(sigma);
+    // A submatrix without BORDER_ISOLATED: the filter reads the layer's own samples around it.
+    cv::GaussianBlur(layer(roi), blurred, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  } else {
+    layer(roi).copyTo(blurred);
+  }
+  const cv::Rect half(roi.x / 2, roi.y / 2, roi.width / 2, roi.height / 2);
+  cv::Mat binned = out(half);
+  cv::resize(blurred, binned, half.size(), 0, 0, cv::INTER_AREA);  // exact 2 x 2 mean
+  if (half.size() == size) return out;
+  // A pixel on a side of the region that faces the rest of the image.
+  cv::Point p(0, 0);
+  if (half.x == 0 && half.br().x < size.width) p.x = half.width - 1;
+  if (half.width == size.width && half.y == 0) p.y = half.height - 1;
+  const float value = binned.at<float>(p);
+  const cv::Rect rest[4] = {{0, 0, size.width, half.y},
+                            {0, half.br().y, size.width, size.height - half.br().y},
+                            {0, half.y, half.x, half.height},
+                            {half.br().x, half.y, size.width - half.br().x, half.height}};
+  for (const cv::Rect& r : rest) {
+    if (!r.empty()) out(r) = cv::Scalar(value);
+  }
+  return out;
+}
+
+// The speckle of `roi` of a `size` image seeded by `seed` (speckle_pattern's values there); the
+// whole image's noise is drawn, to keep the random stream, but only `roi` is filtered.
+cv::Mat speckle_in(cv::Size size, const cv::Rect& roi, double contrast, std::uint64_t seed,
+                   cv::Mat& noise) {
+  noise.create(size, CV_32F);
   cv::RNG rng(seed);
-  rng.fill(z, cv::RNG::NORMAL, 0.0, 1.0);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, 1.0);
   const int k = psf_kernel_size(kSpeckleGrainSigmaPx);
-  cv::GaussianBlur(z, z, cv::Size(k, k), kSpeckleGrainSigmaPx, kSpeckleGrainSigmaPx,
+  cv::Mat z;
+  cv::GaussianBlur(noise(roi), z, cv::Size(k, k), kSpeckleGrainSigmaPx, kSpeckleGrainSigmaPx,
                    cv::BORDER_REFLECT101);
   // Unit white noise through a separable kernel k k^T has variance (sum k_i^2)^2.
   const cv::Mat kernel = cv::getGaussianKernel(k, kSpeckleGrainSigmaPx, CV_64F);
@@ -94,6 +192,13 @@ cv::Mat speckle_pattern(cv::Size size, double contrast, std::uint64_t seed) {
   cv::Mat pattern = 1.0 + z * (contrast / std_after);
   cv::max(pattern, 0.0, pattern);
   return pattern;
+}
+
+}  // namespace
+
+cv::Mat speckle_pattern(cv::Size size, double contrast, std::uint64_t seed) {
+  cv::Mat noise;
+  return speckle_in(size, cv::Rect(cv::Point(0, 0), size), contrast, seed, noise);
 }
 
 RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, const Scene& scene,
@@ -105,15 +210,20 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   out.camera_name = rays.camera().name;
   out.sensor = sensor;
 
+  Scratch& buffers = scratch();
   // Corner rays: one trace each.
-  std::vector<CornerSample> corners(static_cast<size_t>(W + 1) * (H + 1));
+  std::vector<CornerSample>& corners = buffers.corners;
+  corners.resize(static_cast<size_t>(W + 1) * (H + 1));
   const auto at = [&](int i, int j) -> const CornerSample& { return corners[j * (W + 1) + i]; };
   const double psf = sensor.psf_sigma_px;
   const double psf_scene = std::min(psf, kLaserSceneBlurPx);  // for the laser only (render.h)
   const double psf_lens = std::sqrt(std::max(0.0, psf * psf - psf_scene * psf_scene));
   for (int j = 0; j <= H; ++j) {
     for (int i = 0; i <= W; ++i) {
-      if (!rays.valid(i, j)) continue;
+      if (!rays.valid(i, j)) {
+        corners[j * (W + 1) + i] = CornerSample{};
+        continue;
+      }
       // Differentials by forward differences (backward on the last row and column); none where
       // a neighbour has no ray.
       const int i0 = i < W ? i : i - 1;
@@ -135,15 +245,21 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
 
   // Pixels whose corners disagree, grown by one pixel so that an edge that clips a pixel between
   // two of its corners is caught by the neighbour whose corners it separates.
-  cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
-  cv::Mat near(H, W, CV_8U, cv::Scalar(0));
+  cv::Mat& edge = buffers.edge;
+  cv::Mat& near = buffers.near;
+  edge.create(H, W, CV_8U);
+  near.create(H, W, CV_8U);
   for (int y = 0; y < H; ++y) {
+    const CornerSample* top = &at(0, y);
+    const CornerSample* bottom = &at(0, y + 1);
+    std::uint8_t* edge_row = edge.ptr<std::uint8_t>(y);
+    std::uint8_t* near_row = near.ptr<std::uint8_t>(y);
     for (int x = 0; x < W; ++x) {
-      const CornerSample* c[4] = {&at(x, y), &at(x + 1, y), &at(x, y + 1), &at(x + 1, y + 1)};
+      const CornerSample* c[4] = {top + x, top + x + 1, bottom + x, bottom + x + 1};
       const bool same = c[0]->region == c[1]->region && c[0]->region == c[2]->region &&
                         c[0]->region == c[3]->region;
-      if (!same) edge.at<std::uint8_t>(y, x) = 1;
-      if (laser_near(c)) near.at<std::uint8_t>(y, x) = 1;
+      edge_row[x] = same ? 0 : 1;
+      near_row[x] = laser_near(c) ? 1 : 0;
     }
   }
   cv::dilate(edge, edge, cv::Mat());
@@ -155,8 +271,17 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   static const std::vector<SamplePoint> laser_pattern = grid_pattern(kLaserGrid);
 
   // Both layers at half-pixel resolution (see render.h).
-  cv::Mat ambient2(2 * H, 2 * W, CV_32F);
-  cv::Mat laser2(2 * H, 2 * W, CV_32F, cv::Scalar(0));
+  cv::Mat& ambient2 = buffers.ambient2;
+  cv::Mat& laser2 = buffers.laser2;
+  ambient2.create(2 * H, 2 * W, CV_32F);
+  if (laser2.rows != 2 * H || laser2.cols != 2 * W) {
+    laser2.create(2 * H, 2 * W, CV_32F);
+    laser2 = cv::Scalar(0);
+  } else if (!buffers.laser2_dirty.empty()) {
+    laser2(buffers.laser2_dirty) = cv::Scalar(0);
+  }
+  buffers.laser2_dirty = cv::Rect(0, 0, 2 * W, 2 * H);  // until the pixels below are done
+  int written_x0 = W, written_x1 = 0, written_y0 = H, written_y1 = 0;  // supersampled pixels
   const auto set_half_pixels = [](cv::Mat& layer, int x, int y, const double* v) {
     float* top = layer.ptr<float>(2 * y);
     float* bottom = layer.ptr<float>(2 * y + 1);
@@ -167,8 +292,14 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   };
   for (int y = 0; y < H; ++y) {
     const auto set_ambient = [&](int x, const double* v) { set_half_pixels(ambient2, x, y, v); };
+    const CornerSample* top = &at(0, y);
+    const CornerSample* bottom = &at(0, y + 1);
+    const std::uint8_t* edge_row = edge.ptr<std::uint8_t>(y);
+    const std::uint8_t* near_row = near.ptr<std::uint8_t>(y);
+    float* ambient_top = ambient2.ptr<float>(2 * y);
+    float* ambient_bottom = ambient2.ptr<float>(2 * y + 1);
     for (int x = 0; x < W; ++x) {
-      const CornerSample* c[4] = {&at(x, y), &at(x + 1, y), &at(x, y + 1), &at(x + 1, y + 1)};
+      const CornerSample* c[4] = {top + x, top + x + 1, bottom + x, bottom + x + 1};
       if (c[0]->region == kInvalidRegion || c[1]->region == kInvalidRegion ||
           c[2]->region == kInvalidRegion || c[3]->region == kInvalidRegion) {
         // Outside the field where the camera model is invertible.
@@ -177,15 +308,16 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
         continue;
       }
       const std::vector<SamplePoint>* pattern = nullptr;
-      if (edge.at<std::uint8_t>(y, x)) {
+      if (edge_row[x]) {
         pattern = &edge_pattern;
         ++out.stats.edge_pixels;
-      } else if (near.at<std::uint8_t>(y, x)) {
+      } else if (near_row[x]) {
         pattern = &laser_pattern;
         ++out.stats.laser_pixels;
       } else {
-        const double v[4] = {c[0]->ambient, c[0]->ambient, c[0]->ambient, c[0]->ambient};
-        set_ambient(x, v);
+        const float v = c[0]->ambient;  // the region's radiance (scene.h)
+        ambient_top[2 * x] = ambient_top[2 * x + 1] = v;
+        ambient_bottom[2 * x] = ambient_bottom[2 * x + 1] = v;
         continue;
       }
       const Eigen::Vector3d& d00 = rays.corner(x, y);
@@ -209,23 +341,45 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
       for (int k = 0; k < 4; ++k) amb[k] /= count[k], las[k] /= count[k];
       set_ambient(x, amb);
       set_half_pixels(laser2, x, y, las);
+      written_x0 = std::min(written_x0, x);
+      written_x1 = std::max(written_x1, x + 1);
+      written_y0 = std::min(written_y0, y);
+      written_y1 = y + 1;
       out.stats.rays += static_cast<long long>(pattern->size());
     }
   }
 
+  buffers.laser2_dirty = written_x1 > written_x0 ? cv::Rect(2 * written_x0, 2 * written_y0,
+                                                            2 * (written_x1 - written_x0),
+                                                            2 * (written_y1 - written_y0))
+                                                 : cv::Rect();
+
   // The scene blurred the laser by psf_scene; the lens does the rest (render.h). Speckle
-  // modulates the blurred stripe.
+  // modulates the blurred stripe. Both layers are uniform away from the part and the stripe
+  // (laser: zero), so only the regions around what differs are filtered (blur_and_bin).
   if (scene.has_laser()) {
-    blur(laser2, 2.0 * psf_lens);
-    cv::Mat laser;
-    cv::resize(laser2, laser, cv::Size(W, H), 0, 0, cv::INTER_AREA);  // exact 2 x 2 mean
-    if (scene.speckle_contrast() > 0.0) {
-      laser = laser.mul(speckle_pattern(laser.size(), scene.speckle_contrast(), speckle_seed));
+    const cv::Rect& written = buffers.laser2_dirty;
+    const cv::Rect lit =
+        written.empty()
+            ? cv::Rect()
+            : differing_box(laser2(written), 0.0f, buffers.reference_row) + written.tl();
+    cv::Mat laser = blur_and_bin(laser2, lit, 0.0f, 2.0 * psf_lens, buffers.blurred);
+    if (scene.speckle_contrast() > 0.0 && !lit.empty()) {
+      // Only pixels near the lit ones can be non-zero; speckle multiplies zeros to zeros.
+      const cv::Rect r = blur_region(lit, psf_kernel_size(2.0 * psf_lens) / 2, laser2.size());
+      const cv::Rect pixels(r.x / 2, r.y / 2, r.width / 2, r.height / 2);
+      cv::Mat part = laser(pixels);
+      cv::multiply(
+          part,
+          speckle_in(laser.size(), pixels, scene.speckle_contrast(), speckle_seed, buffers.noise),
+          part);
     }
     out.laser = laser;
   }
-  blur(ambient2, 2.0 * sensor.psf_sigma_px);
-  cv::resize(ambient2, out.ambient, cv::Size(W, H), 0, 0, cv::INTER_AREA);  // exact 2 x 2 mean
+  const float background = ambient2.at<float>(0, 0);
+  const cv::Rect varied = differing_box(ambient2, background, buffers.reference_row);
+  out.ambient =
+      blur_and_bin(ambient2, varied, background, 2.0 * sensor.psf_sigma_px, buffers.blurred);
   return out;
 }
 
@@ -235,8 +389,13 @@ cv::Mat sensor_radiance(const RenderedScene& scene, bool laser_on) {
 }
 
 cv::Mat expose(const RenderedScene& scene, std::uint64_t seed, const ExposeOptions& options) {
-  return expose_radiance(sensor_radiance(scene, options.laser_on), scene.sensor, seed,
-                         options.noise_scale);
+  if (!options.laser_on || scene.laser.empty()) {
+    return expose_radiance(scene.ambient, scene.sensor, seed, options.noise_scale);
+  }
+  // sensor_radiance's sum, in a buffer of this thread's that is reused.
+  thread_local cv::Mat radiance;
+  cv::add(scene.ambient, scene.laser, radiance);
+  return expose_radiance(radiance, scene.sensor, seed, options.noise_scale);
 }
 
 }  // namespace station::sim

@@ -9,6 +9,13 @@
 
 namespace station::sim {
 
+namespace {
+
+// exp(x) is 0 in double below about -745.13 (half the smallest subnormal); a margin on that.
+constexpr double kExpUnderflow = -746.0;
+
+}  // namespace
+
 CylinderSceneParams default_cylinder_scene(double diameter_mm, double laser_tilt_deg) {
   CylinderSceneParams p;
   p.part.diameter_mm = diameter_mm;
@@ -71,6 +78,10 @@ float CylinderScene::laser_at(const Ray& ray, double t, const Eigen::Vector3d& n
   const double sigma = std::sqrt(sigma_line * sigma_line + psf_sigma_px * psf_sigma_px);
   const double x = d / grad;  // px from the stripe's centre, across it
   *offset = static_cast<float>(x / (2.0 * sigma));
+  // Far from the sheet the Gaussian below is exactly 0 in double (exp underflows below -745.2),
+  // whatever the weight: skip the weight's work. Most hits on the part are that far.
+  const double exponent = -0.5 * x * x / (sigma * sigma);
+  if (exponent < kExpUnderflow) return 0.0f;
   // The light lies within the sheet; the blur spreads it over sigma. A blurred sample at x from
   // the centre gathers the sheet's light from around x sigma_line^2 / sigma^2 (the product of
   // the two Gaussians), so the irradiance is taken there, not at the sample: taken at the sample,
@@ -89,7 +100,7 @@ float CylinderScene::laser_at(const Ray& ray, double t, const Eigen::Vector3d& n
     }
     weight = amplitude_at(P, normal);
   }
-  return static_cast<float>(weight * sigma_line / sigma * std::exp(-0.5 * x * x / (sigma * sigma)));
+  return static_cast<float>(weight * sigma_line / sigma * std::exp(exponent));
 }
 
 RaySample CylinderScene::trace(const Ray& ray, double psf_sigma_px) const {

@@ -47,24 +47,43 @@ cv::Mat mean_dn(const cv::Mat& radiance_e_per_us, const SensorModel& sensor) {
   return dn;
 }
 
+namespace {
+
+// Buffers of one thread's exposures, sized once and reused: each is a frame of floats, and fresh
+// pages for them cost the kernel more than the arithmetic.
+struct ExposeScratch {
+  cv::Mat electrons, z, sd, noisy, read, dn;
+};
+
+ExposeScratch& expose_scratch() {
+  thread_local ExposeScratch s;
+  return s;
+}
+
+}  // namespace
+
 cv::Mat expose_radiance(const cv::Mat& radiance_e_per_us, const SensorModel& sensor,
                         std::uint64_t seed, double noise_scale) {
   CV_Assert(radiance_e_per_us.type() == CV_32FC1);
   CV_Assert(supported_bit_depth(sensor.bit_depth));
   const int depth = sensor.bit_depth == 8 ? CV_8U : CV_16U;
   const double g = sensor.dn_per_electron();
-  cv::Mat electrons;
+  ExposeScratch& b = expose_scratch();
+  cv::Mat& electrons = b.electrons;
   radiance_e_per_us.convertTo(electrons, CV_32F, sensor.exposure_us);
   cv::max(electrons, 0.0, electrons);
-  cv::Mat dn;
+  cv::Mat& dn = b.dn;
   if (noise_scale > 0.0) {
     // Shot noise: mean + scale * (draw - mean), the draw Gaussian with variance = mean.
     cv::RNG rng(derive_seed(seed, "shot"));
-    cv::Mat z(electrons.size(), CV_32F);
+    cv::Mat& z = b.z;
+    z.create(electrons.size(), CV_32F);
     rng.fill(z, cv::RNG::NORMAL, 0.0, 1.0);
-    cv::Mat sd;
+    cv::Mat& sd = b.sd;
     cv::sqrt(electrons, sd);
-    cv::Mat noisy = electrons + sd.mul(z, noise_scale);
+    cv::Mat& noisy = b.noisy;
+    noisy = sd.mul(z, noise_scale);
+    noisy += electrons;
     // Few-electron pixels (dark background) get the exact Poisson law.
     std::mt19937_64 poisson_rng(derive_seed(seed, "poisson"));
     for (int y = 0; y < electrons.rows; ++y) {
@@ -79,7 +98,8 @@ cv::Mat expose_radiance(const cv::Mat& radiance_e_per_us, const SensorModel& sen
     }
     cv::min(noisy, sensor.full_well_e, noisy);
     cv::max(noisy, 0.0, noisy);
-    cv::Mat read(electrons.size(), CV_32F);
+    cv::Mat& read = b.read;
+    read.create(electrons.size(), CV_32F);
     cv::RNG read_rng(derive_seed(seed, "read"));
     read_rng.fill(read, cv::RNG::NORMAL, 0.0, noise_scale * sensor.read_noise_dn);
     dn = noisy * g + read;
