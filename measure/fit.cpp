@@ -89,71 +89,27 @@ double robust_sigma(std::span<const double> residuals) {
   return 1.4826 * v[mid];
 }
 
-ceres::LossFunction* make_loss(calib::LossKind kind, double scale) {
-  switch (kind) {
+SharedLoss::SharedLoss(calib::LossKind kind, double scale) : kind_(kind) { set_scale(scale); }
+
+const ceres::LossFunction* SharedLoss::get() const {
+  switch (kind_) {
     case calib::LossKind::kNone:
       return nullptr;
     case calib::LossKind::kHuber:
-      return new ceres::HuberLoss(scale);
+      return &*huber_;
     case calib::LossKind::kCauchy:
-      return new ceres::CauchyLoss(scale);
+      return &*cauchy_;
   }
   return nullptr;
 }
 
-SharedLoss::SharedLoss(calib::LossKind kind, double scale) : kind_(kind) {
-  if (kind_ != calib::LossKind::kNone) {
-    wrapper_ = std::make_unique<ceres::LossFunctionWrapper>(make_loss(kind_, scale),
-                                                            ceres::TAKE_OWNERSHIP);
-  }
-}
-
 void SharedLoss::set_scale(double scale) {
-  if (wrapper_) wrapper_->Reset(make_loss(kind_, scale), ceres::TAKE_OWNERSHIP);
-}
-
-ceres::Problem::Options problem_options() {
-  ceres::Problem::Options o;
-  o.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  o.disable_all_safety_checks = true;
-  return o;
+  if (kind_ == calib::LossKind::kHuber) huber_.emplace(scale);
+  if (kind_ == calib::LossKind::kCauchy) cauchy_.emplace(scale);
 }
 
 double loss_scale(const FitOptions& options, double sigma) {
   return std::max(options.loss_scale_sigmas * sigma, options.min_loss_scale_mm);
-}
-
-ceres::Solver::Options solver_options(const FitOptions& options) {
-  ceres::Solver::Options o;
-  o.linear_solver_type = ceres::DENSE_QR;
-  o.max_num_iterations = options.max_iterations;
-  // Relative tolerances of 1e-10 settle a 100 mm diameter to about 1e-7 mm, far below any noise;
-  // tighter ones only add iterations that wander at rounding level.
-  o.function_tolerance = 1e-10;
-  o.gradient_tolerance = 1e-12;
-  o.parameter_tolerance = 1e-10;
-  o.num_threads = 1;
-  o.logging_type = ceres::SILENT;
-  o.minimizer_progress_to_stdout = false;
-  return o;
-}
-
-bool block_covariance(ceres::Problem* problem, double* block, int size, bool pseudo_inverse,
-                      Eigen::MatrixXd* covariance) {
-  ceres::Covariance::Options o;
-  o.algorithm_type = ceres::DENSE_SVD;
-  o.num_threads = 1;
-  if (pseudo_inverse) {
-    o.null_space_rank = -1;
-    o.min_reciprocal_condition_number = 1e-12;
-  }
-  ceres::Covariance cov(o);
-  const std::vector<std::pair<const double*, const double*>> blocks = {{block, block}};
-  if (!cov.Compute(blocks, problem)) return false;
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(size, size);
-  if (!cov.GetCovarianceBlock(block, block, c.data())) return false;
-  *covariance = c;
-  return covariance->allFinite();
 }
 
 double arc_span_deg(std::vector<double>* angles) {

@@ -1,87 +1,105 @@
-// Circle fit across a known axis: Kasa start, Ceres geometric refinement.
+// Circle fit across a known axis: Kasa start, robust geometric refinement (ceres::TinySolver).
 #include "measure/fit_circle_axis.h"
 
 #include <algorithm>
 #include <cmath>
 #include <vector>
 
-#include <ceres/ceres.h>
 #include <Eigen/Dense>
 
 #include "calib/normalize.h"
 #include "measure/fit_detail.h"
 #include "measure/plane.h"
+#include "measure/robust_least_squares.h"
 
 namespace station::measure {
 
 namespace {
 
-// Geometric distance of a plane point to the circle (cx, cy, r), times the point's weight (read
-// through the pointer at every evaluation, so that reweighting needs no new problem).
-struct CircleDistance {
-  CircleDistance(const Eigen::Vector2d& p, const double* weight)
-      : x_(p.x()), y_(p.y()), w_(weight) {}
+// Geometric distances |p - c| - r of the plane points to the circle (cx, cy, r), each times its
+// weight, and their Jacobian. The radius enters as |r|, so that a step through zero stays a
+// circle (the solver has no bounds).
+class CircleResiduals final : public detail::ResidualModel {
+ public:
+  explicit CircleResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts) {}
 
-  template <typename T>
-  bool operator()(const T* c, T* residual) const {
-    using std::sqrt;
-    const T dx = T(x_) - c[0];
-    const T dy = T(y_) - c[1];
-    residual[0] = (sqrt(dx * dx + dy * dy) - c[2]) * *w_;
+  // Each residual (and its Jacobian row) times its weight; empty: all 1.
+  void set_weights(std::span<const double> weights) { weights_ = weights; }
+
+  int residual_count() const override { return static_cast<int>(pts_.size()); }
+  int parameter_count() const override { return 3; }
+
+  bool evaluate(const double* c, double* r, double* jacobian) override {
+    const double radius = std::abs(c[2]);
+    const double sign = c[2] < 0.0 ? -1.0 : 1.0;
+    const size_t n = pts_.size();
+    for (size_t i = 0; i < n; ++i) {
+      const double dx = pts_[i].x() - c[0];
+      const double dy = pts_[i].y() - c[1];
+      const double d = std::sqrt(dx * dx + dy * dy);
+      const double w = weights_.empty() ? 1.0 : weights_[i];
+      r[i] = (d - radius) * w;
+      if (jacobian == nullptr) continue;
+      jacobian[i] = -w * dx / d;  // column-major
+      jacobian[n + i] = -w * dy / d;
+      jacobian[2 * n + i] = -w * sign;
+    }
     return true;
   }
 
-  static ceres::CostFunction* Create(const Eigen::Vector2d& p, const double* weight) {
-    return new ceres::AutoDiffCostFunction<CircleDistance, 1, 3>(new CircleDistance(p, weight));
-  }
-
-  double x_, y_;
-  const double* w_;
+ private:
+  std::span<const Eigen::Vector2d> pts_;
+  std::span<const double> weights_;
 };
 
-// Residuals with the weights (all 1 for the plain distances).
-std::vector<double> circle_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
-                                     std::span<const double> weights) {
-  std::vector<double> r(pts.size());
-  for (size_t i = 0; i < pts.size(); ++i) CircleDistance{pts[i], &weights[i]}(c, &r[i]);
-  return r;
+// Residuals with the weights (none: the plain distances).
+void circle_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
+                      std::span<const double> weights, std::vector<double>* r) {
+  r->resize(pts.size());
+  CircleResiduals model(pts);
+  model.set_weights(weights);
+  model.evaluate(c, r->data(), nullptr);
 }
 
 // The plain distances to the circle c; with several profiles, each profile's to its own circle
-// (Kasa, falling back on c), which leaves its offset from the common circle out. `unit` holds
-// pts.size() ones (the weights of plain distances).
-std::vector<double> profile_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
-                                      std::span<const double> unit,
-                                      std::span<const int> profile_sizes) {
-  std::vector<double> r = circle_residuals(pts, c, unit);
+// (Kasa, falling back on c), which leaves its offset from the common circle out.
+void profile_residuals(std::span<const Eigen::Vector2d> pts, const double* c,
+                       std::span<const int> profile_sizes, std::vector<double>* r) {
+  circle_residuals(pts, c, {}, r);
   size_t total = 0;
   for (int size : profile_sizes) total += static_cast<size_t>(std::max(size, 0));
-  if (profile_sizes.size() < 2 || total != pts.size()) return r;
+  if (profile_sizes.size() < 2 || total != pts.size()) return;
   size_t first = 0;
   for (int size : profile_sizes) {
     const auto part = pts.subspan(first, static_cast<size_t>(size));
     if (const auto own = fit_circle_kasa(part)) {
       const double oc[3] = {own->centre.x(), own->centre.y(), own->radius};
-      const auto own_r = circle_residuals(part, oc, unit.subspan(first, part.size()));
-      std::copy(own_r.begin(), own_r.end(), r.begin() + static_cast<long>(first));
+      CircleResiduals(part).evaluate(oc, r->data() + first, nullptr);
     }
     first += part.size();
   }
-  return r;
 }
 
 // The points' angles around the centre c, radians.
-std::vector<double> circle_angles(std::span<const Eigen::Vector2d> pts, const double* c) {
-  std::vector<double> angles(pts.size());
+void circle_angles(std::span<const Eigen::Vector2d> pts, const double* c,
+                   std::vector<double>* angles) {
+  angles->resize(pts.size());
   for (size_t i = 0; i < pts.size(); ++i) {
-    angles[i] = std::atan2(pts[i].y() - c[1], pts[i].x() - c[0]);
+    (*angles)[i] = std::atan2(pts[i].y() - c[1], pts[i].x() - c[0]);
   }
-  return angles;
 }
 
-double circle_arc_deg(std::span<const Eigen::Vector2d> pts, const double* c) {
-  std::vector<double> angles = circle_angles(pts, c);
-  return detail::arc_span_deg(&angles);
+// The buffers of a fit, kept between fits (one set per thread) so that a fit allocates nothing
+// once they have grown to its size.
+struct Workspace {
+  std::vector<Eigen::Vector2d> pts;
+  std::vector<double> residuals, weights, plain, angles;
+  Eigen::MatrixXd cov;
+};
+
+Workspace& workspace() {
+  thread_local Workspace w;
+  return w;
 }
 
 // Sectors of the several-profile weights (detail::sector_weights).
@@ -130,7 +148,8 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   const Plane across{centroid, d};
   Eigen::Vector3d e1, e2;
   across.basis(&e1, &e2);
-  std::vector<Eigen::Vector2d> pts;
+  Workspace& ws = workspace();
+  std::vector<Eigen::Vector2d>& pts = ws.pts;
   detail::to_plane(points, centroid, e1, e2, &pts);
   const auto start = fit_circle_kasa(pts);
   if (!start) {
@@ -140,60 +159,64 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
 
   FitResult result;
   result.model = model;
-  std::vector<double> weights(pts.size(), 1.0);
-  const std::vector<double> unit(pts.size(), 1.0);
-  std::vector<double> residuals = circle_residuals(pts, c, weights);
+  CircleResiduals residual_model(pts);
+  std::vector<double>& residuals = ws.residuals;
+  std::vector<double>& weights = ws.weights;
+  std::vector<double>& plain = ws.plain;
+  weights.clear();
+  circle_residuals(pts, c, {}, &residuals);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   double cost = 0.0;
-  Eigen::MatrixXd cov;
+  Eigen::MatrixXd& cov = ws.cov;
   bool cov_ok = false;
   detail::SharedLoss loss(options.loss, scale);
-  ceres::Problem problem(detail::problem_options());
-  for (size_t i = 0; i < pts.size(); ++i) {
-    problem.AddResidualBlock(CircleDistance::Create(pts[i], &weights[i]), loss.get(), c);
-  }
-  problem.SetParameterLowerBound(c, 2, 1e-9);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
   // unless the first fit's residuals set weights (FitOptions::weight_half_window).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
-    ceres::Solver::Summary summary;
-    ceres::Solve(detail::solver_options(options), &problem, &summary);
-    if (!summary.IsSolutionUsable()) {
+    const detail::RobustSummary summary =
+        detail::solve_robust(&residual_model, loss.get(), options.max_iterations, c);
+    if (!summary.usable) {
       return detail::invalid_result(model, "the circle fit failed: " + summary.message, n);
     }
-    result.iterations += static_cast<int>(summary.iterations.size());
-    result.converged = result.converged && summary.termination_type != ceres::NO_CONVERGENCE;
-    cost = summary.final_cost;
+    c[2] = std::abs(c[2]);  // the circle of |r| (CircleResiduals)
+    result.iterations += summary.iterations;
+    result.converged = result.converged && summary.converged;
+    cost = summary.cost;
     bool reweighted = false;
     if (round == 0) {
       if (profile_sizes.size() >= 2 && options.weight_half_window > 0) {
-        reweighted = detail::sector_weights(circle_angles(pts, c),
-                                            profile_residuals(pts, c, unit, profile_sizes),
-                                            kWeightSectorDeg, options.outlier_sigmas, &weights);
+        circle_angles(pts, c, &ws.angles);
+        profile_residuals(pts, c, profile_sizes, &plain);
+        reweighted = detail::sector_weights(ws.angles, plain, kWeightSectorDeg,
+                                            options.outlier_sigmas, &weights);
       } else {
-        reweighted =
-            detail::local_weights(circle_residuals(pts, c, unit), options.weight_half_window,
-                                  options.outlier_sigmas, &weights);
+        circle_residuals(pts, c, {}, &plain);
+        reweighted = detail::local_weights(plain, options.weight_half_window,
+                                           options.outlier_sigmas, &weights);
       }
+      residual_model.set_weights(weights);
     }
-    residuals = circle_residuals(pts, c, weights);
+    circle_residuals(pts, c, weights, &residuals);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
     const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
-    if (circle_arc_deg(pts, c) >= options.min_arc_deg) {
-      cov_ok = detail::block_covariance(&problem, c, 3, false, &cov);
+    circle_angles(pts, c, &ws.angles);
+    if (detail::arc_span_deg(&ws.angles) >= options.min_arc_deg) {
+      cov_ok = detail::robust_covariance(&residual_model, loss.get(), c, false, &cov);
     }
     break;
   }
   // Sigma and correlation time from the weighted residuals, which the covariance is of; the RMS
   // reported is of the plain distances, in mm.
   detail::finish_statistics(residuals, cost, 3, options, &result);
-  result.rms_mm = detail::rms(circle_residuals(pts, c, unit));
+  circle_residuals(pts, c, {}, &plain);
+  result.rms_mm = detail::rms(plain);
 
-  result.arc_deg = circle_arc_deg(pts, c);
+  circle_angles(pts, c, &ws.angles);
+  result.arc_deg = detail::arc_span_deg(&ws.angles);
   result.diameter_mm = 2.0 * c[2];
   result.uncertainty_mm =
       cov_ok ? detail::diameter_uncertainty(cov(2, 2), result, options) : std::nan("");

@@ -22,9 +22,10 @@ struct Circle2d {
 std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points);
 
 // Projects the points along `axis_direction` onto the plane normal to it through their centroid,
-// starts from the Kasa circle and minimises the geometric distances |p - c| - r with Ceres under a
-// robust loss. Diameter 2r, its uncertainty from the 3 x 3 covariance. Invalid, with the reason,
-// for too few points, collinear points, an arc under min_arc_deg or a failed fit.
+// starts from the Kasa circle and minimises the geometric distances |p - c| - r under a robust
+// loss (detail::solve_robust, ceres::TinySolver). Diameter 2r, its uncertainty from the 3 x 3
+// covariance. Invalid, with the reason, for too few points, collinear points, an arc under
+// min_arc_deg or a failed fit.
 //
 // `profile_sizes`, if given, splits the points (in order) into profiles, for the weights
 // (FitOptions::weight_half_window): each point's local noise is then taken from its profile's own

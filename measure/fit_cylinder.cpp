@@ -1,11 +1,11 @@
-// Cylinder fit: minimal axis parametrisation, several starts, Ceres, covariance.
+// Cylinder fit: minimal axis parametrisation, several starts, ceres::TinySolver, covariance.
 #include "measure/fit_cylinder.h"
 
 #include <algorithm>
 #include <cmath>
 #include <vector>
 
-#include <ceres/ceres.h>
+#include <ceres/jet.h>
 #include <ceres/rotation.h>
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
@@ -14,36 +14,60 @@
 #include "measure/fit_detail.h"
 #include "measure/fit_ellipse.h"
 #include "measure/plane.h"
+#include "measure/robust_least_squares.h"
 
 namespace station::measure {
 
 namespace {
 
-// Distance of a point (given in the chart's frame) to the cylinder (alpha, beta, px, py, r).
-struct CylinderDistance {
-  explicit CylinderDistance(const Eigen::Vector3d& local) : x_(local) {}
+// Distances |(x - p) x d| - r of the points x (given in the chart's frame) to the cylinder of the
+// chart parameters q = (alpha, beta, px, py, r): d = Rot(alpha, beta, 0) z and p = Rot(alpha,
+// beta, 0) (px, py, 0). The axis and its derivatives come once per evaluation from Ceres' Jets;
+// each point's row is the chain rule through them: with w = x - p, c = w x d and c^ = c / |c|,
+// d|c| = -(d x c^) . dp + (c^ x w) . dd. The radius enters as |r|, so that a step through zero
+// stays a cylinder (the solver has no bounds).
+class CylinderResiduals final : public detail::ResidualModel {
+ public:
+  explicit CylinderResiduals(std::span<const Eigen::Vector3d> local) : local_(local) {}
 
-  template <typename T>
-  bool operator()(const T* q, T* residual) const {
-    using std::sqrt;
-    const T tilt[3] = {q[0], q[1], T(0.0)};
-    const T z[3] = {T(0.0), T(0.0), T(1.0)};
-    const T shift[3] = {q[2], q[3], T(0.0)};
-    T d[3], p[3];
-    ceres::AngleAxisRotatePoint(tilt, z, d);
-    ceres::AngleAxisRotatePoint(tilt, shift, p);
-    const T w[3] = {T(x_.x()) - p[0], T(x_.y()) - p[1], T(x_.z()) - p[2]};
-    T c[3];
-    ceres::CrossProduct(w, d, c);
-    residual[0] = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) - q[4];
+  int residual_count() const override { return static_cast<int>(local_.size()); }
+  int parameter_count() const override { return 5; }
+
+  bool evaluate(const double* q, double* r, double* jacobian) override {
+    using Jet = ceres::Jet<double, 5>;
+    const Jet tilt[3] = {Jet(q[0], 0), Jet(q[1], 1), Jet(0.0)};
+    const Jet z[3] = {Jet(0.0), Jet(0.0), Jet(1.0)};
+    const Jet shift[3] = {Jet(q[2], 2), Jet(q[3], 3), Jet(0.0)};
+    Jet dj[3], pj[3];
+    ceres::AngleAxisRotatePoint(tilt, z, dj);
+    ceres::AngleAxisRotatePoint(tilt, shift, pj);
+    const Eigen::Vector3d d(dj[0].a, dj[1].a, dj[2].a);
+    const Eigen::Vector3d p(pj[0].a, pj[1].a, pj[2].a);
+    Eigen::Matrix<double, 3, 5> dd, dp;  // d(d)/dq, d(p)/dq
+    for (int k = 0; k < 3; ++k) {
+      dd.row(k) = dj[k].v.transpose();
+      dp.row(k) = pj[k].v.transpose();
+    }
+    const double radius = std::abs(q[4]);
+    const double sign = q[4] < 0.0 ? -1.0 : 1.0;
+    const size_t n = local_.size();
+    for (size_t i = 0; i < n; ++i) {
+      const Eigen::Vector3d w = local_[i] - p;
+      const Eigen::Vector3d c = w.cross(d);
+      const double norm = c.norm();
+      r[i] = norm - radius;
+      if (jacobian == nullptr) continue;
+      const Eigen::Vector3d u = c / norm;
+      const Eigen::Matrix<double, 1, 5> row =
+          -d.cross(u).transpose() * dp + u.cross(w).transpose() * dd;
+      for (int k = 0; k < 4; ++k) jacobian[k * n + i] = row(k);  // column-major
+      jacobian[4 * n + i] = -sign;
+    }
     return true;
   }
 
-  static ceres::CostFunction* Create(const Eigen::Vector3d& local) {
-    return new ceres::AutoDiffCostFunction<CylinderDistance, 1, 5>(new CylinderDistance(local));
-  }
-
-  Eigen::Vector3d x_;
+ private:
+  std::span<const Eigen::Vector3d> local_;
 };
 
 struct Chart {
@@ -67,7 +91,7 @@ struct Solution {
 
 std::vector<double> cylinder_residuals(std::span<const Eigen::Vector3d> local, const double* q) {
   std::vector<double> r(local.size());
-  for (size_t i = 0; i < local.size(); ++i) CylinderDistance{local[i]}(q, &r[i]);
+  CylinderResiduals(local).evaluate(q, r.data(), nullptr);
   return r;
 }
 
@@ -128,30 +152,28 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
   std::vector<double> residuals = cylinder_residuals(local, s.q);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   detail::SharedLoss loss(options.loss, scale);
-  ceres::Problem problem(detail::problem_options());
-  for (const auto& x : local)
-    problem.AddResidualBlock(CylinderDistance::Create(x), loss.get(), s.q);
-  problem.SetParameterLowerBound(s.q, 4, 1e-9);
+  CylinderResiduals model(local);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
-    ceres::Solver::Summary summary;
-    ceres::Solve(detail::solver_options(options), &problem, &summary);
-    if (!summary.IsSolutionUsable()) {
+    const detail::RobustSummary summary =
+        detail::solve_robust(&model, loss.get(), options.max_iterations, s.q);
+    if (!summary.usable) {
       s.message = "the cylinder fit failed: " + summary.message;
       return s;
     }
-    s.iterations += static_cast<int>(summary.iterations.size());
-    s.converged = s.converged && summary.termination_type != ceres::NO_CONVERGENCE;
-    s.cost = summary.final_cost;
+    s.q[4] = std::abs(s.q[4]);  // the cylinder of |r| (CylinderResiduals)
+    s.iterations += summary.iterations;
+    s.converged = s.converged && summary.converged;
+    s.cost = summary.cost;
     residuals = cylinder_residuals(local, s.q);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
     const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
     scale = next;
     if (!last) continue;
     if (cylinder_arc_deg(local, s.q) >= options.min_arc_deg) {
-      s.cov_ok = detail::block_covariance(&problem, s.q, 5, false, &s.cov);
+      s.cov_ok = detail::robust_covariance(&model, loss.get(), s.q, false, &s.cov);
     }
     break;
   }

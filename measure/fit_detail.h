@@ -1,61 +1,37 @@
 // Internal helpers of the fits (robust scale, losses, covariance, arcs); not for other modules.
 #pragma once
 
-#include <memory>
 #include <optional>
 #include <span>
 #include <string>
 #include <vector>
 
-#include <ceres/ceres.h>
+#include <ceres/loss_function.h>
 #include <Eigen/Core>
 
 #include "measure/fit.h"
 
 namespace station::measure::detail {
 
-// Scalar part of a double or a Ceres Jet.
-inline double scalar(double v) { return v; }
-template <typename T, int N>
-double scalar(const ceres::Jet<T, N>& v) {
-  return v.a;
-}
-
 // 1.4826 times the median absolute deviation from the median: sigma for Gaussian residuals.
 double robust_sigma(std::span<const double> residuals);
 
-// A new loss (the caller owns it), or nullptr for none.
-ceres::LossFunction* make_loss(calib::LossKind kind, double scale);
-
-// One robust loss shared by all residual blocks of a fit, whose scale changes between the two
-// rounds without rebuilding the problem. Declare it before the ceres::Problem that uses it.
+// The robust loss of a fit, whose scale changes between its two rounds (held in place, without
+// allocation); get() is nullptr for kNone.
 class SharedLoss {
  public:
   SharedLoss(calib::LossKind kind, double scale);
-  ceres::LossFunction* get() { return wrapper_.get(); }  // nullptr for kNone
+  const ceres::LossFunction* get() const;
   void set_scale(double scale);
 
  private:
   calib::LossKind kind_;
-  std::unique_ptr<ceres::LossFunctionWrapper> wrapper_;
+  std::optional<ceres::HuberLoss> huber_;
+  std::optional<ceres::CauchyLoss> cauchy_;
 };
-
-// Problem options of the fits: the shared loss is not owned by the problem, and Ceres' input
-// checks are off (the points are checked before).
-ceres::Problem::Options problem_options();
 
 // The loss scale of the options for residuals with this robust sigma.
 double loss_scale(const FitOptions& options, double sigma);
-
-// Solver settings shared by the fits: dense QR for a handful of parameters, tight tolerances,
-// single-threaded and silent.
-ceres::Solver::Options solver_options(const FitOptions& options);
-
-// Covariance of one parameter block, (J^T J)^-1 as ceres::Covariance returns it (unscaled).
-// `pseudo_inverse` drops null-space directions instead of failing (for the ellipse's angle,
-// undefined on a circle). False if the covariance cannot be computed.
-bool block_covariance(ceres::Problem* problem, double* block, int size, bool pseudo_inverse,
-                      Eigen::MatrixXd* covariance);
 
 // Angular extent of a set of angles (radians): 360 degrees minus the widest gap between them.
 double arc_span_deg(std::vector<double>* angles);

@@ -26,9 +26,18 @@ namespace {
 // needs no per-point parameter block. The Jacobian is written out (it is what autodiff gave,
 // at a fifth of the cost: bench_measure, BM_Fit/0). The semi-axes enter as |a| and |b|, so that
 // a step through zero stays an ellipse (the solver has no bounds).
+// A point's foot (cos t, sin t) on the ellipse, the unit normal there and the signed distance.
+struct Foot {
+  double ct, st, nx, ny, distance;
+};
+
 class EllipseResiduals final : public detail::ResidualModel {
  public:
-  explicit EllipseResiduals(std::span<const Eigen::Vector2d> pts) : pts_(pts), feet_(pts.size()) {}
+  // `feet` holds the feet between evaluations (resized to the points).
+  EllipseResiduals(std::span<const Eigen::Vector2d> pts, std::vector<Foot>* feet)
+      : pts_(pts), feet_(*feet) {
+    feet_.resize(pts.size());
+  }
 
   // Each residual (and its Jacobian row) times its weight; empty: all 1.
   void set_weights(std::span<const double> weights) { weights_ = weights; }
@@ -44,7 +53,7 @@ class EllipseResiduals final : public detail::ResidualModel {
     const double sign_a = e[2] < 0.0 ? -1.0 : 1.0;
     const double sign_b = e[3] < 0.0 ? -1.0 : 1.0;
     // The solver evaluates the Jacobian at the point whose residuals it has just accepted: the
-    // feet found there are kept.
+    // feet found there, and their distances and normals, are kept.
     const bool same = feet_valid_ && std::equal(e, e + 5, feet_at_);
     const size_t n = pts_.size();
     for (size_t i = 0; i < n; ++i) {
@@ -52,24 +61,28 @@ class EllipseResiduals final : public detail::ResidualModel {
       const double dy = pts_[i].y() - e[1];
       const double u = c * dx + s * dy;
       const double v = -s * dx + c * dy;
-      if (!same) ellipse_foot_point(u, v, a, b, &feet_[i].x(), &feet_[i].y());
-      const double ct = feet_[i].x();
-      const double st = feet_[i].y();
-      // Outward unit normal at the foot.
-      const double nx = b * ct;
-      const double ny = a * st;
-      const double norm = std::sqrt(nx * nx + ny * ny);
+      Foot& f = feet_[i];
+      if (!same) {
+        ellipse_foot_point(u, v, a, b, &f.ct, &f.st);
+        // Outward unit normal at the foot, and the signed distance along it.
+        const double nx = b * f.ct;
+        const double ny = a * f.st;
+        const double inverse_norm = 1.0 / std::sqrt(nx * nx + ny * ny);
+        f.nx = nx * inverse_norm;
+        f.ny = ny * inverse_norm;
+        f.distance = (u - a * f.ct) * f.nx + (v - b * f.st) * f.ny;
+      }
       const double w = weights_.empty() ? 1.0 : weights_[i];
-      r[i] = w * ((u - a * ct) * nx + (v - b * st) * ny) / norm;
+      r[i] = w * f.distance;
       if (jacobian == nullptr) continue;
       // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
       // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u). Column-major.
-      const double Nx = w * nx / norm;
-      const double Ny = w * ny / norm;
+      const double Nx = w * f.nx;
+      const double Ny = w * f.ny;
       jacobian[i] = -c * Nx + s * Ny;
       jacobian[n + i] = -s * Nx - c * Ny;
-      jacobian[2 * n + i] = -Nx * ct * sign_a;
-      jacobian[3 * n + i] = -Ny * st * sign_b;
+      jacobian[2 * n + i] = -Nx * f.ct * sign_a;
+      jacobian[3 * n + i] = -Ny * f.st * sign_b;
       jacobian[4 * n + i] = Nx * v - Ny * u;
     }
     std::copy(e, e + 5, feet_at_);
@@ -80,7 +93,7 @@ class EllipseResiduals final : public detail::ResidualModel {
  private:
   std::span<const Eigen::Vector2d> pts_;
   std::span<const double> weights_;
-  std::vector<Eigen::Vector2d> feet_;  // (cos t, sin t) of each point's foot at feet_at_
+  std::vector<Foot>& feet_;
   double feet_at_[5] = {0, 0, 0, 0, 0};
   bool feet_valid_ = false;
 };
@@ -111,9 +124,25 @@ std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) 
   return e;
 }
 
+// The buffers of a fit, kept between fits (one set per thread) so that a fit allocates nothing
+// once they have grown to its size.
+struct Workspace {
+  std::vector<Eigen::Vector2d> pts;
+  std::vector<Foot> feet;
+  std::vector<double> residuals, weights, angles;
+  Eigen::MatrixXd cov;
+};
+
+Workspace& workspace() {
+  thread_local Workspace w;
+  return w;
+}
+
 // Angular extent of the points: the ellipse's parameter is the angle around the cylinder's axis.
-double ellipse_arc_deg(std::span<const Eigen::Vector2d> pts, const double* e) {
-  std::vector<double> angles(pts.size());
+double ellipse_arc_deg(std::span<const Eigen::Vector2d> pts, const double* e,
+                       std::vector<double>* buffer) {
+  std::vector<double>& angles = *buffer;
+  angles.resize(pts.size());
   const double c = std::cos(e[4]);
   const double s = std::sin(e[4]);
   for (size_t i = 0; i < pts.size(); ++i) {
@@ -253,7 +282,8 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   }
   Eigen::Vector3d e1, e2;
   plane.plane.basis(&e1, &e2);
-  std::vector<Eigen::Vector2d> pts;
+  Workspace& ws = workspace();
+  std::vector<Eigen::Vector2d>& pts = ws.pts;
   detail::to_plane(points, plane.plane.point, e1, e2, &pts);
 
   std::optional<Ellipse2d> start = fit_ellipse_direct(pts);
@@ -267,19 +297,21 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
 
   FitResult result;
   result.model = model;
-  EllipseResiduals residual_model(pts);
-  std::vector<double> residuals(pts.size());
+  EllipseResiduals residual_model(pts, &ws.feet);
+  std::vector<double>& residuals = ws.residuals;
+  residuals.resize(pts.size());
   residual_model.evaluate(e, residuals.data(), nullptr);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   double cost = 0.0;
   double arc_deg = 0.0;
-  Eigen::MatrixXd cov;
+  Eigen::MatrixXd& cov = ws.cov;
   bool cov_ok = false;
   detail::SharedLoss loss(options.loss, scale);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
   // unless the first fit's residuals set weights (FitOptions::weight_half_window).
-  std::vector<double> weights;
+  std::vector<double>& weights = ws.weights;
+  weights.clear();
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary =
@@ -307,7 +339,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
-    arc_deg = ellipse_arc_deg(pts, e);
+    arc_deg = ellipse_arc_deg(pts, e, &ws.angles);
     if (arc_deg >= options.min_arc_deg) {
       // The angle of a circle is undefined; the pseudo-inverse leaves it out, and the semi-axes
       // are independent of it there. (Skipped for an arc too short to be valid anyway.)

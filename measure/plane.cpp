@@ -23,8 +23,11 @@ PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iteration
   PlaneFit fit;
   const int n = static_cast<int>(points.size());
   if (n < 3) return fit;
-  std::vector<double> w(n, 1.0);
-  std::vector<double> d(n, 0.0);
+  // The weights, distances and a copy for the median, kept between calls (one set per thread) so
+  // that a fit allocates nothing once they have grown to its size.
+  thread_local std::vector<double> w, d, sorted;
+  w.assign(n, 1.0);
+  d.assign(n, 0.0);
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   Eigen::Matrix3d eigenvectors = Eigen::Matrix3d::Identity();
   Eigen::Vector3d eigenvalues = Eigen::Vector3d::Zero();
@@ -36,10 +39,14 @@ PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iteration
       wsum += w[i];
     }
     centroid /= wsum;
+    // The lower triangle only: the eigensolver reads no more.
     Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
     for (int i = 0; i < n; ++i) {
       const Eigen::Vector3d r = points[i] - centroid;
-      scatter += w[i] * r * r.transpose();
+      const Eigen::Vector3d wr = w[i] * r;
+      for (int k = 0; k < 3; ++k) {
+        for (int j = k; j < 3; ++j) scatter(j, k) += wr(j) * r(k);
+      }
     }
     scatter /= wsum;
     const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
@@ -48,7 +55,7 @@ PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iteration
     const Eigen::Vector3d normal = eigenvectors.col(0);
     for (int i = 0; i < n; ++i) d[i] = std::abs(normal.dot(points[i] - centroid));
     if (it == iterations) break;
-    std::vector<double> sorted = d;
+    sorted.assign(d.begin(), d.end());
     std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.end());
     const double sigma = 1.4826 * sorted[n / 2];
     if (!(sigma > 0.0)) break;  // exactly planar: nothing to reweight
