@@ -14,6 +14,7 @@ add_library(station_measure
   stripe_cleaning.cpp
   stripe_columns.cpp
   stripe_curvature.cpp
+  stripe_derivatives.cpp
   stripe_levels.cpp
   stripe_local_fit.cpp
   stripe_methods.cpp
@@ -27,3 +28,11 @@ target_link_libraries(station_measure
   PUBLIC station::calib station::options opencv_core opencv_imgproc Ceres::ceres
          nlohmann_json::nlohmann_json
 )
+
+# The image loops of the stripe stage are written for the vectoriser (and cloned for AVX2 at run
+# time); GCC's -O2 cost model ("very cheap") leaves loops of unknown trip count scalar. Check with
+# -fopt-info-vec-optimized.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_source_files_properties(stripe_derivatives.cpp stripe_levels.cpp
+                              PROPERTIES COMPILE_OPTIONS "-fvect-cost-model=dynamic")
+endif()

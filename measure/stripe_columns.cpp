@@ -63,7 +63,7 @@ void ColumnExtractor::scan(const cv::Mat& diff, const cv::Mat& raw, const FrameD
   arg_.assign(n_along, 0);
   // A peak of min_contrast_dn or more lies in an active tile: only those are searched (a row
   // or column whose maximum is elsewhere has no stripe point anyway).
-  tiles_.compute(diff, min_contrast);
+  tiles_.compute(diff, cv::Mat(), min_contrast);
   constexpr int kTile = TileMask::kTile;
   for (int ty = 0; ty < tiles_.tiles_y(); ++ty) {
     const int y0 = ty * kTile;

@@ -4,8 +4,10 @@
 #include <algorithm>
 #include <limits>
 #include <sstream>
+#include <type_traits>
 
 #include "measure/error.h"
+#include "measure/vector_clones.h"
 
 namespace station::measure {
 
@@ -108,57 +110,63 @@ cv::Rect effective_roi(const StripeOptions& options, cv::Size image_size) {
 
 namespace {
 
+// acc[x] = max(acc[x], on[x] - off[x]) with the difference saturating at zero, as
+// subtract_background_exact; `off` null: the raw `on`.
 template <typename T>
-bool any_at_least(const cv::Mat& row, int x0, int x1, double threshold) {
-  const T* p = row.ptr<T>(0);
-  for (int x = x0; x < x1; ++x) {
-    if (p[x] >= threshold) return true;
+STATION_VECTOR_CLONES void max_difference(const T* __restrict on, const T* __restrict off, int n,
+                                          T* __restrict acc) {
+  if (off == nullptr) {
+    for (int x = 0; x < n; ++x) acc[x] = std::max(acc[x], on[x]);
+    return;
   }
-  return false;
+  for (int x = 0; x < n; ++x) {
+    T d;
+    if constexpr (std::is_floating_point_v<T>) {
+      d = std::max(on[x] - off[x], T(0));
+    } else {
+      d = static_cast<T>(std::max(on[x], off[x]) - off[x]);
+    }
+    acc[x] = std::max(acc[x], d);
+  }
+}
+
+template <typename T>
+void compute_tiles(const cv::Mat& on, const cv::Mat& off, double threshold, int tile, int tiles_x,
+                   std::vector<T>& acc, std::vector<char>& active) {
+  const int w = on.cols;
+  const int h = on.rows;
+  acc.resize(w);
+  for (int y0 = 0, ty = 0; y0 < h; y0 += tile, ++ty) {
+    std::fill(acc.begin(), acc.end(), std::numeric_limits<T>::lowest());
+    for (int y = y0; y < std::min(h, y0 + tile); ++y) {
+      max_difference(on.ptr<T>(y), off.empty() ? nullptr : off.ptr<T>(y), w, acc.data());
+    }
+    for (int tx = 0; tx < tiles_x; ++tx) {
+      const auto first = acc.begin() + tx * tile;
+      const auto last = acc.begin() + std::min(w, (tx + 1) * tile);
+      active[ty * tiles_x + tx] = *std::max_element(first, last) >= threshold ? 1 : 0;
+    }
+  }
 }
 
 }  // namespace
 
-void TileMask::compute(const cv::Mat& diff, double threshold) {
-  const int w = diff.cols;
-  const int h = diff.rows;
-  tiles_x_ = (w + kTile - 1) / kTile;
-  tiles_y_ = (h + kTile - 1) / kTile;
+void TileMask::compute(const cv::Mat& on, const cv::Mat& off, double threshold) {
+  CV_Assert(off.empty() || (off.size() == on.size() && off.type() == on.type()));
+  tiles_x_ = (on.cols + kTile - 1) / kTile;
+  tiles_y_ = (on.rows + kTile - 1) / kTile;
   active_.assign(tiles_x_ * tiles_y_, 0);
-  const int full_bands = h / kTile;
-  for (int part = 0; part < 2; ++part) {
-    const int bands = part == 0 ? full_bands : (h % kTile != 0 ? 1 : 0);
-    const int rows = part == 0 ? kTile : h % kTile;
-    if (bands == 0) continue;
-    const int y0 = part == 0 ? 0 : full_bands * kTile;
-    // Row k of every band at once: a header with a stride of kTile image rows.
-    auto band_rows = [&](int k) {
-      return cv::Mat(bands, w, diff.type(), const_cast<uchar*>(diff.ptr(y0 + k)),
-                     diff.step[0] * kTile);
-    };
-    band_rows(0).copyTo(row_max_);
-    for (int k = 1; k < rows; ++k) cv::max(row_max_, band_rows(k), row_max_);
-    for (int b = 0; b < bands; ++b) {
-      const int ty = (part == 0 ? 0 : full_bands) + b;
-      const cv::Mat row = row_max_.row(b);
-      for (int tx = 0; tx < tiles_x_; ++tx) {
-        const int x0 = tx * kTile;
-        const int x1 = std::min(w, x0 + kTile);
-        bool lit = false;
-        switch (diff.depth()) {
-          case CV_8U:
-            lit = any_at_least<unsigned char>(row, x0, x1, threshold);
-            break;
-          case CV_16U:
-            lit = any_at_least<unsigned short>(row, x0, x1, threshold);
-            break;
-          default:
-            lit = any_at_least<float>(row, x0, x1, threshold);
-            break;
-        }
-        active_[ty * tiles_x_ + tx] = lit ? 1 : 0;
-      }
-    }
+  switch (on.depth()) {
+    case CV_8U:
+      compute_tiles(on, off, threshold, kTile, tiles_x_, acc8_, active_);
+      break;
+    case CV_16U:
+      compute_tiles(on, off, threshold, kTile, tiles_x_, acc16_, active_);
+      break;
+    default:
+      CV_Assert(on.depth() == CV_32F);
+      compute_tiles(on, off, threshold, kTile, tiles_x_, acc32_, active_);
+      break;
   }
 }
 

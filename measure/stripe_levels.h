@@ -35,21 +35,24 @@ cv::Rect effective_roi(const StripeOptions& options, cv::Size image_size);
 // Checks an extractor's inputs: one channel, 8U, 16U or 32F, background of the same size and type.
 void validate_images(const cv::Mat& image, const cv::Mat& background);
 
-// The tiles of a background-subtracted image that hold light: a tile x tile px tile is active when
-// one of its pixels reaches the threshold. Every stripe point lies in an active tile, so the
-// extractors look nowhere else. The maximum over each band's rows comes from cv::max over row
-// views strided by the tile height, one pass over the image.
+// The tiles of a frame that hold light: a tile x tile px tile is active when one of its pixels
+// reaches the threshold over the laser-off frame (max(on - off, 0), as subtract_background_exact;
+// `off` empty: `on` itself). Every stripe point lies in an active tile, so the extractors look
+// nowhere else. One pass over both frames, the subtraction fused with the maximum over each band of
+// tile rows (vectorised; an AVX2 clone on x86-64).
 class TileMask {
  public:
   static constexpr int kTile = 32;
-  void compute(const cv::Mat& diff, double threshold);
+  void compute(const cv::Mat& on, const cv::Mat& off, double threshold);
   bool active(int tx, int ty) const { return active_[ty * tiles_x_ + tx] != 0; }
   int tiles_x() const { return tiles_x_; }
   int tiles_y() const { return tiles_y_; }
 
  private:
   std::vector<char> active_;
-  cv::Mat row_max_;
+  std::vector<unsigned char> acc8_;  // the band's maximum per column, by pixel type
+  std::vector<unsigned short> acc16_;
+  std::vector<float> acc32_;
   int tiles_x_ = 0;
   int tiles_y_ = 0;
 };

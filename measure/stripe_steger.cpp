@@ -143,9 +143,11 @@ StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(option
   sigma_ = options_.sigma_px > 0.0 ? options_.sigma_px
                                    : std::max(options_.width_px / (2.0 * std::sqrt(3.0)), 1.0);
   radius_ = static_cast<int>(std::ceil(3.5 * sigma_));
+  cv::Mat kernels[3];
   for (int order = 0; order < 3; ++order) {
-    kernels_[order] = integrated_gaussian_kernel(sigma_, radius_, order);
+    kernels[order] = integrated_gaussian_kernel(sigma_, radius_, order);
   }
+  filter_.set_kernels(kernels);
   lanczos_table_.resize(6 * (kTableSteps + 1));
   for (int i = 0; i <= kTableSteps; ++i) {
     lanczos_weights(static_cast<double>(i) / kTableSteps, lanczos_table_.data() + 6 * i);
@@ -170,11 +172,9 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
   dn_scale_ = depth.dn_scale;
   low_threshold_ = options_.min_contrast_dn * dn_scale_ * contrast_to_curvature_;
   high_threshold_ = options_.start_contrast_dn * dn_scale_ * contrast_to_curvature_;
-  const cv::Mat bg = background.empty() ? cv::Mat() : background(roi);
-  subtract_background_exact(image(roi), bg, &diff_);
-
+  const cv::Mat off = background.empty() ? cv::Mat() : background(roi);
   ensure_buffers(roi.size());
-  compute_tiles(diff_);
+  compute_tiles(image(roi), off);
 
   candidates_.clear();
   const int lit_tiles = static_cast<int>(std::count(active_.begin(), active_.end(), 1));
@@ -217,10 +217,8 @@ void StegerExtractor::prepare(cv::Size image_size, int type) {
   const cv::Rect roi = effective_roi(options_, image_size);
   ensure_buffers(roi.size());
   for (auto& d : deriv_) d.setTo(0.0f);  // first touch of the pages
-  tmp_.create(roi.height, roi.width, CV_32F);
-  tmp_.setTo(0.0f);
-  diff_.create(roi.size(), type);
-  diff_.setTo(0);
+  (void)type;                            // the filter's buffers do not depend on the pixel type
+  filter_.reserve(roi.width);
   candidates_.reserve(16384);
   order_.reserve(16384);
   used_.reserve(16384);
@@ -228,21 +226,21 @@ void StegerExtractor::prepare(cv::Size image_size, int type) {
   backward_.reserve(8192);
 }
 
-void StegerExtractor::compute_tiles(const cv::Mat& diff) {
-  const int w = diff.cols;
-  const int h = diff.rows;
+void StegerExtractor::compute_tiles(const cv::Mat& on, const cv::Mat& off) {
+  const int w = on.cols;
+  const int h = on.rows;
   tiles_x_ = (w + kTile - 1) / kTile;
   tiles_y_ = (h + kTile - 1) / kTile;
-  tiles_.compute(diff, options_.min_contrast_dn * dn_scale_);
+  tiles_.compute(on, off, options_.min_contrast_dn * dn_scale_);
   active_.resize(tiles_x_ * tiles_y_);
   for (int ty = 0; ty < tiles_y_; ++ty) {
     for (int tx = 0; tx < tiles_x_; ++tx) active_[ty * tiles_x_ + tx] = tiles_.active(tx, ty);
   }
   // Filter runs of active tiles at once, a run continuing down through the bands while the next
   // band has a run over the same tiles (a steep stripe). The derivatives are needed margin_px_
-  // beyond the tiles (interpolation taps, the Newton steps, the floor samples); the input
-  // carries the kernel's radius on top, so everything written is exact, overlaps included, and
-  // BORDER_ISOLATED keeps pixels outside the ROI unread.
+  // beyond the tiles (interpolation taps, the Newton steps, the floor samples); the filter reads
+  // the kernel's radius beyond that and replicates the ROI's border, so pixels outside the ROI
+  // are never read.
   runs_.clear();
   for (int ty = 0; ty < tiles_y_; ++ty) {
     int tx = 0;
@@ -264,28 +262,13 @@ void StegerExtractor::compute_tiles(const cv::Mat& diff) {
       if (!merged) runs_.push_back({start, tx, ty, ty + 1});
     }
   }
-  static constexpr int kKernelX[6] = {0, 1, 0, 2, 1, 0};
-  static constexpr int kKernelY[6] = {0, 0, 1, 0, 1, 2};
   const cv::Rect all(0, 0, w, h);
-  // One scratch buffer of the largest size, filtered into through views of each run's size, so
-  // that it is not reallocated from run to run.
-  tmp_.create(h, w, CV_32F);
   for (const auto& r : runs_) {
     const cv::Rect run =
         cv::Rect(r.x0 * kTile - margin_px_, r.y0 * kTile - margin_px_,
                  (r.x1 - r.x0) * kTile + 2 * margin_px_, (r.y1 - r.y0) * kTile + 2 * margin_px_) &
         all;
-    const cv::Rect expanded = cv::Rect(run.x - radius_, run.y - radius_, run.width + 2 * radius_,
-                                       run.height + 2 * radius_) &
-                              all;
-    const cv::Rect inner(run.x - expanded.x, run.y - expanded.y, run.width, run.height);
-    cv::Mat filtered = tmp_(cv::Rect(0, 0, expanded.width, expanded.height));
-    for (int k = 0; k < 6; ++k) {
-      cv::sepFilter2D(diff(expanded), filtered, CV_32F, kernels_[kKernelX[k]],
-                      kernels_[kKernelY[k]], cv::Point(-1, -1), 0.0,
-                      cv::BORDER_REPLICATE | cv::BORDER_ISOLATED);
-      filtered(inner).copyTo(deriv_[k](run));
-    }
+    filter_.compute(on, off, run, deriv_);
   }
 }
 
@@ -305,7 +288,7 @@ void StegerExtractor::find_candidates(const cv::Rect& tile) {
 }
 
 bool StegerExtractor::refine(int px, int py, Candidate* c) const {
-  const Sampler sampler{deriv_, buffer_size_.width, buffer_size_.height, &lanczos_table_};
+  const Sampler sampler{deriv_.data(), buffer_size_.width, buffer_size_.height, &lanczos_table_};
   double d[6];
   for (int k = 0; k < 6; ++k) d[k] = deriv_[k].at<float>(py, px);
   double lambda, nx, ny;

@@ -1,12 +1,14 @@
 // Steger's sub-pixel line detector for laser stripes of any direction (Steger 1998).
 #pragma once
 
+#include <array>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 #include "measure/stripe.h"
 #include "measure/stripe_curvature.h"
+#include "measure/stripe_derivatives.h"
 #include "measure/stripe_extractor.h"
 
 namespace station::measure {
@@ -46,7 +48,7 @@ class StegerExtractor final : public StripeExtractor {
   };
 
   void ensure_buffers(cv::Size roi_size);
-  void compute_tiles(const cv::Mat& diff);
+  void compute_tiles(const cv::Mat& on, const cv::Mat& off);
   void find_candidates(const cv::Rect& tile);
   bool refine(int px, int py, Candidate* c) const;
   // False if it stopped at the first polyline over options.max_linked_polylines.
@@ -66,12 +68,10 @@ class StegerExtractor final : public StripeExtractor {
   int margin_px_ = 4;           // derivatives are computed this far around the active tiles
   // Distance across the stripe at which its floor is read.
   double side_px() const { return std::max(3.0, 2.5 * std::sqrt(expected_st2_)); }
-  cv::Mat kernels_[3];  // integrated Gaussian and its first two derivatives, correlation
+  GaussianDerivatives filter_;         // the integrated Gaussian's derivatives, subtraction fused
   std::vector<double> lanczos_table_;  // interpolation weights, tabulated over the sub-pixel offset
 
-  cv::Mat diff_;      // background-subtracted ROI
-  cv::Mat deriv_[6];  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles only
-  cv::Mat tmp_;
+  std::array<cv::Mat, 6> deriv_;  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles
   TileMask tiles_;
   cv::Mat index_;  // candidate index per pixel, -1 elsewhere (reset after each frame)
   cv::Size buffer_size_;
