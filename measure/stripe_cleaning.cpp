@@ -34,6 +34,25 @@ EndGeometry end_geometry(std::span<const StripePoint> line, bool back) {
   return {end.x, end.y, tx, ty};
 }
 
+// The point's offset from a quadratic fitted to its neighbours (the point itself left out), or 0
+// when they give no fit: fit_local_quadratic's c0, from the one factorisation of HankelLdlt unless
+// solve_spd3's verdict on the window is not certain by a margin.
+double rough_residual(std::span<const StripePoint> line, int i, int k) {
+  const int n = static_cast<int>(line.size());
+  if (std::min(n - 1, i + k) - std::max(0, i - k) < 4) return 0.0;
+  WindowSums w;
+  if (!window_sums(line, i, k, 2, false, &w)) return 0.0;
+  HankelLdlt f;
+  f.factor(w.m, 3);
+  if (!f.quadratic_clearly_regular(w.m)) {
+    LocalQuadratic q;
+    return fit_local_quadratic(line, i, k, false, &q) ? std::abs(q.c0) : 0.0;
+  }
+  double c[3];
+  f.solve(w.r, 3, c);
+  return std::abs(c[0]);
+}
+
 int find_root(std::vector<int>& group, int i) {
   while (group[i] != i) {
     group[i] = group[group[i]];
@@ -210,35 +229,59 @@ void PolylineCleaner::join(const StripeOptions& options, Polylines* lines, Strip
 void PolylineCleaner::reject_rough(const StripeOptions& options, Polylines* lines,
                                    StripeStats* stats) {
   const int k = options.smooth_half_window;
+  const double limit = options.max_smooth_residual_px;
+  // A point's residual depends only on the points of its window, so after a removal only the
+  // points within k of a removed one need a new fit; the others keep theirs.
+  residuals_.assign(lines->total_points(), Residual{});
   for (int iteration = 0; iteration < 4; ++iteration) {
-    const auto all = lines->all_points();
-    residual_.assign(all.size(), 0.0);
-    keep_.assign(all.size(), 1);
+    keep_.assign(residuals_.size(), 1);
     int offset = 0;
     for (int l = 0; l < lines->size(); ++l) {
       const auto line = (*lines)[l];
       const int n = static_cast<int>(line.size());
-      for (int i = 0; i < n && n >= 5; ++i) {
-        // The point's offset from a quadratic fitted to its neighbours (the point itself left
-        // out) is its residual.
-        LocalQuadratic q;
-        if (fit_local_quadratic(line, i, k, false, &q)) residual_[offset + i] = std::abs(q.c0);
+      for (int i = 0; i < n; ++i) {
+        Residual& r = residuals_[offset + i];
+        if (!r.stale) continue;
+        r = Residual{};
+        r.stale = 0;
+        if (n < 5) {
+          r.exact_known = 1;  // no fit: 0, as fit_local_quadratic's caller has it
+        } else {
+          r.fast = rough_residual(line, i, k);
+        }
       }
       offset += n;
     }
     // Remove only the worst point of each neighbourhood, so that one outlier does not take its
-    // neighbours (whose fits it spoils) with it; iterate.
+    // neighbours (whose fits it spoils) with it; iterate. A comparison closer than the fits'
+    // rounding is decided on fit_local_quadratic's own residuals, which the old code compared.
     int removed = 0;
     offset = 0;
     for (int l = 0; l < lines->size(); ++l) {
-      const int n = static_cast<int>((*lines)[l].size());
+      const auto line = (*lines)[l];
+      const int n = static_cast<int>(line.size());
+      auto value = [&](int i, bool exact) {
+        Residual& r = residuals_[offset + i];
+        if (!exact) return r.fast;
+        if (!r.exact_known) {
+          LocalQuadratic q;
+          r.exact = fit_local_quadratic(line, i, k, false, &q) ? std::abs(q.c0) : 0.0;
+          r.exact_known = 1;
+        }
+        return r.exact;
+      };
+      auto near = [](double a, double b) {
+        return std::abs(a - b) <= 1e-7 * (1.0 + std::max(std::abs(a), std::abs(b)));
+      };
       for (int i = 0; i < n; ++i) {
-        const double ri = residual_[offset + i];
-        if (ri <= options.max_smooth_residual_px) continue;
+        double ri = value(i, false);
+        if (near(ri, limit)) ri = value(i, true);
+        if (ri <= limit) continue;
         bool worst = true;
         for (int j = std::max(0, i - k); j <= std::min(n - 1, i + k) && worst; ++j) {
-          const double rj = residual_[offset + j];
-          if (rj > ri || (rj == ri && j < i)) worst = false;
+          double a = ri, b = value(j, false);
+          if (near(a, b)) a = value(i, true), b = value(j, true);
+          if (b > a || (b == a && j < i)) worst = false;
         }
         if (worst) {
           keep_[offset + i] = 0;
@@ -250,17 +293,43 @@ void PolylineCleaner::reject_rough(const StripeOptions& options, Polylines* line
     if (removed == 0) return;
     stats->rejected_smooth += removed;
     scratch_.clear();
+    next_residuals_.clear();
     offset = 0;
     for (int l = 0; l < lines->size(); ++l) {
       const auto line = (*lines)[l];
+      const int n = static_cast<int>(line.size());
+      const int kept =
+          static_cast<int>(std::count(keep_.begin() + offset, keep_.begin() + offset + n, char{1}));
+      // A kept point needs a new fit if a removed point lies within k of it: the last one before
+      // it (this pass) or the first one after it (the pass back below).
+      const int first_new = static_cast<int>(next_residuals_.size());
+      int last_removed = -1 - k;
       scratch_.begin_polyline();
-      for (size_t i = 0; i < line.size(); ++i) {
-        if (keep_[offset + i]) scratch_.push_back(line[i]);
+      for (int i = 0; i < n; ++i) {
+        if (!keep_[offset + i]) {
+          last_removed = i;
+          continue;
+        }
+        scratch_.push_back(line[i]);
+        Residual r = residuals_[offset + i];
+        r.stale = kept < 5 || i - last_removed <= k;
+        next_residuals_.push_back(r);
       }
       scratch_.end_polyline(1);
-      offset += static_cast<int>(line.size());
+      int next_removed = n + k;
+      int back = static_cast<int>(next_residuals_.size());
+      for (int i = n - 1; i >= 0 && back > first_new; --i) {
+        if (!keep_[offset + i]) {
+          next_removed = i;
+          continue;
+        }
+        --back;
+        if (next_removed - i <= k) next_residuals_[back].stale = 1;
+      }
+      offset += n;
     }
     lines->assign(scratch_);
+    residuals_.swap(next_residuals_);
   }
 }
 

@@ -43,7 +43,15 @@ class PolylineCleaner {
   std::vector<int> partner_;  // per end: the end it is joined to, or -1
   std::vector<int> group_;    // union-find over polylines
   std::vector<char> emitted_;
-  std::vector<double> residual_;
+  // Per point: its offset from the local fit of its neighbours (HankelLdlt's and, when a
+  // comparison needs it, fit_local_quadratic's), and whether its window changed.
+  struct Residual {
+    double fast = 0.0;
+    double exact = 0.0;
+    char exact_known = 0;
+    char stale = 1;
+  };
+  std::vector<Residual> residuals_, next_residuals_;
   std::vector<char> keep_;
   std::vector<std::pair<double, int>> lengths_;
 };

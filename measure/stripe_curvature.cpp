@@ -41,6 +41,49 @@ void refine_to_cubic(std::span<const StripePoint> line, int i, int half, LocalQu
   q->c2 = c(2);
 }
 
+// The fit of `refine_to_cubic` after fit_local_quadratic, as those two compute it, for the
+// windows whose normal equations are close to degenerate.
+bool fit_exactly_as_eigen(std::span<const StripePoint> line, int i, int half, LocalQuadratic* q) {
+  if (!fit_local_quadratic(line, i, half, true, q)) return false;
+  refine_to_cubic(line, i, half, q);
+  return true;
+}
+
+// The same fits from one pass of sums: the cubic's normal equations hold the quadratic's, and the
+// quadratic's factorisation is the leading block of the cubic's. A window whose normal equations
+// are not clearly regular (HankelLdlt::quadratic_clearly_regular, the cubic's rcond above 1e-7,
+// where Eigen's test is 1e-12) takes fit_exactly_as_eigen instead: the verdicts are always
+// Eigen's, and the solutions of the windows taken here agree with Eigen's to rounding.
+bool fit_slope_and_curvature(std::span<const StripePoint> line, int i, int half,
+                             LocalQuadratic* q) {
+  const int n = static_cast<int>(line.size());
+  const int count = std::min(n - 1, i + half) - std::max(0, i - half) + 1;
+  if (count < 4) return false;
+  const bool cubic = count >= 6;
+  WindowSums w;
+  if (!window_sums(line, i, half, cubic ? 3 : 2, true, &w)) return false;
+  HankelLdlt f;
+  f.factor(w.m, cubic ? 4 : 3);
+  if (!f.quadratic_clearly_regular(w.m)) return fit_exactly_as_eigen(line, i, half, q);
+  q->ux = w.ux;
+  q->uy = w.uy;
+  double c[4];
+  if (cubic) {
+    if (!(f.rcond_lower_bound(w.m) > 1e-7)) return fit_exactly_as_eigen(line, i, half, q);
+    f.solve(w.r, 4, c);
+    if (!(std::isfinite(c[0]) && std::isfinite(c[1]) && std::isfinite(c[2]) &&
+          std::isfinite(c[3]))) {
+      return fit_exactly_as_eigen(line, i, half, q);
+    }
+  } else {
+    f.solve(w.r, 3, c);
+  }
+  q->c0 = c[0];
+  q->c1 = c[1];
+  q->c2 = c[2];
+  return true;
+}
+
 }  // namespace
 
 void CurvatureCorrection::correct(double v, int half_window, Polylines* lines) {
@@ -49,8 +92,7 @@ void CurvatureCorrection::correct(double v, int half_window, Polylines* lines) {
     shifts_.assign(line.size(), {0.0, 0.0});
     for (int i = 0; i < static_cast<int>(line.size()); ++i) {
       LocalQuadratic q;
-      if (!fit_local_quadratic(line, i, half_window, true, &q)) continue;
-      refine_to_cubic(line, i, half_window, &q);
+      if (!fit_slope_and_curvature(line, i, half_window, &q)) continue;
       const double slope2 = 1.0 + q.c1 * q.c1;
       const double kappa = 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
       // Unit normal of the fitted curve at s = 0, in the frame (u, v) and then in the image.

@@ -7,12 +7,16 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <Eigen/Dense>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "measure/error.h"
 #include "measure/stripe.h"
+#include "measure/stripe_cleaning.h"
 #include "measure/stripe_columns.h"
+#include "measure/stripe_curvature.h"
+#include "measure/stripe_local_fit.h"
 #include "measure/stripe_steger.h"
 
 namespace station::measure {
@@ -515,6 +519,217 @@ TEST(Extractor, ReuseGivesTheSameResultAndNoStalePoints) {
   for (int i = 0; i < first.total_points(); ++i) {
     EXPECT_EQ(first.all_points()[i].x, again.all_points()[i].x);
   }
+}
+
+// A stripe-like polyline: an arc of radius `radius` px sampled every `step` px, with Gaussian
+// noise of `noise` px and, every `outlier_every` points (0: never), a point pushed 2 px off it;
+// `round` puts every point on the pixel grid (exact ties between windows).
+Polylines noisy_arc(int n, double radius, double step, double noise, int outlier_every, int seed,
+                    bool round = false) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0.0, noise);
+  Polylines lines;
+  lines.begin_polyline();
+  for (int i = 0; i < n; ++i) {
+    const double t = i * step / radius;
+    double x = 300.0 + radius * std::sin(t) + g(rng);
+    double y = 200.0 + radius * (1.0 - std::cos(t)) + g(rng);
+    if (outlier_every > 0 && i % outlier_every == outlier_every / 2) y += 2.0;
+    if (round) x = std::round(x), y = std::round(y);
+    lines.push_back({x, y, 100.0, 3.0});
+  }
+  return lines;
+}
+
+// The curvature fits as Eigen computes them: the quadratic of fit_local_quadratic, then the cubic
+// through the same points by Eigen's LDLT, taken if its rcond is above 1e-12.
+bool eigen_slope_and_curvature(std::span<const StripePoint> line, int i, int half,
+                               LocalQuadratic* q) {
+  if (!fit_local_quadratic(line, i, half, true, q)) return false;
+  const int lo = std::max(0, i - half);
+  const int hi = std::min(static_cast<int>(line.size()) - 1, i + half);
+  if (hi - lo + 1 < 6) return true;
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d r = Eigen::Vector4d::Zero();
+  for (int j = lo; j <= hi; ++j) {
+    const double dx = line[j].x - line[i].x, dy = line[j].y - line[i].y;
+    const double s = dx * q->ux + dy * q->uy, a = -dx * q->uy + dy * q->ux;
+    const Eigen::Vector4d f(1.0, s, s * s, s * s * s);
+    m += f * f.transpose();
+    r += f * a;
+  }
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(m);
+  if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return true;
+  const Eigen::Vector4d c = ldlt.solve(r);
+  if (c.allFinite()) q->c1 = c(1), q->c2 = c(2);
+  return true;
+}
+
+TEST(StripeLocalFit, OneFactorisationSolvesTheQuadraticAndTheCubicAsEigen) {
+  const Polylines lines = noisy_arc(40, 80.0, 1.0, 0.05, 0, 3);
+  for (int i : {0, 3, 20, 39}) {
+    WindowSums w;
+    ASSERT_TRUE(window_sums(lines[0], i, 6, 3, true, &w));
+    Eigen::Matrix4d h;
+    for (int p = 0; p < 4; ++p) {
+      for (int q = 0; q < 4; ++q) h(p, q) = w.m[p + q];
+    }
+    const Eigen::Vector4d r(w.r[0], w.r[1], w.r[2], w.r[3]);
+    HankelLdlt f;
+    f.factor(w.m, 4);
+    EXPECT_TRUE(f.quadratic_clearly_regular(w.m));
+    double c[4];
+    f.solve(w.r, 4, c);
+    const Eigen::LDLT<Eigen::Matrix4d> ldlt(h);
+    const Eigen::Vector4d e = ldlt.solve(r);
+    for (int k = 0; k < 4; ++k) EXPECT_NEAR(c[k], e(k), 1e-9 * (1.0 + std::abs(e(k)))) << i;
+    f.solve(w.r, 3, c);
+    Eigen::Vector3d e3;
+    ASSERT_TRUE(solve_spd3(h.topLeftCorner<3, 3>(), r.head<3>(), &e3));
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(c[k], e3(k), 1e-9 * (1.0 + std::abs(e3(k)))) << i;
+    // The bound is below the exact reciprocal condition number and Eigen's estimate, and close.
+    const double exact = 1.0 / (h.cwiseAbs().colwise().sum().maxCoeff() *
+                                h.inverse().cwiseAbs().colwise().sum().maxCoeff());
+    const double bound = f.rcond_lower_bound(w.m);
+    EXPECT_LE(bound, exact * (1.0 + 1e-9)) << i;
+    EXPECT_LE(bound, ldlt.rcond() * (1.0 + 1e-9)) << i;
+    EXPECT_GT(bound, 0.1 * exact) << i;
+  }
+}
+
+TEST(StripeLocalFit, WindowSumsLeaveThePointOutOfTheCountOnly) {
+  const Polylines lines = noisy_arc(20, 50.0, 1.0, 0.05, 0, 4);
+  WindowSums with, without;
+  ASSERT_TRUE(window_sums(lines[0], 9, 6, 3, true, &with));
+  ASSERT_TRUE(window_sums(lines[0], 9, 6, 3, false, &without));
+  EXPECT_EQ(with.m[0], 13.0);
+  EXPECT_EQ(without.m[0], 12.0);
+  for (int p = 1; p < 7; ++p) EXPECT_EQ(with.m[p], without.m[p]);
+  for (int p = 0; p < 4; ++p) EXPECT_EQ(with.r[p], without.r[p]);
+}
+
+TEST(StripeLocalFit, PointsAtTwoPlacesAreNotClearlyRegular) {
+  Polylines flat;
+  for (int k = 0; k < 7; ++k) flat.push_back({k < 3 ? 0.0 : 1.0, 0.0, 100.0, 3.0});
+  WindowSums w;
+  ASSERT_TRUE(window_sums(flat[0], 3, 3, 3, true, &w));
+  HankelLdlt f;
+  f.factor(w.m, 4);
+  EXPECT_FALSE(f.quadratic_clearly_regular(w.m));
+  EXPECT_LT(f.rcond_lower_bound(w.m), 1e-12);
+}
+
+// A ring's points move out by v kappa / 2 = v / (2 R), the cubic giving the curvature at the ends.
+TEST(StripeCurvature, ArcPointsMoveOutByHalfTheVarianceOverTheRadius) {
+  const double radius = 40.0, v = 2.0;
+  Polylines lines = noisy_arc(60, radius, 1.0, 0.0, 0, 1);
+  CurvatureCorrection correction;
+  correction.correct(v, 6, &lines);
+  for (const auto& p : lines.all_points()) {
+    EXPECT_NEAR(std::hypot(p.x - 300.0, p.y - 200.0 - radius), radius + v / (2.0 * radius), 2e-4);
+  }
+}
+
+// The shifts equal those of the Eigen fits to rounding, on noisy stripes, windows of every size
+// and polylines whose windows are degenerate (repeated points), which take Eigen's fits.
+TEST(StripeCurvature, ShiftsAreThoseOfTheEigenFits) {
+  std::vector<Polylines> cases;
+  for (int seed = 0; seed < 4; ++seed)
+    cases.push_back(noisy_arc(80, 30.0 + 40 * seed, 1.2, 0.05, 0, seed));
+  cases.push_back(noisy_arc(5, 50.0, 1.0, 0.05, 0, 9));
+  Polylines repeated;
+  for (int k = 0; k < 30; ++k)
+    repeated.push_back({100.0 + (k / 4), 50.0 + 0.1 * (k / 4), 90.0, 3.0});
+  cases.push_back(repeated);
+  const double v = 1.5;
+  CurvatureCorrection correction;
+  for (int half : {2, 3, 6, 9}) {
+    for (const Polylines& in : cases) {
+      Polylines out;
+      out.assign(in);
+      correction.correct(v, half, &out);
+      const auto line = in[0];
+      for (int i = 0; i < static_cast<int>(line.size()); ++i) {
+        double ex = line[i].x, ey = line[i].y;
+        LocalQuadratic q;
+        if (eigen_slope_and_curvature(line, i, half, &q)) {
+          const double slope2 = 1.0 + q.c1 * q.c1;
+          const double shift = -0.5 * v * 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
+          const double nu = -q.c1 / std::sqrt(slope2), nv = 1.0 / std::sqrt(slope2);
+          ex += shift * (nu * q.ux - nv * q.uy);
+          ey += shift * (nu * q.uy + nv * q.ux);
+        }
+        EXPECT_NEAR(out[0][i].x, ex, 1e-9) << "half " << half << " point " << i;
+        EXPECT_NEAR(out[0][i].y, ey, 1e-9) << "half " << half << " point " << i;
+      }
+    }
+  }
+}
+
+// The rough-point rejection as one pass of fit_local_quadratic per point and iteration.
+int eigen_reject_rough(int k, double limit, Polylines* lines) {
+  int total = 0;
+  for (int iteration = 0; iteration < 4; ++iteration) {
+    const auto line = (*lines)[0];
+    const int n = static_cast<int>(line.size());
+    std::vector<double> residual(n, 0.0);
+    for (int i = 0; i < n && n >= 5; ++i) {
+      LocalQuadratic q;
+      if (fit_local_quadratic(line, i, k, false, &q)) residual[i] = std::abs(q.c0);
+    }
+    std::vector<char> keep(n, 1);
+    int removed = 0;
+    for (int i = 0; i < n; ++i) {
+      if (residual[i] <= limit) continue;
+      bool worst = true;
+      for (int j = std::max(0, i - k); j <= std::min(n - 1, i + k) && worst; ++j) {
+        if (residual[j] > residual[i] || (residual[j] == residual[i] && j < i)) worst = false;
+      }
+      if (worst) keep[i] = 0, ++removed;
+    }
+    if (removed == 0) break;
+    total += removed;
+    Polylines next;
+    next.begin_polyline();
+    for (int i = 0; i < n; ++i) {
+      if (keep[i]) next.push_back(line[i]);
+    }
+    lines->assign(next);
+  }
+  return total;
+}
+
+// Outliers in one neighbourhood go in turns, over the iterations, and the points and the count
+// are those of the per-point fits, also where windows on the pixel grid tie exactly.
+TEST(StripeCleaning, RoughPointsAreThoseOfThePerPointFits) {
+  StripeOptions o;
+  o.max_gap_px = 0.0;
+  o.trim_ends_px = 0.0;
+  o.min_length_px = 0.0;
+  int rejected_in_all = 0;
+  for (int seed = 0; seed < 12; ++seed) {
+    for (double limit : {0.5, 0.05}) {
+      const bool round = seed % 3 == 2;
+      const Polylines in = noisy_arc(120, 60.0, 1.0, round ? 0.0 : 0.05, 3 + seed % 5, seed, round);
+      Polylines expected;
+      expected.assign(in);
+      o.max_smooth_residual_px = limit;
+      const int expected_rejected = eigen_reject_rough(o.smooth_half_window, limit, &expected);
+      Polylines out;
+      out.assign(in);
+      StripeStats stats;
+      PolylineCleaner cleaner;
+      cleaner.clean(o, &out, &stats);
+      EXPECT_EQ(stats.rejected_smooth, expected_rejected) << seed;
+      ASSERT_EQ(out.total_points(), expected.total_points()) << seed;
+      for (int i = 0; i < out.total_points(); ++i) {
+        EXPECT_EQ(out.all_points()[i].x, expected.all_points()[i].x) << seed;
+        EXPECT_EQ(out.all_points()[i].y, expected.all_points()[i].y) << seed;
+      }
+      rejected_in_all += expected_rejected;
+    }
+  }
+  EXPECT_GT(rejected_in_all, 100);
 }
 
 }  // namespace
