@@ -5,6 +5,7 @@
 #include <cmath>
 #include <numbers>
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 namespace station::measure {
@@ -87,6 +88,32 @@ struct Sampler {
     double wx[6], wy[6];
     weights(x - x0, wx);
     weights(y - y0, wy);
+#if CV_SIMD128
+    if (x0 >= 2 && y0 >= 2 && x0 + 5 < width && y0 + 3 < height) {
+      // Inside the buffer (every candidate but those at the ROI's border): the 6 x 6 taps as
+      // rows of two 4-lane float registers (the last two lanes weighted 0), the weights shared
+      // by the images. Float sums of 36 terms: the centre moves by about 1e-6 px, far below the
+      // stripe's noise (0.035 px RMS, docs/measurement.md).
+      cv::v_float32x4 lo[6], hi[6];
+      for (int j = 0; j < 6; ++j) {
+        const float wyj = static_cast<float>(wy[j]);
+        lo[j] = cv::v_float32x4(static_cast<float>(wx[0]) * wyj, static_cast<float>(wx[1]) * wyj,
+                                static_cast<float>(wx[2]) * wyj, static_cast<float>(wx[3]) * wyj);
+        hi[j] = cv::v_float32x4(static_cast<float>(wx[4]) * wyj, static_cast<float>(wx[5]) * wyj,
+                                0.0f, 0.0f);
+      }
+      for (int k = first; k < first + count; ++k) {
+        cv::v_float32x4 acc = cv::v_setzero_f32();
+        for (int j = 0; j < 6; ++j) {
+          const float* row = images[k].ptr<float>(y0 - 2 + j) + (x0 - 2);
+          acc = cv::v_fma(cv::v_load(row), lo[j], acc);
+          acc = cv::v_fma(cv::v_load(row + 4), hi[j], acc);
+        }
+        out[k] = cv::v_reduce_sum(acc);
+      }
+      return;
+    }
+#endif
     int xs[6], ys[6];
     for (int i = 0; i < 6; ++i) {
       xs[i] = std::clamp(x0 - 2 + i, 0, width - 1);
