@@ -1,4 +1,6 @@
 // Scene renderer speed on the paper rig: ray cache, clean render and exposure, per camera.
+#include <algorithm>
+
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
@@ -49,8 +51,11 @@ void BM_CameraRays(benchmark::State& state) {
 }
 BENCHMARK(BM_CameraRays)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
+// range(0): the camera; range(1), where given: threads of OpenCV's pool for the render's row
+// loops (1: sequential, cv::setNumThreads(0)); wall time is reported.
 void render_clean(benchmark::State& state, bool cylinder) {
-  cv::setNumThreads(0);
+  const int threads = state.range(1) > 1 ? static_cast<int>(state.range(1)) : 0;
+  cv::setNumThreads(threads);
   const int k = static_cast<int>(state.range(0));
   sim::RenderStats stats;
   for (auto _ : state) {
@@ -61,13 +66,22 @@ void render_clean(benchmark::State& state, bool cylinder) {
   state.counters["edge_px"] = stats.edge_pixels;
   state.counters["laser_px"] = stats.laser_pixels;
   state.counters["rays"] = static_cast<double>(stats.rays);
+  state.counters["threads"] = std::max(threads, 1);
   state.SetLabel(label(k, cylinder));
+  cv::setNumThreads(0);
 }
 
 void BM_RenderCleanTarget(benchmark::State& state) { render_clean(state, false); }
 void BM_RenderCleanCylinder(benchmark::State& state) { render_clean(state, true); }
-BENCHMARK(BM_RenderCleanTarget)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_RenderCleanCylinder)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderCleanTarget)->Args({0, 1})->Args({1, 1})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderCleanCylinder)
+    ->ArgNames({"camera", "threads"})
+    ->Args({0, 1})
+    ->Args({1, 1})
+    ->Args({0, 2})
+    ->Args({1, 2})
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 void expose(benchmark::State& state, bool cylinder) {
   cv::setNumThreads(0);

@@ -5,6 +5,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <mutex>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
@@ -218,29 +219,33 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   const double psf = sensor.psf_sigma_px;
   const double psf_scene = std::min(psf, kLaserSceneBlurPx);  // for the laser only (render.h)
   const double psf_lens = std::sqrt(std::max(0.0, psf * psf - psf_scene * psf_scene));
-  for (int j = 0; j <= H; ++j) {
-    for (int i = 0; i <= W; ++i) {
-      if (!rays.valid(i, j)) {
-        corners[j * (W + 1) + i] = CornerSample{};
-        continue;
+  // Rows of corners in parallel (OpenCV's pool; sequential under cv::setNumThreads(0)): every
+  // corner is its own trace, so the result does not depend on the split.
+  cv::parallel_for_(cv::Range(0, H + 1), [&](const cv::Range& range) {
+    for (int j = range.start; j < range.end; ++j) {
+      for (int i = 0; i <= W; ++i) {
+        if (!rays.valid(i, j)) {
+          corners[j * (W + 1) + i] = CornerSample{};
+          continue;
+        }
+        // Differentials by forward differences (backward on the last row and column); none where
+        // a neighbour has no ray.
+        const int i0 = i < W ? i : i - 1;
+        const int j0 = j < H ? j : j - 1;
+        Ray ray;
+        ray.origin = C;
+        ray.direction = rays.corner(i, j);
+        if (rays.valid(i0, j) && rays.valid(i0 + 1, j)) {
+          ray.ddir_du = rays.corner(i0 + 1, j) - rays.corner(i0, j);
+        }
+        if (rays.valid(i, j0) && rays.valid(i, j0 + 1)) {
+          ray.ddir_dv = rays.corner(i, j0 + 1) - rays.corner(i, j0);
+        }
+        const RaySample s = scene.trace(ray, psf_scene);
+        corners[j * (W + 1) + i] = {s.ambient, s.laser, s.laser_offset, s.region};
       }
-      // Differentials by forward differences (backward on the last row and column); none where
-      // a neighbour has no ray.
-      const int i0 = i < W ? i : i - 1;
-      const int j0 = j < H ? j : j - 1;
-      Ray ray;
-      ray.origin = C;
-      ray.direction = rays.corner(i, j);
-      if (rays.valid(i0, j) && rays.valid(i0 + 1, j)) {
-        ray.ddir_du = rays.corner(i0 + 1, j) - rays.corner(i0, j);
-      }
-      if (rays.valid(i, j0) && rays.valid(i, j0 + 1)) {
-        ray.ddir_dv = rays.corner(i, j0 + 1) - rays.corner(i, j0);
-      }
-      const RaySample s = scene.trace(ray, psf_scene);
-      corners[j * (W + 1) + i] = {s.ambient, s.laser, s.laser_offset, s.region};
     }
-  }
+  });
   out.stats.rays = static_cast<long long>(corners.size());
 
   // Pixels whose corners disagree, grown by one pixel so that an edge that clips a pixel between
@@ -290,64 +295,80 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
     bottom[2 * x] = static_cast<float>(v[2]);
     bottom[2 * x + 1] = static_cast<float>(v[3]);
   };
-  for (int y = 0; y < H; ++y) {
-    const auto set_ambient = [&](int x, const double* v) { set_half_pixels(ambient2, x, y, v); };
-    const CornerSample* top = &at(0, y);
-    const CornerSample* bottom = &at(0, y + 1);
-    const std::uint8_t* edge_row = edge.ptr<std::uint8_t>(y);
-    const std::uint8_t* near_row = near.ptr<std::uint8_t>(y);
-    float* ambient_top = ambient2.ptr<float>(2 * y);
-    float* ambient_bottom = ambient2.ptr<float>(2 * y + 1);
-    for (int x = 0; x < W; ++x) {
-      const CornerSample* c[4] = {top + x, top + x + 1, bottom + x, bottom + x + 1};
-      if (c[0]->region == kInvalidRegion || c[1]->region == kInvalidRegion ||
-          c[2]->region == kInvalidRegion || c[3]->region == kInvalidRegion) {
-        // Outside the field where the camera model is invertible.
-        const double zero[4] = {0, 0, 0, 0};
-        set_ambient(x, zero);
-        continue;
+  // Rows of pixels in parallel, as the corners; each range counts its own statistics and box.
+  std::mutex merge;
+  cv::parallel_for_(cv::Range(0, H), [&](const cv::Range& range) {
+    RenderStats stats;
+    int box_x0 = W, box_x1 = 0, box_y0 = H, box_y1 = 0;
+    for (int y = range.start; y < range.end; ++y) {
+      const auto set_ambient = [&](int x, const double* v) { set_half_pixels(ambient2, x, y, v); };
+      const CornerSample* top = &at(0, y);
+      const CornerSample* bottom = &at(0, y + 1);
+      const std::uint8_t* edge_row = edge.ptr<std::uint8_t>(y);
+      const std::uint8_t* near_row = near.ptr<std::uint8_t>(y);
+      float* ambient_top = ambient2.ptr<float>(2 * y);
+      float* ambient_bottom = ambient2.ptr<float>(2 * y + 1);
+      for (int x = 0; x < W; ++x) {
+        const CornerSample* c[4] = {top + x, top + x + 1, bottom + x, bottom + x + 1};
+        if (c[0]->region == kInvalidRegion || c[1]->region == kInvalidRegion ||
+            c[2]->region == kInvalidRegion || c[3]->region == kInvalidRegion) {
+          // Outside the field where the camera model is invertible.
+          const double zero[4] = {0, 0, 0, 0};
+          set_ambient(x, zero);
+          continue;
+        }
+        const std::vector<SamplePoint>* pattern = nullptr;
+        if (edge_row[x]) {
+          pattern = &edge_pattern;
+          ++stats.edge_pixels;
+        } else if (near_row[x]) {
+          pattern = &laser_pattern;
+          ++stats.laser_pixels;
+        } else {
+          const float v = c[0]->ambient;  // the region's radiance (scene.h)
+          ambient_top[2 * x] = ambient_top[2 * x + 1] = v;
+          ambient_bottom[2 * x] = ambient_bottom[2 * x + 1] = v;
+          continue;
+        }
+        const Eigen::Vector3d& d00 = rays.corner(x, y);
+        const Eigen::Vector3d& d10 = rays.corner(x + 1, y);
+        const Eigen::Vector3d& d01 = rays.corner(x, y + 1);
+        const Eigen::Vector3d& d11 = rays.corner(x + 1, y + 1);
+        Ray ray;
+        ray.origin = C;
+        ray.ddir_du = 0.5 * ((d10 - d00) + (d11 - d01));
+        ray.ddir_dv = 0.5 * ((d01 - d00) + (d11 - d10));
+        double amb[4] = {0, 0, 0, 0};
+        double las[4] = {0, 0, 0, 0};
+        int count[4] = {0, 0, 0, 0};
+        for (const SamplePoint& p : *pattern) {
+          ray.direction = p.w[0] * d00 + p.w[1] * d10 + p.w[2] * d01 + p.w[3] * d11;
+          const RaySample s = scene.trace(ray, psf_scene);
+          amb[p.sub] += s.ambient;
+          las[p.sub] += s.laser;
+          ++count[p.sub];
+        }
+        for (int k = 0; k < 4; ++k) amb[k] /= count[k], las[k] /= count[k];
+        set_ambient(x, amb);
+        set_half_pixels(laser2, x, y, las);
+        box_x0 = std::min(box_x0, x);
+        box_x1 = std::max(box_x1, x + 1);
+        box_y0 = std::min(box_y0, y);
+        box_y1 = y + 1;
+        stats.rays += static_cast<long long>(pattern->size());
       }
-      const std::vector<SamplePoint>* pattern = nullptr;
-      if (edge_row[x]) {
-        pattern = &edge_pattern;
-        ++out.stats.edge_pixels;
-      } else if (near_row[x]) {
-        pattern = &laser_pattern;
-        ++out.stats.laser_pixels;
-      } else {
-        const float v = c[0]->ambient;  // the region's radiance (scene.h)
-        ambient_top[2 * x] = ambient_top[2 * x + 1] = v;
-        ambient_bottom[2 * x] = ambient_bottom[2 * x + 1] = v;
-        continue;
-      }
-      const Eigen::Vector3d& d00 = rays.corner(x, y);
-      const Eigen::Vector3d& d10 = rays.corner(x + 1, y);
-      const Eigen::Vector3d& d01 = rays.corner(x, y + 1);
-      const Eigen::Vector3d& d11 = rays.corner(x + 1, y + 1);
-      Ray ray;
-      ray.origin = C;
-      ray.ddir_du = 0.5 * ((d10 - d00) + (d11 - d01));
-      ray.ddir_dv = 0.5 * ((d01 - d00) + (d11 - d10));
-      double amb[4] = {0, 0, 0, 0};
-      double las[4] = {0, 0, 0, 0};
-      int count[4] = {0, 0, 0, 0};
-      for (const SamplePoint& p : *pattern) {
-        ray.direction = p.w[0] * d00 + p.w[1] * d10 + p.w[2] * d01 + p.w[3] * d11;
-        const RaySample s = scene.trace(ray, psf_scene);
-        amb[p.sub] += s.ambient;
-        las[p.sub] += s.laser;
-        ++count[p.sub];
-      }
-      for (int k = 0; k < 4; ++k) amb[k] /= count[k], las[k] /= count[k];
-      set_ambient(x, amb);
-      set_half_pixels(laser2, x, y, las);
-      written_x0 = std::min(written_x0, x);
-      written_x1 = std::max(written_x1, x + 1);
-      written_y0 = std::min(written_y0, y);
-      written_y1 = y + 1;
-      out.stats.rays += static_cast<long long>(pattern->size());
     }
-  }
+    const std::lock_guard<std::mutex> lock(merge);
+    out.stats.edge_pixels += stats.edge_pixels;
+    out.stats.laser_pixels += stats.laser_pixels;
+    out.stats.rays += stats.rays;
+    if (box_x1 > box_x0) {
+      written_x0 = std::min(written_x0, box_x0);
+      written_x1 = std::max(written_x1, box_x1);
+      written_y0 = std::min(written_y0, box_y0);
+      written_y1 = std::max(written_y1, box_y1);
+    }
+  });
 
   buffers.laser2_dirty = written_x1 > written_x0 ? cv::Rect(2 * written_x0, 2 * written_y0,
                                                             2 * (written_x1 - written_x0),
