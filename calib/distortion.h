@@ -73,6 +73,39 @@ double scalar(const T& v) {
 // Intrinsic parameter vector layout shared by every model and by the Ceres blocks.
 enum IntrinsicIndex { kFx = 0, kFy = 1, kSkew = 2, kCx = 3, kCy = 4, kIntrinsicCount = 5 };
 
+// The paper model's distorted pixel offsets (a, b) from the principal point whose undistortion
+// (a, b) -> (a (1 + k1 d^2), b (1 + k2 d^2)), d^2 = a^2 + b^2, gives the ideal offsets (X, Y): by
+// Newton's method from the start held in *a, *b. Newton converges quadratically; it runs until
+// `settle` steps have been under 1e-13 of the offsets (1: the value has converged; 2: the Jet
+// derivative parts have settled as well). False past the fold of the map (its Jacobian no longer
+// positive: the model has no physical inverse there) or without convergence.
+template <typename T>
+bool paper_distorted_offsets(const T& k1, const T& k2, const T& X, const T& Y, int settle, T* a,
+                             T* b) {
+  int settled = 0;
+  for (int it = 0; it < 50 && settled < settle; ++it) {
+    const T d2 = *a * *a + *b * *b;
+    const T f1 = *a * (T(1.0) + k1 * d2) - X;
+    const T f2 = *b * (T(1.0) + k2 * d2) - Y;
+    const T j11 = T(1.0) + k1 * (T(3.0) * *a * *a + *b * *b);
+    const T j12 = T(2.0) * k1 * *a * *b;
+    const T j21 = T(2.0) * k2 * *a * *b;
+    const T j22 = T(1.0) + k2 * (*a * *a + T(3.0) * *b * *b);
+    const T det = j11 * j22 - j12 * j21;
+    if (!(detail::scalar(j11) > 0.0 && detail::scalar(j22) > 0.0 && detail::scalar(det) > 1e-12)) {
+      return false;
+    }
+    const T da = (j22 * f1 - j12 * f2) / det;
+    const T db = (j11 * f2 - j21 * f1) / det;
+    *a -= da;
+    *b -= db;
+    const double step = std::abs(detail::scalar(da)) + std::abs(detail::scalar(db));
+    const double size = std::abs(detail::scalar(*a)) + std::abs(detail::scalar(*b));
+    if (step < 1e-13 * (1.0 + size)) ++settled;
+  }
+  return settled > 0 && std::isfinite(detail::scalar(*a)) && std::isfinite(detail::scalar(*b));
+}
+
 // Ideal normalised coordinates (x, y) on the z = 1 plane to a distorted pixel.
 // Returns false where the model cannot be inverted (paper model far outside its valid region).
 template <typename T>
@@ -103,43 +136,13 @@ bool normalized_to_pixel(DistortionModel model, const T* intr, const T* dist, co
       return true;
     }
     case DistortionModel::kPaper: {
-      // Ideal pixel offsets from the principal point, then Newton on the undistortion map
-      // (a, b) -> (a (1 + k1 d^2), b (1 + k2 d^2)) to find the measured offsets (a, b).
+      // Ideal pixel offsets from the principal point, then the measured offsets that the
+      // undistortion map takes to them, found from the ideal ones.
       const T X = fx * x + s * y;
       const T Y = fy * y;
-      const T& k1 = dist[0];
-      const T& k2 = dist[1];
       T a = X;
       T b = Y;
-      int settled = 0;
-      for (int it = 0; it < 50 && settled < 2; ++it) {
-        const T d2 = a * a + b * b;
-        const T f1 = a * (T(1.0) + k1 * d2) - X;
-        const T f2 = b * (T(1.0) + k2 * d2) - Y;
-        const T j11 = T(1.0) + k1 * (T(3.0) * a * a + b * b);
-        const T j12 = T(2.0) * k1 * a * b;
-        const T j21 = T(2.0) * k2 * a * b;
-        const T j22 = T(1.0) + k2 * (a * a + T(3.0) * b * b);
-        const T det = j11 * j22 - j12 * j21;
-        // Past the fold of the undistortion map (Jacobian no longer positive) the model has no
-        // physical inverse.
-        if (!(detail::scalar(j11) > 0.0 && detail::scalar(j22) > 0.0 &&
-              detail::scalar(det) > 1e-12)) {
-          return false;
-        }
-        const T da = (j22 * f1 - j12 * f2) / det;
-        const T db = (j11 * f2 - j21 * f1) / det;
-        a -= da;
-        b -= db;
-        // Newton converges quadratically; two more steps once the value has converged let the
-        // Jet derivative parts settle as well.
-        const double step = std::abs(detail::scalar(da)) + std::abs(detail::scalar(db));
-        const double size = std::abs(detail::scalar(a)) + std::abs(detail::scalar(b));
-        if (step < 1e-13 * (1.0 + size)) ++settled;
-      }
-      if (settled == 0 || !std::isfinite(detail::scalar(a)) || !std::isfinite(detail::scalar(b))) {
-        return false;
-      }
+      if (!paper_distorted_offsets(dist[0], dist[1], X, Y, 2, &a, &b)) return false;
       *u = a + cx;
       *v = b + cy;
       return true;
@@ -150,8 +153,7 @@ bool normalized_to_pixel(DistortionModel model, const T* intr, const T* dist, co
 
 // A camera-frame point to a distorted pixel. False for a point at or behind the camera.
 template <typename T>
-bool camera_to_pixel(DistortionModel model, const T* intr, const T* dist, const T* pc, T* u,
-                     T* v) {
+bool camera_to_pixel(DistortionModel model, const T* intr, const T* dist, const T* pc, T* u, T* v) {
   if (!(detail::scalar(pc[2]) > 0.0)) return false;
   const T x = pc[0] / pc[2];
   const T y = pc[1] / pc[2];

@@ -8,7 +8,6 @@
 
 #include <ceres/jet.h>
 #include <ceres/tiny_solver.h>
-#include <Eigen/Cholesky>
 #include <Eigen/Dense>
 
 namespace station::calib {
@@ -34,14 +33,16 @@ class CameraProjection {
       : cam_(&cam), intr_(cam.intrinsics.as_array()), R_(cam.pose.R), t_(cam.pose.t) {}
 
   // uv: 2 values; J: 2 x 3 row-major. False where the point does not project (behind the camera,
-  // or past the fold of the paper model).
-  bool operator()(const double* X, double* uv, double* J) const {
+  // or past the fold of the paper model). `near`: a pixel close to the projection (the observed
+  // one), where the paper model's Newton inversion starts.
+  bool operator()(const double* X, const Eigen::Vector2d& near, double* uv, double* J) const {
     if (cam_->model != DistortionModel::kPaper) return with_jets(X, uv, J);
     double pc[3];
     for (int k = 0; k < 3; ++k) {
       pc[k] = R_(k, 0) * X[0] + R_(k, 1) * X[1] + R_(k, 2) * X[2] + t_(k);
     }
-    if (!camera_to_pixel(cam_->model, intr_.data(), cam_->dist.data(), pc, &uv[0], &uv[1])) {
+    if (!paper_pixel_from(pc, near, uv) &&
+        !camera_to_pixel(cam_->model, intr_.data(), cam_->dist.data(), pc, &uv[0], &uv[1])) {
       return false;
     }
     // dU / d(a, b) at the measured offsets of the projected pixel, inverted.
@@ -75,6 +76,25 @@ class CameraProjection {
   }
 
  private:
+  // camera_to_pixel's paper-model projection (calib/distortion.h) with its Newton inversion
+  // started at `near` instead of at the ideal pixel: from the observed pixel, a fraction of a
+  // pixel away, it takes fewer steps, and it stops once the value has converged (the extra step
+  // of camera_to_pixel lets Jet derivatives settle). False (camera_to_pixel decides) where it
+  // does not converge or meets the fold.
+  bool paper_pixel_from(const double* pc, const Eigen::Vector2d& near, double* uv) const {
+    if (!(pc[2] > 0.0)) return false;
+    const double x = pc[0] / pc[2];
+    const double y = pc[1] / pc[2];
+    const double X = intr_[kFx] * x + intr_[kSkew] * y;
+    const double Y = intr_[kFy] * y;
+    double a = near.x() - intr_[kCx];
+    double b = near.y() - intr_[kCy];
+    if (!paper_distorted_offsets(cam_->dist[0], cam_->dist[1], X, Y, 1, &a, &b)) return false;
+    uv[0] = a + intr_[kCx];
+    uv[1] = b + intr_[kCy];
+    return true;
+  }
+
   bool with_jets(const double* X, double* uv, double* J) const {
     using Jet = ceres::Jet<double, 3>;
     const Jet Xj[3] = {Jet(X[0], 0), Jet(X[1], 1), Jet(X[2], 2)};
@@ -151,9 +171,9 @@ class TwoViewResiduals {
     e.used = true;
     e.ok = true;
     for (int c = 0; c < 2 && e.ok; ++c) {
-      double uv[2];
+      double uv[2] = {0.0, 0.0};
       double J[6];
-      e.ok = cams_[c](X, uv, J);
+      e.ok = cams_[c](X, observed_[c], uv, J);
       e.r[2 * c] = uv[0] - observed_[c].x();
       e.r[2 * c + 1] = uv[1] - observed_[c].y();
       for (int k = 0; k < 3; ++k) {
@@ -182,6 +202,28 @@ void fill_errors(const Camera& left, const Camera& right, const Eigen::Vector2d&
   }
 }
 
+// x = A^-1 b for a symmetric positive definite 3 x 3 A, by its adjugate (Cramer's rule): the
+// systems here are well conditioned (rays meeting at a real angle), where this agrees with a
+// Cholesky solve to rounding, at a fraction of its cost. False where A is not positive definite
+// (as a failed Cholesky factorisation).
+bool solve_spd3(const Eigen::Matrix3d& A, const Eigen::Vector3d& b, Eigen::Vector3d* x) {
+  const double c00 = A(1, 1) * A(2, 2) - A(1, 2) * A(2, 1);
+  const double c01 = A(1, 2) * A(2, 0) - A(1, 0) * A(2, 2);
+  const double c02 = A(1, 0) * A(2, 1) - A(1, 1) * A(2, 0);
+  const double det = A(0, 0) * c00 + A(0, 1) * c01 + A(0, 2) * c02;
+  const double minor2 = A(0, 0) * A(1, 1) - A(0, 1) * A(1, 0);
+  if (!(A(0, 0) > 0.0 && minor2 > 0.0 && det > 0.0)) return false;
+  const double c11 = A(0, 0) * A(2, 2) - A(0, 2) * A(2, 0);
+  const double c12 = A(0, 1) * A(2, 0) - A(0, 0) * A(2, 1);
+  const double c22 = minor2;
+  const double inv = 1.0 / det;
+  // The adjugate of a symmetric matrix is symmetric: c10 = c01, c20 = c02, c21 = c12.
+  (*x)(0) = (c00 * b(0) + c01 * b(1) + c02 * b(2)) * inv;
+  (*x)(1) = (c01 * b(0) + c11 * b(1) + c12 * b(2)) * inv;
+  (*x)(2) = (c02 * b(0) + c12 * b(1) + c22 * b(2)) * inv;
+  return x->allFinite();
+}
+
 // The point of triangulate_linear, for the optimal method's start, from the 3 x 3 normal
 // equations of the same 4 x 3 system instead of its SVD: the rows have unit scale and the rays
 // meet at a real angle, so the system is well conditioned; rays parallel to 1e-12 rad are
@@ -208,8 +250,7 @@ bool linear_start(const Camera& left, const Camera& right, const Eigen::Vector2d
     rays[c] = R.transpose() * Eigen::Vector3d(xs[c].x(), xs[c].y(), 1.0);
   }
   if (!(rays[0].cross(rays[1]).norm() > 1e-12 * rays[0].norm() * rays[1].norm())) return false;
-  *X = N.llt().solve(v);
-  return X->allFinite();
+  return solve_spd3(N, v, X);
 }
 
 // Gauss-Newton on the summed squared reprojection error from X, each step from the 3 x 3 normal
@@ -223,13 +264,12 @@ bool gauss_newton(const TwoViewResiduals& f, Eigen::Vector3d* X) {
   constexpr int kMaxSteps = 20;
   const TwoViewResiduals::Evaluation* e = &f.evaluate(X->data());
   if (!e->ok) return false;
+  double previous = 0.0;  // the last step's length
   for (int step = 0; step < kMaxSteps; ++step) {
     const Eigen::Map<const Eigen::Matrix<double, 4, 3>> J(e->J);
     const Eigen::Map<const Eigen::Vector4d> r(e->r);
-    const Eigen::LLT<Eigen::Matrix3d> llt(J.transpose() * J);
-    if (llt.info() != Eigen::Success) return false;
-    const Eigen::Vector3d dx = -llt.solve(J.transpose() * r);
-    if (!dx.allFinite()) return false;
+    Eigen::Vector3d dx;
+    if (!solve_spd3(J.transpose() * J, -(J.transpose() * r), &dx)) return false;
     const bool last = dx.norm() < kStepTolerance * (X->norm() + kStepTolerance);
     const Eigen::Vector3d next = *X + dx;
     const TwoViewResiduals::Evaluation& en = f.evaluate(next.data());
@@ -246,6 +286,14 @@ bool gauss_newton(const TwoViewResiduals& f, Eigen::Vector3d* X) {
     }
     *X = next;
     e = &en;
+    // The steps shrink by a steady factor (the ratio of the last two): when the next step it
+    // predicts is under the tolerance, X is already within it of the minimum, and the evaluation
+    // of that step (which would only confirm it) is saved.
+    const double size = dx.norm();
+    if (previous > 0.0 && size * size < kStepTolerance * (X->norm() + kStepTolerance) * previous) {
+      return true;
+    }
+    previous = size;
   }
   return true;
 }

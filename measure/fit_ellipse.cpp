@@ -26,17 +26,58 @@ namespace {
 // needs no per-point parameter block. The Jacobian is written out (it is what autodiff gave,
 // at a fifth of the cost: bench_measure, BM_Fit/0). The semi-axes enter as |a| and |b|, so that
 // a step through zero stays an ellipse (the solver has no bounds).
-// A point's foot (cos t, sin t) on the ellipse, the unit normal there and the signed distance.
-struct Foot {
-  double ct, st, nx, ny, distance;
+// ellipse_foot_point_near, inlined into the fit's loop over the points.
+inline bool foot_point_near(double u, double v, double a, double b, double* cos_t, double* sin_t) {
+  double c = *cos_t;
+  double s = *sin_t;
+  const double d = a * a - b * b;
+  for (int it = 0; it < 3; ++it) {
+    const double g = d * s * c - u * a * s + v * b * c;
+    const double dg = d * (c * c - s * s) - u * a * c - v * b * s;
+    // A minimum of the distance, and close to it: else the full search.
+    if (!(dg < 0.0)) return false;
+    const double step = g / dg;
+    if (!(std::abs(step) < 1e-2)) return false;
+    // Newton's error after this step is about step^2 g'' / (2 g'), g'' = -4 d s c + u a s - v b c
+    // = -3 d s c - g: under 1e-17 rad (5e-16 of a semi-axis) the foot is at rounding.
+    const double ddg = -3.0 * d * s * c - g;
+    const bool last = std::abs(step * step * ddg) < 2e-17 * std::abs(dg);
+    const double step2 = step * step;
+    const double cs = 1.0 - 0.5 * step2 * (1.0 - step2 / 12.0);
+    const double sn = step * (1.0 - step2 / 6.0 * (1.0 - step2 / 20.0));
+    const double c2 = c * cs + s * sn;
+    const double s2 = s * cs - c * sn;
+    c = c2;
+    s = s2;
+    if (last) {
+      // Back onto the unit circle: the rotations drift from it at rounding level only, where one
+      // Newton step for 1 / sqrt(c^2 + s^2) is exact.
+      const double k = 1.5 - 0.5 * (c * c + s * s);
+      *cos_t = c * k;
+      *sin_t = s * k;
+      return true;
+    }
+  }
+  return false;
+}
+
+// The points' feet (cos t, sin t) on the ellipse, the unit normals there, the signed distances
+// and the points in the ellipse's frame (u, v), one array each so that the passes over them are
+// vectorised (Eigen's packets).
+struct Feet {
+  Eigen::ArrayXd ct, st, nx, ny, distance, u, v;
+  void resize(Eigen::Index n) {
+    for (Eigen::ArrayXd* a : {&ct, &st, &nx, &ny, &distance, &u, &v}) {
+      if (a->size() != n) a->resize(n);
+    }
+  }
 };
 
 class EllipseResiduals final : public detail::ResidualModel {
  public:
   // `feet` holds the feet between evaluations (resized to the points).
-  EllipseResiduals(std::span<const Eigen::Vector2d> pts, std::vector<Foot>* feet)
-      : pts_(pts), feet_(*feet) {
-    feet_.resize(pts.size());
+  EllipseResiduals(std::span<const Eigen::Vector2d> pts, Feet* feet) : pts_(pts), feet_(*feet) {
+    feet_.resize(static_cast<Eigen::Index>(pts.size()));
   }
 
   // Each residual (and its Jacobian row) times its weight; empty: all 1.
@@ -45,6 +86,7 @@ class EllipseResiduals final : public detail::ResidualModel {
   int residual_count() const override { return static_cast<int>(pts_.size()); }
   int parameter_count() const override { return 5; }
 
+  // r may be nullptr (the feet only).
   bool evaluate(const double* e, double* r, double* jacobian) override {
     const double c = std::cos(e[4]);
     const double s = std::sin(e[4]);
@@ -52,48 +94,91 @@ class EllipseResiduals final : public detail::ResidualModel {
     const double b = std::abs(e[3]);
     const double sign_a = e[2] < 0.0 ? -1.0 : 1.0;
     const double sign_b = e[3] < 0.0 ? -1.0 : 1.0;
+    const Eigen::Index n = static_cast<Eigen::Index>(pts_.size());
+    Feet& f = feet_;
     // The solver evaluates the Jacobian at the point whose residuals it has just accepted: the
     // feet found there, and their distances and normals, are kept.
-    const bool same = feet_valid_ && std::equal(e, e + 5, feet_at_);
-    const size_t n = pts_.size();
-    for (size_t i = 0; i < n; ++i) {
-      const double dx = pts_[i].x() - e[0];
-      const double dy = pts_[i].y() - e[1];
-      const double u = c * dx + s * dy;
-      const double v = -s * dx + c * dy;
-      Foot& f = feet_[i];
-      if (!same) {
-        ellipse_foot_point(u, v, a, b, &f.ct, &f.st);
-        // Outward unit normal at the foot, and the signed distance along it.
-        const double nx = b * f.ct;
-        const double ny = a * f.st;
-        const double inverse_norm = 1.0 / std::sqrt(nx * nx + ny * ny);
-        f.nx = nx * inverse_norm;
-        f.ny = ny * inverse_norm;
-        f.distance = (u - a * f.ct) * f.nx + (v - b * f.st) * f.ny;
+    if (!(feet_valid_ && std::equal(e, e + 5, feet_at_))) {
+      for (Eigen::Index i = 0; i < n; ++i) {
+        const double dx = pts_[i].x() - e[0];
+        const double dy = pts_[i].y() - e[1];
+        f.u(i) = c * dx + s * dy;
+        f.v(i) = -s * dx + c * dy;
       }
-      const double w = weights_.empty() ? 1.0 : weights_[i];
-      r[i] = w * f.distance;
-      if (jacobian == nullptr) continue;
-      // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
-      // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u). Column-major.
-      const double Nx = w * f.nx;
-      const double Ny = w * f.ny;
-      jacobian[i] = -c * Nx + s * Ny;
-      jacobian[n + i] = -s * Nx - c * Ny;
-      jacobian[2 * n + i] = -Nx * f.ct * sign_a;
-      jacobian[3 * n + i] = -Ny * f.st * sign_b;
-      jacobian[4 * n + i] = Nx * v - Ny * u;
+      if (!feet_valid_) {
+        for (Eigen::Index i = 0; i < n; ++i) {
+          ellipse_foot_point(f.u(i), f.v(i), a, b, &f.ct(i), &f.st(i));
+        }
+      } else {
+        // From the foot of the previous evaluation: the ellipse has moved by a solver step, and
+        // one or two Newton steps reach the new foot.
+        for (Eigen::Index i = 0; i < n; ++i) {
+          if (!foot_point_near(f.u(i), f.v(i), a, b, &f.ct(i), &f.st(i))) {
+            ellipse_foot_point(f.u(i), f.v(i), a, b, &f.ct(i), &f.st(i));
+          }
+        }
+      }
+      // Outward unit normal at the foot, and the signed distance along it.
+      f.nx = b * f.ct;
+      f.ny = a * f.st;
+      f.distance = (f.nx * f.nx + f.ny * f.ny).sqrt().inverse();  // (the norm's inverse)
+      f.nx *= f.distance;
+      f.ny *= f.distance;
+      f.distance = (f.u - a * f.ct) * f.nx + (f.v - b * f.st) * f.ny;
+      std::copy(e, e + 5, feet_at_);
+      feet_valid_ = true;
     }
-    std::copy(e, e + 5, feet_at_);
-    feet_valid_ = true;
+    if (r == nullptr) return true;
+    Eigen::Map<Eigen::ArrayXd> rv(r, n);
+    const bool weighted = !weights_.empty();
+    const Eigen::Map<const Eigen::ArrayXd> w(weighted ? weights_.data() : r, n);
+    if (weighted) {
+      rv = w * f.distance;
+    } else {
+      rv = f.distance;
+    }
+    if (jacobian == nullptr) return true;
+    // d/de of (u - a ct) Nx + (v - b st) Ny with the foot (ct, st) and the normal (Nx, Ny)
+    // fixed; du/de = (-c, -s, 0, 0, v), dv/de = (s, -c, 0, 0, -u). Column-major.
+    Eigen::Map<Eigen::ArrayXd> j0(jacobian, n), j1(jacobian + n, n), j2(jacobian + 2 * n, n),
+        j3(jacobian + 3 * n, n), j4(jacobian + 4 * n, n);
+    // Nx and Ny (the weighted normal) go in j0 and j1 first.
+    if (weighted) {
+      j0 = w * f.nx;
+      j1 = w * f.ny;
+    } else {
+      j0 = f.nx;
+      j1 = f.ny;
+    }
+    j2 = -j0 * f.ct * sign_a;
+    j3 = -j1 * f.st * sign_b;
+    j4 = j0 * f.v - j1 * f.u;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const double nxw = j0(i);
+      const double nyw = j1(i);
+      j0(i) = -c * nxw + s * nyw;
+      j1(i) = -s * nxw - c * nyw;
+    }
     return true;
+  }
+
+  // Angular extent of the points (the ellipse's parameter is the angle around the cylinder's
+  // axis): the parameters of the feet at e.
+  double arc_deg(const double* e, std::vector<double>* buffer) {
+    if (!(feet_valid_ && std::equal(e, e + 5, feet_at_))) evaluate(e, nullptr, nullptr);
+    std::vector<double>& angles = *buffer;
+    angles.resize(pts_.size());
+    for (size_t i = 0; i < pts_.size(); ++i) {
+      angles[i] = std::atan2(feet_.st(static_cast<Eigen::Index>(i)),
+                             feet_.ct(static_cast<Eigen::Index>(i)));
+    }
+    return detail::arc_span_deg(&angles);
   }
 
  private:
   std::span<const Eigen::Vector2d> pts_;
   std::span<const double> weights_;
-  std::vector<Foot>& feet_;
+  Feet& feet_;
   double feet_at_[5] = {0, 0, 0, 0, 0};
   bool feet_valid_ = false;
 };
@@ -128,7 +213,7 @@ std::optional<Ellipse2d> conic_to_ellipse(const Eigen::Matrix<double, 6, 1>& q) 
 // once they have grown to its size.
 struct Workspace {
   std::vector<Eigen::Vector2d> pts;
-  std::vector<Foot> feet;
+  Feet feet;
   std::vector<double> residuals, weights, angles;
   Eigen::MatrixXd cov;
 };
@@ -136,20 +221,6 @@ struct Workspace {
 Workspace& workspace() {
   thread_local Workspace w;
   return w;
-}
-
-// Angular extent of the points: the ellipse's parameter is the angle around the cylinder's axis.
-double ellipse_arc_deg(std::span<const Eigen::Vector2d> pts, const double* e,
-                       std::vector<double>* buffer) {
-  std::vector<double>& angles = *buffer;
-  angles.resize(pts.size());
-  const double c = std::cos(e[4]);
-  const double s = std::sin(e[4]);
-  for (size_t i = 0; i < pts.size(); ++i) {
-    const Eigen::Vector2d d = pts[i] - Eigen::Vector2d(e[0], e[1]);
-    angles[i] = ellipse_foot_parameter(c * d.x() + s * d.y(), -s * d.x() + c * d.y(), e[2], e[3]);
-  }
-  return detail::arc_span_deg(&angles);
 }
 
 }  // namespace
@@ -206,6 +277,10 @@ void ellipse_foot_point(double u, double v, double a, double b, double* cos_t, d
   norm = std::sqrt(c * c + s * s);
   *cos_t = c / norm;
   *sin_t = s / norm;
+}
+
+bool ellipse_foot_point_near(double u, double v, double a, double b, double* cos_t, double* sin_t) {
+  return foot_point_near(u, v, a, b, cos_t, sin_t);
 }
 
 double ellipse_foot_parameter(double u, double v, double a, double b) {
@@ -339,7 +414,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
-    arc_deg = ellipse_arc_deg(pts, e, &ws.angles);
+    arc_deg = residual_model.arc_deg(e, &ws.angles);
     if (arc_deg >= options.min_arc_deg) {
       // The angle of a circle is undefined; the pseudo-inverse leaves it out, and the semi-axes
       // are independent of it there. (Skipped for an arc too short to be valid anyway.)

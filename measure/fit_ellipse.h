@@ -32,6 +32,10 @@ std::optional<Ellipse2d> fit_ellipse_direct(std::span<const Eigen::Vector2d> poi
 double ellipse_foot_parameter(double u, double v, double a, double b);
 // The same as (cos t, sin t), without trigonometry: the Newton steps rotate the pair.
 void ellipse_foot_point(double u, double v, double a, double b, double* cos_t, double* sin_t);
+// The same by Newton steps from a nearby foot (*cos_t, *sin_t), for a point whose ellipse has moved
+// a little (a fit's next evaluation): true when a few steps converge to a minimum of the distance;
+// false, the pair unspecified, when the foot is too far for that (then ellipse_foot_point).
+bool ellipse_foot_point_near(double u, double v, double a, double b, double* cos_t, double* sin_t);
 
 // The paper's method (sec. 4.2): the plane through the points (fit_plane_robust), the direct
 // ellipse in it as the start, then the orthogonal distances to the ellipse minimised over centre,

@@ -105,6 +105,34 @@ TEST(Direct, FootParameterIsTheNearestPoint) {
   }
 }
 
+TEST(Direct, FootFromANearbyFootMatchesTheFullSearch) {
+  // A fit's next evaluation starts each foot at the previous one (measure/fit_ellipse.cpp): from a
+  // start up to 1e-2 rad off it must land where the full search does, to rounding; further off it
+  // may decline (false), never return another point.
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  int declined_near = 0;
+  for (int i = 0; i < 20000; ++i) {
+    const double a = 50.0, b = a * (0.6 + 0.4 * u(rng));
+    const double t = 2.0 * std::numbers::pi * u(rng);
+    const double off = (u(rng) - 0.5) * (i % 2 == 0 ? 0.2 : 4.0);
+    const Eigen::Vector2d n = Eigen::Vector2d(b * std::cos(t), a * std::sin(t)).normalized();
+    const Eigen::Vector2d p = Eigen::Vector2d(a * std::cos(t), b * std::sin(t)) + off * n;
+    double c0, s0;
+    ellipse_foot_point(p.x(), p.y(), a, b, &c0, &s0);
+    const double miss = std::pow(10.0, -1.0 - (i % 4) * 2.0) * (u(rng) - 0.5);  // 0.05 .. 5e-8
+    double c = std::cos(t + miss), s = std::sin(t + miss);
+    if (!ellipse_foot_point_near(p.x(), p.y(), a, b, &c, &s)) {
+      if (std::abs(miss) < 1e-3) ++declined_near;
+      continue;
+    }
+    EXPECT_NEAR(std::atan2(s * c0 - c * s0, c * c0 + s * s0), 0.0, 4e-15)
+        << a << " " << b << " " << t;
+    EXPECT_NEAR(c * c + s * s, 1.0, 1e-15);
+  }
+  EXPECT_EQ(declined_near, 0);
+}
+
 class NoiseFree : public ::testing::TestWithParam<double> {};
 
 TEST_P(NoiseFree, EllipseAndCircleAxisAreExact) {
