@@ -7,6 +7,7 @@
 #include <limits>
 #include <numbers>
 #include <random>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -109,44 +110,62 @@ StripeMethod method_of(int64_t i) { return i == 0 ? StripeMethod::kSteger : Stri
 // The i-th model of the table (measure/fit_models.h).
 FitModel model_of(int64_t i) { return fit_models()[static_cast<size_t>(i)].model; }
 
-PipelineOptions options(int64_t method, int64_t model) {
+// `threads`: PipelineOptions::stripe_threads (2: the right camera's stripes on the pipeline's
+// worker thread while the calling thread extracts the left).
+PipelineOptions options(int64_t method, int64_t model, int64_t threads = 1) {
   PipelineOptions o;
   o.stripe.method = method_of(method);
   o.model = model_of(model);
   o.fit.axis_direction = scene().cylinder.direction;
+  o.stripe_threads = static_cast<int>(threads);
   return o;
 }
 
-// The whole measurement: four frames in, a result out. Counters: the stages' mean times (ms).
+std::string threads_label(int64_t threads) {
+  return ", " + std::to_string(threads) + (threads == 1 ? " stripe thread" : " stripe threads");
+}
+
+// The whole measurement: four frames in, a result out. Counters: the stages' mean times (ms);
+// stripes_ms is the stripe stage's wall time (StageTimings::stripe_ms), cameras_ms the sum of the
+// two cameras' extraction times (with two threads they overlap: cameras_ms / stripes_ms is near 2
+// on an idle machine, near 1 when another process holds the second core), total_ms the
+// pipeline's own total.
 void BM_MeasurePair(benchmark::State& state) {
   const Scene& s = scene();
-  Pipeline pipeline(options(state.range(0), state.range(1)));
+  Pipeline pipeline(options(state.range(0), state.range(1), state.range(2)));
   StageTimings sum;
   Result r;
   for (auto _ : state) {
     r = pipeline.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off);
     benchmark::DoNotOptimize(r);
+    sum.stripe_ms += r.timings.stripe_ms;
     sum.stripe_left_ms += r.timings.stripe_left_ms + r.timings.stripe_right_ms;
     sum.pairing_ms += r.timings.pairing_ms;
     sum.triangulation_ms += r.timings.triangulation_ms;
     sum.fit_ms += r.timings.fit_ms;
+    sum.total_ms += r.timings.total_ms;
   }
   const double n = static_cast<double>(state.iterations());
-  state.counters["stripes_ms"] = sum.stripe_left_ms / n;
+  state.counters["stripes_ms"] = sum.stripe_ms / n;
+  state.counters["cameras_ms"] = sum.stripe_left_ms / n;
   state.counters["pairing_ms"] = sum.pairing_ms / n;
   state.counters["triang_ms"] = sum.triangulation_ms / n;
   state.counters["fit_ms"] = sum.fit_ms / n;
+  state.counters["total_ms"] = sum.total_ms / n;
   state.counters["points"] = r.n_points;
   state.SetLabel(std::string(to_string(method_of(state.range(0)))) + " " + r.model +
-                 (r.valid() ? "" : " INVALID: " + r.reason));
+                 threads_label(state.range(2)) + (r.valid() ? "" : " INVALID: " + r.reason));
 }
 BENCHMARK(BM_MeasurePair)
-    ->ArgNames({"stripe", "model"})
-    ->Args({0, 0})
-    ->Args({0, 1})
-    ->Args({0, 2})
-    ->Args({1, 0})
-    ->Args({1, 1})
+    ->ArgNames({"stripe", "model", "threads"})
+    ->Args({0, 0, 1})
+    ->Args({0, 0, 2})
+    ->Args({0, 1, 1})
+    ->Args({0, 1, 2})
+    ->Args({0, 2, 1})
+    ->Args({0, 2, 2})
+    ->Args({1, 0, 1})
+    ->Args({1, 1, 1})
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
@@ -220,28 +239,37 @@ void BM_Fit(benchmark::State& state) {
 BENCHMARK(BM_Fit)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond);
 
 // Several profiles of one part fitted together (circle-axis), as stationd measures with
-// measure.profiles = N: the time per part and, in the counter, per profile. The same four frames
-// stand for every profile: the time does not depend on the speckle.
+// measure.profiles = N, the stripe stage on `threads` threads: the time per part and, in the
+// counters, per part and per profile (ms). The same four frames stand for every profile: the time
+// does not depend on the speckle.
 void BM_MeasureProfiles(benchmark::State& state) {
   const Scene& s = scene();
   const auto n = static_cast<size_t>(state.range(0));
   const std::vector<StereoFrames> frames(n, StereoFrames{s.left, s.right, s.left_off, s.right_off});
-  Pipeline pipeline(options(0, 1));
+  Pipeline pipeline(options(0, 1, state.range(1)));
   Result r;
   double total_ms = 0.0;
   for (auto _ : state) {
     const auto t0 = std::chrono::steady_clock::now();
     r = pipeline.measure_profiles(s.rig.left, s.rig.right, frames);
-    total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                    .count();
+    total_ms +=
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     benchmark::DoNotOptimize(r);
   }
-  state.counters["profile_ms"] =
-      total_ms / (static_cast<double>(state.iterations()) * static_cast<double>(n));
+  const double part_ms = total_ms / static_cast<double>(state.iterations());
+  state.counters["part_ms"] = part_ms;
+  state.counters["profile_ms"] = part_ms / static_cast<double>(n);
   state.counters["points"] = r.n_points;
-  state.SetLabel(r.model + (r.valid() ? "" : " INVALID: " + r.reason));
+  state.SetLabel(r.model + threads_label(state.range(1)) +
+                 (r.valid() ? "" : " INVALID: " + r.reason));
 }
-BENCHMARK(BM_MeasureProfiles)->Arg(1)->Arg(12)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_MeasureProfiles)
+    ->ArgNames({"profiles", "threads"})
+    ->Args({1, 1})
+    ->Args({1, 2})
+    ->Args({12, 1})
+    ->Args({12, 2})
+    ->Unit(benchmark::kMillisecond);
 
 // The reference for the stripe stage: a plain OpenCV stripe extraction on the same four frames,
 // which does less than ours (no sub-pixel ridge model, no linking, no cleaning): the laser-off
@@ -281,15 +309,16 @@ void BM_OpenCvStripeReference(benchmark::State& state) {
 }
 BENCHMARK(BM_OpenCvStripeReference)->Unit(benchmark::kMicrosecond);
 
-// A station's start: a new pipeline, prepare() for the frame size, then measurements. Counters:
-// the first measurement's time and the tenth's (ms), and the heap in use after the 20th minus
-// after the 10th (bytes, glibc's mallinfo2): buffers are sized once, so it stays at 0.
+// A station's start: a new pipeline (with `threads` stripe threads), prepare() for the frame
+// size, then measurements. Counters: the first measurement's time and the tenth's (ms), their
+// ratio, and the heap in use after the 20th minus after the 10th (bytes, glibc's mallinfo2, all
+// arenas, the worker thread's too): buffers are sized once, so it stays at 0.
 void BM_FirstAndTenthMeasurement(benchmark::State& state) {
   const Scene& s = scene();
   using Clock = std::chrono::steady_clock;
   double first_ms = 0.0, tenth_ms = 0.0, growth = 0.0;
   for (auto _ : state) {
-    Pipeline pipeline(options(0, 0));
+    Pipeline pipeline(options(0, 0, state.range(0)));
     pipeline.prepare(s.left.size(), s.left.type());
     std::size_t heap_at_10 = 0;
     for (int i = 1; i <= 20; ++i) {
@@ -309,9 +338,16 @@ void BM_FirstAndTenthMeasurement(benchmark::State& state) {
   const double n = static_cast<double>(state.iterations());
   state.counters["first_ms"] = first_ms / n;
   state.counters["tenth_ms"] = tenth_ms / n;
+  state.counters["first_per_tenth"] = first_ms / tenth_ms;
   state.counters["heap_growth_B"] = growth / n;
+  state.SetLabel(threads_label(state.range(0)).substr(2));
 }
-BENCHMARK(BM_FirstAndTenthMeasurement)->Unit(benchmark::kMillisecond)->Iterations(5);
+BENCHMARK(BM_FirstAndTenthMeasurement)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
 
 }  // namespace
 

@@ -87,6 +87,9 @@ struct MeasureConfig {
   // measure.axis: finite, not all zero; required unless the model is the ellipse.
   std::optional<std::array<double, 3>> axis;
   int profiles = 1;  // measure.profiles 1..64; the ellipse takes 1 only
+  // measure.stripe_threads 1..2: 2 extracts the right camera's stripes on a thread of their own
+  // (measure::PipelineOptions::stripe_threads).
+  int stripe_threads = 2;
   // measure.nominal_mm (0, 10000] and measure.tolerance_mm [0, 1000]: both or neither (NaN).
   double nominal_mm = std::numeric_limits<double>::quiet_NaN();
   double tolerance_mm = std::numeric_limits<double>::quiet_NaN();

@@ -67,10 +67,7 @@ const std::vector<SectionDef>& schema() {
            {"target_file",
             [](const Field& f, Config& c) { read_string(f, c.calibration.target_file); }, true},
            {"model",
-            [](const Field& f, Config& c) {
-              read_distortion_model(f, c.calibration.model);
-            },
-            true},
+            [](const Field& f, Config& c) { read_distortion_model(f, c.calibration.model); }, true},
            {"max_rms_px",
             [](const Field& f, Config& c) {
               read_number(f, {0, 10, true}, c.calibration.max_rms_px);
@@ -168,6 +165,8 @@ const std::vector<SectionDef>& schema() {
            {"model", [](const Field& f, Config& c) { read_fit_model(f, c.measure.model); }, true},
            {"axis", [](const Field& f, Config& c) { read_axis(f, c.measure.axis); }},
            {"profiles", [](const Field& f, Config& c) { read_int(f, 1, 64, c.measure.profiles); }},
+           {"stripe_threads",
+            [](const Field& f, Config& c) { read_int(f, 1, 2, c.measure.stripe_threads); }},
            {"nominal_mm",
             [](const Field& f, Config& c) {
               read_number(f, {0, 10000, true}, c.measure.nominal_mm);

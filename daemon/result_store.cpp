@@ -168,6 +168,7 @@ nlohmann::json number_or_null(double v) {
 std::string timings_json(const measure::StageTimings& t) {
   const nlohmann::json j = {{"stripe_left_ms", number_or_null(t.stripe_left_ms)},
                             {"stripe_right_ms", number_or_null(t.stripe_right_ms)},
+                            {"stripes_ms", number_or_null(t.stripe_ms)},
                             {"pairing_ms", number_or_null(t.pairing_ms)},
                             {"triangulation_ms", number_or_null(t.triangulation_ms)},
                             {"fit_ms", number_or_null(t.fit_ms)},
@@ -518,6 +519,7 @@ StoredResult read_row(sqlite3_stmt* s, const std::string& path) {
   };
   r.timings.stripe_left_ms = timing("stripe_left_ms");
   r.timings.stripe_right_ms = timing("stripe_right_ms");
+  r.timings.stripe_ms = timing("stripes_ms");
   r.timings.pairing_ms = timing("pairing_ms");
   r.timings.triangulation_ms = timing("triangulation_ms");
   r.timings.fit_ms = timing("fit_ms");

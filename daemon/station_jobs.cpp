@@ -47,6 +47,7 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
   o.tolerance.nominal_mm = m.nominal_mm;
   o.tolerance.tolerance_mm = m.tolerance_mm;
   o.gates = m.gates;
+  o.stripe_threads = m.stripe_threads;
   measure::validate(o);
   return o;
 }

@@ -1,12 +1,20 @@
 // The diameter pipeline: stripes, pairs, points, fit, decision, with stage timings.
 #include "measure/pipeline.h"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <exception>
+#include <mutex>
 #include <sstream>
 #include <string>
+#include <system_error>
+#include <thread>
+#include <utility>
 
 #include "measure/error.h"
 #include "measure/plane.h"
@@ -137,14 +145,124 @@ void validate(const PipelineOptions& o) {
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
+  if (o.stripe_threads != 1 && o.stripe_threads != 2) {
+    throw MeasureError("pipeline option stripe_threads " + std::to_string(o.stripe_threads) +
+                       " must be 1 (both cameras' stripes on the calling thread) or 2 (the right "
+                       "camera's on a thread of its own)");
+  }
   const std::string why = check_fit_needs(fit_model_info(o.model), std::nullopt,
                                           o.fit.axis_direction.has_value(), fit_need_messages());
   if (!why.empty()) throw MeasureError(why);
 }
 
+// The right camera's stripe extraction on a thread that lives as long as the Pipeline: one job
+// at a time, handed over under a mutex, so that no measurement starts a thread. The worker
+// touches only its own extractor and the job's output (the profile's right polylines and
+// stats), which the calling thread leaves alone from start() until wait() returns; what the
+// extractor throws is carried back and rethrown by the caller, so that the result and its reason
+// are those of the one-thread path.
+class Pipeline::StripeWorker {
+ public:
+  explicit StripeWorker(const StripeOptions& options) : extractor_(make_stripe_extractor(options)) {
+    try {
+      thread_ = std::thread([this] { loop(); });
+    } catch (const std::system_error& e) {
+      throw MeasureError(std::string("cannot start the stripe thread (") + e.what() +
+                         "); set stripe_threads to 1 to extract both cameras on one thread");
+    }
+    // Its name in top -H and in a debugger (at most 15 characters); a failure costs only that.
+    pthread_setname_np(thread_.native_handle(), "stripe-right");
+  }
+
+  ~StripeWorker() {
+    {
+      std::lock_guard lock(mutex_);
+      stop_ = true;
+    }
+    job_ready_.notify_one();
+    thread_.join();
+  }
+
+  StripeWorker(const StripeWorker&) = delete;
+  StripeWorker& operator=(const StripeWorker&) = delete;
+
+  // Between jobs only: the thread does not touch it then.
+  StripeExtractor& extractor() { return *extractor_; }
+
+  // The frames and the outputs must stay put until wait() returns.
+  void start(const cv::Mat& image, const cv::Mat& off, Polylines* out, StripeStats* stats) {
+    {
+      std::lock_guard lock(mutex_);
+      job_ = Job{&image, &off, out, stats};
+      pending_ = true;
+      done_ = false;
+    }
+    job_ready_.notify_one();
+  }
+
+  struct Outcome {
+    double ms = 0.0;           // the extraction's wall time
+    std::exception_ptr error;  // what it threw, or null
+  };
+  // Blocks until the job started last is done.
+  Outcome wait() {
+    std::unique_lock lock(mutex_);
+    job_done_.wait(lock, [this] { return done_; });
+    return Outcome{ms_, std::exchange(error_, nullptr)};
+  }
+
+ private:
+  struct Job {
+    const cv::Mat* image = nullptr;
+    const cv::Mat* off = nullptr;
+    Polylines* out = nullptr;
+    StripeStats* stats = nullptr;
+  };
+
+  void loop() {
+    std::unique_lock lock(mutex_);
+    for (;;) {
+      job_ready_.wait(lock, [this] { return pending_ || stop_; });
+      // The Pipeline waits for every job it starts, so stop never comes with one pending.
+      if (stop_) return;
+      const Job job = job_;
+      pending_ = false;
+      lock.unlock();
+      const auto t = Clock::now();
+      std::exception_ptr error;
+      try {
+        extractor_->extract(*job.image, *job.off, job.out);
+        *job.stats = extractor_->stats();
+      } catch (...) {
+        error = std::current_exception();
+      }
+      const double ms = ms_since(t);
+      lock.lock();
+      ms_ = ms;
+      error_ = std::move(error);
+      done_ = true;
+      job_done_.notify_one();
+    }
+  }
+
+  std::unique_ptr<StripeExtractor> extractor_;
+  std::mutex mutex_;
+  std::condition_variable job_ready_;
+  std::condition_variable job_done_;
+  // Under mutex_:
+  Job job_;
+  bool pending_ = false;
+  bool done_ = false;
+  bool stop_ = false;
+  double ms_ = 0.0;
+  std::exception_ptr error_;
+  std::thread thread_;  // started last, once everything it reads is constructed
+};
+
 Pipeline::Pipeline(const PipelineOptions& options) : options_(options) {
   validate(options_);
   extractor_ = make_stripe_extractor(options_.stripe);
+  if (options_.stripe_threads == 2) worker_ = std::make_unique<StripeWorker>(options_.stripe);
   ensure_profiles(1);
 }
 
@@ -167,6 +285,7 @@ void Pipeline::ensure_profiles(int n) {
 
 void Pipeline::prepare(cv::Size image_size, int type) {
   extractor_->prepare(image_size, type);
+  if (worker_) worker_->extractor().prepare(image_size, type);
   ensure_profiles(1);
 }
 
@@ -234,14 +353,40 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   Polylines& left_lines = left_lines_[i];
   Polylines& right_lines = right_lines_[i];
 
-  auto t = Clock::now();
-  on_camera("left",
-            [&] { extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe); });
-  timings_.stripe_left_ms += ms_since(t);
-  t = Clock::now();
-  on_camera("right",
-            [&] { extract(frames.right, frames.right_off, &right_lines, &stats.right_stripe); });
-  timings_.stripe_right_ms += ms_since(t);
+  const auto stripes = Clock::now();
+  auto t = stripes;
+  if (worker_) {
+    worker_->start(frames.right, frames.right_off, &right_lines, &stats.right_stripe);
+    t = Clock::now();
+    std::exception_ptr left_error;
+    try {
+      on_camera("left",
+                [&] { extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe); });
+    } catch (...) {
+      // Held until the worker is done: it writes into this profile and reads the frames.
+      left_error = std::current_exception();
+    }
+    timings_.stripe_left_ms += ms_since(t);
+    StripeWorker::Outcome right = worker_->wait();
+    timings_.stripe_right_ms += right.ms;
+    timings_.stripe_ms += ms_since(stripes);
+    if (left_error) {
+      // As on one thread, which stops at the left camera: nothing of the right one is kept.
+      right_lines.clear();
+      stats.right_stripe = StripeStats{};
+      std::rethrow_exception(left_error);
+    }
+    if (right.error) on_camera("right", [&] { std::rethrow_exception(right.error); });
+  } else {
+    on_camera("left",
+              [&] { extract(frames.left, frames.left_off, &left_lines, &stats.left_stripe); });
+    timings_.stripe_left_ms += ms_since(t);
+    t = Clock::now();
+    on_camera("right",
+              [&] { extract(frames.right, frames.right_off, &right_lines, &stats.right_stripe); });
+    timings_.stripe_right_ms += ms_since(t);
+    timings_.stripe_ms += ms_since(stripes);
+  }
   const bool seen_left = !left_lines.empty();
   const bool seen_right = !right_lines.empty();
   if (!seen_left || !seen_right) {

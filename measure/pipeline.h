@@ -76,6 +76,11 @@ struct PipelineOptions {
   FitOptions fit;
   Tolerance tolerance;
   PlausibilityOptions gates;
+  // 1: both cameras' stripes on the calling thread, left then right. 2: the right camera's on a
+  // thread the Pipeline owns (with an extractor of its own) while the caller extracts the left;
+  // the results are the same bit for bit, and with a core free for the worker the stripe stage
+  // takes about one camera's time instead of two.
+  int stripe_threads = 1;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the
@@ -115,7 +120,9 @@ struct GateFigures {
 // One measurement: stripe centres in both images (after subtracting the laser-off frames),
 // epipolar pairs, triangulation, the section fit and the decision. The object owns every buffer
 // of the chain and reuses it, so that measurements in a loop do not grow the heap; keep one per
-// station (it is not thread-safe; use one per thread).
+// station (it is not thread-safe; use one per thread). With options.stripe_threads = 2 it also
+// owns one worker thread, started by the constructor and joined by the destructor, that extracts
+// the right camera's stripes while the calling thread extracts the left.
 //
 // The result is `invalid` with a reason, and no diameter, when: an image does not match its
 // calibration, no stripe is found, a stripe is found in one image only, a stage's work cap is hit
@@ -175,8 +182,13 @@ class Pipeline {
   std::string profile(const calib::Camera& left, const calib::Camera& right,
                       const StereoFrames& frames, int i);
 
+  // The right camera's stripe extraction on a thread of its own (stripe_threads = 2).
+  class StripeWorker;
+
   PipelineOptions options_;
-  std::unique_ptr<StripeExtractor> extractor_;  // of options_.stripe.method, for both cameras
+  // Of options_.stripe.method: for both cameras, or for the left one with a worker.
+  std::unique_ptr<StripeExtractor> extractor_;
+  std::unique_ptr<StripeWorker> worker_;  // null with stripe_threads = 1
   std::unique_ptr<StereoPairer> pairer_;
   calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
   // One entry per profile, grown to the most profiles measured and reused.

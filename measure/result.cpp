@@ -165,6 +165,7 @@ void to_json(nlohmann::json& j, const Result& r) {
       {"timings_ms",
        {{"stripe_left", r.timings.stripe_left_ms},
         {"stripe_right", r.timings.stripe_right_ms},
+        {"stripes", r.timings.stripe_ms},
         {"pairing", r.timings.pairing_ms},
         {"triangulation", r.timings.triangulation_ms},
         {"fit", r.timings.fit_ms},
@@ -219,6 +220,7 @@ void from_json(const nlohmann::json& j, Result& r) {
     if (!t.is_object()) throw MeasureError("measurement result: 'timings_ms' must be an object");
     r.timings.stripe_left_ms = t.value("stripe_left", 0.0);
     r.timings.stripe_right_ms = t.value("stripe_right", 0.0);
+    r.timings.stripe_ms = t.value("stripes", 0.0);
     r.timings.pairing_ms = t.value("pairing", 0.0);
     r.timings.triangulation_ms = t.value("triangulation", 0.0);
     r.timings.fit_ms = t.value("fit", 0.0);

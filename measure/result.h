@@ -33,12 +33,15 @@ Decision decide(double diameter_mm, const Tolerance& tolerance);
 
 // Wall-clock time of each stage of one measurement, milliseconds.
 struct StageTimings {
-  double stripe_left_ms = 0.0;
-  double stripe_right_ms = 0.0;
+  double stripe_left_ms = 0.0;   // the left camera's stripe extraction
+  double stripe_right_ms = 0.0;  // the right camera's
   double pairing_ms = 0.0;
   double triangulation_ms = 0.0;
   double fit_ms = 0.0;
   double total_ms = 0.0;
+  // The stripe stage's wall time, both cameras: their sum on one thread, about the larger of the
+  // two with PipelineOptions::stripe_threads = 2 (the cameras at once).
+  double stripe_ms = 0.0;
 };
 
 struct Result {

@@ -124,6 +124,7 @@ TEST_F(ConfigTest, DefaultsFillEveryKeyNotGiven) {
   ASSERT_TRUE(c.measure.axis);
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0, 1, 0}));
   EXPECT_EQ(c.measure.profiles, 1);
+  EXPECT_EQ(c.measure.stripe_threads, 2);
   EXPECT_TRUE(std::isnan(c.measure.nominal_mm));
   EXPECT_TRUE(std::isnan(c.measure.tolerance_mm));
   EXPECT_EQ(c.measure.free_run_interval_ms, 0.0);
@@ -195,6 +196,7 @@ settle_us = 300
 model = "cylinder"
 axis = [0.1, 0.9, -0.2]
 profiles = 6
+stripe_threads = 1
 nominal_mm = 50.8
 tolerance_mm = 0.02
 free_run_interval_ms = 250
@@ -263,6 +265,7 @@ TEST_F(ConfigTest, EveryKeyIsRead) {
   ASSERT_TRUE(c.measure.axis);
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0.1, 0.9, -0.2}));
   EXPECT_EQ(c.measure.profiles, 6);
+  EXPECT_EQ(c.measure.stripe_threads, 1);
   EXPECT_EQ(c.measure.nominal_mm, 50.8);
   EXPECT_EQ(c.measure.tolerance_mm, 0.02);
   EXPECT_EQ(c.measure.free_run_interval_ms, 250.0);
@@ -309,6 +312,10 @@ TEST_F(ConfigTest, OutOfRangeNamesFileLineKeyAndRange) {
   EXPECT_THAT(error_of("[measure]\naxis = [0, 1, 0]\nfree_run_interval_ms = 5\n"),
               HasSubstr("measure.free_run_interval_ms = 5 is out of range: give 0 (off) or "
                         "10..3600000"));
+  EXPECT_THAT(error_of("[measure]\naxis = [0, 1, 0]\nstripe_threads = 3\n"),
+              HasSubstr("test.toml:3:1: measure.stripe_threads = 3 is out of range: give 1..2"));
+  EXPECT_THAT(error_of("[measure]\naxis = [0, 1, 0]\nstripe_threads = 0\n"),
+              HasSubstr("measure.stripe_threads = 0 is out of range: give 1..2"));
   // TOML has nan and inf; neither is in any range.
   EXPECT_THAT(error_of(std::string(kMinimal) + "[plc]\nidle_timeout_s = nan\n"),
               HasSubstr("test.toml:4:1: plc.idle_timeout_s = nan is out of range"));
@@ -768,7 +775,7 @@ TEST_F(ConfigTest, ChangedKeysNamesWhatDiffers) {
   EXPECT_THAT(changed_keys(parse(kMinimal), parse(kMinimal, {"cameras.gain_db=0"})),
               ElementsAre("cameras.gain_db"));
   // Every key of the default config differs from the every-key config, and each once.
-  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 55u);
+  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 56u);
 }
 
 TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
@@ -792,7 +799,7 @@ TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
   for (const auto& [section, value] : j.items()) {
     if (value.is_object()) keys += value.size();
   }
-  EXPECT_EQ(keys, 55u);
+  EXPECT_EQ(keys, 56u);
   // Unset values are null, not a made-up number.
   const nlohmann::json d = to_json(parse(kMinimal));
   EXPECT_TRUE(d["cameras"]["exposure_us"].is_null());

@@ -63,7 +63,7 @@ Result sample(std::uint64_t id, const std::string& part = "") {
   r.cycle_time_ms = 250.0 + 0.001 * k;
   r.nominal_mm = 20.0;
   r.tolerance_mm = 0.05;
-  r.timings = {10.0 + k, 11.0 + k, 12.0 + k, 13.0 + k, 14.0 + k, 60.0 + k};
+  r.timings = {10.0 + k, 11.0 + k, 12.0 + k, 13.0 + k, 14.0 + k, 60.0 + k, 21.0 + k};
   return r;
 }
 
@@ -96,6 +96,7 @@ void expect_same(const Result& want, const Result& got) {
   expect_same_number(want.tolerance_mm, got.tolerance_mm, "tolerance_mm");
   expect_same_number(want.timings.stripe_left_ms, got.timings.stripe_left_ms, "stripe_left_ms");
   expect_same_number(want.timings.stripe_right_ms, got.timings.stripe_right_ms, "stripe_right_ms");
+  expect_same_number(want.timings.stripe_ms, got.timings.stripe_ms, "stripe_ms");
   expect_same_number(want.timings.pairing_ms, got.timings.pairing_ms, "pairing_ms");
   expect_same_number(want.timings.triangulation_ms, got.timings.triangulation_ms,
                      "triangulation_ms");

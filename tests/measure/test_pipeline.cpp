@@ -1,8 +1,11 @@
 // The whole chain on analytic images of the paper rig: stripes painted along the projected section.
 #include <malloc.h>
 
+#include <algorithm>
+#include <bit>
 #include <cerrno>
 #include <cmath>
+#include <cstdint>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -336,6 +339,233 @@ TEST(Pipeline, ResultCarriesIdsTimingsAndJson) {
   EXPECT_NEAR(j.at("diameter_mm").get<double>(), b.diameter_mm, 1e-12);
 }
 
+// Bit for bit, so that a NaN equals a NaN and nothing differs even in the last place.
+bool same_bits(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
+
+void expect_same(const StripeStats& a, const StripeStats& b, const std::string& what) {
+  EXPECT_EQ(a.candidates, b.candidates) << what;
+  EXPECT_EQ(a.linked_polylines, b.linked_polylines) << what;
+  EXPECT_EQ(a.joined, b.joined) << what;
+  EXPECT_EQ(a.rejected_smooth, b.rejected_smooth) << what;
+  EXPECT_EQ(a.dropped_polylines, b.dropped_polylines) << what;
+  EXPECT_EQ(a.dropped_points, b.dropped_points) << what;
+  EXPECT_EQ(a.trimmed, b.trimmed) << what;
+  EXPECT_EQ(a.points, b.points) << what;
+  EXPECT_EQ(a.bit_depth, b.bit_depth) << what;
+}
+
+void expect_same(const Polylines& a, const Polylines& b, const std::string& what) {
+  ASSERT_EQ(a.size(), b.size()) << what;
+  for (int i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].size(), b[i].size()) << what << " polyline " << i;
+    for (size_t j = 0; j < a[i].size(); ++j) {
+      const StripePoint &p = a[i][j], &q = b[i][j];
+      ASSERT_TRUE(same_bits(p.x, q.x) && same_bits(p.y, q.y) && same_bits(p.strength, q.strength) &&
+                  same_bits(p.width, q.width))
+          << what << " polyline " << i << " point " << j;
+    }
+  }
+}
+
+// The results of `one` and `two` (the same options but stripe_threads) for the same frames, and
+// everything the pipelines keep of the measurement: identical, not close.
+void expect_same(const Result& ra, const Result& rb, const Pipeline& one, const Pipeline& two) {
+  EXPECT_TRUE(same_bits(ra.diameter_mm, rb.diameter_mm)) << ra.diameter_mm << " " << rb.diameter_mm;
+  EXPECT_TRUE(same_bits(ra.uncertainty_mm, rb.uncertainty_mm));
+  EXPECT_TRUE(same_bits(ra.major_axis_mm, rb.major_axis_mm));
+  EXPECT_TRUE(same_bits(ra.rms_fit_mm, rb.rms_fit_mm));
+  EXPECT_TRUE(same_bits(ra.arc_deg, rb.arc_deg));
+  EXPECT_EQ(ra.n_points, rb.n_points);
+  EXPECT_EQ(ra.n_profiles, rb.n_profiles);
+  EXPECT_EQ(ra.decision, rb.decision);
+  EXPECT_EQ(ra.reason, rb.reason);
+  EXPECT_EQ(ra.model, rb.model);
+  EXPECT_EQ(ra.measurement_id, rb.measurement_id);
+  const GateFigures &ga = one.gates(), &gb = two.gates();
+  for (const auto& [x, y] : {std::pair{ga.mm_per_px, gb.mm_per_px},
+                             {ga.scatter_mm, gb.scatter_mm},
+                             {ga.rms_mm, gb.rms_mm},
+                             {ga.rms_limit_mm, gb.rms_limit_mm},
+                             {ga.plane_rms_mm, gb.plane_rms_mm},
+                             {ga.plane_limit_mm, gb.plane_limit_mm},
+                             {ga.rejected_fraction, gb.rejected_fraction}}) {
+    EXPECT_TRUE(same_bits(x, y)) << x << " " << y;
+  }
+  ASSERT_EQ(one.profiles(), two.profiles());
+  for (int i = 0; i < one.profiles(); ++i) {
+    const std::string at = "profile " + std::to_string(i);
+    expect_same(one.left_stripes(i), two.left_stripes(i), at + " left");
+    expect_same(one.right_stripes(i), two.right_stripes(i), at + " right");
+    const PipelineStats &sa = one.stats(i), &sb = two.stats(i);
+    expect_same(sa.left_stripe, sb.left_stripe, at + " left");
+    expect_same(sa.right_stripe, sb.right_stripe, at + " right");
+    EXPECT_EQ(sa.pairing.left_points, sb.pairing.left_points) << at;
+    EXPECT_EQ(sa.pairing.pairs, sb.pairing.pairs) << at;
+    EXPECT_EQ(sa.pairing.no_crossing, sb.pairing.no_crossing) << at;
+    EXPECT_EQ(sa.pairing.ambiguous, sb.pairing.ambiguous) << at;
+    EXPECT_EQ(sa.pairing.segment_tests, sb.pairing.segment_tests) << at;
+    EXPECT_EQ(sa.triangulation.points, sb.triangulation.points) << at;
+    EXPECT_EQ(sa.triangulation.rejected, sb.triangulation.rejected) << at;
+    EXPECT_TRUE(
+        same_bits(sa.triangulation.rms_reprojection_px, sb.triangulation.rms_reprojection_px))
+        << at;
+    EXPECT_TRUE(same_bits(sa.mm_per_px, sb.mm_per_px)) << at;
+    EXPECT_TRUE(same_bits(sa.plane_rms_mm, sb.plane_rms_mm)) << at;
+    const auto &pa = one.pairs(i), &pb = two.pairs(i);
+    ASSERT_EQ(pa.size(), pb.size()) << at;
+    for (size_t j = 0; j < pa.size(); ++j) {
+      ASSERT_TRUE(pa[j].left_px == pb[j].left_px && pa[j].right_px == pb[j].right_px)
+          << at << " pair " << j;
+    }
+    const auto &xa = one.points(i), &xb = two.points(i);
+    ASSERT_EQ(xa.size(), xb.size()) << at;
+    for (size_t j = 0; j < xa.size(); ++j) {
+      ASSERT_TRUE(same_bits(xa[j].x(), xb[j].x()) && same_bits(xa[j].y(), xb[j].y()) &&
+                  same_bits(xa[j].z(), xb[j].z()))
+          << at << " point " << j;
+    }
+  }
+}
+
+// Uniform noise over the whole frame: line candidates everywhere, past the cap.
+cv::Mat noise_frame(cv::Size size, int seed) {
+  cv::Mat out(size, CV_8U);
+  cv::RNG rng(seed);
+  rng.fill(out, cv::RNG::UNIFORM, 0, 256);
+  return out;
+}
+
+// stripe_threads = 2 extracts the right camera on the Pipeline's worker thread: the same numbers
+// as on one thread, over a run of measurements with every way the right (or left) camera can fail
+// on the worker, each followed by measurements that must still work and still agree.
+TEST(Pipeline, TwoStripeThreadsGiveWhatOneGives) {
+  const Scene s(10.0);
+  const Frames& a = frames_10deg();
+  const Frames b = render(s, kArcDeg, 2);
+  Frames noisy_right = a;  // a cap on the worker
+  noisy_right.right = noise_frame(a.right.size(), 7);
+  Frames float64_right = a;  // a frame type no extractor reads
+  a.right.convertTo(float64_right.right, CV_64F);
+  a.right_off.convertTo(float64_right.right_off, CV_64F);
+  Frames float64_left = a;  // the left camera fails on the calling thread, the right one works
+  a.left.convertTo(float64_left.left, CV_64F);
+  a.left_off.convertTo(float64_left.left_off, CV_64F);
+  Frames both_bad = float64_left;  // on one thread the left camera's error is the one reported
+  both_bad.right = float64_right.right;
+  both_bad.right_off = float64_right.right_off;
+  Frames small_off_right = a;  // a laser-off frame of another size
+  small_off_right.right_off = a.right_off(cv::Rect(0, 0, 100, 100));
+
+  struct Case {
+    StripeMethod method;
+    FitModel model;
+  };
+  for (const Case& c : {Case{StripeMethod::kSteger, FitModel::kEllipse},
+                        Case{StripeMethod::kSteger, FitModel::kCircleAxis},
+                        Case{StripeMethod::kSteger, FitModel::kCylinder},
+                        Case{StripeMethod::kRows, FitModel::kCircleAxis}}) {
+    SCOPED_TRACE(std::string(to_string(c.method)) + " " + std::string(to_string(c.model)));
+    PipelineOptions o = circle_axis_options(s);
+    o.stripe.method = c.method;
+    o.model = c.model;
+    Pipeline one(o);
+    o.stripe_threads = 2;
+    Pipeline two(o);
+    auto both = [&](const Frames& f) {
+      const Result ra =
+          one.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+      const Result rb =
+          two.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+      expect_same(ra, rb, one, two);
+      return rb;
+    };
+    const Result first = both(a);
+    ASSERT_TRUE(first.valid()) << first.reason;
+    EXPECT_TRUE(both(b).valid());
+    const Result capped = both(noisy_right);
+    EXPECT_FALSE(capped.valid());
+    if (c.method == StripeMethod::kSteger) {
+      EXPECT_EQ(capped.reason.rfind("right image: stripe: ", 0), 0u) << capped.reason;
+      EXPECT_NE(capped.reason.find("max_candidates"), std::string::npos) << capped.reason;
+    }
+    EXPECT_EQ(both(a).diameter_mm, first.diameter_mm);
+    const Result typed = both(float64_right);
+    EXPECT_EQ(typed.reason.rfind("right image: stripe extraction: the image must have", 0), 0u)
+        << typed.reason;
+    EXPECT_EQ(both(float64_left).reason.rfind("left image: ", 0), 0u);
+    EXPECT_EQ(both(both_bad).reason.rfind("left image: ", 0), 0u);
+    EXPECT_EQ(
+        both(small_off_right).reason.rfind("right image: stripe extraction: the laser-off", 0), 0u);
+    EXPECT_TRUE(both(b).valid());
+    const Result last = both(a);
+    EXPECT_EQ(last.diameter_mm, first.diameter_mm);
+    EXPECT_EQ(last.n_points, first.n_points);
+  }
+
+  // Several profiles: the worker extracts each pair's right frame in turn.
+  PipelineOptions o = circle_axis_options(s);
+  Pipeline one(o);
+  o.stripe_threads = 2;
+  Pipeline two(o);
+  auto to_stereo = [](const Frames& f) {
+    return StereoFrames{f.left, f.right, f.left_off, f.right_off};
+  };
+  const std::vector<StereoFrames> good = {to_stereo(a), to_stereo(b), to_stereo(a)};
+  const std::vector<StereoFrames> bad = {to_stereo(a), to_stereo(float64_right), to_stereo(b)};
+  for (const auto* frames : {&good, &bad, &good}) {
+    const Result ra = one.measure_profiles(s.rig.left, s.rig.right, *frames);
+    const Result rb = two.measure_profiles(s.rig.left, s.rig.right, *frames);
+    expect_same(ra, rb, one, two);
+    if (frames == &good) {
+      EXPECT_TRUE(rb.valid()) << rb.reason;
+      EXPECT_EQ(rb.n_profiles, 3);
+    } else {
+      EXPECT_EQ(rb.reason.rfind("profile 2 of 3: right image: ", 0), 0u) << rb.reason;
+    }
+  }
+}
+
+// stripe_ms is the stage's wall time: on two threads it spans both cameras' times, which then
+// overlap (their sum may pass it); on one thread it spans their sum.
+TEST(Pipeline, StripeTimeIsTheStagesWallTime) {
+  const Scene s(10.0);
+  const Frames& f = frames_10deg();
+  for (int threads : {1, 2}) {
+    PipelineOptions o = circle_axis_options(s);
+    o.stripe_threads = threads;
+    Pipeline p(o);
+    const Result r =
+        p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+    ASSERT_TRUE(r.valid()) << r.reason;
+    const StageTimings& t = r.timings;
+    EXPECT_GT(t.stripe_left_ms, 0.0) << threads;
+    EXPECT_GT(t.stripe_right_ms, 0.0) << threads;
+    if (threads == 1) {
+      EXPECT_GE(t.stripe_ms, t.stripe_left_ms + t.stripe_right_ms);
+    } else {
+      EXPECT_GE(t.stripe_ms, std::max(t.stripe_left_ms, t.stripe_right_ms));
+    }
+    EXPECT_LE(t.stripe_ms + t.pairing_ms + t.triangulation_ms + t.fit_ms, t.total_ms) << threads;
+  }
+}
+
+TEST(Pipeline, StripeThreadsIsOneOrTwo) {
+  for (int threads : {0, 3, -1}) {
+    PipelineOptions o;
+    o.stripe_threads = threads;
+    try {
+      Pipeline p(o);
+      ADD_FAILURE() << "stripe_threads " << threads << " accepted";
+    } catch (const MeasureError& e) {
+      EXPECT_NE(std::string(e.what()).find("stripe_threads " + std::to_string(threads)),
+                std::string::npos)
+          << e.what();
+    }
+  }
+}
+
 // prepare() only allocates ahead of time: the first measurement after it gives exactly what an
 // unprepared pipeline gives. Its speed is a benchmark figure (printed here, asserted nowhere: tests
 // do not fail on a timing).
@@ -363,47 +593,56 @@ TEST(Pipeline, RepeatedMeasurementsDoNotGrowTheHeap) {
 #else
   const Scene s(10.0);
   const Frames& f = frames_10deg();
-  for (StripeMethod method : {StripeMethod::kSteger, StripeMethod::kRows}) {
-    for (FitModel model : {FitModel::kEllipse, FitModel::kCircleAxis, FitModel::kCylinder}) {
-      PipelineOptions o = circle_axis_options(s);
-      o.model = model;
-      o.stripe.method = method;
-      Pipeline p(o);
-      // The first measurement sizes the buffers.
-      p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
-      const long long before = g_live_bytes;
-      for (int i = 0; i < 20; ++i) {
-        const Result r =
-            p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
-        ASSERT_TRUE(r.valid());
-        if (getenv("HEAPDBG")) std::printf("  %d: %+lld\n", i, g_live_bytes - before);
+  // With two threads the worker's extractor and its thread's allocations count too.
+  for (int threads : {1, 2}) {
+    for (StripeMethod method : {StripeMethod::kSteger, StripeMethod::kRows}) {
+      for (FitModel model : {FitModel::kEllipse, FitModel::kCircleAxis, FitModel::kCylinder}) {
+        PipelineOptions o = circle_axis_options(s);
+        o.model = model;
+        o.stripe.method = method;
+        o.stripe_threads = threads;
+        Pipeline p(o);
+        // The first measurement sizes the buffers.
+        p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+        const long long before = g_live_bytes;
+        for (int i = 0; i < 20; ++i) {
+          const Result r =
+              p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+          ASSERT_TRUE(r.valid());
+          if (getenv("HEAPDBG")) std::printf("  %d: %+lld\n", i, g_live_bytes - before);
+        }
+        const long long after = g_live_bytes;
+        std::printf(
+            "%s %s, %d stripe thread(s): live heap %lld bytes after the first measurement, %+lld "
+            "after 20 more\n",
+            std::string(to_string(method)).c_str(), std::string(to_string(model)).c_str(), threads,
+            before, after - before);
+        EXPECT_EQ(after, before);
       }
-      const long long after = g_live_bytes;
-      std::printf("%s %s: live heap %lld bytes after the first measurement, %+lld after 20 more\n",
-                  std::string(to_string(method)).c_str(), std::string(to_string(model)).c_str(),
-                  before, after - before);
-      EXPECT_EQ(after, before);
     }
   }
   // Several profiles (the same frames three times): the per-profile buffers are sized by the
   // first call and reused.
-  for (FitModel model : {FitModel::kCircleAxis, FitModel::kCylinder}) {
-    PipelineOptions o = circle_axis_options(s);
-    o.model = model;
-    Pipeline p(o);
-    const StereoFrames one{f.left, f.right, f.left_off, f.right_off};
-    const std::vector<StereoFrames> three(3, one);
-    p.measure_profiles(s.rig.left, s.rig.right, three);
-    const long long before = g_live_bytes;
-    for (int i = 0; i < 10; ++i) {
-      const Result r = p.measure_profiles(s.rig.left, s.rig.right, three);
-      ASSERT_TRUE(r.valid()) << r.reason;
-      EXPECT_EQ(r.n_profiles, 3);
+  for (int threads : {1, 2}) {
+    for (FitModel model : {FitModel::kCircleAxis, FitModel::kCylinder}) {
+      PipelineOptions o = circle_axis_options(s);
+      o.model = model;
+      o.stripe_threads = threads;
+      Pipeline p(o);
+      const StereoFrames one{f.left, f.right, f.left_off, f.right_off};
+      const std::vector<StereoFrames> three(3, one);
+      p.measure_profiles(s.rig.left, s.rig.right, three);
+      const long long before = g_live_bytes;
+      for (int i = 0; i < 10; ++i) {
+        const Result r = p.measure_profiles(s.rig.left, s.rig.right, three);
+        ASSERT_TRUE(r.valid()) << r.reason;
+        EXPECT_EQ(r.n_profiles, 3);
+      }
+      const long long after = g_live_bytes;
+      std::printf("3 profiles, %s, %d stripe thread(s): live heap %+lld bytes after 10 more\n",
+                  std::string(to_string(model)).c_str(), threads, after - before);
+      EXPECT_EQ(after, before);
     }
-    const long long after = g_live_bytes;
-    std::printf("3 profiles, %s: live heap %+lld bytes after 10 more\n",
-                std::string(to_string(model)).c_str(), after - before);
-    EXPECT_EQ(after, before);
   }
 #endif
 }

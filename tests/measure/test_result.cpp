@@ -58,6 +58,7 @@ Result sample() {
   r.nominal_mm = 101.4;
   r.tolerance_mm = 0.05;
   r.timings.stripe_left_ms = 0.7;
+  r.timings.stripe_ms = 0.9;
   r.timings.total_ms = 2.4;
   return r;
 }
@@ -84,6 +85,7 @@ TEST(Json, KeysAndRoundTrip) {
   EXPECT_EQ(back.captured_at, r.captured_at);
   EXPECT_EQ(back.completed_at, r.completed_at);
   EXPECT_EQ(back.timings.stripe_left_ms, r.timings.stripe_left_ms);
+  EXPECT_EQ(back.timings.stripe_ms, r.timings.stripe_ms);
 }
 
 TEST(Json, InvalidResultsCarryNullsAndTheReason) {
