@@ -72,8 +72,59 @@ bool fit_local_quadratic(std::span<const StripePoint> line, int i, int half, boo
 
 namespace {
 
-// The sums of window_sums over points lo .. hi, two points at a time (the origin, point i, pads an
-// odd count: it adds 0 to every sum). m and r receive m[1 .. 2 degree] and r[0 .. degree].
+// The running sums of window_sums in lanes of type V: double, or two doubles in a register.
+template <typename V, bool kCubic>
+struct PowerSums {
+  V m1, m2, m3, m4, m5, m6, r0, r1, r2, r3;
+  explicit PowerSums(V zero)
+      : m1(zero),
+        m2(zero),
+        m3(zero),
+        m4(zero),
+        m5(zero),
+        m6(zero),
+        r0(zero),
+        r1(zero),
+        r2(zero),
+        r3(zero) {}
+  // A point at s along the chord and a across it.
+  void add(V s, V a) {
+    const V s2 = s * s;
+    const V s3 = s2 * s;
+    m1 += s;
+    m2 += s2;
+    m3 += s3;
+    m4 += s2 * s2;
+    r0 += a;
+    r1 += s * a;
+    r2 += s2 * a;
+    if constexpr (kCubic) {
+      m5 += s2 * s3;
+      m6 += s3 * s3;
+      r3 += s3 * a;
+    }
+  }
+  // m[1 .. 2 degree] and r[0 .. degree], the lanes summed by `total`.
+  template <typename Total>
+  void write(Total total, double* m, double* r) const {
+    m[1] = total(m1);
+    m[2] = total(m2);
+    m[3] = total(m3);
+    m[4] = total(m4);
+    r[0] = total(r0);
+    r[1] = total(r1);
+    r[2] = total(r2);
+    if constexpr (kCubic) {
+      m[5] = total(m5);
+      m[6] = total(m6);
+      r[3] = total(r3);
+    }
+  }
+};
+
+// The sums of window_sums over points lo .. hi, two points at a time where the CPU has 2-lane
+// double registers (the origin, point i, pads an odd count: it adds 0 to every sum). m and r
+// receive m[1 .. 2 degree] and r[0 .. degree].
 template <bool kCubic>
 void power_sums(std::span<const StripePoint> line, int i, int lo, int hi, double ux, double uy,
                 double* m, double* r) {
@@ -81,67 +132,23 @@ void power_sums(std::span<const StripePoint> line, int i, int lo, int hi, double
 #if CV_SIMD128_64F
   const cv::v_float64x2 xi = cv::v_setall_f64(origin.x), yi = cv::v_setall_f64(origin.y);
   const cv::v_float64x2 vux = cv::v_setall_f64(ux), vuy = cv::v_setall_f64(uy);
-  cv::v_float64x2 m1 = cv::v_setzero_f64(), m2 = m1, m3 = m1, m4 = m1, m5 = m1, m6 = m1;
-  cv::v_float64x2 r0 = m1, r1 = m1, r2 = m1, r3 = m1;
+  PowerSums<cv::v_float64x2, kCubic> sums(cv::v_setzero_f64());
   for (int j = lo; j <= hi; j += 2) {
     const StripePoint& p = line[j];
     const StripePoint& q = j < hi ? line[j + 1] : origin;
     const cv::v_float64x2 dx = cv::v_float64x2(p.x, q.x) - xi;
     const cv::v_float64x2 dy = cv::v_float64x2(p.y, q.y) - yi;
-    const cv::v_float64x2 s = dx * vux + dy * vuy;
-    const cv::v_float64x2 a = dy * vux - dx * vuy;
-    const cv::v_float64x2 s2 = s * s;
-    const cv::v_float64x2 s3 = s2 * s;
-    m1 += s;
-    m2 += s2;
-    m3 += s3;
-    m4 += s2 * s2;
-    r0 += a;
-    r1 += s * a;
-    r2 += s2 * a;
-    if constexpr (kCubic) {
-      m5 += s2 * s3;
-      m6 += s3 * s3;
-      r3 += s3 * a;
-    }
+    sums.add(dx * vux + dy * vuy, dy * vux - dx * vuy);
   }
-  m[1] = cv::v_reduce_sum(m1);
-  m[2] = cv::v_reduce_sum(m2);
-  m[3] = cv::v_reduce_sum(m3);
-  m[4] = cv::v_reduce_sum(m4);
-  r[0] = cv::v_reduce_sum(r0);
-  r[1] = cv::v_reduce_sum(r1);
-  r[2] = cv::v_reduce_sum(r2);
-  if constexpr (kCubic) {
-    m[5] = cv::v_reduce_sum(m5);
-    m[6] = cv::v_reduce_sum(m6);
-    r[3] = cv::v_reduce_sum(r3);
-  }
+  sums.write([](const cv::v_float64x2& v) { return cv::v_reduce_sum(v); }, m, r);
 #else
-  double m1 = 0.0, m2 = 0.0, m3 = 0.0, m4 = 0.0, m5 = 0.0, m6 = 0.0;
-  double r0 = 0.0, r1 = 0.0, r2 = 0.0, r3 = 0.0;
+  PowerSums<double, kCubic> sums(0.0);
   for (int j = lo; j <= hi; ++j) {
     const double dx = line[j].x - origin.x;
     const double dy = line[j].y - origin.y;
-    const double s = dx * ux + dy * uy;
-    const double a = dy * ux - dx * uy;
-    const double s2 = s * s;
-    const double s3 = s2 * s;
-    m1 += s;
-    m2 += s2;
-    m3 += s3;
-    m4 += s2 * s2;
-    r0 += a;
-    r1 += s * a;
-    r2 += s2 * a;
-    if constexpr (kCubic) {
-      m5 += s2 * s3;
-      m6 += s3 * s3;
-      r3 += s3 * a;
-    }
+    sums.add(dx * ux + dy * uy, dy * ux - dx * uy);
   }
-  m[1] = m1, m[2] = m2, m[3] = m3, m[4] = m4, m[5] = m5, m[6] = m6;
-  r[0] = r0, r[1] = r1, r[2] = r2, r[3] = r3;
+  sums.write([](double v) { return v; }, m, r);
 #endif
 }
 
