@@ -404,19 +404,27 @@ RenderedScene render_clean(const CameraRays& rays, const SensorModel& sensor, co
   return out;
 }
 
+namespace {
+
+// sensor_radiance: the sum of the layers in `sum` where the laser is on, the ambient layer
+// itself otherwise.
+const cv::Mat& radiance_into(const RenderedScene& scene, bool laser_on, cv::Mat* sum) {
+  if (!laser_on || scene.laser.empty()) return scene.ambient;
+  cv::add(scene.ambient, scene.laser, *sum);
+  return *sum;
+}
+
+}  // namespace
+
 cv::Mat sensor_radiance(const RenderedScene& scene, bool laser_on) {
-  if (laser_on && !scene.laser.empty()) return scene.ambient + scene.laser;
-  return scene.ambient;
+  cv::Mat sum;
+  return radiance_into(scene, laser_on, &sum);
 }
 
 cv::Mat expose(const RenderedScene& scene, std::uint64_t seed, const ExposeOptions& options) {
-  if (!options.laser_on || scene.laser.empty()) {
-    return expose_radiance(scene.ambient, scene.sensor, seed, options.noise_scale);
-  }
-  // sensor_radiance's sum, in a buffer of this thread's that is reused.
-  thread_local cv::Mat radiance;
-  cv::add(scene.ambient, scene.laser, radiance);
-  return expose_radiance(radiance, scene.sensor, seed, options.noise_scale);
+  thread_local cv::Mat sum;  // reused by this thread's exposures
+  return expose_radiance(radiance_into(scene, options.laser_on, &sum), scene.sensor, seed,
+                         options.noise_scale);
 }
 
 }  // namespace station::sim
