@@ -16,6 +16,7 @@ option(STATION_WITH_V4L2 "Build the V4L2 camera backend" ON)
 option(STATION_WITH_GPIOD "Build the libgpiod laser backend" ON)
 option(STATION_BUILD_TESTS "Build the tests" ON)
 option(STATION_BUILD_BENCH "Build the benchmarks" ON)
+option(STATION_FUZZ "Build the libFuzzer targets in fuzz/ (Clang only); instruments every target for coverage" OFF)
 
 # Warnings and sanitizers go on an interface target that every project target links, not on
 # global flags, so that imported third-party targets keep their own settings.
@@ -25,8 +26,19 @@ target_compile_options(station_options INTERFACE -Wall -Wextra -Wpedantic)
 target_include_directories(station_options INTERFACE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(station_options INTERFACE STATION_VERSION="${PROJECT_VERSION}")
 if(STATION_SANITIZE)
-  target_compile_options(station_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  # -fno-sanitize-recover: an undefined-behaviour finding stops the program (and fails its test)
+  # instead of printing a line that nobody reads.
+  target_compile_options(station_options INTERFACE -fsanitize=address,undefined
+                         -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(station_options INTERFACE -fsanitize=address,undefined)
+endif()
+if(STATION_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "STATION_FUZZ=ON needs Clang (libFuzzer): configure with "
+                        "-DCMAKE_CXX_COMPILER=clang++-14 (scripts/fuzz does)")
+  endif()
+  # Coverage feedback for the fuzzers in every library they reach; only fuzz/ links libFuzzer.
+  target_compile_options(station_options INTERFACE -fsanitize=fuzzer-no-link)
 endif()
 
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
@@ -63,4 +75,8 @@ endif()
 if(STATION_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
+endif()
+if(STATION_FUZZ)
+  enable_testing()
+  add_subdirectory(fuzz)
 endif()

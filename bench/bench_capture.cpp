@@ -3,12 +3,17 @@
 //
 // The fake camera answers software triggers on its 25 Hz trigger clock, so it caps a cycle (two
 // pairs) at 12.5/s: the figure measures the driver stack's overhead against that ceiling (and the
-// CPU time per cycle), not a real camera's speed.
+// CPU time per cycle), not a real camera's speed. The skews of the pairs (median and worst) are
+// figures here, not limits in tests/drivers/test_aravis_fake.cpp, since a loaded host stretches
+// them: the skew limit is wide so that they are measured, not cut off by desyncs (counted).
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "drivers/recording_laser.h"
 #include "drivers/registry.h"
@@ -49,7 +54,7 @@ std::string set_up_rig() {
       c->start();
     }
     StereoCaptureConfig stereo;
-    stereo.max_skew = std::chrono::milliseconds(60);
+    stereo.max_skew = std::chrono::milliseconds(500);
     rig->stereo = std::make_unique<StereoCapture>(*rig->left, *rig->right, stereo);
   } catch (const std::exception& e) {
     return e.what();
@@ -61,10 +66,14 @@ std::string set_up_rig() {
 void BM_StereoMeasurementCycle(benchmark::State& state) {
   RecordingLaser laser("bench");
   std::int64_t failures = 0;
+  std::vector<std::int64_t> skews_ns;
+  const std::uint64_t desyncs_before = g_rig->stereo->statistics().desyncs;
   for (auto _ : state) {
     try {
       const MeasurementFrames frames = capture_measurement(*g_rig->stereo, laser);
       benchmark::DoNotOptimize(frames.lit.left.image.data);
+      skews_ns.push_back(std::abs(frames.lit.skew_ns));
+      skews_ns.push_back(std::abs(frames.dark.skew_ns));
     } catch (const DeviceError&) {
       ++failures;  // Counted, not fatal: loopback under load can lose a frame.
     }
@@ -76,6 +85,11 @@ void BM_StereoMeasurementCycle(benchmark::State& state) {
       static_cast<double>(state.iterations()) * 4 * 1280 * 1024 / 1e6, benchmark::Counter::kIsRate);
   state.counters["failed_cycles"] = static_cast<double>(failures);
   state.counters["worst_skew_ms"] = static_cast<double>(s.worst_skew_ns) / 1e6;
+  if (!skews_ns.empty()) {
+    std::nth_element(skews_ns.begin(), skews_ns.begin() + skews_ns.size() / 2, skews_ns.end());
+    state.counters["median_skew_ms"] = static_cast<double>(skews_ns[skews_ns.size() / 2]) / 1e6;
+  }
+  state.counters["desyncs"] = static_cast<double>(s.desyncs - desyncs_before);
   state.counters["left_missing_packets"] =
       static_cast<double>(g_rig->left->statistics().missing_packets);
 }

@@ -37,6 +37,7 @@
 #include <cmath>
 #include <cstdint>
 #include <ctime>
+#include <exception>
 #include <filesystem>
 #include <set>
 #include <sstream>
@@ -317,11 +318,16 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
     c.fail("", "not a YAML calibration file (it does not start with %YAML:1.0)", not_yaml_fix);
   }
   check_int_literals(c, text);
+  check_single_document(c, text);
   cv::FileStorage fs;
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
   } catch (const cv::Exception& e) {
     c.fail("", "not valid YAML: " + yaml_parse_error(e), not_yaml_fix);
+  } catch (const std::exception& e) {
+    // As in open_yaml_text (calib/camera_yaml.cpp): OpenCV 4.6's parser throws std::length_error
+    // for a key without a name.
+    c.fail("", std::string("not valid YAML: cannot be parsed (") + e.what() + ")", not_yaml_fix);
   }
   if (!fs.isOpened()) c.fail("", "not valid YAML: cannot be parsed", not_yaml_fix);
   const cv::FileNode root = fs.root();

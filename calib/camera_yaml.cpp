@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <optional>
 #include <set>
@@ -201,6 +202,7 @@ std::optional<long long> integer_literal(std::string_view token) {
     token.remove_prefix(2);
   }
   if (token.empty()) return std::nullopt;
+  constexpr long long kClamp = 1LL << 62;
   long long v = 0;
   for (const char ch : token) {
     int d;
@@ -213,7 +215,8 @@ std::optional<long long> integer_literal(std::string_view token) {
     } else {
       return std::nullopt;
     }
-    v = std::min(v * base + d, 1LL << 62);
+    // Clamped before the step that would pass the clamp, so that v * base never overflows.
+    v = v > (kClamp - d) / base ? kClamp : v * base + d;
   }
   return negative ? -v : v;
 }
@@ -306,6 +309,32 @@ void check_int_literals(const YamlChecker& checker, const std::string& text) {
   }
 }
 
+void check_single_document(const YamlChecker& checker, const std::string& text) {
+  bool started = false;  // the "---" line has been seen
+  std::size_t line_start = 0;
+  for (int line_number = 1; line_start < text.size(); ++line_number) {
+    std::size_t end = text.find('\n', line_start);
+    if (end == std::string::npos) end = text.size();
+    const std::string_view line(text.data() + line_start, end - line_start);
+    line_start = end + 1;
+    const bool marker = line.substr(0, 3) == "---";
+    if (!marker && line.substr(0, 3) != "...") continue;
+    const std::string where = "line " + std::to_string(line_number) + ": ";
+    if (started || !marker) {
+      checker.fail("", where + "a second YAML document or a document end ('" +
+                           std::string(line.substr(0, 3)) +
+                           "'); the file holds one document, remove the line and what follows it");
+    }
+    const std::size_t rest = line.find_first_not_of(" \t\r", 3);
+    if (rest != std::string_view::npos && line[rest] != '#') {
+      checker.fail("", where +
+                           "text after the document marker '---'; put the fields on the lines "
+                           "after it, '---' alone on its line");
+    }
+    started = true;
+  }
+}
+
 std::string yaml_parse_error(const cv::Exception& e) {
   const std::string& f = e.func;
   const auto close = f.find("): ");
@@ -330,10 +359,15 @@ void open_yaml_text(const YamlChecker& c, const std::string& text, const std::st
     c.fail("", "not a YAML " + kind + " (it does not start with %YAML:1.0)");
   }
   check_int_literals(c, text);
+  check_single_document(c, text);
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
   } catch (const cv::Exception& e) {
     c.fail("", "not valid YAML: " + yaml_parse_error(e));
+  } catch (const std::exception& e) {
+    // OpenCV 4.6's YAML parser lets some damaged text escape as a standard exception: a key
+    // with no name (": [ 1 ]") makes it build a string of length -1 (std::length_error).
+    c.fail("", std::string("not valid YAML: cannot be parsed (") + e.what() + ")");
   }
   if (!fs.isOpened()) c.fail("", "not valid YAML: cannot be parsed");
   const cv::FileNode root = fs.root();

@@ -76,6 +76,13 @@ class YamlChecker {
 // to it and its line ("left.image_size: line 8: the integer 99999999999 is out of range ...").
 void check_int_literals(const YamlChecker& checker, const std::string& text);
 
+// The project's YAML files hold one document, as cv::FileStorage writes it: directives, "---"
+// alone on its line, the fields. OpenCV 4.6's parser loops forever on some text after a document
+// ("--- a: 1" or "..." followed by "--" and "-" lines), so the text is checked before it is
+// parsed: a "---" line with anything after the marker, or a later "---" or "..." line, fails
+// through `checker` with its line.
+void check_single_document(const YamlChecker& checker, const std::string& text);
+
 // "line 12: Missing ':'" from a cv::FileStorage parse error, whose line OpenCV 4 puts into the
 // function-name slot of the exception.
 std::string yaml_parse_error(const cv::Exception& e);
@@ -83,8 +90,9 @@ std::string yaml_parse_error(const cv::Exception& e);
 // Opens YAML `text` (a whole file) with cv::FileStorage after the checks every YAML file of the
 // project gets, each failing through `checker` (whose fix ends the message): not a binary file
 // (an image given by mistake), not empty, the %YAML header that cv::FileStorage needs, integer
-// literals in range (check_int_literals), parseable YAML (the parser's line kept), a map at the
-// top level with each key once. `kind` names the file in messages ("target file").
+// literals in range (check_int_literals), one document (check_single_document), parseable YAML (the
+// parser's line kept), a map at the top level with each key once. `kind` names the file in messages
+// ("target file").
 void open_yaml_text(const YamlChecker& checker, const std::string& text, const std::string& kind,
                     cv::FileStorage& fs);
 

@@ -334,18 +334,18 @@ void ControlServer::State::serve(Client& client) {
   }
 }
 
-bool ControlServer::State::answer(Client& client, std::string line, int& request_number) {
+ControlAnswer answer_control_line(std::string line, int& request_number,
+                                  const ControlHandler& handler, const PeerCredentials& peer,
+                                  std::size_t max_line_bytes) {
   if (!line.empty() && line.back() == '\r') line.pop_back();
-  if (line.find_first_not_of(" \t\r") == std::string::npos) return true;  // a blank line
+  if (line.find_first_not_of(" \t\r") == std::string::npos) return {};  // a blank line
   ++request_number;
   const std::string which = "request " + std::to_string(request_number);
-  if (line.size() > options.max_line_bytes) {
-    send_all(
-        client.fd,
-        dump_line(error_reply(which + " is longer than " + std::to_string(options.max_line_bytes) +
-                              " bytes, and the connection is closed: send one JSON object per "
-                              "line, each shorter than that")));
-    return false;
+  if (line.size() > max_line_bytes) {
+    return {dump_line(error_reply(which + " is longer than " + std::to_string(max_line_bytes) +
+                                  " bytes, and the connection is closed: send one JSON object "
+                                  "per line, each shorter than that")),
+            false};
   }
   json reply;
   json request;
@@ -369,7 +369,7 @@ bool ControlServer::State::answer(Client& client, std::string line, int& request
   }
   if (reply.is_null()) {
     try {
-      reply = handler(request, client.peer);
+      reply = handler(request, peer);
     } catch (const std::exception& e) {
       reply = error_reply(e.what());
     } catch (...) {
@@ -383,7 +383,14 @@ bool ControlServer::State::answer(Client& client, std::string line, int& request
   } catch (const std::exception& e) {
     text = dump_line(error_reply(std::string("stationd cannot encode its reply: ") + e.what()));
   }
-  return send_all(client.fd, text);
+  return {std::move(text), true};
+}
+
+bool ControlServer::State::answer(Client& client, std::string line, int& request_number) {
+  const ControlAnswer a = answer_control_line(std::move(line), request_number, handler, client.peer,
+                                              options.max_line_bytes);
+  if (!a.reply.empty() && !send_all(client.fd, a.reply)) return false;
+  return a.keep_open;
 }
 
 ControlServer::ControlServer(std::string path, ControlHandler handler, ControlServerOptions options)

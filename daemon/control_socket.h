@@ -67,6 +67,20 @@ class ControlServer {
 // Request lines that are not JSON objects, too long, or not UTF-8 get {"ok":false,"error":"..."}
 // (too long: the connection is closed after the reply); the server never dies of a client.
 
+// What the server sends for one request line (without its '\n'; a trailing '\r' is dropped):
+// `reply` is one JSON object and its '\n', or empty for a blank line, which gets none;
+// `keep_open` is false when the connection is to be closed after it (a line over
+// max_line_bytes). request_number counts the connection's requests for the messages; blank lines
+// do not count. The server's threads call this; it touches no socket, so fuzz/fuzz_control.cpp
+// can drive it with any bytes.
+struct ControlAnswer {
+  std::string reply;
+  bool keep_open = true;
+};
+ControlAnswer answer_control_line(std::string line, int& request_number,
+                                  const ControlHandler& handler, const PeerCredentials& peer,
+                                  std::size_t max_line_bytes);
+
 class ControlClient {
  public:
   // Connects now. Throws ControlError: "cannot connect to stationd at PATH: <strerror>; is

@@ -124,7 +124,8 @@ bool ModbusServer::Impl::handle_tcp_request(Client& c, const std::uint8_t* adu, 
   modbus_set_socket(tcp, c.fd);
   const int unit = adu[kMbapLength - 1];
   int rc = 0;
-  if (unit != options.unit_id && unit != 0 && unit != kTcpBroadcastUnit) {
+  const bool exception_form = adu[kMbapLength] & 0x80;  // not a request: answer() drops it
+  if (unit != options.unit_id && unit != 0 && unit != kTcpBroadcastUnit && !exception_form) {
     // The answer of a gateway whose target does not exist, rather than a silent timeout.
     count([](ModbusStats& s) { ++s.exceptions; });
     rc = modbus_reply_exception(tcp, adu, MODBUS_EXCEPTION_GATEWAY_TARGET);

@@ -19,6 +19,13 @@ using modbus::check_pdu;
 
 int ModbusServer::Impl::answer(modbus_t* ctx, const std::uint8_t* req, int req_length,
                                const std::uint8_t* pdu, int pdu_length, bool broadcast) {
+  // A function code of 0x80 or above is the form of an exception response, never a request
+  // (MODBUS Application Protocol 1.1b, 7). libmodbus 3.1.6 would refuse it with the code
+  // (fc + 0x80) & 0xff, which reads as the answer to another function: it gets no answer.
+  if (pdu[0] & 0x80) {
+    count([](ModbusStats& s) { ++s.malformed; });
+    return 0;
+  }
   const Check check = check_pdu(pdu, pdu_length);
   if (check.malformed) count([](ModbusStats& s) { ++s.malformed; });
   if (check.exception != 0) {

@@ -1,8 +1,10 @@
 // The result store on SQLite: WAL, synchronous=FULL, one transaction per result, schema version 1.
 #include "daemon/result_store.h"
 
+#include <fcntl.h>
 #include <sqlite3.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <cerrno>
 #include <cmath>
@@ -195,6 +197,32 @@ void make_directories(const std::filesystem::path& dir, const std::string& db_pa
   }
 }
 
+// The file's own first bytes, read past SQLite: in WAL mode a connection keeps its page cache
+// while the WAL is unchanged, so a file that another program wrote over (or removed) would go
+// unnoticed, and results would be reported stored that no reader, and no restarted stationd,
+// can read. Throws StoreError naming the file and the way out.
+void check_file_is_still_the_database(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    throw StoreError("the result database " + path + " is gone (" + std::strerror(errno) +
+                     ": deleted or moved away while stationd runs), so results cannot be stored; "
+                     "put it back, or restart stationd to make a new one");
+  }
+  static constexpr char kHeader[] = "SQLite format 3";  // with its NUL, the first 16 bytes
+  char head[sizeof kHeader] = {};
+  const ssize_t n = ::pread(fd, head, sizeof head, 0);
+  ::close(fd);
+  // A file still empty (no page written to it yet) has nothing to compare.
+  if (n > 0 &&
+      (n != static_cast<ssize_t>(sizeof head) || std::memcmp(head, kHeader, sizeof head) != 0)) {
+    throw StoreError("the result database " + path +
+                     " is not a result database any more: its first bytes are not SQLite's "
+                     "header (another program wrote over it), so results cannot be stored; stop "
+                     "stationd, move the file away (or restore it from a backup) and start it "
+                     "again");
+  }
+}
+
 }  // namespace
 
 ResultStore::ResultStore(const std::string& path, Mode mode) : path_(path), mode_(mode) {
@@ -371,6 +399,8 @@ void ResultStore::append(const measure::Result& r, const std::string& calibratio
   if (r.measurement_id > static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max())) {
     throw StoreError(what + "the id is above the largest id SQLite can hold (2^63 - 1)");
   }
+
+  check_file_is_still_the_database(path_);
 
   char* error = nullptr;
   int rc = sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, &error);

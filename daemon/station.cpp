@@ -179,7 +179,17 @@ int Station::run() {
     tick(now);
     if (do_clear) {
       log(Priority::kNotice, "clear fault requested");
-      if (state_ == StationState::kFault && fault_ != FaultCode::kCameraDisconnected) {
+      if (state_ == StationState::kFault && fault_ == FaultCode::kLaser && devices_) {
+        // The fault stays while its cause does (docs/register-map.md): a laser that still
+        // cannot be switched off is not cleared, and the PLC sees no trigger ready.
+        try {
+          devices_->laser->off();
+        } catch (const std::exception& e) {
+          log(Priority::kWarning, std::string("clear fault: the laser still fails: ") + e.what());
+          do_clear = false;
+        }
+      }
+      if (do_clear && state_ == StationState::kFault && fault_ != FaultCode::kCameraDisconnected) {
         consecutive_capture_failures_ = 0;
         if (!devices_) next_device_retry_ = {};
         clear_fault();

@@ -42,7 +42,15 @@ json Station::submit(Job job, std::chrono::seconds timeout) {
     if (measuring && state_ != StationState::kReady) {
       ++refused_requests_;
       std::string why = std::string("the station is ") + std::string(to_string(state_));
-      if (state_ == StationState::kFault) why += " (" + fault_message_ + ")";
+      if (state_ == StationState::kFault) {
+        // "in fault 2 (camera-timeout): ...", and what ends it (docs/register-map.md).
+        why = "the station is in fault " + std::to_string(static_cast<int>(fault_)) + " (" +
+              std::string(to_string(fault_)) + "): " + fault_message_ +
+              (fault_ == FaultCode::kCameraDisconnected
+                   ? "; it clears by itself when the camera is back"
+                   : "; fix the cause, then clear the fault (the PLC's clear fault bit, control "
+                     "word 0x0008)");
+      }
       if (state_ == StationState::kNotCalibrated) why += " (" + calibration_problem_ + ")";
       return error_reply(why);
     }

@@ -23,9 +23,17 @@ using Clock = std::chrono::steady_clock;
 
 constexpr auto kDeviceRetry = std::chrono::seconds(2);
 
-// The fault of a failure to open the devices: a DeviceError's by its kind, any other error one
-// of configuration.
+// A laser that could not be opened (or switched off at its opening): fault 4, whatever the
+// kind of its error, which would otherwise read as a camera's (kIo is camera-disconnected).
+class LaserOpenError : public drivers::DeviceError {
+ public:
+  using drivers::DeviceError::DeviceError;
+};
+
+// The fault of a failure to open the devices: the laser's, a DeviceError's by its kind, any
+// other error one of configuration.
 FaultCode opening_fault(const std::exception& e) {
+  if (dynamic_cast<const LaserOpenError*>(&e)) return FaultCode::kLaser;
   if (const auto* device = dynamic_cast<const drivers::DeviceError*>(&e)) {
     return detail::fault_of(device->kind());
   }
@@ -100,8 +108,8 @@ void Station::open_devices() {
   specs.warmup_pairs = c.warmup_pairs;
   specs.on_open_error = [this](drivers::StationDevice which, const drivers::DeviceError& e) {
     if (which != drivers::StationDevice::kLaser) return;
-    throw drivers::DeviceError(drivers::ErrorKind::kIo, e.device(),
-                               std::string("laser ") + config_.laser.spec + ": " + e.what());
+    throw LaserOpenError(drivers::ErrorKind::kIo, e.device(),
+                         std::string("laser ") + config_.laser.spec + ": " + e.what());
   };
   auto d = std::make_unique<Devices>(drivers::open_station_devices(specs));
   const cv::Size size = d->left->frame_size();

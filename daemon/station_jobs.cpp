@@ -88,6 +88,7 @@ json Station::measure(const Job& job) {
   std::string capture_error;
   drivers::ErrorKind capture_kind = drivers::ErrorKind::kIo;
   bool disconnected = false;
+  bool laser_failed = false;
   drivers::CycleOptions cycle_options;
   cycle_options.measurement.laser_settle = std::chrono::microseconds(config_.laser.settle_us);
   cycle_options.reconnect_timeout = std::chrono::milliseconds(config_.cameras.reconnect_timeout_ms);
@@ -118,6 +119,10 @@ json Station::measure(const Job& job) {
   } catch (const drivers::DeviceError& e) {
     capture_error = e.what();
     capture_kind = e.kind();
+    // The cycle throws what is not a camera's frame error; a laser that cannot be switched is
+    // fault 4 at once (docs/register-map.md): every further cycle would fail the same way, and
+    // its I/O error kind would otherwise read as a camera that went away.
+    laser_failed = devices_->laser && e.device() == devices_->laser->description();
   }
 
   if (!capture_error.empty()) {
@@ -183,7 +188,9 @@ json Station::measure(const Job& job) {
               {"UNCERTAINTY_MM", format_mm(result.uncertainty_mm, 6)},
               {"DECISION", std::string(measure::to_string(result.decision))}});
 
-  if (disconnected) {
+  if (laser_failed) {
+    set_fault(FaultCode::kLaser, capture_error);
+  } else if (disconnected) {
     set_fault(FaultCode::kCameraDisconnected, capture_error);
   } else if (consecutive_capture_failures_ >= kFailuresToFault) {
     set_fault(fault_of(capture_kind),
@@ -206,7 +213,15 @@ json Station::snapshot(const Job& job) {
                 .string();
     }
     std::filesystem::create_directories(dir);
-    drivers::CycleResult r = drivers::run_capture_cycle(*devices_->stereo, devices_->laser.get());
+    // Retried as a measurement's capture is: one desync or lost frame (a loaded host, a busy
+    // link) must not refuse a commissioning snapshot.
+    drivers::CycleResult r;
+    for (int attempt = 1; attempt <= kCaptureAttempts; ++attempt) {
+      r = drivers::run_capture_cycle(*devices_->stereo, devices_->laser.get());
+      if (r.ok() || r.still_disconnected) break;
+      log(Priority::kWarning,
+          "snapshot capture, attempt " + std::to_string(attempt) + ": " + r.error);
+    }
     if (!r.ok()) {
       reply = error_reply("snapshot capture failed: " + r.error);
     } else {

@@ -10,6 +10,7 @@ packages are installed for).
 """
 import argparse
 import json
+import math
 import struct
 import sys
 import time
@@ -30,6 +31,10 @@ INVALID = -0x80000000
 def s32(hi, lo):
     v = (hi << 16) | lo
     return v - (1 << 32) if v & 0x80000000 else v
+
+
+def none_if_nan(x):
+    return None if math.isnan(x) else x
 
 
 def u32(hi, lo):
@@ -86,7 +91,8 @@ class Plc:
             "diameter_um": None if diameter_um == INVALID else diameter_um,
             "uncertainty_um": None if uncertainty_um == INVALID else uncertainty_um,
             "decision": DECISIONS.get(block[11], str(block[11])),
-            "diameter_mm_float": struct.unpack(">f", raw)[0],
+            # An invalid result's float is NaN, which JSON cannot hold: it is given as null.
+            "diameter_mm_float": none_if_nan(struct.unpack(">f", raw)[0]),
             "points": block[14],
             "cycle_time_ms": block[15] / 10.0,
             "major_axis_um": None if major_um == INVALID else major_um,

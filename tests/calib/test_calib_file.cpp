@@ -879,6 +879,12 @@ TEST_F(LoadErrorTest, IntegersOutOfRangeAreRefusedNotWrapped) {
               HasSubstr("left.camera_matrix.rows: line 14: the integer 0x100000003"));
   EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "format_version", "1", "4294967297")),
               HasSubstr("format_version: line 4: the integer 4294967297 is out of range"));
+  // Found by fuzz/fuzz_calib_file: more digits than a long long holds (the clamp overflowed).
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]",
+                            "[ 2147483648044999999999, 1024 ]")),
+              HasSubstr("the integer 2147483648044999999999 is out of range"));
+  EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "rows: 3", "rows: 0xffffffffffffffffffff")),
+              HasSubstr("the integer 0xffffffffffffffffffff is out of range"));
   // In range but beyond a camera's size.
   EXPECT_THAT(ErrorFor(Edit(GoodStereoText(), "left:", "[ 1280, 1024 ]", "[ 70000, 1 ]")),
               HasSubstr("left.image_size: [ 70000, 1 ] is beyond the limit of 65535 pixels a side "

@@ -167,6 +167,15 @@ TEST_F(TargetFileTest, EmptyAndNonYamlFilesGetClearMessages) {
   EXPECT_THAT(error_for(std::string("\x89PNG\r\n\x1a\n\0\0", 10)),
               HasSubstr("is not a target file (it looks like a PNG image)"));
   EXPECT_THAT(error_for("%YAML:1.0\n---\nid: [unclosed\n"), HasSubstr("not valid YAML: line"));
+  // Found by fuzz/fuzz_target_file: OpenCV's parser throws std::length_error on a key without
+  // a name; it must come back as the file's error.
+  EXPECT_THAT(error_for("%YAML:1.0\n   origin: [ 0., 0., 0. ]\n   : [ 0., 1., 0. ]\n"),
+              HasSubstr("not valid YAML: cannot be parsed"));
+  // Found by fuzz/fuzz_rig_file: OpenCV's parser loops forever on text after a document.
+  EXPECT_THAT(error_for("%YAML:1.0\n--- a: 1\n--\n-\n"),
+              HasSubstr("line 2: text after the document marker '---'"));
+  EXPECT_THAT(error_for("%YAML:1.0\n---\nid: x\n...\n--\n-\n"),
+              HasSubstr("line 4: a second YAML document or a document end ('...')"));
 }
 
 TEST_F(TargetFileTest, OnlyRegularFilesWithinTheSizeLimitAreRead) {

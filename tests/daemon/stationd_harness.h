@@ -57,6 +57,17 @@ inline constexpr auto kStepTimeout = 60s;
 // The sim cameras render their views when stationd starts: a few seconds idle, far more loaded.
 inline constexpr auto kStartTimeout = 120s;
 
+// The skew and frame timeout of systemd/stationd.sim.toml (10 ms, 2 s) are a station's; two
+// software triggers on a loaded host are stamped further apart than 10 ms (16.7 ms seen under
+// stress-ng, an invalid result). What these tests check is not the pairing's timing: their
+// daemons allow 1 s of skew and 10 s for a frame (frame ids and the stale check still pair;
+// tests/drivers/test_stereo_capture.cpp tests the skew check).
+inline std::vector<std::string> load_margins(std::vector<std::string> sets = {}) {
+  sets.push_back("cameras.max_skew_us=1000000");
+  sets.push_back("cameras.grab_timeout_ms=10000");
+  return sets;
+}
+
 // ---- the register map as a PLC programmer reads it in docs/register-map.md -----------------
 
 namespace reg {

@@ -59,6 +59,10 @@ struct ModbusDeleter {
 };
 using Modbus = std::unique_ptr<modbus_t, ModbusDeleter>;
 
+// How long a test waits for what must come (a close, a count, a status bit): only a guard, far
+// above the milliseconds these take, so that a loaded host makes a wait longer but never fails it.
+constexpr auto kGuard = std::chrono::seconds(30);
+
 // A connected libmodbus TCP client, or null.
 Modbus connect_client(int port, int unit = 1) {
   Modbus ctx(modbus_new_tcp("127.0.0.1", port));
@@ -265,7 +269,7 @@ TEST_F(ModbusServerTest, WritesTheControlBlockAndRunsTheHandshake) {
   EXPECT_TRUE(word & status_bits::kTriggerAck);
   EXPECT_EQ(link.part_id(), 0x00010002u);
   // The station thread publishes after 50 ms; the PLC polls for result valid.
-  const auto deadline = Clock::now() + 5s;
+  const auto deadline = Clock::now() + kGuard;
   while (!(word & status_bits::kResultValid) && Clock::now() < deadline) {
     std::this_thread::sleep_for(10ms);
     ASSERT_EQ(modbus_read_registers(c.get(), 100, 1, &word), 1);
@@ -417,6 +421,22 @@ TEST_F(ModbusServerTest, PipelinedAndSplitRequestsAreAnswered) {
   EXPECT_EQ(link.status_block()[0], 0x0083);
 }
 
+TEST_F(ModbusServerTest, AFunctionCodeInTheExceptionRangeGetsNoAnswer) {
+  start();
+  RawClient raw(port);
+  // 0x83 is the form of an exception response to FC 3, not a request; libmodbus alone would
+  // answer it with function code 0x03, which reads as a normal FC 3 reply. Sent together with a
+  // real request, the first reply on the line must be the real request's, by transaction id.
+  Bytes two = frame(0x0500, 1, {0x83, 0, 100, 0, 1});
+  const Bytes gateway = frame(0x0501, 9, {0x90, 0, 100, 0, 1});  // another unit: also dropped
+  const Bytes real = frame(0x0502, 1, {3, 0, 100, 0, 1});
+  two.insert(two.end(), gateway.begin(), gateway.end());
+  two.insert(two.end(), real.begin(), real.end());
+  ASSERT_TRUE(raw.send(two));
+  EXPECT_EQ(raw.receive(11, 30s), frame(0x0502, 1, {3, 2, 0x00, 0x81}));
+  EXPECT_EQ(server->stats().malformed, 2u);
+}
+
 TEST_F(ModbusServerTest, MalformedHeadersCloseOnlyThatClient) {
   start();
   auto good = connect_client(port);
@@ -432,7 +452,7 @@ TEST_F(ModbusServerTest, MalformedHeadersCloseOnlyThatClient) {
   for (const auto& [what, bytes] : headers) {
     RawClient raw(port);
     ASSERT_TRUE(raw.send(bytes)) << what;
-    EXPECT_TRUE(raw.wait_closed(5s)) << what;
+    EXPECT_TRUE(raw.wait_closed(kGuard)) << what;
     EXPECT_EQ(modbus_read_registers(good.get(), 100, 1, &word), 1) << what;
   }
   EXPECT_EQ(server->stats().malformed, headers.size());
@@ -501,7 +521,10 @@ TEST_F(ModbusServerTest, HalfAHeaderThenSilenceDoesNotStallOthers) {
   for (int i = 0; i < 50; ++i) answered += modbus_read_registers(other.get(), 100, 18, regs) == 18;
   const auto elapsed = Clock::now() - t0;
   EXPECT_EQ(answered, 50);
-  EXPECT_LT(elapsed, 5s);          // generous: 50 reads on loopback take milliseconds
+  // 50 reads on loopback take milliseconds; a server stalled behind the half header would answer
+  // none before the stalled client's idle timeout (60 s), which this guard stays below.
+  EXPECT_LT(elapsed, kGuard);
+  stalled.receive(1, 50ms);        // Sees a close, if the server closed it.
   EXPECT_FALSE(stalled.closed());  // kept until its idle timeout
 }
 
@@ -536,7 +559,7 @@ TEST_F(ModbusServerTest, EightClientsAtOnceAndTheNinthIsRefused) {
   // The ninth connects (the kernel accepts it) and is closed at once, without an answer.
   RawClient ninth(port);
   ASSERT_TRUE(ninth.connected());
-  EXPECT_TRUE(ninth.wait_closed(5s));
+  EXPECT_TRUE(ninth.wait_closed(kGuard));
   EXPECT_EQ(server->stats().clients_refused, 1u);
   {
     std::lock_guard lock(log_mutex);
@@ -547,7 +570,7 @@ TEST_F(ModbusServerTest, EightClientsAtOnceAndTheNinthIsRefused) {
 
   // Once one leaves, a new client gets in.
   clients.pop_back();
-  const auto deadline = Clock::now() + 5s;
+  const auto deadline = Clock::now() + kGuard;
   while (server->stats().clients > 7 && Clock::now() < deadline) std::this_thread::sleep_for(10ms);
   auto again = connect_client(port);
   ASSERT_TRUE(again);
@@ -567,7 +590,7 @@ TEST_F(ModbusServerTest, AFloodOfConnectionsIsRefusedAndServiceGoesOn) {
     for (int i = 0; i < kFlood; ++i) flood.push_back(std::make_unique<RawClient>(port));
     std::uint16_t word = 0;
     EXPECT_EQ(modbus_read_registers(good.get(), 100, 1, &word), 1);
-    const auto deadline = Clock::now() + 10s;
+    const auto deadline = Clock::now() + kGuard;
     while (server->stats().clients_accepted + server->stats().clients_refused < kFlood + 1 &&
            Clock::now() < deadline) {
       std::this_thread::sleep_for(10ms);
@@ -582,23 +605,25 @@ TEST_F(ModbusServerTest, AFloodOfConnectionsIsRefusedAndServiceGoesOn) {
 
 TEST_F(ModbusServerTest, TheIdleTimeoutClosesASilentClient) {
   ModbusServerOptions o;
-  o.idle_timeout = 300ms;
+  o.idle_timeout = 1000ms;
   start(o);
   auto active = connect_client(port);
   ASSERT_TRUE(active);
   const auto t0 = Clock::now();
   RawClient silent(port);
   ASSERT_TRUE(silent.connected());
-  // The active client asks every 100 ms, for three idle timeouts.
+  // The active client asks every 20 ms or so until the silent one is closed: its gaps stay far
+  // below the idle timeout even when a loaded host delays it, so only the silent one goes.
   std::uint16_t word = 0;
-  int answered = 0;
-  for (int i = 0; i < 9; ++i) {
+  int asked = 0, answered = 0;
+  while (!silent.wait_closed(20ms) && Clock::now() - t0 < kGuard) {
+    ++asked;
     answered += modbus_read_registers(active.get(), 100, 1, &word) == 1;
-    std::this_thread::sleep_for(100ms);
   }
-  EXPECT_EQ(answered, 9);
-  EXPECT_TRUE(silent.wait_closed(5s));
-  EXPECT_GE(Clock::now() - t0, 250ms);  // not before its timeout (300 ms, a wide margin)
+  EXPECT_TRUE(silent.closed()) << "not closed within " << kGuard.count() << " s";
+  EXPECT_GE(Clock::now() - t0, o.idle_timeout);  // not before its timeout
+  EXPECT_GT(asked, 0);
+  EXPECT_EQ(answered, asked);
   EXPECT_EQ(server->stats().idle_closed, 1u);
   EXPECT_EQ(modbus_read_registers(active.get(), 100, 1, &word), 1);
 }
@@ -609,7 +634,7 @@ TEST_F(ModbusServerTest, StopClosesClientsAndStartServesAgain) {
   ASSERT_TRUE(raw.send(frame(1, 1, {3, 0, 100, 0, 1})));
   EXPECT_EQ(raw.receive(11, 3s).size(), 11u);
   server->stop();
-  EXPECT_TRUE(raw.wait_closed(5s));
+  EXPECT_TRUE(raw.wait_closed(kGuard));
   server->start();
   auto c = connect_client(port);
   ASSERT_TRUE(c);
@@ -700,8 +725,11 @@ TEST_F(ModbusServerTest, PymodbusRunsTheFullHandshake) {
     GTEST_SKIP() << "Debian's python3-pymodbus is not installed for /usr/bin/python3";
   }
   start();
+  // From the source tree's absolute path: __FILE__ is relative to the build directory when ccache
+  // rewrites paths (CCACHE_BASEDIR), and the test runs in another directory.
   const std::string script =
-      (std::filesystem::path(__FILE__).parent_path() / "modbus_peer.py").string();
+      (std::filesystem::path(STATION_TEST_DATA_DIR).parent_path() / "daemon" / "modbus_peer.py")
+          .string();
   const auto r = test_support::run_command(python + " " + script + " --port " +
                                            std::to_string(port) + " --part-id 987654");
   ASSERT_EQ(r.status, 0) << r.out << r.err;
@@ -805,9 +833,19 @@ TEST_F(ModbusRtuTest, BrokenFramesAndOtherUnitsAreIgnored) {
   if (socat.empty() || mbpoll.empty()) GTEST_SKIP() << "socat or mbpoll is not installed";
   start_rtu();
   // For us, but a bad CRC; then a frame cut short after three bytes.
+  // Each counted before the next is written: a loaded host that read both at once could not see
+  // the silence between them that makes them two frames.
+  const auto malformed_reaches = [&](std::uint64_t n) {
+    const auto deadline = Clock::now() + kGuard;
+    while (server->stats().malformed < n && Clock::now() < deadline) {
+      std::this_thread::sleep_for(10ms);
+    }
+    return server->stats().malformed;
+  };
   write_line({0x01, 0x03, 0x00, 0x64, 0x00, 0x01, 0x12, 0x34});
+  EXPECT_EQ(malformed_reaches(1), 1u);
   write_line({0x01, 0x03, 0x00});
-  EXPECT_EQ(server->stats().malformed, 2u);
+  EXPECT_EQ(malformed_reaches(2), 2u);
   auto r = run_mbpoll("-a 1 -t 4 -r 100 -c 1 -0 -o 2");
   ASSERT_EQ(r.status, 0) << r.out << r.err;
   auto values = mbpoll_values(r.out);
@@ -837,7 +875,7 @@ TEST_F(ModbusRtuTest, BroadcastWritesApplyWithoutAReply) {
   ASSERT_EQ(modbus_connect(master.get()), 0) << modbus_strerror(errno);
   const std::uint8_t write_enable[] = {0x00, 0x06, 0x00, 0x00, 0x00, 0x01};  // unit 0, HR0 = 1
   ASSERT_GT(modbus_send_raw_request(master.get(), write_enable, sizeof write_enable), 0);
-  const auto deadline = Clock::now() + 5s;
+  const auto deadline = Clock::now() + kGuard;
   while (link.status_block()[0] != 0x0083 && Clock::now() < deadline) {
     std::this_thread::sleep_for(10ms);
   }

@@ -45,14 +45,15 @@ class BitDepth : public ::testing::Test {
 
   // Captures one cycle in `format` and measures it; returns the JSON result. Two software
   // triggers back to back are stamped apart by however long a loaded host takes between them,
-  // more than station-capture's default 10 ms on two busy cores: the skew is not what this test
-  // is about, so it allows 100 ms (frame ids and the stale check still pair the frames).
+  // more than station-capture's default 10 ms on two busy cores (18.5 ms seen): the skew is not
+  // what this test is about, so it allows 1 s, which no load reaches (frame ids and the stale
+  // check still pair the frames; tests/drivers/test_stereo_capture.cpp tests the skew check).
   static json capture_and_measure(const std::string& format, double* seconds) {
     const std::string out = dir_ + "/" + format;
     const CommandResult c =
         run_command(kBin +
                     "/drivers/station-capture --backend sim --left left --right right --laser sim "
-                    "--cycles 1 --option scene=cylinder --max-skew-us 100000 --pixel-format " +
+                    "--cycles 1 --option scene=cylinder --max-skew-us 1000000 --pixel-format " +
                     format + " --out " + out + " >/dev/null");
     EXPECT_EQ(c.status, 0) << c.err;
     const auto start = std::chrono::steady_clock::now();

@@ -39,7 +39,8 @@ CommandResult plc_handshake(const Stationd& s, int cycles, std::uint32_t first_p
 // consecutive, part ids echoed, the same results in the store, and the heartbeat counting.
 TEST(Stationd, HundredHandshakeCyclesMatchTheStore) {
   TempDir dir;
-  Stationd s(dir, {"measure.profiles=1"});  // the count of cycles matters here, not precision
+  Stationd s(dir, load_margins(
+                      {"measure.profiles=1"}));  // the count of cycles matters here, not precision
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
 
@@ -84,6 +85,9 @@ TEST(Stationd, HundredHandshakeCyclesMatchTheStore) {
               kTrueDiameterMm, worst_sigmas, kSigmas);
 
   // The heartbeat counts once a second: at least seconds - 2 over the run, at most seconds + 2.
+  // Load does not move this: the daemon counts on a deadline grid (daemon/station.cpp catches up
+  // after a late wake-up) and the PLC times the run on its own clock; only the two reads'
+  // latencies enter, far below the 2 s margin.
   const double seconds = summary["seconds"].get<double>();
   const int beats = summary["heartbeats"].get<int>();
   std::printf("[ figures  ] %d cycles in %.1f s, heartbeat +%d\n", kCycles, seconds, beats);
@@ -120,7 +124,7 @@ TEST(Stationd, HundredHandshakeCyclesMatchTheStore) {
 // the same values as stationctl's result; writes to the status block refused, to HR 0 taken.
 TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
   TempDir dir;
-  Stationd s(dir);
+  Stationd s(dir, load_margins());
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
   const CommandResult m = s.stationctl("measure --json --part 4242");
@@ -204,7 +208,7 @@ TEST(Stationd, ModbusRtuHandshakeThroughAPseudoTerminal) {
       [&] { return std::filesystem::exists(plc_end) && std::filesystem::exists(station_end); },
       kStepTimeout))
       << read_text(dir.file("socat.log"));
-  Stationd s(dir, {"plc.rtu_device=" + station_end, "measure.profiles=1"});
+  Stationd s(dir, load_margins({"plc.rtu_device=" + station_end, "measure.profiles=1"}));
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
 
@@ -266,7 +270,7 @@ TEST(Stationd, ModbusRtuHandshakeThroughAPseudoTerminal) {
 // the fields its documentation names, with this station's figures.
 TEST(Stationd, SnapshotWritesFourFramesAndStatusDescribesTheStation) {
   TempDir dir;
-  Stationd s(dir);
+  Stationd s(dir, load_margins());
   ASSERT_TRUE(s.start_and_wait());
 
   CommandResult st = s.stationctl("status --json");

@@ -100,7 +100,7 @@ const std::vector<std::uint8_t> kReadStatusPdu = {0x03, 0x00, 100, 0x00, 18};  /
 // gets exception 1; 8 clients connected at once are all answered, and a ninth is refused.
 TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
   TempDir dir;
-  Stationd s(dir);
+  Stationd s(dir, load_margins());
   ASSERT_TRUE(s.start_and_wait());
 
   {
@@ -219,7 +219,7 @@ TEST(StationdFaults, ExceptionsOutsideTheMapAndEightClientsAtOnce) {
 // with its part id, and the next PLC runs its cycles from where the station is.
 TEST(StationdFaults, PlcVanishingMidHandshakeLeavesNoStuckState) {
   TempDir dir;
-  Stationd s(dir);
+  Stationd s(dir, load_margins());
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
   {
@@ -261,7 +261,7 @@ TEST(StationdFaults, PlcVanishingMidHandshakeLeavesNoStuckState) {
 // cycles: each garbage connection is answered or closed by the server, and every cycle completes.
 TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
   TempDir dir;
-  Stationd s(dir, {"measure.profiles=1"});
+  Stationd s(dir, load_margins({"measure.profiles=1"}));
   ASSERT_TRUE(s.start_and_wait());
   ASSERT_TRUE(s.calibrate());
   constexpr int kCycles = 40;
@@ -421,7 +421,7 @@ TEST(StationdFaults, CameraDisconnectShowsFaultOneThenRecoversByItself) {
 // reason, and an empty history.
 TEST(StationdFaults, NotCalibratedRefusesMeasurements) {
   TempDir dir;
-  Stationd s(dir);
+  Stationd s(dir, load_margins());
   write_text(s.calibration_file(), "%YAML:1.0\n---\nleft:\n   camera_matrix: [ 1, 2\n");
   ASSERT_TRUE(s.start_and_wait());
 

@@ -1,7 +1,9 @@
 // StereoCapture and the measurement cycle against scripted test-double cameras.
 #include "drivers/stereo_capture.h"
 
+#include <chrono>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -32,6 +34,7 @@ class ScriptedCamera : public Camera {
   std::int64_t clock_ns = 1'000'000'000;
   int triggers = 0;
   bool gone = false;
+  std::function<void()> on_trigger_hook;  // Called at each trigger, before its frame is made.
 
   CameraInfo info() const override { return {"test", id_, "v", "m", "s", ""}; }
   void configure(const CameraConfig& c) override { config_ = c; }
@@ -56,6 +59,7 @@ class ScriptedCamera : public Camera {
   void software_trigger() override { on_trigger(); }
   void on_trigger() {
     ++triggers;
+    if (on_trigger_hook) on_trigger_hook();
     clock_ns += kTickNs;
     // A straggler lands just as the host triggers again, after any drain.
     for (Frame& late : held_) queue_.push_back(std::move(late));
@@ -304,6 +308,34 @@ TEST(StereoCapture, SkewBeyondLimitIsDesync) {
   EXPECT_EQ(stereo.capture().skew_ns, 9'000'000);
 }
 
+// The limit's edge, on constructed stamps (no host timing involved): a skew of exactly max_skew
+// is accepted, one nanosecond more is a desync, either way round, and the pairing recovers. The
+// tests that stream from real or simulated cameras allow skews far above this check's subject,
+// so this is where it is tested.
+TEST(StereoCapture, SkewLimitIsInclusiveAndSymmetric) {
+  ScriptedCamera left("L"), right("R");
+  StereoCaptureConfig config;
+  config.max_skew = milliseconds(10);
+  StereoCapture stereo(left, right, on_script_clock(left, config));
+  right.late_ns = 10'000'000;
+  EXPECT_EQ(stereo.capture().skew_ns, 10'000'000);
+  right.late_ns = 10'000'001;
+  EXPECT_THROW(stereo.capture(), DeviceError);
+  right.late_ns = 0;
+  left.late_ns = 10'000'001;  // The left frame late: a negative skew.
+  try {
+    stereo.capture();
+    FAIL() << "-10.000001 ms skew accepted with a 10 ms limit";
+  } catch (const DeviceError& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kDesync);
+    EXPECT_NE(std::string(e.what()).find("-10000 us"), std::string::npos) << e.what();
+  }
+  left.late_ns = 10'000'000;
+  EXPECT_EQ(stereo.capture().skew_ns, -10'000'000);
+  EXPECT_EQ(stereo.statistics().desyncs, 2u);
+  EXPECT_EQ(stereo.statistics().worst_skew_ns, 10'000'000);
+}
+
 TEST(StereoCapture, HardwareTriggerPulsesOncePerPair) {
   ScriptedCamera left("L"), right("R");
   WiredTriggerOutput output(left, right);
@@ -408,11 +440,50 @@ TEST_F(MeasurementCycle, FailedSwitchOnStillEndsOff) {
   EXPECT_EQ(left.triggers, 0);  // No lit pair without the laser.
 }
 
+// The laser is on only around the lit pair's trigger: each on interval starts before the lit
+// trigger and ends before the dark one. Checked on the order of events, not on how long they
+// took, so a loaded host cannot change the verdict.
 TEST_F(MeasurementCycle, OnTimeIsBoundedByTheCycle) {
+  using SteadyClock = std::chrono::steady_clock;
+  struct Trigger {
+    LaserState laser;
+    SteadyClock::time_point at;
+  };
+  std::vector<Trigger> triggers;
+  left.on_trigger_hook = [&] { triggers.push_back({laser.state(), SteadyClock::now()}); };
   StereoCapture stereo(left, right, on_script_clock(left));
-  for (int i = 0; i < 10; ++i) capture_measurement(stereo, laser);
+  constexpr int kCycles = 10;
+  const auto t0 = SteadyClock::now();
+  for (int i = 0; i < kCycles; ++i) capture_measurement(stereo, laser);
+  const auto elapsed = SteadyClock::now() - t0;
   EXPECT_EQ(laser.state(), LaserState::kOff);
-  EXPECT_LT(laser.on_time(), milliseconds(100));
+  ASSERT_EQ(triggers.size(), 2u * kCycles);
+  // The on intervals, from the record.
+  std::vector<std::pair<SteadyClock::time_point, SteadyClock::time_point>> lit;
+  bool on = false;
+  for (const auto& e : laser.events()) {
+    if (e.state == LaserState::kOn && !on) {
+      lit.push_back({e.time, e.time});
+      on = true;
+    } else if (e.state == LaserState::kOff && on) {
+      lit.back().second = e.time;
+      on = false;
+    }
+  }
+  EXPECT_FALSE(on);
+  ASSERT_EQ(lit.size(), static_cast<std::size_t>(kCycles));
+  for (int k = 0; k < kCycles; ++k) {
+    SCOPED_TRACE("cycle " + std::to_string(k));
+    const Trigger& lit_trigger = triggers[2 * k];
+    const Trigger& dark_trigger = triggers[2 * k + 1];
+    EXPECT_EQ(lit_trigger.laser, LaserState::kOn);
+    EXPECT_EQ(dark_trigger.laser, LaserState::kOff);
+    EXPECT_LE(lit[k].first, lit_trigger.at);
+    EXPECT_LE(lit_trigger.at, lit[k].second);
+    EXPECT_LE(lit[k].second, dark_trigger.at);
+  }
+  // So the time on is a part of the cycles' time, however long a loaded host made them.
+  EXPECT_LE(laser.on_time(), elapsed);
 }
 
 }  // namespace

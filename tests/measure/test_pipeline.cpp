@@ -24,7 +24,13 @@
 // allocation, OpenCV's and Ceres' included, goes through these, and malloc_usable_size gives the
 // size glibc really holds. (mallinfo2 would also count chunks parked in glibc's per-thread cache,
 // which come and go without any leak.) Not under AddressSanitizer, which owns malloc itself.
-#if !defined(__SANITIZE_ADDRESS__)
+// GCC says so with __SANITIZE_ADDRESS__, Clang 14 only through __has_feature.
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define STATION_ASAN 1
+#endif
+#endif
+#if !defined(__SANITIZE_ADDRESS__) && !defined(STATION_ASAN)
 #define STATION_COUNT_HEAP 1
 #include <atomic>
 extern "C" {

@@ -5,10 +5,13 @@
 // and 16-bit range, Gaussian noise (40 +- 10 DN), a lamp (a smooth blob peaking at 250 DN, 200 px
 // sigma), blank and saturated frames; each without a laser-off frame (one image given as both
 // cameras), by Steger and by the column method, with the default options. Limits: each extraction
-// under 20 s of wall time on a busy machine. Normal figures, for scale: a rendered cylinder frame
-// takes 1 to 5 ms once the buffers exist and gives about 330 candidates and 3 to 5 linked
+// under 20 s of the process's CPU time (not wall time, which a loaded host stretches; OpenCV's
+// worker threads are in the process's time too). Normal figures, for scale: a rendered cylinder
+// frame takes 1 to 5 ms once the buffers exist and gives about 330 candidates and 3 to 5 linked
 // polylines; these frames take 0.05 to 0.5 s (the filtering of a frame lit all over) on 2 busy
 // cores. Before the caps, uniform noise ran for 178 s and a 16-bit frame for 241 s.
+#include <time.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -67,8 +70,16 @@ cv::Mat lamp() {
   return out;
 }
 
+// CPU time of all of this process's threads: the work done, whatever else the host runs.
+double cpu_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
 struct Outcome {
-  double seconds = 0.0;
+  double seconds = 0.0;      // wall time, a figure
+  double cpu_seconds = 0.0;  // what the limit is on
   int polylines = 0;
   std::string error;  // empty: no cap was passed
 };
@@ -79,17 +90,19 @@ Outcome run(const cv::Mat& image, const StripeOptions& options) {
   Polylines lines;
   Outcome o;
   const auto start = std::chrono::steady_clock::now();
+  const double cpu_start = cpu_seconds();
   try {
     extractor.extract(image, cv::Mat(), &lines);
   } catch (const MeasureError& e) {
     o.error = e.what();
   }
+  o.cpu_seconds = cpu_seconds() - cpu_start;
   o.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   o.polylines = lines.size();
   const StripeStats& s = extractor.stats();
-  std::printf("  %-7s %6.3f s, %d candidates, %d linked, %d polylines%s%s\n",
-              to_string(options.method).data(), o.seconds, s.candidates, s.linked_polylines,
-              o.polylines, o.error.empty() ? "" : "; ", o.error.c_str());
+  std::printf("  %-7s %6.3f s (CPU %.3f s), %d candidates, %d linked, %d polylines%s%s\n",
+              to_string(options.method).data(), o.seconds, o.cpu_seconds, s.candidates,
+              s.linked_polylines, o.polylines, o.error.empty() ? "" : "; ", o.error.c_str());
   return o;
 }
 
@@ -100,7 +113,7 @@ void expect_bounded(const char* what, const cv::Mat& image, StripeMethod method)
   std::printf("%s\n", what);
   const Outcome o = method == StripeMethod::kSteger ? run<StegerExtractor>(image, options)
                                                     : run<ColumnExtractor>(image, options);
-  EXPECT_LT(o.seconds, kMaxSeconds) << what;
+  EXPECT_LT(o.cpu_seconds, kMaxSeconds) << what;
   if (o.error.empty()) {
     EXPECT_EQ(o.polylines, 0) << what;
   } else {
@@ -148,13 +161,15 @@ TEST(Bounds, ThePipelineTurnsACapIntoAnInvalidResult) {
   Pipeline pipeline(trials::rendered_options(FitModel::kEllipse));
   const cv::Mat noise = uniform_noise(CV_8U, 5);
   const auto start = std::chrono::steady_clock::now();
+  const double cpu_start = cpu_seconds();
   const Result r = pipeline.measure_pair(rig.left.camera, rig.right.camera, noise, noise);
+  const double cpu = cpu_seconds() - cpu_start;
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("noise as both cameras: %.3f s, %s\n", seconds, r.reason.c_str());
+  std::printf("noise as both cameras: %.3f s (CPU %.3f s), %s\n", seconds, cpu, r.reason.c_str());
   EXPECT_FALSE(r.valid());
   EXPECT_THAT(r.reason, HasSubstr("max_candidates"));
-  EXPECT_LT(seconds, kMaxSeconds);
+  EXPECT_LT(cpu, kMaxSeconds);
 
   const sim::CylinderScene scene(sim::default_cylinder_scene());
   cv::Mat on[2], off[2];

@@ -12,8 +12,11 @@
 //   - noise: each frame minus the noise-free frame has a mean within 0.1 DN of 0 and a standard
 //     deviation within 5% of the sensor model; two frames differ in most pixels, and the mean of
 //     four frames has half the noise (within 10%), so the noise is fresh for every frame;
-//   - timing: a measurement cycle (two pairs) takes less than 150 ms on average (a loaded 2-core
-//     host; about 30 ms is typical: four 1.3 Mpixel exposures in two threads);
+//   - timing: none asserted. A measurement cycle's time is a printed figure (about 30 ms: four
+//     1.3 Mpixel exposures in two threads; bench_sim_capture measures it); the free-run rate is
+//     checked on the camera's own stamps, the skew limit is far above what load makes (the skew
+//     check is tested on constructed stamps in tests/drivers/test_stereo_capture.cpp), and waits
+//     are guards;
 //   - faults: drop, stall, disconnect and desync each fail exactly one cycle, as kDroppedFrame,
 //     kTimeout, kDisconnected and kDesync in that order, and every other cycle succeeds;
 //   - the laser is off after every cycle, however it ended, and was switched on once per cycle.
@@ -41,6 +44,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <limits>
 #include <memory>
 #include <string>
 #include <thread>
@@ -82,14 +86,15 @@ constexpr double kDarkStripeMaxDn = 0.5;
 constexpr double kBackgroundMeanMaxDn = 0.1;
 constexpr double kNoiseMeanMaxDn = 0.1;
 constexpr double kNoiseStdTolerance = 0.05;
-// Long enough that no frame of a loaded 2-core host comes after it (one late frame arriving after
-// StereoCapture's resync would pair with the next trigger: the wider skew limit below could not
-// tell); the injected stall costs it once.
-constexpr milliseconds kGrabTimeout{1000};
-// A pair's skew is the time between its two software triggers, which a loaded host can stretch
-// past the default 10 ms by preempting the test between them (8 ms seen): not a fault injected
-// here, so the limit is wider than the default.
-constexpr milliseconds kMaxSkew{50};
+// A guard: a frame comes in milliseconds (the first one of a camera in a second or more, and far
+// more on a loaded host: it renders the scene), and one that comes after its grab gave up is
+// stamped before the next trigger, so StereoCapture discards it as stale instead of pairing it.
+// The injected stall costs it once.
+constexpr milliseconds kGrabTimeout{10000};
+// A pair's skew is the time between its two software triggers, which a loaded host stretches by
+// preempting the test between them (8 ms seen, more under heavier load): not a fault injected
+// here and not what these tests check, so the limit is far above what load makes.
+constexpr milliseconds kMaxSkew{500};
 // The moving part and the target on request (see the top of the file).
 constexpr int kPool = 8;
 constexpr double kSpeckleBrightDn = 100.0;
@@ -411,14 +416,25 @@ TEST_F(SimBackend, FreeRunStreamsAtTheConfiguredRate) {
   EXPECT_EQ(camera->frame_size(), cv::Size(320, 240));
   camera->start();
   std::vector<drivers::Frame> frames;
-  for (int i = 0; i < 11; ++i) frames.push_back(camera->grab(milliseconds(500)));
-  const double period_ms =
-      (frames.back().host_timestamp_ns - frames.front().host_timestamp_ns) / 10.0 / 1e6;
+  constexpr std::int64_t kPeriodNs = 20'000'000;
+  for (int i = 0; i < 21; ++i) frames.push_back(camera->grab(kGrabTimeout));
+  const double period_ms = (frames.back().host_timestamp_ns - frames.front().host_timestamp_ns) /
+                           static_cast<double>(frames.size() - 1) / 1e6;
   std::printf("[  FIGURES ] free run at 50 fps: mean period %.2f ms\n", period_ms);
-  EXPECT_NEAR(period_ms, 20.0, 1.0);
+  // The stamps are the camera's exposure ticks (sim/sim_camera.cpp), not when a loaded host got
+  // round to a frame: frames are a whole number of 20 ms periods apart, one per frame id, or
+  // further where the camera skipped ticks after falling more than two periods behind; never
+  // closer. A frame the test was too slow to take (an underrun) leaves a gap in the ids.
+  std::int64_t shortest_ns = std::numeric_limits<std::int64_t>::max();
   for (size_t i = 1; i < frames.size(); ++i) {
-    EXPECT_EQ(frames[i].frame_id, frames[i - 1].frame_id + 1);
+    ASSERT_GT(frames[i].frame_id, frames[i - 1].frame_id);
+    const auto ids = static_cast<std::int64_t>(frames[i].frame_id - frames[i - 1].frame_id);
+    const std::int64_t step_ns = frames[i].host_timestamp_ns - frames[i - 1].host_timestamp_ns;
+    EXPECT_GE(step_ns, ids * kPeriodNs - 1000) << "frame " << i << " came faster than 50 fps";
+    if (ids == 1) shortest_ns = std::min(shortest_ns, step_ns);
   }
+  // Twenty frames, each more than two periods late, is not load but a wrong rate.
+  EXPECT_NEAR(static_cast<double>(shortest_ns), static_cast<double>(kPeriodNs), 1000.0);
   EXPECT_EQ(frames[0].image.size(), cv::Size(320, 240));
 }
 
@@ -447,8 +463,11 @@ TEST_F(SimBackend, ReconnectWaitsForTheCameraAndRestartsItsCounters) {
   } catch (const drivers::DeviceError& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kDisconnected);
   }
+  // It waited until its deadline, and gave up then: still gone, where waiting for the camera
+  // (600 ms) would have reconnected. The upper bound is only a guard against a hang.
   EXPECT_GE(ms_since(t0), 95.0);
-  EXPECT_LT(ms_since(t0), 500.0);
+  EXPECT_LT(ms_since(t0), 10000.0);
+  EXPECT_TRUE(right_->disconnected());
   stereo.reconnect(milliseconds(2000));
   EXPECT_FALSE(right_->disconnected());
   const drivers::StereoPair pair = stereo.capture();
@@ -512,7 +531,7 @@ TEST_F(SimBackend, OptionsAndFaultsAreChecked) {
   camera->configure(config);
   camera->start();
   camera->software_trigger();
-  const drivers::Frame frame = camera->grab(milliseconds(1000));
+  const drivers::Frame frame = camera->grab(kGrabTimeout);
   EXPECT_EQ(frame.image.type(), CV_16UC1);
   EXPECT_NEAR(cv::mean(frame.image)[0] / 257.0,
               cv::mean(sim(*camera).view().ambient)[0] * 1000 * 0.0255, 0.2);

@@ -30,10 +30,13 @@ constexpr double kStripeOverDarkDn = 60.0;  // Lit minus dark where the stripe l
 constexpr double kLitMaxOverDarkMaxDn = 150.0;  // The lit frame's brightest pixel over the dark's.
 constexpr int kStripeMinLines = 200;  // Image rows (or columns) the stripe crosses, at least.
 // Two software triggers back to back are stamped apart by however long the host takes between
-// them: tens of microseconds, but more than the tool's default 10 ms limit when ctest -j loads a
-// two-core host. The tests allow 100 ms (the frame ids and the stale check still pair); one
-// pulse of the sim trigger output stamps both exposures alike, so that test asks for 0.
-constexpr int kMaxSkewUs = 100'000;
+// them: tens of microseconds idle, but more than the tool's default 10 ms limit when ctest -j
+// loads a two-core host (18.5 ms seen), and more again under heavier load. The skew is not what
+// these tests check: they allow 1 s, which no load reaches (the frame ids and the stale check
+// still pair; the skew check itself is tested on constructed stamps in
+// tests/drivers/test_stereo_capture.cpp); one pulse of the sim trigger output stamps both
+// exposures alike, so that test asks for 0.
+constexpr int kMaxSkewUs = 1'000'000;
 const std::string kSoftwareTriggerArgs = " --max-skew-us " + std::to_string(kMaxSkewUs);
 
 const std::string kTool = STATION_BINARY_DIR "/drivers/station-capture";
@@ -53,13 +56,16 @@ class StationCaptureSim : public ::testing::Test {
     }
   }
 
-  // Runs station-capture with `args` (shell words, already quoted where needed).
+  // Runs station-capture with `args` (shell words, already quoted where needed). The frame
+  // timeout is only a guard (10 s instead of the tool's 2 s): a sim frame comes in milliseconds,
+  // but a loaded host can delay the first one, which renders the scene, past 2 s.
   ToolRun station_capture(const std::string& args) {
     const std::string out = dir_.file("stdout.txt");
     const std::string err = dir_.file("stderr.txt");
     ToolRun r;
     r.status = test_support::run_program(
-        {"/bin/sh", "-c", "'" + kTool + "' " + args + " >'" + out + "' 2>'" + err + "'"},
+        {"/bin/sh", "-c",
+         "'" + kTool + "' --timeout-ms 10000 " + args + " >'" + out + "' 2>'" + err + "'"},
         std::chrono::seconds(120));
     r.out = test_support::read_text(out);
     r.err = test_support::read_text(err);

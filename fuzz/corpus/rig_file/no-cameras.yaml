@@ -1,0 +1,3 @@
+format: stationd-sim-rig
+format_version: 1
+id: x

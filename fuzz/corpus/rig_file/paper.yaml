@@ -1,0 +1,77 @@
+%YAML:1.0
+---
+format: stationd-sim-rig
+format_version: 1
+id: paper-rig
+left:
+   image_size: [ 1280, 1024 ]
+   distortion_model: paper
+   camera_matrix: !!opencv-matrix
+      rows: 3
+      cols: 3
+      dt: d
+      data: [ 1.6708614000000000e+03, -2.8913000000000002e+00,
+          6.4586730000000000e+02, 0., 1.6755853000000000e+03,
+          5.0420200000000000e+02, 0., 0., 1. ]
+   distortion_coefficients: !!opencv-matrix
+      rows: 1
+      cols: 2
+      dt: d
+      data: [ -1.3228000000000000e-09, 2.2160000000000002e-09 ]
+   R: !!opencv-matrix
+      rows: 3
+      cols: 3
+      dt: d
+      data: [ 1.3570530582141377e-01, 9.8657762530526572e-01,
+          9.0822129566199700e-02, 5.6328423136412431e-01,
+          -1.4168027080736726e-03, -8.2626198470377055e-01,
+          -8.1504290970993865e-01, 1.6328680876638368e-01,
+          -5.5591588699590688e-01 ]
+   t: !!opencv-matrix
+      rows: 3
+      cols: 1
+      dt: d
+      data: [ -1.3752830000000000e+02, 1.4800700000000001e+01,
+          5.8980449999999996e+02 ]
+   bit_depth: 8
+   exposure_us: 1000.
+   full_well_e: 10000.
+   read_noise_dn: 2.
+   psf_sigma_px: 6.9999999999999996e-01
+   gain: 1.
+right:
+   image_size: [ 1280, 1024 ]
+   distortion_model: paper
+   camera_matrix: !!opencv-matrix
+      rows: 3
+      cols: 3
+      dt: d
+      data: [ 1.6732659000000001e+03, -1.4853000000000001e+00,
+          5.7648050000000001e+02, 0., 1.6782689000000000e+03,
+          5.4263580000000002e+02, 0., 0., 1. ]
+   distortion_coefficients: !!opencv-matrix
+      rows: 1
+      cols: 2
+      dt: d
+      data: [ -2.0814999999999999e-09, 1.7976999999999999e-09 ]
+   R: !!opencv-matrix
+      rows: 3
+      cols: 3
+      dt: d
+      data: [ -1.5401189584733757e-01, 9.7956907543423033e-01,
+          -1.2932425290886379e-01, 5.7740061609961768e-01,
+          -1.6985826023039677e-02, -8.1628427048553276e-01,
+          -8.0180350739148798e-01, -2.0038939135403855e-01,
+          -5.6298776839951603e-01 ]
+   t: !!opencv-matrix
+      rows: 3
+      cols: 1
+      dt: d
+      data: [ -1.2705380000000000e+02, 1.1965800000000000e+01,
+          6.2241120000000001e+02 ]
+   bit_depth: 8
+   exposure_us: 1000.
+   full_well_e: 10000.
+   read_noise_dn: 2.
+   psf_sigma_px: 6.9999999999999996e-01
+   gain: 1.

@@ -1,0 +1,6 @@
+%YAML:1.0
+---
+format: stationd-sim-rig
+...
+--
+-

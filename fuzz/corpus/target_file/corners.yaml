@@ -1,0 +1,23 @@
+%YAML:1.0
+---
+id: paper-two-plane-corners
+feature: corners
+planes:
+   -
+      name: floor
+      origin: [ 0., 0., 0. ]
+      axis_u: [ 0., 1., 0. ]
+      axis_v: [ 1., 0., 0. ]
+      rows: 6
+      columns: 10
+      pitch_mm: 20.
+      first_offset_mm: [ 30., 20. ]
+   -
+      name: wall
+      origin: [ 0., 0., 0. ]
+      axis_u: [ 0., 1., 0. ]
+      axis_v: [ 0., 0., 1. ]
+      rows: 6
+      columns: 10
+      pitch_mm: 20.
+      first_offset_mm: [ 30., 30. ]
