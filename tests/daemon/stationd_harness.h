@@ -37,6 +37,7 @@
 
 #include "tests/support/child_process.h"
 #include "tests/support/files.h"
+#include "tests/support/raw_tcp.h"
 #include "tests/support/run_command.h"
 
 namespace station::daemon::harness {
@@ -46,6 +47,7 @@ using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 using test_support::CommandResult;
 using test_support::describe;
+using test_support::RawTcp;
 using test_support::read_text;
 using test_support::run_command;
 using test_support::shell_quote;

@@ -1,9 +1,5 @@
 // ModbusServer on 127.0.0.1: libmodbus, mbpoll and pymodbus as clients, hostile frames, RTU.
-#include <arpa/inet.h>
 #include <fcntl.h>
-#include <netinet/in.h>
-#include <poll.h>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include <modbus/modbus.h>
@@ -29,12 +25,14 @@
 #include "daemon/plc_link.h"
 #include "daemon/plc_registers.h"
 #include "tests/support/child_process.h"
+#include "tests/support/raw_tcp.h"
 #include "tests/support/run_command.h"
 
 namespace station::daemon {
 namespace {
 
 using namespace std::chrono_literals;
+using test_support::RawTcp;
 using Clock = std::chrono::steady_clock;
 using Bytes = std::vector<std::uint8_t>;
 
@@ -86,63 +84,6 @@ Bytes exception_frame(std::uint16_t tid, std::uint8_t unit, std::uint8_t functio
                       std::uint8_t code) {
   return frame(tid, unit, {static_cast<std::uint8_t>(function | 0x80), code});
 }
-
-// A plain TCP socket, for frames that no Modbus client library would send.
-class RawClient {
- public:
-  explicit RawClient(int port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(static_cast<std::uint16_t>(port));
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-  }
-  ~RawClient() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  RawClient(const RawClient&) = delete;
-  RawClient& operator=(const RawClient&) = delete;
-
-  bool connected() const { return connected_; }
-  bool send(const Bytes& b) {
-    return ::send(fd_, b.data(), b.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(b.size());
-  }
-  // Up to `n` bytes, waiting at most `timeout`; sets closed() if the server closed.
-  Bytes receive(std::size_t n, std::chrono::milliseconds timeout) {
-    Bytes out;
-    const auto deadline = Clock::now() + timeout;
-    while (out.size() < n && !closed_) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      if (left.count() <= 0) break;
-      pollfd p{fd_, POLLIN, 0};
-      if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) break;
-      std::uint8_t buf[512];
-      const ssize_t k = ::recv(fd_, buf, std::min(sizeof buf, n - out.size()), 0);
-      if (k <= 0) {
-        closed_ = true;
-        break;
-      }
-      out.insert(out.end(), buf, buf + k);
-    }
-    return out;
-  }
-  // True once the server has closed the connection, waiting at most `timeout`.
-  bool wait_closed(std::chrono::milliseconds timeout) {
-    const auto deadline = Clock::now() + timeout;
-    while (!closed_ && Clock::now() < deadline) {
-      receive(4096, std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
-    }
-    return closed_;
-  }
-  bool closed() const { return closed_; }
-
- private:
-  int fd_ = -1;
-  bool connected_ = false;
-  bool closed_ = false;
-};
 
 std::string scratch_dir() {
   const std::string dir = ::testing::TempDir() + "/station_modbus_" + std::to_string(getpid());
@@ -358,15 +299,14 @@ TEST_F(ModbusServerTest, UnitIds) {
   EXPECT_EQ(modbus_read_registers(any.get(), 100, 1, &word), 1);
   EXPECT_EQ(word, 0x0081);
   // Unit 0 over TCP: libmodbus clients treat it as a broadcast and expect no reply, so send it raw.
-  RawClient raw(port);
+  RawTcp raw(port);
   ASSERT_TRUE(raw.send(frame(9, 0, {3, 0, 100, 0, 1})));
   EXPECT_EQ(raw.receive(11, 3s), frame(9, 0, {3, 2, 0x00, 0x81}));
 }
 
 TEST_F(ModbusServerTest, BadQuantitiesAndLengthsGetException3) {
   start();
-  RawClient raw(port);
-  ASSERT_TRUE(raw.connected());
+  RawTcp raw(port);
   struct Case {
     const char* what;
     Bytes pdu;
@@ -401,7 +341,7 @@ TEST_F(ModbusServerTest, BadQuantitiesAndLengthsGetException3) {
 
 TEST_F(ModbusServerTest, PipelinedAndSplitRequestsAreAnswered) {
   start();
-  RawClient raw(port);
+  RawTcp raw(port);
   // Two requests in one segment: two replies, in order.
   Bytes two = frame(0x1234, 1, {3, 0, 100, 0, 1});
   const Bytes second = frame(0x1235, 1, {4, 0, 101, 0, 1});
@@ -423,7 +363,7 @@ TEST_F(ModbusServerTest, PipelinedAndSplitRequestsAreAnswered) {
 
 TEST_F(ModbusServerTest, AFunctionCodeInTheExceptionRangeGetsNoAnswer) {
   start();
-  RawClient raw(port);
+  RawTcp raw(port);
   // 0x83 is the form of an exception response to FC 3, not a request; libmodbus alone would
   // answer it with function code 0x03, which reads as a normal FC 3 reply. Sent together with a
   // real request, the first reply on the line must be the real request's, by transaction id.
@@ -450,7 +390,7 @@ TEST_F(ModbusServerTest, MalformedHeadersCloseOnlyThatClient) {
   };
   std::uint16_t word = 0;
   for (const auto& [what, bytes] : headers) {
-    RawClient raw(port);
+    RawTcp raw(port);
     ASSERT_TRUE(raw.send(bytes)) << what;
     EXPECT_TRUE(raw.wait_closed(kGuard)) << what;
     EXPECT_EQ(modbus_read_registers(good.get(), 100, 1, &word), 1) << what;
@@ -468,12 +408,12 @@ TEST_F(ModbusServerTest, GarbageAndTruncatedFramesDoNotHurtTheServer) {
   ASSERT_TRUE(good);
   std::uint16_t word = 0;
   {
-    RawClient raw(port);  // one byte, then gone
+    RawTcp raw(port);  // one byte, then gone
     ASSERT_TRUE(raw.send({0x42}));
   }
   std::mt19937 rng(20240501);
   for (int round = 0; round < 20; ++round) {
-    RawClient raw(port);
+    RawTcp raw(port);
     Bytes junk(1 + rng() % 600);
     for (auto& b : junk) b = static_cast<std::uint8_t>(rng());
     raw.send(junk);  // the server may close first: a short send is fine
@@ -483,7 +423,7 @@ TEST_F(ModbusServerTest, GarbageAndTruncatedFramesDoNotHurtTheServer) {
   // Requests whose sender is gone before the replies: writing to a closed socket must not kill
   // the process (SIGPIPE) or the loop.
   for (int round = 0; round < 20; ++round) {
-    RawClient gone(port);
+    RawTcp gone(port);
     Bytes burst;
     for (std::uint16_t t = 0; t < 10; ++t) {
       const Bytes f = frame(t, 1, {3, 0, 100, 0, 18});
@@ -493,13 +433,13 @@ TEST_F(ModbusServerTest, GarbageAndTruncatedFramesDoNotHurtTheServer) {
   }
   ASSERT_EQ(modbus_read_registers(good.get(), 100, 1, &word), 1);
   // The longest legal request (length 254) whose PDU does not fit its function: exception 3.
-  RawClient big(port);
+  RawTcp big(port);
   Bytes pdu(253, 0);
   pdu[0] = 3;
   ASSERT_TRUE(big.send(frame(77, 1, pdu)));
   EXPECT_EQ(big.receive(9, 3s), exception_frame(77, 1, 3, 3));
   // A header announcing 254 bytes followed by 100: no reply, and the others keep being served.
-  RawClient truncated(port);
+  RawTcp truncated(port);
   Bytes cut = frame(78, 1, pdu);
   cut.resize(100);
   ASSERT_TRUE(truncated.send(cut));
@@ -511,7 +451,7 @@ TEST_F(ModbusServerTest, GarbageAndTruncatedFramesDoNotHurtTheServer) {
 
 TEST_F(ModbusServerTest, HalfAHeaderThenSilenceDoesNotStallOthers) {
   start();
-  RawClient stalled(port);
+  RawTcp stalled(port);
   ASSERT_TRUE(stalled.send({0x00, 0x07, 0x00}));
   auto other = connect_client(port);
   ASSERT_TRUE(other);
@@ -557,8 +497,7 @@ TEST_F(ModbusServerTest, EightClientsAtOnceAndTheNinthIsRefused) {
   EXPECT_EQ(server->stats().clients_accepted, 8u);
 
   // The ninth connects (the kernel accepts it) and is closed at once, without an answer.
-  RawClient ninth(port);
-  ASSERT_TRUE(ninth.connected());
+  RawTcp ninth(port);
   EXPECT_TRUE(ninth.wait_closed(kGuard));
   EXPECT_EQ(server->stats().clients_refused, 1u);
   {
@@ -586,8 +525,8 @@ TEST_F(ModbusServerTest, AFloodOfConnectionsIsRefusedAndServiceGoesOn) {
   ASSERT_TRUE(good);
   constexpr int kFlood = 300;
   {
-    std::vector<std::unique_ptr<RawClient>> flood;
-    for (int i = 0; i < kFlood; ++i) flood.push_back(std::make_unique<RawClient>(port));
+    std::vector<std::unique_ptr<RawTcp>> flood;
+    for (int i = 0; i < kFlood; ++i) flood.push_back(std::make_unique<RawTcp>(port));
     std::uint16_t word = 0;
     EXPECT_EQ(modbus_read_registers(good.get(), 100, 1, &word), 1);
     const auto deadline = Clock::now() + kGuard;
@@ -610,8 +549,7 @@ TEST_F(ModbusServerTest, TheIdleTimeoutClosesASilentClient) {
   auto active = connect_client(port);
   ASSERT_TRUE(active);
   const auto t0 = Clock::now();
-  RawClient silent(port);
-  ASSERT_TRUE(silent.connected());
+  RawTcp silent(port);
   // The active client asks every 20 ms or so until the silent one is closed: its gaps stay far
   // below the idle timeout even when a loaded host delays it, so only the silent one goes.
   std::uint16_t word = 0;
@@ -630,7 +568,7 @@ TEST_F(ModbusServerTest, TheIdleTimeoutClosesASilentClient) {
 
 TEST_F(ModbusServerTest, StopClosesClientsAndStartServesAgain) {
   start();
-  RawClient raw(port);
+  RawTcp raw(port);
   ASSERT_TRUE(raw.send(frame(1, 1, {3, 0, 100, 0, 1})));
   EXPECT_EQ(raw.receive(11, 3s).size(), 11u);
   server->stop();

@@ -408,56 +408,6 @@ TEST(StationdFaultMatrix, ALaserThatCannotBeOpenedAtStartIsFaultFourUntilItOpens
 
 // ---- row 6: 32 clients at once --------------------------------------------------------------
 
-// A raw TCP connection to the Modbus port (as in test_stationd_faults.cpp).
-class RawTcp {
- public:
-  explicit RawTcp(int port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = htons(static_cast<std::uint16_t>(port));
-    if (fd_ < 0 || ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-      throw std::runtime_error("cannot connect to 127.0.0.1:" + std::to_string(port) + ": " +
-                               std::strerror(errno));
-    }
-  }
-  ~RawTcp() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  RawTcp(const RawTcp&) = delete;
-  RawTcp& operator=(const RawTcp&) = delete;
-
-  bool send(const std::vector<std::uint8_t>& bytes) {
-    return ::send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL) ==
-           static_cast<ssize_t>(bytes.size());
-  }
-  // Reads until `want` bytes came, the server closed (closed() then holds), or the timeout.
-  std::vector<std::uint8_t> receive(std::size_t want, std::chrono::milliseconds timeout) {
-    std::vector<std::uint8_t> got;
-    const auto deadline = Clock::now() + timeout;
-    while (got.size() < want && !closed_) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      pollfd p{fd_, POLLIN, 0};
-      if (left.count() <= 0 || ::poll(&p, 1, static_cast<int>(left.count())) <= 0) break;
-      std::uint8_t buf[4096];
-      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-      if (n <= 0) {
-        closed_ = true;
-        break;
-      }
-      got.insert(got.end(), buf, buf + n);
-    }
-    return got;
-  }
-  bool closed() const { return closed_; }
-
- private:
-  int fd_ = -1;
-  bool closed_ = false;
-};
-
 // FC 3 of 100..117 with transaction id `transaction`, unit 1.
 std::vector<std::uint8_t> read_status_request(std::uint16_t transaction) {
   return {static_cast<std::uint8_t>(transaction >> 8),
@@ -564,7 +514,7 @@ TEST(StationdFaultMatrix, SilentConnectionsHoldSlotsUntilTheIdleTimeoutClosesThe
       << s.status()["modbus"].dump();
   {
     RawTcp late(s.port());
-    late.send(read_status_request(1));
+    EXPECT_TRUE(late.send(read_status_request(1)));
     EXPECT_TRUE(late.receive(kStatusReplyBytes, kStepTimeout).empty());
     EXPECT_TRUE(late.closed());
   }

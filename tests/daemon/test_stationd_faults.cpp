@@ -1,9 +1,6 @@
 // stationd against what goes wrong on a line: writes outside the control block, many clients,
 // a PLC that vanishes mid-handshake, garbage on the Modbus port, a camera that disconnects and a
 // station without a (valid) calibration.
-#include <netinet/in.h>
-#include <poll.h>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -27,58 +24,6 @@ using ::testing::ContainsRegex;
 using ::testing::HasSubstr;
 
 constexpr int kIllegalFunction = 1, kIllegalDataAddress = 2, kGatewayTarget = 11;
-
-// A raw TCP connection to the Modbus port, for what no Modbus client would send.
-class RawTcp {
- public:
-  explicit RawTcp(int port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = htons(static_cast<std::uint16_t>(port));
-    if (fd_ < 0 || ::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-      throw std::runtime_error("cannot connect to 127.0.0.1:" + std::to_string(port) + ": " +
-                               std::strerror(errno));
-    }
-  }
-  ~RawTcp() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  RawTcp(const RawTcp&) = delete;
-  RawTcp& operator=(const RawTcp&) = delete;
-
-  void send(const std::vector<std::uint8_t>& bytes) {
-    ASSERT_EQ(::send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL),
-              static_cast<ssize_t>(bytes.size()));
-  }
-  void shutdown_write() { ::shutdown(fd_, SHUT_WR); }
-
-  // Reads until `want` bytes came, the server closed (closed() then holds), or the timeout.
-  std::vector<std::uint8_t> receive(std::size_t want, std::chrono::milliseconds timeout) {
-    std::vector<std::uint8_t> got;
-    const auto deadline = Clock::now() + timeout;
-    while (got.size() < want && !closed_) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      pollfd p{fd_, POLLIN, 0};
-      if (left.count() <= 0 || ::poll(&p, 1, static_cast<int>(left.count())) <= 0) break;
-      std::uint8_t buf[4096];
-      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-      if (n <= 0) {
-        closed_ = true;  // EOF, or a reset: dropped either way
-        break;
-      }
-      got.insert(got.end(), buf, buf + n);
-    }
-    return got;
-  }
-  bool closed() const { return closed_; }
-
- private:
-  int fd_ = -1;
-  bool closed_ = false;
-};
 
 // An MBAP header and PDU: transaction id, protocol id 0, the length, unit 1.
 std::vector<std::uint8_t> adu(std::uint16_t transaction, const std::vector<std::uint8_t>& pdu,
@@ -279,7 +224,7 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
   const auto closes_without_reply = [&](const std::vector<std::uint8_t>& bytes,
                                         const std::string& what) {
     RawTcp c(s.port());
-    c.send(bytes);
+    EXPECT_TRUE(c.send(bytes));
     const auto reply = c.receive(1, kStepTimeout);
     EXPECT_TRUE(reply.empty()) << what << ": " << reply.size() << " bytes came back";
     EXPECT_TRUE(c.closed()) << what << ": the connection stayed open";
@@ -295,7 +240,7 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
       std::vector<std::uint8_t> bytes(std::uniform_int_distribution<std::size_t>(1, 300)(random));
       for (auto& b : bytes) b = static_cast<std::uint8_t>(random());
       RawTcp c(s.port());
-      c.send(bytes);
+      EXPECT_TRUE(c.send(bytes));
       c.shutdown_write();
       c.receive(1 << 20, kStepTimeout);
       EXPECT_TRUE(c.closed()) << "random bytes, round " << rounds << ", burst " << i;
@@ -303,12 +248,12 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
     // Half a header, then gone.
     {
       RawTcp c(s.port());
-      c.send({0x00, 0x01, 0x00});
+      EXPECT_TRUE(c.send({0x00, 0x01, 0x00}));
     }
     // A header promising more than comes, then gone.
     {
       RawTcp c(s.port());
-      c.send({0x00, 0x02, 0x00, 0x00, 0x00, 0x06, 0x01, 0x03});
+      EXPECT_TRUE(c.send({0x00, 0x02, 0x00, 0x00, 0x00, 0x06, 0x01, 0x03}));
     }
     closes_without_reply({0x00, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01}, "length 0");
     closes_without_reply({0x00, 0x04, 0x00, 0x00, 0xEA, 0x60, 0x01, 0x03, 0x00, 0x64, 0x00, 0x12},
@@ -323,7 +268,7 @@ TEST(StationdFaults, GarbageFramesWhileAnotherPlcKeepsCycling) {
       const auto good = adu(8, kReadStatusPdu);
       both.insert(both.end(), wrong_unit.begin(), wrong_unit.end());
       both.insert(both.end(), good.begin(), good.end());  // three requests in one segment
-      c.send(both);
+      EXPECT_TRUE(c.send(both));
       const auto reply = c.receive(9 + 9 + 9 + 36, kStepTimeout);
       ASSERT_EQ(reply.size(), 9u + 9u + 9u + 36u) << "round " << rounds;
       EXPECT_EQ(reply[1], 6);
