@@ -554,6 +554,38 @@ drivers::CameraStatistics since(const drivers::CameraStatistics& now,
   return d;
 }
 
+// Whether a dropped frame under the relays' packet loss was lost to the host instead: its
+// sockets overflowed since the judge was made, or more packets never came since the last frame
+// judged than resends may ask for (counted from that frame, so that one such frame does not
+// excuse the next). Such a frame is repeated and counted; any other dropped frame fails.
+class HostLossJudge {
+ public:
+  HostLossJudge(const drivers::Camera& left, const drivers::Camera& right)
+      : left_(left),
+        right_(right),
+        left_before_(left.statistics()),
+        right_before_(right.statistics()),
+        host_drops_before_(host_udp_drops()) {}
+
+  bool not_the_relays_loss() {
+    if (host_udp_drops() > host_drops_before_) return true;
+    const std::uint64_t missing = since(left_.statistics(), left_before_).missing_packets +
+                                  since(right_.statistics(), right_before_).missing_packets;
+    const bool cut_short = missing - missing_judged_ > kResendablePackets;
+    missing_judged_ = missing;
+    return cut_short;
+  }
+  // Datagrams the host's sockets dropped since the judge was made.
+  std::uint64_t host_drops() const { return host_udp_drops() - host_drops_before_; }
+
+ private:
+  const drivers::Camera& left_;
+  const drivers::Camera& right_;
+  const drivers::CameraStatistics left_before_, right_before_;
+  const std::uint64_t host_drops_before_;
+  std::uint64_t missing_judged_ = 0;
+};
+
 GvRelayStatistics since(const GvRelayStatistics& now, const GvRelayStatistics& before) {
   GvRelayStatistics d;
   d.gvcp_commands = now.gvcp_commands - before.gvcp_commands;
@@ -579,19 +611,7 @@ TEST_F(FakeGv, PacketResendCompletesEveryFrameAtOnePercentLoss) {
                                              servers().right->relay_statistics()};
   constexpr int kTriggers = 60;
   int good = 0, slips = 0, mismatches = 0, host_lost = 0;
-  const std::uint64_t host_drops_before = host_udp_drops();
-  // Loss that is not the relays': the host's socket overflows, or more packets never received
-  // than resends may ask for.
-  std::uint64_t missing_judged = 0;
-  const auto not_the_relays_loss = [&] {
-    if (host_udp_drops() > host_drops_before) return true;
-    // Counted from the last frame judged, so that one such frame does not excuse the next.
-    const std::uint64_t missing = since(left->statistics(), left_before).missing_packets +
-                                  since(right->statistics(), right_before).missing_packets;
-    const bool cut_short = missing - missing_judged > kResendablePackets;
-    missing_judged = missing;
-    return cut_short;
-  };
+  HostLossJudge judge(*left, *right);
   const auto t0 = Clock::now();
   for (int i = 0; i < kTriggers; ++i) {
     try {
@@ -603,7 +623,7 @@ TEST_F(FakeGv, PacketResendCompletesEveryFrameAtOnePercentLoss) {
       // A frame that never got hundreds of its packets (876 seen under stress-ng), or lost them
       // while this namespace's sockets overflowed, lost them to the load, not to the 1% the
       // relays make: it is repeated and counted. Without that evidence a dropped frame fails.
-      if (e.kind() == ErrorKind::kDroppedFrame && not_the_relays_loss()) {
+      if (e.kind() == ErrorKind::kDroppedFrame && judge.not_the_relays_loss()) {
         ASSERT_LE(++host_lost, kMaxHostLostFrames) << e.what();
         continue;
       }
@@ -633,8 +653,7 @@ TEST_F(FakeGv, PacketResendCompletesEveryFrameAtOnePercentLoss) {
         100.0 * r.resent_packets / packets,
         static_cast<double>(r.resent_packets) / std::max<std::uint64_t>(cams[k].completed, 1),
         (unsigned long long)r.unavailable_packets, (unsigned long long)cams[k].resent_packets, good,
-        seconds, slips, host_lost,
-        static_cast<unsigned long long>(host_udp_drops() - host_drops_before));
+        seconds, slips, host_lost, static_cast<unsigned long long>(judge.host_drops()));
     EXPECT_LE(cams[k].failed, static_cast<std::uint64_t>(host_lost)) << "camera " << k;
     EXPECT_EQ(cams[k].timeouts, 0u) << "camera " << k;
     EXPECT_GE(cams[k].completed, static_cast<std::uint64_t>(kTriggers)) << "camera " << k;
@@ -740,18 +759,7 @@ TEST_F(FakeGv, MeasurementFromGigeFramesEqualsMeasurementFromFiles) {
     s->set_gvsp_lost_ratio(kResendLossRatio);
   }
   const auto left_before = left->statistics();
-  const auto right_before = right->statistics();
-  const std::uint64_t host_drops_before = host_udp_drops();
-  std::uint64_t missing_judged = 0;
-  const auto not_the_relays_loss = [&] {
-    if (host_udp_drops() > host_drops_before) return true;
-    // Counted from the last frame judged, so that one such frame does not excuse the next.
-    const std::uint64_t missing = since(left->statistics(), left_before).missing_packets +
-                                  since(right->statistics(), right_before).missing_packets;
-    const bool cut_short = missing - missing_judged > kResendablePackets;
-    missing_judged = missing;
-    return cut_short;
-  };
+  HostLossJudge judge(*left, *right);
   drivers::MeasurementFrames frames;
   for (int attempt = 0, host_lost = 0;; ++attempt) {
     try {
@@ -760,7 +768,7 @@ TEST_F(FakeGv, MeasurementFromGigeFramesEqualsMeasurementFromFiles) {
     } catch (const drivers::DeviceError& e) {
       // As in PacketResendCompletesEveryFrameAtOnePercentLoss: only the host's own loss may
       // cost a frame.
-      if (e.kind() == ErrorKind::kDroppedFrame && not_the_relays_loss()) {
+      if (e.kind() == ErrorKind::kDroppedFrame && judge.not_the_relays_loss()) {
         ASSERT_LE(++host_lost, kMaxHostLostFrames) << e.what();
         --attempt;
         continue;
