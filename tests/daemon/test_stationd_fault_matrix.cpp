@@ -274,45 +274,48 @@ class PrivateTmpfs {
 
 // ---- rows 2 and 3: frame timeouts and stereo desyncs --------------------------------------
 
+// A station whose left camera meets `fault` (a sim camera fault, docs/simulator.md) at frame 20
+// and at frames 40 to `last`, cycled through it by a PLC: one capture fault `code`, cleared, and
+// at least ten failed attempts in the log (`per_attempt`), then `fault_line`. cameras.max_skew_us
+// is wide, so that only the injected faults fail a capture on a loaded machine (a pair 10 ms
+// apart is a desync under the default limit).
+void cycle_through_injected_faults(const std::string& fault, int last,
+                                   std::vector<std::string> sets, std::uint16_t code,
+                                   const std::string& per_attempt, const std::string& fault_line) {
+  TempDir dir;
+  std::string faults = fault + "@20";
+  for (int frame = 40; frame <= last; ++frame) faults += "," + fault + "@" + std::to_string(frame);
+  sets.push_back("cameras.left_options.faults=" + faults);
+  sets.push_back("cameras.max_skew_us=2000000");
+  sets.push_back("measure.profiles=1");
+  Stationd s(dir, sets);
+  ASSERT_TRUE(s.start_and_wait());
+  ASSERT_TRUE(s.calibrate());
+  FaultPlc plc(s);
+  expect_one_capture_fault(s, plc, cycle_through_a_fault(plc, 60), code);
+  const std::string log = s.log();
+  EXPECT_GE(count_of(log, per_attempt), 10u) << log;
+  EXPECT_THAT(log, HasSubstr(fault_line));
+}
+
 // One frame that never arrives (stall@20) costs one retry and the measurement is good. Nine in a
 // row (stall@40..48) fail three measurements of three attempts each: they are published as
 // invalid, and the station goes to fault 2 (camera-timeout) without trigger ready, which holds
 // until the PLC clears it; then the next measurements are good, and the ids have no gap.
-// cameras.max_skew_us is wide, so that only the injected faults fail a capture on a loaded
-// machine (a pair 10 ms apart is a desync under the default limit).
 TEST(StationdFaultMatrix, FrameTimeoutsAreRetriedThenFaultTwoHoldsUntilCleared) {
-  TempDir dir;
-  std::string faults = "stall@20";
-  for (int frame = 40; frame <= 48; ++frame) faults += ",stall@" + std::to_string(frame);
-  Stationd s(dir, {"cameras.left_options.faults=" + faults, "cameras.grab_timeout_ms=1000",
-                   "cameras.max_skew_us=2000000", "measure.profiles=1"});
-  ASSERT_TRUE(s.start_and_wait());
-  ASSERT_TRUE(s.calibrate());
-  FaultPlc plc(s);
-  expect_one_capture_fault(s, plc, cycle_through_a_fault(plc, 60), kFaultCameraTimeout);
   // One attempt per stalled frame: the single one retried, the nine in three measurements.
-  const std::string log = s.log();
-  EXPECT_GE(count_of(log, "no frame within 1000 ms"), 10u) << log;
-  EXPECT_THAT(log, HasSubstr("fault camera-timeout (code 2): 3 measurements in a row"));
+  cycle_through_injected_faults("stall", 48, {"cameras.grab_timeout_ms=1000"}, kFaultCameraTimeout,
+                                "no frame within 1000 ms",
+                                "fault camera-timeout (code 2): 3 measurements in a row");
 }
 
 // The same with the left camera's frame counter skipping ids (desync@20, desync@40..58): each
 // failed attempt meets two skips (the pair and the resynchronisation), so the nineteen fail
-// three measurements of three attempts and end in fault 3 (capture-desync). cameras.max_skew_us
-// is wide, so that only the injected desyncs count on a loaded machine.
+// three measurements of three attempts and end in fault 3 (capture-desync).
 TEST(StationdFaultMatrix, StereoDesyncsAreRetriedThenFaultThreeHoldsUntilCleared) {
-  TempDir dir;
-  std::string faults = "desync@20";
-  for (int frame = 40; frame <= 58; ++frame) faults += ",desync@" + std::to_string(frame);
-  Stationd s(dir, {"cameras.left_options.faults=" + faults, "cameras.max_skew_us=2000000",
-                   "measure.profiles=1"});
-  ASSERT_TRUE(s.start_and_wait());
-  ASSERT_TRUE(s.calibrate());
-  FaultPlc plc(s);
-  expect_one_capture_fault(s, plc, cycle_through_a_fault(plc, 60), kFaultCaptureDesync);
-  const std::string log = s.log();
-  EXPECT_GE(count_of(log, "are not from the same trigger"), 10u) << log;
-  EXPECT_THAT(log, HasSubstr("fault capture-desync (code 3): 3 measurements in a row"));
+  cycle_through_injected_faults("desync", 58, {}, kFaultCaptureDesync,
+                                "are not from the same trigger",
+                                "fault capture-desync (code 3): 3 measurements in a row");
 }
 
 // ---- row 4: the laser ----------------------------------------------------------------------
