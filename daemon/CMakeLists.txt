@@ -33,7 +33,7 @@ target_link_libraries(station_daemon_plc
   PRIVATE PkgConfig::MODBUS)
 
 # The service's plumbing: control socket (server and client), sd_notify, logging.
-add_library(station_daemon_service control_socket.cpp notify.cpp log.cpp)
+add_library(station_daemon_service control_socket.cpp control_request.cpp notify.cpp log.cpp)
 target_link_libraries(station_daemon_service
   PUBLIC station::options nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE PkgConfig::SYSTEMD)

@@ -3,7 +3,9 @@
 #include <chrono>
 #include <string>
 #include <utility>
+#include <variant>
 
+#include "daemon/control_request.h"
 #include "daemon/log.h"
 #include "daemon/station.h"
 #include "daemon/station_util.h"
@@ -81,25 +83,17 @@ json Station::submit(Job job, std::chrono::seconds timeout) {
 }
 
 json Station::handle_control(const json& request, const PeerCredentials& peer) {
-  if (!request.is_object() || !request.contains("command") || !request["command"].is_string()) {
-    return error_reply(
-        "a request is a JSON object with a \"command\" string: status, measure, calibrate, "
-        "snapshot or reload");
-  }
-  const std::string command = request["command"].get<std::string>();
-  if (command == "status") return ok_reply(status_json());
+  const auto checked = check_control_request(request);
+  if (const auto* problem = std::get_if<std::string>(&checked)) return error_reply(*problem);
+  const ControlRequest& r = std::get<ControlRequest>(checked);
+  if (r.command == ControlCommand::kStatus) return ok_reply(status_json());
   const std::string who = "uid " + std::to_string(peer.uid) + " pid " + std::to_string(peer.pid);
-  if (command == "measure") {
+  if (r.command == ControlCommand::kMeasure) {
     Job job;
     job.kind = JobKind::kMeasure;
     job.source = "stationctl";
-    if (request.contains("part_id")) {
-      if (!request["part_id"].is_string() || request["part_id"].get<std::string>().size() > 64) {
-        return error_reply("part_id must be a string of at most 64 characters");
-      }
-      job.part_id = request["part_id"].get<std::string>();
-      job.part_number = part_number(job.part_id);
-    }
+    job.part_id = r.part_id;
+    job.part_number = part_number(job.part_id);
     log(Priority::kNotice, "control: measure (part '" + job.part_id + "') from " + who);
     return submit(std::move(job), std::chrono::seconds(120));
   }
@@ -108,29 +102,25 @@ json Station::handle_control(const json& request, const PeerCredentials& peer) {
     Job job;
     job.kind = kind;
     job.source = "stationctl";
-    job.args = request;
+    job.args = r.args;
     log(Priority::kNotice, "control: " + what + " from " + who);
     return submit(std::move(job), timeout);
   };
-  for (const char* key : {"dry_run", "force"}) {
-    if (request.contains(key) && !request[key].is_boolean()) {
-      return error_reply(std::string(key) + " must be true or false");
-    }
+  switch (r.command) {
+    case ControlCommand::kCalibrate:
+      return queue(JobKind::kCalibrate,
+                   std::string("calibrate") + (r.args.value("dry_run", false) ? " --dry-run" : "") +
+                       (r.args.value("force", false) ? " --force" : ""),
+                   std::chrono::seconds(600));
+    case ControlCommand::kSnapshot:
+      return queue(JobKind::kSnapshot, "snapshot", std::chrono::seconds(120));
+    case ControlCommand::kReload:
+      return queue(JobKind::kReload, "reload", std::chrono::seconds(120));
+    case ControlCommand::kStatus:
+    case ControlCommand::kMeasure:
+      break;  // answered above
   }
-  if (request.contains("dir") && !request["dir"].is_string()) {
-    return error_reply("dir must be a string: the directory stationd writes the frames into");
-  }
-  if (command == "calibrate") {
-    return queue(JobKind::kCalibrate,
-                 std::string("calibrate") + (request.value("dry_run", false) ? " --dry-run" : "") +
-                     (request.value("force", false) ? " --force" : ""),
-                 std::chrono::seconds(600));
-  }
-  if (command == "snapshot")
-    return queue(JobKind::kSnapshot, "snapshot", std::chrono::seconds(120));
-  if (command == "reload") return queue(JobKind::kReload, "reload", std::chrono::seconds(120));
-  return error_reply("unknown command '" + command +
-                     "'; known: status, measure, calibrate, snapshot, reload");
+  return error_reply("internal error: control command not dispatched");
 }
 
 }  // namespace station::daemon

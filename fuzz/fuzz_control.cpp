@@ -1,6 +1,6 @@
 // Fuzz target: the control socket's request lines, daemon::answer_control_line, which
-// ControlServer calls for every line a client sends, with a handler that checks requests as
-// Station::handle_control does (daemon/station_control.cpp) but queues nothing.
+// ControlServer calls for every line a client sends, with a handler that checks requests with
+// the station's check_control_request (daemon/control_request.h) but queues nothing.
 //
 // Input: the bytes a client sends on one connection. They are cut into lines as
 // ControlServer's reader does: at each '\n', a rest longer than the line limit is refused, and a
@@ -10,9 +10,11 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <variant>
 
 #include <nlohmann/json.hpp>
 
+#include "daemon/control_request.h"
 #include "daemon/control_socket.h"
 #include "fuzz/fuzz_support.h"
 
@@ -27,30 +29,20 @@ constexpr std::size_t kMaxLineBytes = 512;
 
 json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
-// The checks of Station::handle_control, in its order; an accepted request is echoed back, so
-// that what the client sent is encoded into a reply as the station's status and errors are.
+// The station's own checks (check_control_request, which Station::handle_control applies); an
+// accepted request is echoed back, so that what the client sent is encoded into a reply as the
+// station's status and errors are. A "throw" command makes the handler fail: the server must
+// turn the exception into a reply.
 json handle(const json& request, const PeerCredentials& peer) {
-  if (!request.is_object() || !request.contains("command") || !request["command"].is_string())
-    return error_reply("a request is a JSON object with a \"command\" string");
-  const std::string command = request["command"].get<std::string>();
-  if (command == "status") return {{"ok", true}, {"uid", peer.uid}};
-  if (command == "measure") {
-    if (request.contains("part_id") &&
-        (!request["part_id"].is_string() || request["part_id"].get<std::string>().size() > 64))
-      return error_reply("part_id must be a string of at most 64 characters");
-    return {{"ok", true}, {"part_id", request.value("part_id", std::string())}};
+  if (request.is_object() && request.value("command", json()) == "throw") {
+    throw std::runtime_error("refused: " + request.dump());
   }
-  for (const char* key : {"dry_run", "force"}) {
-    if (request.contains(key) && !request[key].is_boolean())
-      return error_reply(std::string(key) + " must be true or false");
-  }
-  if (request.contains("dir") && !request["dir"].is_string())
-    return error_reply("dir must be a string");
-  if (command == "calibrate" || command == "snapshot" || command == "reload")
-    return {{"ok", true}, {"request", request}};
-  // A handler that fails: the server must turn the exception into a reply.
-  if (command == "throw") throw std::runtime_error("refused: " + request.dump());
-  return error_reply("unknown command '" + command + "'");
+  const auto checked = station::daemon::check_control_request(request);
+  if (const auto* problem = std::get_if<std::string>(&checked)) return error_reply(*problem);
+  const station::daemon::ControlRequest& r = std::get<station::daemon::ControlRequest>(checked);
+  if (r.command == station::daemon::ControlCommand::kStatus)
+    return {{"ok", true}, {"uid", peer.uid}};
+  return {{"ok", true}, {"part_id", r.part_id}, {"request", r.args}};
 }
 
 // One reply line: a JSON object with a boolean "ok", then '\n' and nothing more.
