@@ -31,6 +31,13 @@ if(STATION_SANITIZE)
   target_compile_options(station_options INTERFACE -fsanitize=address,undefined
                          -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(station_options INTERFACE -fsanitize=address,undefined)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    # Clang's front end puts UBSan's checks (object-size, alignment, null) into every one of
+    # Eigen's one-line functions, which then look too big to the inliner: the simulator's ray
+    # tracer ran 27 times slower than in the GCC tree, with every 3-vector operation a call. A
+    # higher threshold inlines them, checks and all (5 times slower, compile times about the same).
+    target_compile_options(station_options INTERFACE -mllvm -inline-threshold=3000)
+  endif()
 endif()
 if(STATION_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")

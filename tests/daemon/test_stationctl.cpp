@@ -247,21 +247,28 @@ TEST_F(Stationctl, TermsOptions) {
 TEST_F(Stationctl, TextReportAndOutlierNote) {
   const calib::StereoRig rig = calib::paper_rig();
   calib::Point3List world = target();
-  std::string csv = write_points("outlier.csv", {&rig.left, &rig.right}, world, kNoisePx, 7);
-  // Move point 17 (file line 19: header on line 1) by 5 px in the left image.
+  std::string csv = write_points("outlier.csv", {&rig.left, &rig.right}, world);
+  // Noise of kNoisePx standard deviation but bounded (uniform): a Gaussian sample past 3 sigma
+  // would be a second, natural outlier, and whether one lands just above or just below the line
+  // depends on the compiler's rounding (seen between the GCC and the Clang tree). Then point 17
+  // (file line 19: header on line 1) moved by 5 px in the left image.
   std::vector<std::string> lines;
   {
     std::ifstream in(csv);
     for (std::string l; std::getline(in, l);) lines.push_back(l);
   }
-  {
-    std::istringstream row(lines[18]);
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> noise(-std::sqrt(3.0) * kNoisePx,
+                                               std::sqrt(3.0) * kNoisePx);
+  for (std::size_t i = 1; i < lines.size(); ++i) {
+    std::istringstream row(lines[i]);
     std::vector<double> v;
     for (std::string f; std::getline(row, f, ',');) v.push_back(std::stod(f));
-    v[3] += 5.0;
+    for (std::size_t k = 3; k < v.size(); ++k) v[k] += noise(rng);
+    if (i == 18) v[3] += 5.0;
     std::string s;
     for (double x : v) s += (s.empty() ? "" : ",") + number(x);
-    lines[18] = s;
+    lines[i] = s;
   }
   std::string text;
   for (const auto& l : lines) text += l + "\n";

@@ -41,6 +41,11 @@ ChildResult run_child(const std::function<void()>& body) {
   const pid_t pid = fork();
   if (pid == 0) {
     close(fds[0]);
+    // The safety hooks leave a signal that already has a handler to that handler (see
+    // drivers/laser_safety.h). A sanitizer's runtime installs its own for the crash signals (the
+    // sanitizer tree of docs/testing.md): the child starts from the defaults, as a program
+    // without handlers of its own does.
+    for (int signo : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) ::signal(signo, SIG_DFL);
     // On the heap and never freed, like a laser on the stack of a function that calls exit():
     // no destructor runs, only the safety hooks.
     auto* write_fd = new int(fds[1]);
