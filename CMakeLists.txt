@@ -31,13 +31,26 @@ if(STATION_SANITIZE)
   target_compile_options(station_options INTERFACE -fsanitize=address,undefined
                          -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(station_options INTERFACE -fsanitize=address,undefined)
-  if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
-    # Clang's front end puts UBSan's checks (object-size, alignment, null) into every one of
-    # Eigen's one-line functions, which then look too big to the inliner: the simulator's ray
-    # tracer ran 27 times slower than in the GCC tree, with every 3-vector operation a call. A
-    # higher threshold inlines them, checks and all (5 times slower, compile times about the same).
-    target_compile_options(station_options INTERFACE -mllvm -inline-threshold=3000)
-  endif()
+endif()
+# Options for the numerical libraries only (calib, measure, sim, drivers, tests/support), not for
+# the programs' and tests' own files.
+add_library(station_numeric_options INTERFACE)
+add_library(station::numeric_options ALIAS station_numeric_options)
+if(STATION_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  # Clang's front end puts UBSan's checks (object-size, alignment, null) into every one of
+  # Eigen's one-line functions, which then look too big to the inliner: the simulator's ray
+  # tracer ran 27 times slower than in the GCC tree, with every 3-vector operation a call. A
+  # higher threshold inlines them, checks and all (5 times slower instead of 27). Only where the
+  # numbers are computed: on a test file with GoogleTest's macros it nearly triples the compile
+  # time and buys nothing (docs/testing.md, "The sanitizer tree").
+  target_compile_options(station_numeric_options INTERFACE -mllvm -inline-threshold=3000)
+endif()
+# LLVM's linker where it is installed: GNU ld spends seconds on each test program's debug
+# information, lld a fraction of that (docs/testing.md, "CI's time").
+include(CheckLinkerFlag)
+check_linker_flag(CXX -fuse-ld=lld STATION_HAVE_LLD)
+if(STATION_HAVE_LLD)
+  target_link_options(station_options INTERFACE -fuse-ld=lld)
 endif()
 if(STATION_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")

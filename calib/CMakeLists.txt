@@ -29,5 +29,5 @@ add_library(station_calib
 add_library(station::calib ALIAS station_calib)
 target_link_libraries(station_calib
   PUBLIC station::options Eigen3::Eigen Ceres::ceres opencv_core
-  PRIVATE opencv_calib3d opencv_imgproc opencv_imgcodecs
+  PRIVATE station::numeric_options opencv_calib3d opencv_imgproc opencv_imgcodecs
 )

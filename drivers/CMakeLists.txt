@@ -13,7 +13,8 @@ add_library(station_drivers
   stereo_capture.cpp
 )
 add_library(station::drivers ALIAS station_drivers)
-target_link_libraries(station_drivers PUBLIC station::options opencv_core)
+target_link_libraries(station_drivers PUBLIC station::options opencv_core
+                      PRIVATE station::numeric_options)
 
 find_package(PkgConfig REQUIRED)
 find_package(Threads REQUIRED)

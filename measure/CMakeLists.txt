@@ -27,7 +27,8 @@ add_library(station::measure ALIAS station_measure)
 target_link_libraries(station_measure
   PUBLIC station::calib station::options opencv_core opencv_imgproc Ceres::ceres
          nlohmann_json::nlohmann_json
-  PRIVATE Threads::Threads  # the pipeline's stripe thread (stripe_threads = 2)
+  PRIVATE station::numeric_options
+          Threads::Threads  # the pipeline's stripe thread (stripe_threads = 2)
 )
 
 # The image loops of the stripe stage are written for the vectoriser (and cloned for AVX2 at run

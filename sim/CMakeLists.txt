@@ -22,12 +22,12 @@ add_library(station::sim ALIAS station_sim)
 find_package(Threads REQUIRED)
 target_link_libraries(station_sim
   PUBLIC station::calib station::drivers opencv_core opencv_imgproc nlohmann_json::nlohmann_json
-  PRIVATE opencv_imgcodecs Threads::Threads
+  PRIVATE station::numeric_options opencv_imgcodecs Threads::Threads
 )
 
 # The sim backend's registrar (drivers/registry.h), linked whole through station::backends.
 add_library(station_sim_backend OBJECT sim_backend.cpp)
-target_link_libraries(station_sim_backend PUBLIC station_sim)
+target_link_libraries(station_sim_backend PUBLIC station_sim PRIVATE station::numeric_options)
 
 add_executable(station-sim station_sim_main.cpp)
 target_link_libraries(station-sim PRIVATE station::sim CLI11::CLI11)
