@@ -10,6 +10,10 @@
 //   software_version: "0.1.0"          STATION_VERSION when the data's field is empty
 //   created: "2026-12-12T12:00:00Z"    UTC ISO 8601, the time of the save when the field is empty
 //   target_id: paper-two-plane-dots    a string, may be empty
+//   world_frame: right-handed          or left-handed; optional, a file without it is right-handed
+//   world_mirror_axis: z               with left-handed only (and then required): x, y or z, the
+//                                      axis negated; R, t and the rig map the user's frame with
+//                                      that axis negated, so that every R stays a rotation
 //   camera_names: [ left, right ]      one name (any key-like name, e.g. camera) or left and right
 //   left:                              one map per camera, keyed by its name
 //      image_size: [ 1280, 1024 ]      the camera's YAML form (calib/camera_yaml.h), with the
@@ -89,9 +93,9 @@ using Values = YamlChecker::Values;
 
 // Keys of the top level, which a camera name must not shadow.
 const std::set<std::string>& reserved_keys() {
-  static const std::set<std::string> keys = {"format",  "format_version", "software_version",
-                                             "created", "target_id",      "camera_names",
-                                             "rig"};
+  static const std::set<std::string> keys = {
+      "format",      "format_version",    "software_version", "created", "target_id",
+      "world_frame", "world_mirror_axis", "camera_names",     "rig"};
   return keys;
 }
 
@@ -227,6 +231,10 @@ void check_rig_consistency(const Checker& c, const Camera& left, const Camera& r
 }
 
 void validate_data(const Checker& c, const CalibrationData& d) {
+  if (d.world_frame.mirrored_axis < 0 || d.world_frame.mirrored_axis > 2) {
+    c.fail("world_mirror_axis",
+           "expected x, y or z, got axis " + std::to_string(d.world_frame.mirrored_axis));
+  }
   const std::size_t n = d.cameras.size();
   if (n != 1 && n != 2) {
     c.fail("camera_names",
@@ -298,6 +306,42 @@ RigGeometry parse_rig(const Checker& c, const cv::FileNode& node, double* epipol
   return g;
 }
 
+// world_frame and world_mirror_axis, both optional in a right-handed file.
+void parse_world_frame(const Checker& c, const cv::FileNode& root, WorldFrame* frame) {
+  if (!root["world_frame"].isNone()) {
+    const std::string name = c.read_string(root, "", "world_frame");
+    const auto handedness = parse_handedness(name);
+    if (!handedness) {
+      c.fail("world_frame", "expected right-handed or left-handed, got \"" + name + "\"",
+             "write right-handed (or leave the field out) for a frame as calibrated, "
+             "left-handed for one calibrated in its mirror, or " +
+                 std::string(kRecalibrate));
+    }
+    frame->handedness = *handedness;
+  }
+  const bool has_axis = !root["world_mirror_axis"].isNone();
+  if (!frame->left_handed()) {
+    if (has_axis) {
+      c.fail("world_mirror_axis", "present, but the world frame is right-handed and has no mirror",
+             "remove world_mirror_axis, or set world_frame: left-handed if the calibration was "
+             "made in the mirror, or " +
+                 std::string(kRecalibrate));
+    }
+    return;
+  }
+  if (!has_axis) {
+    c.fail("world_mirror_axis",
+           "missing: a left-handed world frame needs the axis its mirror negates",
+           "add world_mirror_axis: x, y or z as it was saved, or " + std::string(kRecalibrate));
+  }
+  const std::string axis = c.read_string(root, "", "world_mirror_axis");
+  const auto index = parse_axis_name(axis);
+  if (!index) {
+    c.fail("world_mirror_axis", "expected x, y or z, got \"" + axis + "\"");
+  }
+  frame->mirrored_axis = *index;
+}
+
 CalibrationData parse_calibration(const std::string& text, const std::string& path) {
   const Checker c(path, kFixField, kAddField);
   const std::string not_yaml_fix =
@@ -354,6 +398,7 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
   d.software_version = c.read_string(root, "", "software_version");
   d.created = c.read_string(root, "", "created");
   d.target_id = c.read_string(root, "", "target_id");
+  parse_world_frame(c, root, &d.world_frame);
 
   const cv::FileNode names = c.child(root, "", "camera_names");
   if (!names.isSeq())
@@ -414,6 +459,10 @@ std::string serialize(const CalibrationData& d) {
   cv::write(fs, "software_version", d.software_version);
   cv::write(fs, "created", d.created);
   cv::write(fs, "target_id", d.target_id);
+  cv::write(fs, "world_frame", std::string(to_string(d.world_frame.handedness)));
+  if (d.world_frame.left_handed()) {
+    cv::write(fs, "world_mirror_axis", std::string(1, d.world_frame.axis_name()));
+  }
   fs.startWriteStruct("camera_names", cv::FileNode::SEQ | cv::FileNode::FLOW);
   for (const auto& r : d.cameras) cv::write(fs, "", r.camera.name);
   fs.endWriteStruct();

@@ -8,6 +8,7 @@
 #include "calib/camera.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
+#include "calib/world_frame.h"
 
 namespace station::calib {
 
@@ -24,6 +25,9 @@ struct CalibrationData {
   // Present when there are two cameras: the right camera relative to the left.
   std::optional<RigGeometry> rig;
   double epipolar_rms_px = 0.0;
+  // The frame the cameras' poses map: the user's (right-handed), or the mirror of a left-handed
+  // user frame (calib/world_frame.h). Triangulated points go back through world_frame.
+  WorldFrame world_frame;
   std::string target_id;
   std::string created;           // ISO 8601 UTC, set by save_calibration if empty
   std::string software_version;  // set by save_calibration if empty
@@ -43,7 +47,8 @@ void save_calibration(const std::string& path, const CalibrationData& data);
 
 // Reads and validates every field. Throws CalibError naming the file and the field for a missing
 // file, bad YAML, a missing field, a wrong type or size, a non-finite number, an R that is not a
-// rotation, an unknown distortion model, a non-positive focal length or image size.
+// rotation, an unknown distortion model, a non-positive focal length or image size, a world_frame
+// that is neither right-handed nor left-handed, a mirror axis that is not x, y or z.
 CalibrationData load_calibration(const std::string& path);
 
 }  // namespace station::calib

@@ -299,13 +299,27 @@ CameraCalibration calibrate_camera(const Point3List& world, const Point2List& im
   initial.intrinsics = d.intrinsics;
   initial.model = options.model;
   initial.pose = d.pose;
-  // Points must lie in front of the camera: a DLT solution behind it means the data is mirrored.
+  // Points must lie in front of the camera. All of them behind it: the world frame is a mirror
+  // image of a right-handed one. Some behind: no frame explains the data.
+  size_t behind = 0, first_behind = 0;
   for (size_t i = 0; i < world.size(); ++i) {
     if (!(initial.pose.to_camera(world[i]).z() > 0.0)) {
-      throw CalibError(name + ": point " + std::to_string(i) +
-                       " lies behind the camera of the linear solution; the correspondences are "
-                       "inconsistent (mirrored axes or mixed-up points)");
+      if (behind++ == 0) first_behind = i;
     }
+  }
+  if (behind == world.size()) {
+    throw CalibError(name +
+                     ": every point lies behind the camera of the linear solution: the world "
+                     "frame is left-handed with respect to the image axes (a mirrored target or "
+                     "image); calibrate it with `stationctl calibrate --points`, which calibrates "
+                     "such a frame in its mirror, or relabel one axis of the target");
+  }
+  if (behind > 0) {
+    throw CalibError(name + ": point " + std::to_string(first_behind) +
+                     " lies behind the camera of the linear solution while others lie in front: "
+                     "neither the world frame nor its mirror puts every point in front, so the "
+                     "correspondences are inconsistent (mixed-up points); check that each row's "
+                     "pixels belong to its target point");
   }
   return refine_camera(initial, world, image, options);
 }
@@ -367,6 +381,60 @@ std::string find_inconsistent_point(const Point3List& world, const Point2List& i
 }
 
 }  // namespace
+
+std::optional<Handedness> world_handedness(const Point3List& world, const Point2List& image,
+                                           DltMethod method) {
+  const ProjectionMatrix P = estimate_projection_dlt(world, image, method);
+  const double det = P.leftCols<3>().determinant();
+  if (!std::isfinite(det) || det == 0.0) return std::nullopt;  // not a finite camera
+  // The depth of X has the sign of det(M) * (P X)_3 (Hartley-Zisserman 6.2.3, eq. 6.15).
+  size_t front = 0, behind = 0;
+  for (const auto& X : world) {
+    const double w = P.row(2).dot(X.homogeneous()) * (det > 0.0 ? 1.0 : -1.0);
+    if (w > 0.0) {
+      ++front;
+    } else {
+      ++behind;
+    }
+  }
+  if (behind == 0) return Handedness::kRight;
+  if (front == 0) return Handedness::kLeft;
+  return std::nullopt;
+}
+
+WorldFrame detect_world_frame(const Point3List& world, const std::vector<Point2List>& image,
+                              const std::vector<std::string>& names, DltMethod method) {
+  std::vector<std::optional<Handedness>> seen;
+  for (size_t k = 0; k < image.size(); ++k) {
+    const std::string name = k < names.size() ? names[k] : "camera " + std::to_string(k);
+    validate_correspondences(world, image[k], name.c_str());
+    seen.push_back(world_handedness(world, image[k], method));
+  }
+  const auto implies = [&](Handedness h) {
+    for (size_t k = 0; k < seen.size(); ++k) {
+      if (seen[k] == h) return static_cast<int>(k);
+    }
+    return -1;
+  };
+  const int right = implies(Handedness::kRight);
+  const int left = implies(Handedness::kLeft);
+  WorldFrame frame;
+  if (left < 0) return frame;
+  if (right >= 0) {
+    const auto name = [&](int k) {
+      return static_cast<size_t>(k) < names.size() ? names[k] : "camera " + std::to_string(k);
+    };
+    throw CalibError(
+        "the " + name(right) + " camera's points imply a right-handed world frame and the " +
+        name(left) +
+        " camera's a left-handed one (a mirror image): no one world frame explains both, so the "
+        "correspondences are inconsistent; check that both cameras' pixel columns belong to the "
+        "same target points and that neither camera's pixels are mirrored (u or v flipped)");
+  }
+  frame.handedness = Handedness::kLeft;
+  frame.mirrored_axis = 2;
+  return frame;
+}
 
 CameraCalibration calibrate_camera_blaming(const Point3List& world, const Point2List& px,
                                            ImageSize size, const RefineOptions& options,

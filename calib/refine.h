@@ -1,6 +1,7 @@
 // Non-linear refinement of one camera by reprojection error (paper sec. 2.3, done with Ceres).
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -8,6 +9,7 @@
 
 #include "calib/camera.h"
 #include "calib/dlt.h"
+#include "calib/world_frame.h"
 
 namespace station::calib {
 
@@ -64,7 +66,8 @@ struct CameraCalibration {
 CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
                                 const Point2List& image, const RefineOptions& options);
 
-// The whole chain for one camera: validate, DLT, decomposition, refinement.
+// The whole chain for one camera: validate, DLT, decomposition, refinement. The world frame must
+// be right-handed (detect_world_frame below; a left-handed one is calibrated in its mirror).
 CameraCalibration calibrate_camera(const Point3List& world, const Point2List& image,
                                    ImageSize image_size, const RefineOptions& options,
                                    const std::string& name = "camera");
@@ -76,5 +79,23 @@ CameraCalibration calibrate_camera(const Point3List& world, const Point2List& im
 CameraCalibration calibrate_camera_blaming(const Point3List& world, const Point2List& image,
                                            ImageSize image_size, const RefineOptions& options,
                                            const std::string& name = "camera");
+
+// The handedness of the world frame that one camera's correspondences imply: the linear (DLT)
+// solution with every point in front of the camera is a proper camera (right-handed) or a mirror
+// image of one (left-handed: det of its left 3x3 block is negative once the sign puts the points in
+// front, Hartley-Zisserman 6.2.3). nullopt when no sign puts every point in front: then no mirror
+// explains the data (mixed-up points, or one wrong pixel dragging the linear solution).
+// Throws CalibError for degenerate data, as estimate_projection_dlt does.
+std::optional<Handedness> world_handedness(const Point3List& world, const Point2List& image,
+                                           DltMethod method = DltMethod::kNormalized);
+
+// The world frame of correspondences seen by one or two cameras (`names` as in the messages),
+// from world_handedness of each: left-handed when a camera implies it and none implies
+// right-handed, mirrored in z; right-handed otherwise (a camera whose points no sign puts in front
+// then fails its calibration with the point named). Throws CalibError when one camera implies a
+// right-handed frame and the other a left-handed one: no one frame explains both.
+WorldFrame detect_world_frame(const Point3List& world, const std::vector<Point2List>& image,
+                              const std::vector<std::string>& names,
+                              DltMethod method = DltMethod::kNormalized);
 
 }  // namespace station::calib

@@ -16,8 +16,8 @@
 
 #include "calib/calib_file.h"
 #include "calib/correspondence_csv.h"
-#include "calib/distortion.h"
 #include "calib/cross_validation.h"
+#include "calib/distortion.h"
 #include "calib/error.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
@@ -154,8 +154,8 @@ calib::RefineOptions refine_options(const CalibrateArgs& a) {
   calib::RefineOptions o;
   const auto model = calib::parse_distortion_model(lowercase(a.model));
   if (!model) {
-    throw UsageError("--model: unknown distortion model '" + a.model +
-                     "'; choose " + calib::distortion_model_choices());
+    throw UsageError("--model: unknown distortion model '" + a.model + "'; choose " +
+                     calib::distortion_model_choices());
   }
   o.model = *model;
   o.terms = a.terms_given ? parse_terms(a.terms) : calib::default_terms(o.model);
@@ -349,25 +349,32 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   report.options = options;
   report.target_id = a.target_id;
   std::optional<calib::StereoCalibration> stereo;
+  // Data from other tools often has a world frame that is left-handed with respect to the image
+  // axes; it is calibrated in its mirror, where the rotations are proper, and the file says so.
+  calib::Point3List world;
   try {
+    report.world_frame = calib::detect_world_frame(c.world, c.image, c.camera_names, options.dlt);
+    world = report.world_frame.to_calibration_frame(c.world);
     if (c.stereo()) {
-      stereo = calib::calibrate_stereo(c.world, c.image[0], c.image[1], size, size, options);
+      stereo = calib::calibrate_stereo(world, c.image[0], c.image[1], size, size, options);
       report.cameras = {stereo->left, stereo->right};
       report.rig = stereo->geometry;
       report.epipolar_rms_px = stereo->epipolar_rms_px;
     } else {
       report.cameras = {
-          calib::calibrate_camera_blaming(c.world, c.image[0], size, options, "camera")};
+          calib::calibrate_camera_blaming(world, c.image[0], size, options, "camera")};
     }
   } catch (const calib::CalibError& e) {
     throw calib::CalibError(a.points + ": " + with_lines(e.what(), c.line_numbers));
   }
-  if (a.loo) report.loo = calib::leave_one_out(c.world, c.image, size, options);
+  // Distances and pixels do not change under the mirror: the calibration frame serves.
+  if (a.loo) report.loo = calib::leave_one_out(world, c.image, size, options);
 
-  return save_and_print(a, report,
-                        stereo ? calib::make_calibration_data(*stereo, a.target_id)
-                               : calib::make_calibration_data(report.cameras.front(), a.target_id),
-                        out, err);
+  calib::CalibrationData data =
+      stereo ? calib::make_calibration_data(*stereo, a.target_id)
+             : calib::make_calibration_data(report.cameras.front(), a.target_id);
+  data.world_frame = report.world_frame;
+  return save_and_print(a, report, data, out, err);
 }
 
 }  // namespace

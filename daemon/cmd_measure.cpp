@@ -272,6 +272,11 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     }
   }
 
+  // --axis is in the user's frame; the cameras map the calibration frame, its mirror when the
+  // user's frame is left-handed.
+  if (options.fit.axis_direction) {
+    options.fit.axis_direction = data.world_frame.to_calibration_frame(*options.fit.axis_direction);
+  }
   measure::Pipeline pipeline(options);
   const measure::Result result = pipeline.measure_profiles(left->camera, right->camera, frames);
 

@@ -66,6 +66,8 @@ int run_triangulate(const TriangulateArgs& a, std::ostream& out, std::ostream& e
   for (size_t i = 0; i < pairs.left.size(); ++i) {
     results.push_back(
         calib::triangulate(left->camera, right->camera, pairs.left[i], pairs.right[i], *method));
+    // The cameras map the calibration frame; the user's frame may be its mirror.
+    results.back().point = data.world_frame.to_user_frame(results.back().point);
     const calib::Triangulated& t = results.back();
     if (t.valid) {
       sum_sq += t.error_left_px * t.error_left_px + t.error_right_px * t.error_right_px;
@@ -89,9 +91,13 @@ int run_triangulate(const TriangulateArgs& a, std::ostream& out, std::ostream& e
                         {"error_right_px", value(t.error_right_px)},
                         {"valid", t.valid}});
     }
-    const json j = {{"method", method_name},   {"calib_file", a.calib},
-                    {"points_file", a.points}, {"n_points", results.size()},
-                    {"n_valid", n_valid},      {"rms_error_px", json_number(rms)},
+    const json j = {{"method", method_name},
+                    {"calib_file", a.calib},
+                    {"points_file", a.points},
+                    {"world_frame", std::string(calib::to_string(data.world_frame.handedness))},
+                    {"n_points", results.size()},
+                    {"n_valid", n_valid},
+                    {"rms_error_px", json_number(rms)},
                     {"points", points}};
     // Replace, not throw, on bytes that are not UTF-8: a path can hold any.
     out << j.dump(-1, ' ', false, json::error_handler_t::replace) << "\n";
@@ -120,6 +126,10 @@ int run_triangulate(const TriangulateArgs& a, std::ostream& out, std::ostream& e
       out << row;
     } else {
       out << "no point could be triangulated (" << method_name << ")\n";
+    }
+    if (data.world_frame.left_handed()) {
+      out << "world_frame left-handed: the points are in it (the calibration's mirror, "
+          << data.world_frame.axis_name() << " negated, undone)\n";
     }
     if (n_valid < static_cast<int>(results.size())) {
       err << "stationctl: note: " << results.size() - n_valid << " of " << results.size()

@@ -68,8 +68,8 @@ int line_of(const std::vector<int>& lines, int index) {
   return index >= 0 && index < static_cast<int>(lines.size()) ? lines[index] : 0;
 }
 
-json camera_json(const calib::CameraCalibration& c, const std::vector<int>& lines,
-                 const std::string& key) {
+json camera_json(const calib::CameraCalibration& c, const calib::WorldFrame& frame,
+                 const std::vector<int>& lines, const std::string& key) {
   const calib::Camera& cam = c.camera;
   const calib::Intrinsics& k = cam.intrinsics;
   json j;
@@ -85,7 +85,7 @@ json camera_json(const calib::CameraCalibration& c, const std::vector<int>& line
   j["dist"] = dist_json(cam.dist, cam.model);
   j["R"] = matrix_json(cam.pose.R);
   j["t"] = vector_json(cam.pose.t);
-  j["center"] = vector_json(cam.pose.center());
+  j["center"] = vector_json(frame.to_user_frame(cam.pose.center()));  // a point: the user's frame
   j["rms_px"] = json_number(c.rms_px);
   j["sigma_px"] = json_number(c.sigma_px);
   j["n_points"] = c.n_points;
@@ -154,8 +154,8 @@ std::string join_terms(const std::vector<std::string>& terms) {
 }
 
 void print_camera(std::ostream& out, const calib::CameraCalibration& c,
-                  const calib::RefineOptions& o, const std::vector<int>& lines,
-                  const std::string& key) {
+                  const calib::RefineOptions& o, const calib::WorldFrame& frame,
+                  const std::vector<int>& lines, const std::string& key) {
   const calib::Camera& cam = c.camera;
   const calib::Intrinsics& k = cam.intrinsics;
   const calib::ParameterStd& s = c.std;
@@ -192,7 +192,8 @@ void print_camera(std::ostream& out, const calib::CameraCalibration& c,
   out << "  rotation sd  "
       << (rot_mrad.allFinite() ? vector_text(rot_mrad, "%#.2g") + " mrad (angle-axis)" : "n/a")
       << "\n";
-  out << "  centre       " << vector_text(cam.pose.center(), "%.3f") << " mm (world)\n";
+  out << "  centre       " << vector_text(frame.to_user_frame(cam.pose.center()), "%.3f")
+      << " mm (world)\n";
   out << format(
       "  RMS error    %.4f px over %d points; sigma %.4f px per coordinate, "
       "%d parameters\n",
@@ -222,8 +223,12 @@ json calibration_json(const CalibrationReport& report) {
   json j;
   json cameras = json::array();
   for (const auto& c : report.cameras)
-    cameras.push_back(camera_json(c, report.line_numbers, report.point_key));
+    cameras.push_back(camera_json(c, report.world_frame, report.line_numbers, report.point_key));
   j["cameras"] = cameras;
+  const calib::WorldFrame& frame = report.world_frame;
+  j["world_frame"] = std::string(calib::to_string(frame.handedness));
+  j["world_mirror_axis"] =
+      frame.left_handed() ? json(std::string(1, frame.axis_name())) : json(nullptr);
   if (report.rig) {
     const calib::RigGeometry& g = *report.rig;
     j["stereo"] = {{"baseline_mm", json_number(g.baseline_mm)},
@@ -272,9 +277,17 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
       << "; skew " << (o.fix_skew ? "fixed at 0" : "free") << "; "
       << (o.equal_focal ? "fy = fx" : "fx, fy free") << "; loss " << calib::to_string(o.loss);
   if (o.loss != calib::LossKind::kNone) out << format(" (scale %g px)", o.loss_scale_px);
+  out << "\n";
+  const calib::WorldFrame& frame = report.world_frame;
+  out << "world_frame  " << calib::to_string(frame.handedness);
+  if (frame.left_handed()) {
+    out << " with respect to the image axes: calibrated in its mirror (" << frame.axis_name()
+        << " negated), where R and t map it with proper rotations; centres and triangulated "
+           "points are in your frame";
+  }
   out << "\n\n";
   for (const auto& c : report.cameras) {
-    print_camera(out, c, o, report.line_numbers, report.point_key);
+    print_camera(out, c, o, frame, report.line_numbers, report.point_key);
     out << "\n";
   }
   if (report.rig) {

@@ -13,6 +13,7 @@
 #include "calib/cross_validation.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
+#include "calib/world_frame.h"
 
 namespace station::daemon {
 
@@ -25,13 +26,16 @@ struct CalibrationReport {
   std::vector<calib::CameraCalibration> cameras;  // "camera", or "left" and "right"
   std::optional<calib::RigGeometry> rig;          // for a stereo pair
   double epipolar_rms_px = 0.0;
+  // The cameras' poses map this frame's calibration frame; centres are reported in the user's.
+  calib::WorldFrame world_frame;
   std::string target_id;
   std::string saved_to;                   // the calibration file written, empty if none
   std::optional<calib::LeaveOneOut> loo;  // with --loo
 };
 
-// The --json form: {"cameras": [...], "stereo": {...}} (stereo only for a pair), plus the inputs.
-// NaN (an unavailable standard deviation) becomes null.
+// The --json form: {"cameras": [...], "stereo": {...}} (stereo only for a pair), the world frame
+// ("world_frame": "right-handed" or "left-handed", "world_mirror_axis": "z" or null), plus the
+// inputs. NaN (an unavailable standard deviation) becomes null.
 nlohmann::ordered_json calibration_json(const CalibrationReport& report);
 
 // The text form: every parameter with its standard deviation, the residuals, the outliers and

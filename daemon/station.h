@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "calib/camera.h"
+#include "calib/world_frame.h"
 #include "daemon/config.h"
 #include "daemon/control_socket.h"
 #include "daemon/modbus_server.h"
@@ -109,6 +110,8 @@ class Station {
   measure::PipelineOptions pipeline_options_;
   std::unique_ptr<measure::Pipeline> pipeline_;
   std::optional<calib::Camera> left_camera_, right_camera_;
+  // The calibration's world frame: the configured axis is mirrored into it when left-handed.
+  calib::WorldFrame world_frame_;
   std::string calibration_created_;
   std::string calibration_problem_;
 

@@ -143,6 +143,7 @@ void Station::close_devices() {
 
 void Station::load_calibration_file() {
   std::optional<calib::Camera> left, right;
+  calib::WorldFrame frame;
   std::string created, problem;
   const std::string& path = config_.calibration.file;
   std::error_code ec;
@@ -165,6 +166,7 @@ void Station::load_calibration_file() {
       } else {
         left = l->camera;
         right = r->camera;
+        frame = data.world_frame;
         created = data.created;
       }
     } catch (const std::exception& e) {
@@ -178,6 +180,11 @@ void Station::load_calibration_file() {
     calibration_created_ = created;
     calibration_problem_ = problem;
   }
+  // The configured axis is in the user's frame; a mirrored calibration needs it mirrored too.
+  const bool frame_changed = frame.handedness != world_frame_.handedness ||
+                             frame.mirrored_axis != world_frame_.mirrored_axis;
+  world_frame_ = frame;
+  if (frame_changed && config_.measure.axis) apply_measure_config();
   if (problem.empty()) {
     log(Priority::kInfo, "calibration " + path + " (created " + created + ")");
   } else {

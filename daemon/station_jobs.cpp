@@ -39,11 +39,15 @@ constexpr int kFailuresToFault = 3;
 namespace detail {
 
 // The measurement's options; the stripe stage's levels follow the cameras' bit depth.
-measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c) {
+measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c,
+                                          const calib::WorldFrame& frame) {
   measure::PipelineOptions o;
   o.stripe.bit_depth = drivers::bit_depth(drivers::parse_pixel_format(c.pixel_format));
   o.model = m.model;
-  if (m.axis) o.fit.axis_direction = Eigen::Vector3d((*m.axis)[0], (*m.axis)[1], (*m.axis)[2]);
+  if (m.axis) {
+    o.fit.axis_direction =
+        frame.to_calibration_frame(Eigen::Vector3d((*m.axis)[0], (*m.axis)[1], (*m.axis)[2]));
+  }
   o.tolerance.nominal_mm = m.nominal_mm;
   o.tolerance.tolerance_mm = m.tolerance_mm;
   o.gates = m.gates;
@@ -55,7 +59,7 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
 }  // namespace detail
 
 void Station::apply_measure_config() {
-  pipeline_options_ = pipeline_options(config_.measure, config_.cameras);
+  pipeline_options_ = pipeline_options(config_.measure, config_.cameras, world_frame_);
   pipeline_ = std::make_unique<measure::Pipeline>(pipeline_options_);
   if (devices_) {
     pipeline_->prepare(devices_->left->frame_size(),

@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "calib/world_frame.h"
 #include "daemon/config.h"
 #include "daemon/station.h"
 #include "drivers/station_devices.h"
@@ -27,9 +28,11 @@ namespace detail {
 
 using nlohmann::json;
 
-// The measurement's options; the stripe stage's levels follow the cameras' bit depth. Throws
+// The measurement's options; the stripe stage's levels follow the cameras' bit depth, and the
+// configured axis (in the user's world frame) goes into the calibration's frame. Throws
 // MeasureError for options the pipeline refuses (station_jobs.cpp).
-measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c);
+measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c,
+                                          const calib::WorldFrame& frame = {});
 
 // The fault a device failure of this kind puts the station in (docs/register-map.md); defined
 // in station_devices.cpp.
