@@ -42,7 +42,7 @@ if(STATION_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
   # tracer ran 27 times slower than in the GCC tree, with every 3-vector operation a call. A
   # higher threshold inlines them, checks and all (5 times slower instead of 27). Only where the
   # numbers are computed: on a test file with GoogleTest's macros it nearly triples the compile
-  # time and buys nothing (docs/testing.md, "The sanitizer tree").
+  # time and buys nothing (docs/testing.md, "CI's time").
   target_compile_options(station_numeric_options INTERFACE -mllvm -inline-threshold=3000)
 endif()
 # LLVM's linker where it is installed: GNU ld spends seconds on each test program's debug

@@ -22,6 +22,7 @@
 #include "calib/paper_rig.h"
 #include "calib/stereo.h"
 #include "calib/target.h"
+#include "tests/support/command_json.h"
 #include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
@@ -65,19 +66,11 @@ class Stationctl : public ::testing::Test {
     return test_support::run_command(test_support::shell_quote(kBinary) + " " + args);
   }
 
-  static json parse_json(const CtlRun& r) {
-    try {
-      return json::parse(r.out);
-    } catch (const json::exception& e) {
-      ADD_FAILURE() << "stdout is not one JSON object: " << e.what() << "\n" << r.out;
-      return json::object();
-    }
-  }
+  static json parse_json(const CtlRun& r) { return test_support::stdout_json(r.out, r.err); }
 
   static std::string write(const std::string& name, const std::string& text) {
-    const std::string p = path(name);
-    std::ofstream(p, std::ios::binary) << text;
-    return p;
+    test_support::write_text(path(name), text);
+    return path(name);
   }
 
   // X,Y,Z,u,v (one camera) or X,Y,Z,uL,vL,uR,vR, with seeded Gaussian noise of sigma_px.

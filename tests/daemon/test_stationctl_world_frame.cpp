@@ -23,6 +23,7 @@
 #include "calib/paper_rig.h"
 #include "calib/stereo.h"
 #include "calib/target.h"
+#include "tests/support/command_json.h"
 #include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
@@ -67,18 +68,12 @@ class WorldFrameCtl : public ::testing::Test {
   }
 
   static json parse_json(const test_support::CommandResult& r) {
-    try {
-      return json::parse(r.out);
-    } catch (const json::exception& e) {
-      ADD_FAILURE() << "stdout is not one JSON object: " << e.what() << "\n" << r.out;
-      return json::object();
-    }
+    return test_support::stdout_json(r.out, r.err);
   }
 
   static std::string write(const std::string& name, const std::string& text) {
-    const std::string p = path(name);
-    std::ofstream(p, std::ios::binary) << text;
-    return p;
+    test_support::write_text(path(name), text);
+    return path(name);
   }
 
   // X,Y,Z as the user labels them (`labelled`), pixels of the true points through the true

@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "tests/support/child_process.h"
+#include "tests/support/command_json.h"
 #include "tests/support/files.h"
 
 namespace station::sim {
@@ -72,16 +73,7 @@ class StationCaptureSim : public ::testing::Test {
     return r;
   }
 
-  static json parse(const ToolRun& r) {
-    try {
-      return json::parse(r.out);
-    } catch (const json::exception& e) {
-      ADD_FAILURE() << "stdout is not one JSON object: " << e.what() << "\n"
-                    << r.out << "\nstderr:\n"
-                    << r.err;
-      return json::object();
-    }
-  }
+  static json parse(const ToolRun& r) { return test_support::stdout_json(r.out, r.err); }
 
   test_support::TempDir dir_{"station-capture"};
 };
