@@ -7,7 +7,7 @@ endif()
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SOAK_MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 add_executable(stationd-soak stationd_soak.cpp)
-target_link_libraries(stationd-soak PRIVATE station_test_support station::options
+target_link_libraries(stationd-soak PRIVATE station_test_support station::options station_daemon_service
   PkgConfig::SOAK_MODBUS CLI11::CLI11 nlohmann_json::nlohmann_json GTest::gtest)
 target_compile_definitions(stationd-soak PRIVATE
   STATION_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data"

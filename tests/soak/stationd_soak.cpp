@@ -22,6 +22,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "daemon/control_socket.h"
 #include "tests/daemon/stationd_harness.h"
 
 namespace station::soak {
@@ -83,56 +84,6 @@ ProcSample sample_process(pid_t pid, int cycle) {
   s.threads = count_entries(base + "/task");
   return s;
 }
-
-// ---- the third client: one control-socket connection kept open, a status request at a time -
-
-class ControlConnection {
- public:
-  explicit ControlConnection(const std::string& path) : path_(path) {
-    fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    if (fd_ < 0) throw std::runtime_error("socket: " + std::string(std::strerror(errno)));
-    sockaddr_un a{};
-    a.sun_family = AF_UNIX;
-    std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
-    if (::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-      const std::string why = std::strerror(errno);
-      ::close(fd_);
-      throw std::runtime_error("cannot connect to the control socket " + path + ": " + why);
-    }
-  }
-  ~ControlConnection() { ::close(fd_); }
-  ControlConnection(const ControlConnection&) = delete;
-  ControlConnection& operator=(const ControlConnection&) = delete;
-
-  json request(const json& request, std::chrono::milliseconds timeout = kStepTimeout) {
-    const std::string line = request.dump() + "\n";
-    if (::send(fd_, line.data(), line.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(line.size())) {
-      throw std::runtime_error("cannot send to " + path_ + ": " + std::strerror(errno));
-    }
-    const auto deadline = Clock::now() + timeout;
-    std::size_t newline;
-    while ((newline = pending_.find('\n')) == std::string::npos) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      pollfd p{fd_, POLLIN, 0};
-      if (left.count() <= 0 || ::poll(&p, 1, static_cast<int>(left.count())) <= 0) {
-        throw std::runtime_error("no reply from " + path_ + " to " + request.dump());
-      }
-      char buf[65536];
-      const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-      if (n <= 0) throw std::runtime_error(path_ + " closed the connection before its reply");
-      pending_.append(buf, static_cast<std::size_t>(n));
-    }
-    const std::string reply = pending_.substr(0, newline);
-    pending_.erase(0, newline + 1);
-    return json::parse(reply);
-  }
-
- private:
-  std::string path_;
-  int fd_ = -1;
-  std::string pending_;
-};
 
 // ---- the figures of a run -----------------------------------------------------------------
 
@@ -243,7 +194,8 @@ void poll_status(int port, const std::atomic<bool>& stop, std::atomic<bool>& rea
 
 void read_control(const std::string& socket, const std::atomic<bool>& stop,
                   std::atomic<bool>& ready, ControlFigures& f) {
-  std::optional<ControlConnection> c;
+  // One connection kept open, a status request at a time (daemon/control_socket.h).
+  std::optional<daemon::ControlClient> c;
   try {
     c.emplace(socket);
   } catch (const std::exception& e) {
@@ -255,7 +207,7 @@ void read_control(const std::string& socket, const std::atomic<bool>& stop,
   ready = true;
   while (!stop) {
     try {
-      const json st = c->request({{"command", "status"}});
+      const json st = c->request({{"command", "status"}}, kStepTimeout);
       ++f.requests;
       if (st.value("state", "") == "fault") ++f.faults_seen;
       if (!st.contains("plc")) throw std::runtime_error("status reply without plc: " + st.dump());
