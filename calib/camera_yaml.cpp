@@ -310,7 +310,8 @@ void check_int_literals(const YamlChecker& checker, const std::string& text) {
 }
 
 void check_single_document(const YamlChecker& checker, const std::string& text) {
-  bool started = false;  // the "---" line has been seen
+  bool started = false;     // the "---" line has been seen
+  bool first_field = true;  // no field line yet
   std::size_t line_start = 0;
   for (int line_number = 1; line_start < text.size(); ++line_number) {
     std::size_t end = text.find('\n', line_start);
@@ -318,8 +319,27 @@ void check_single_document(const YamlChecker& checker, const std::string& text) 
     const std::string_view line(text.data() + line_start, end - line_start);
     line_start = end + 1;
     const bool marker = line.substr(0, 3) == "---";
-    if (!marker && line.substr(0, 3) != "...") continue;
     const std::string where = "line " + std::to_string(line_number) + ": ";
+    const std::size_t first = line.find_first_not_of(" \t\r");
+    if (first_field && first != std::string_view::npos && line[first] != '#' &&
+        line[first] != '%' && !marker) {
+      first_field = false;
+      // cv::FileStorage writes the top-level fields at the first column. OpenCV 4.6's parser
+      // loops forever on some text after an indented first field (" a: 1" then "--" and "-"
+      // lines, or "-" lines; fuzz/fuzz_target_file and fuzz_rig_file found several).
+      if (first > 0) {
+        checker.fail("", where +
+                             "the first field is indented; the top-level fields start at the "
+                             "first column, remove the spaces before it");
+      }
+    }
+    if (!marker && line.substr(0, 2) == "--") {
+      // " a: 1", "--", "-": OpenCV 4.6's parser loops forever on it (a fuzzer's find).
+      checker.fail("", where +
+                           "a line that starts with '--' and is not the document marker '---'; "
+                           "remove it, or indent it if it is a value");
+    }
+    if (!marker && line.substr(0, 3) != "...") continue;
     if (started || !marker) {
       checker.fail("", where + "a second YAML document or a document end ('" +
                            std::string(line.substr(0, 3)) +

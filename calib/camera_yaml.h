@@ -78,8 +78,9 @@ void check_int_literals(const YamlChecker& checker, const std::string& text);
 
 // The project's YAML files hold one document, as cv::FileStorage writes it: directives, "---"
 // alone on its line, the fields. OpenCV 4.6's parser loops forever on some text after a document
-// ("--- a: 1" or "..." followed by "--" and "-" lines), so the text is checked before it is
-// parsed: a "---" line with anything after the marker, or a later "---" or "..." line, fails
+// ("--- a: 1" or "..." followed by "--" and "-" lines, or " a: 1" then "--" and "-"), so the text
+// is checked before it is parsed: an indented first field, a "---" line with anything after the
+// marker, a later "---" or "..." line, or a line that starts with "--" and is not the marker fails
 // through `checker` with its line.
 void check_single_document(const YamlChecker& checker, const std::string& text);
 

@@ -4,7 +4,9 @@
 # Each target is also a CTest test, label `fuzz`: a bounded run from its seed corpus in
 # fuzz/corpus/<name>/ (which holds the regression inputs too, so every run replays them). New
 # corpus entries go to a directory in the build tree, emptied before each run: libFuzzer writes
-# into the first corpus directory it is given, and that is never the repository's.
+# into the first corpus directory it is given, and that is never the repository's. The CTest runs
+# are seeded (-seed=1): the same mutations in every run, so that CI's verdict does not depend on
+# chance; scripts/fuzz explores with a new seed each time.
 
 # fuzz/targets.txt: each target's -max_len and the executions of its CTest run.
 file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/targets.txt station_fuzz_lines REGEX "^[a-z_]+ ")
@@ -36,7 +38,7 @@ function(station_fuzz_target name)
   endif()
   add_test(NAME fuzz.${name}
     COMMAND sh -c "rm -rf \"$1\" && mkdir -p \"$1\" && shift && exec \"$@\"" sh ${out}
-            $<TARGET_FILE:${exe}> -runs=${STATION_FUZZ_CTEST_RUNS_${name}} -max_total_time=120
+            $<TARGET_FILE:${exe}> -seed=1 -runs=${STATION_FUZZ_CTEST_RUNS_${name}} -max_total_time=120
             -timeout=30 -max_len=${STATION_FUZZ_MAX_LEN_${name}} -print_final_stats=1
             -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/ctest-artifacts/${name}- ${dict_arg}
             ${out} ${corpus})

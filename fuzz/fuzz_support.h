@@ -71,4 +71,31 @@ inline std::string write_input(std::string_view name, const std::uint8_t* data, 
   std::abort();
 }
 
+// The file targets' shape: the input is written to `name` and loaded; a refusal with the
+// project's `Error` is the expected outcome for most inputs. What the loader accepts the writer
+// must write and the loader read back, the same by `same(first, again)`; otherwise the target
+// fails, saying what of the `what` ("calibration file") went wrong. Any other exception escapes
+// to libFuzzer as a crash.
+template <class Error, class Load, class Save, class Same>
+int load_save_load(std::string_view name, const std::uint8_t* data, std::size_t size,
+                   const char* what, Load load, Save save, Same same) {
+  const std::string path = write_input(name, data, size);
+  decltype(load(path)) first;
+  try {
+    first = load(path);
+  } catch (const Error&) {
+    return 0;
+  }
+  const std::string copy = scratch().file("resaved-" + std::string(name));
+  try {
+    save(copy, first);
+    if (!same(first, load(copy))) {
+      fail(std::string("a ") + what + " does not read back the same after saving it");
+    }
+  } catch (const Error& e) {
+    fail(std::string("an accepted ") + what + ", saved again, is refused: " + e.what());
+  }
+  return 0;
+}
+
 }  // namespace station::fuzz

@@ -10,23 +10,10 @@
 #include "fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  using station::calib::CalibError;
-  const std::string path = station::fuzz::write_input("target.yaml", data, size);
-  station::calib::Target target;
-  try {
-    target = station::calib::load_target(path);
-  } catch (const CalibError&) {
-    return 0;
-  }
-  const std::string copy = station::fuzz::scratch().file("resaved-target.yaml");
-  try {
-    station::calib::save_target(copy, target);
-    const station::calib::Target again = station::calib::load_target(copy);
-    if (again.planes.size() != target.planes.size() || again.id != target.id)
-      station::fuzz::fail("a target file does not read back the same after saving it");
-  } catch (const CalibError& e) {
-    station::fuzz::fail(std::string("an accepted target file, saved again, is refused: ") +
-                        e.what());
-  }
-  return 0;
+  using station::calib::Target;
+  return station::fuzz::load_save_load<station::calib::CalibError>(
+      "target.yaml", data, size, "target file", station::calib::load_target,
+      station::calib::save_target, [](const Target& target, const Target& again) {
+        return again.planes.size() == target.planes.size() && again.id == target.id;
+      });
 }

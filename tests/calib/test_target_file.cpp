@@ -169,13 +169,23 @@ TEST_F(TargetFileTest, EmptyAndNonYamlFilesGetClearMessages) {
   EXPECT_THAT(error_for("%YAML:1.0\n---\nid: [unclosed\n"), HasSubstr("not valid YAML: line"));
   // Found by fuzz/fuzz_target_file: OpenCV's parser throws std::length_error on a key without
   // a name; it must come back as the file's error.
-  EXPECT_THAT(error_for("%YAML:1.0\n   origin: [ 0., 0., 0. ]\n   : [ 0., 1., 0. ]\n"),
+  EXPECT_THAT(error_for("%YAML:1.0\nplane:\n   origin: [ 0., 0., 0. ]\n   : [ 0., 1., 0. ]\n"),
               HasSubstr("not valid YAML: cannot be parsed"));
   // Found by fuzz/fuzz_rig_file: OpenCV's parser loops forever on text after a document.
   EXPECT_THAT(error_for("%YAML:1.0\n--- a: 1\n--\n-\n"),
               HasSubstr("line 2: text after the document marker '---'"));
   EXPECT_THAT(error_for("%YAML:1.0\n---\nid: x\n...\n--\n-\n"),
               HasSubstr("line 4: a second YAML document or a document end ('...')"));
+  // Found by fuzz/fuzz_rig_file and fuzz_target_file (stop 22): the same loop after an indented
+  // first field, then "--" or "-" lines.
+  EXPECT_THAT(error_for("%YAML:1.l`:td\n i-,l:r\n--\n-"),
+              HasSubstr("line 2: the first field is indented"));
+  EXPECT_THAT(error_for("%YAML:1.l`:td-\n i-,l:r\n-                 -\n-"),
+              HasSubstr("line 2: the first field is indented"));
+  EXPECT_THAT(error_for("%YAML:1.0\n---\n# a comment\n\n   origin: [ 0., 0., 0. ]\n"),
+              HasSubstr("line 5: the first field is indented"));
+  EXPECT_THAT(error_for("%YAML:1.0\n---\nid: x\n-- \n-\n"),
+              HasSubstr("line 4: a line that starts with '--'"));
 }
 
 TEST_F(TargetFileTest, OnlyRegularFilesWithinTheSizeLimitAreRead) {
