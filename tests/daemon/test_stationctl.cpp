@@ -23,6 +23,7 @@
 #include "calib/stereo.h"
 #include "calib/target.h"
 #include "tests/support/command_json.h"
+#include "tests/support/correspondence_text.h"
 #include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
@@ -45,11 +46,7 @@ const std::string kBinary = STATION_BINARY_DIR "/daemon/stationctl";
 
 using CtlRun = test_support::CommandResult;
 
-std::string number(double v) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.17g", v);
-  return buffer;
-}
+using test_support::number;
 
 class Stationctl : public ::testing::Test {
  protected:
@@ -78,22 +75,7 @@ class Stationctl : public ::testing::Test {
                                   const std::vector<const calib::Camera*>& cameras,
                                   const calib::Point3List& world, double sigma_px = 0.0,
                                   unsigned seed = 1) {
-    std::mt19937_64 rng(seed);
-    std::normal_distribution<double> noise(0.0, sigma_px > 0.0 ? sigma_px : 1.0);
-    std::ostringstream s;
-    s << (cameras.size() == 1 ? "X,Y,Z,u,v\n" : "X,Y,Z,uL,vL,uR,vR\n");
-    for (const auto& X : world) {
-      s << number(X.x()) << "," << number(X.y()) << "," << number(X.z());
-      for (const calib::Camera* cam : cameras) {
-        const auto p = cam->project(X);
-        EXPECT_TRUE(p.has_value());
-        Eigen::Vector2d px = p.value_or(Eigen::Vector2d::Zero());
-        if (sigma_px > 0.0) px += Eigen::Vector2d(noise(rng), noise(rng));
-        s << "," << number(px.x()) << "," << number(px.y());
-      }
-      s << "\n";
-    }
-    return write(name, s.str());
+    return write(name, test_support::correspondence_csv(cameras, world, world, sigma_px, seed));
   }
 
   static calib::Point3List target() { return calib::paper_target().points(); }

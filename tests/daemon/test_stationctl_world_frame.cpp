@@ -24,6 +24,7 @@
 #include "calib/stereo.h"
 #include "calib/target.h"
 #include "tests/support/command_json.h"
+#include "tests/support/correspondence_text.h"
 #include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
@@ -47,11 +48,7 @@ constexpr double kNoisyLooMm = 0.1;          // leave-one-out 3D RMS for that no
 const std::string kBinary = STATION_BINARY_DIR "/daemon/stationctl";
 constexpr int kExitUsage = 2;
 
-std::string number(double v) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.17g", v);
-  return buffer;
-}
+using test_support::number;
 
 // The user's frame: the target's v axis (Y) the other way.
 Eigen::Vector3d flip_v(const Eigen::Vector3d& X) { return {X.x(), -X.y(), X.z()}; }
@@ -82,23 +79,7 @@ class WorldFrameCtl : public ::testing::Test {
                                   const std::vector<const calib::Camera*>& cameras,
                                   const calib::Point3List& truth, const calib::Point3List& labelled,
                                   double sigma_px = 0.0, unsigned seed = 1) {
-    std::mt19937_64 rng(seed);
-    std::normal_distribution<double> noise(0.0, sigma_px > 0.0 ? sigma_px : 1.0);
-    std::ostringstream s;
-    s << (cameras.size() == 1 ? "X,Y,Z,u,v\n" : "X,Y,Z,uL,vL,uR,vR\n");
-    for (size_t i = 0; i < truth.size(); ++i) {
-      const Eigen::Vector3d& X = labelled[i];
-      s << number(X.x()) << "," << number(X.y()) << "," << number(X.z());
-      for (const calib::Camera* cam : cameras) {
-        const auto p = cam->project(truth[i]);
-        EXPECT_TRUE(p.has_value());
-        Eigen::Vector2d px = p.value_or(Eigen::Vector2d::Zero());
-        if (sigma_px > 0.0) px += Eigen::Vector2d(noise(rng), noise(rng));
-        s << "," << number(px.x()) << "," << number(px.y());
-      }
-      s << "\n";
-    }
-    return write(name, s.str());
+    return write(name, test_support::correspondence_csv(cameras, truth, labelled, sigma_px, seed));
   }
 
   // uL,vL,uR,vR of the true points.
