@@ -35,6 +35,10 @@ target_link_libraries(station_measure
 # time); GCC's -O2 cost model ("very cheap") leaves loops of unknown trip count scalar. Check with
 # -fopt-info-vec-optimized.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
-  set_source_files_properties(stripe_derivatives.cpp stripe_levels.cpp
-                              PROPERTIES COMPILE_OPTIONS "-fvect-cost-model=dynamic")
+  # Vec8 (measure/vector_clones.h) is never passed between a clone and the baseline code.
+  target_compile_options(station_measure PRIVATE -Wno-psabi)
+  set_source_files_properties(stripe_levels.cpp PROPERTIES COMPILE_OPTIONS "-fvect-cost-model=dynamic")
+  # The filter's sums are multiply-adds: contracted to FMA instructions in the x86-64-v3 clone.
+  set_source_files_properties(stripe_derivatives.cpp
+                              PROPERTIES COMPILE_OPTIONS "-fvect-cost-model=dynamic;-ffp-contract=fast")
 endif()

@@ -19,7 +19,9 @@ void Plane::basis(Eigen::Vector3d* e1, Eigen::Vector3d* e2) const {
   *e2 = normal.cross(*e1);
 }
 
-PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iterations) {
+namespace {
+
+PlaneFit fit_plane(std::span<const Eigen::Vector3d> points, int iterations) {
   PlaneFit fit;
   const int n = static_cast<int>(points.size());
   if (n < 3) return fit;
@@ -75,6 +77,26 @@ PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iteration
   // Collinear (or coincident) points do not define a plane.
   fit.valid = fit.spread_mm(1) > 1e-9 * std::max(1.0, fit.spread_mm(0));
   return fit;
+}
+
+}  // namespace
+
+PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iterations) {
+  // The last fit's points and result, one per thread: a profile's plane is fitted for the sheet
+  // gate (measure/pipeline.cpp) and again by the fit of its section, on the same points. Equal
+  // points give the equal result (the fit is a function of them alone); comparing them costs a
+  // small part of fitting them.
+  thread_local std::vector<Eigen::Vector3d> last_points;
+  thread_local int last_iterations = -1;
+  thread_local PlaneFit last_fit;
+  if (iterations == last_iterations && points.size() == last_points.size() &&
+      std::equal(points.begin(), points.end(), last_points.begin())) {
+    return last_fit;
+  }
+  last_fit = fit_plane(points, iterations);
+  last_points.assign(points.begin(), points.end());
+  last_iterations = iterations;
+  return last_fit;
 }
 
 }  // namespace station::measure

@@ -2,6 +2,7 @@
 #include "measure/stripe_derivatives.h"
 
 #include <algorithm>
+#include <cmath>
 #include <type_traits>
 
 #include "measure/vector_clones.h"
@@ -10,110 +11,107 @@ namespace station::measure {
 
 namespace {
 
-// Blocks of kBlock outputs are summed in registers over all taps, so that each input value is
-// loaded once per tap and each output stored once; the fixed block length lets the compiler
-// vectorise across it whatever the number of taps. The tail of a row is summed one by one.
-constexpr int kBlock = 16;
+// The kernels are symmetric (orders 0 and 2) and antisymmetric (order 1) about their centre, as
+// Steger's are (set_kernels enforces it): each pair of taps j and taps - 1 - j is summed as the
+// sum and the difference of its two inputs, which halves the multiply-adds.
 
-// The row pass: out_o[x] = sum_i k_o[i] in[x + i] for the three orders, x < n.
-STATION_VECTOR_CLONES
-void row_pass(const float* __restrict in, const float* __restrict k0, const float* __restrict k1,
-              const float* __restrict k2, int taps, int n, float* __restrict out0,
-              float* __restrict out1, float* __restrict out2) {
-  int x0 = 0;
-  for (; x0 + kBlock <= n; x0 += kBlock) {
-    float a0[kBlock], a1[kBlock], a2[kBlock];
-    for (int i = 0; i < kBlock; ++i) {
-      a0[i] = k0[0] * in[x0 + i];
-      a1[i] = k1[0] * in[x0 + i];
-      a2[i] = k2[0] * in[x0 + i];
-    }
-    for (int j = 1; j < taps; ++j) {
-      const float w0 = k0[j], w1 = k1[j], w2 = k2[j];
-      const float* src = in + x0 + j;
-      for (int i = 0; i < kBlock; ++i) {
-        a0[i] += w0 * src[i];
-        a1[i] += w1 * src[i];
-        a2[i] += w2 * src[i];
-      }
-    }
-    for (int i = 0; i < kBlock; ++i) {
-      out0[x0 + i] = a0[i];
-      out1[x0 + i] = a1[i];
-      out2[x0 + i] = a2[i];
+// The row pass: out_o[x] = sum_i k_o[i] in[x + i] for the three orders, for x < n rounded up to a
+// whole number of lanes (`in` holds that many + taps - 1 values, the outputs that many). Blocks of
+// kRowVectors registers per order keep 3 kRowVectors sums in flight, enough to hide the latency
+// of the multiply-adds; the rest of the row goes one register at a time.
+constexpr int kRowVectors = 4;
+template <int V>
+STATION_INLINE void row_block(const float* __restrict in, const float* __restrict k0,
+                              const float* __restrict k1, const float* __restrict k2, int radius,
+                              int x0, float* __restrict out0, float* __restrict out1,
+                              float* __restrict out2) {
+  Vec8 a0[V], a1[V], a2[V];
+  const Vec8 c0 = splat(k0[radius]), c2 = splat(k2[radius]);
+#pragma GCC unroll 4
+  for (int v = 0; v < V; ++v) {
+    const Vec8 centre = load8(in + x0 + radius + kLanes * v);
+    a0[v] = c0 * centre;
+    a1[v] = Vec8{};
+    a2[v] = c2 * centre;
+  }
+  for (int j = 0; j < radius; ++j) {
+    const Vec8 w0 = splat(k0[j]), w1 = splat(k1[j]), w2 = splat(k2[j]);
+#pragma GCC unroll 4
+    for (int v = 0; v < V; ++v) {
+      const Vec8 lo = load8(in + x0 + j + kLanes * v);
+      const Vec8 hi = load8(in + x0 + 2 * radius - j + kLanes * v);
+      const Vec8 sum = lo + hi;
+      a0[v] += w0 * sum;
+      a1[v] += w1 * (lo - hi);
+      a2[v] += w2 * sum;
     }
   }
-  for (int x = x0; x < n; ++x) {
-    float a0 = k0[0] * in[x], a1 = k1[0] * in[x], a2 = k2[0] * in[x];
-    for (int j = 1; j < taps; ++j) {
-      a0 += k0[j] * in[x + j];
-      a1 += k1[j] * in[x + j];
-      a2 += k2[j] * in[x + j];
-    }
-    out0[x] = a0;
-    out1[x] = a1;
-    out2[x] = a2;
+#pragma GCC unroll 4
+  for (int v = 0; v < V; ++v) {
+    store8(out0 + x0 + kLanes * v, a0[v]);
+    store8(out1 + x0 + kLanes * v, a1[v]);
+    store8(out2 + x0 + kLanes * v, a2[v]);
   }
 }
 
+STATION_VECTOR_CLONES
+void row_pass(const float* __restrict in, const float* __restrict k0, const float* __restrict k1,
+              const float* __restrict k2, int radius, int n, float* __restrict out0,
+              float* __restrict out1, float* __restrict out2) {
+  int x0 = 0;
+  for (; x0 + kRowVectors * kLanes <= n; x0 += kRowVectors * kLanes) {
+    row_block<kRowVectors>(in, k0, k1, k2, radius, x0, out0, out1, out2);
+  }
+  for (; x0 < n; x0 += kLanes) row_block<1>(in, k0, k1, k2, radius, x0, out0, out1, out2);
+}
+
 // The column pass of one output row: rows_o[j] are the row-pass results of order o (along x) for
-// the input rows y - r .. y + r; out[d] the six outputs' rows (GaussianDerivatives::Index).
+// the input rows y - r .. y + r, each at least n rounded up to whole lanes long; out[d] the six
+// outputs' rows (GaussianDerivatives::Index), of which exactly n values are written. Six sums of
+// one register each are in flight.
 struct ColumnInputs {
   const float* rows[3][32];
 };
 STATION_VECTOR_CLONES
 void column_pass(const ColumnInputs& in, const float* __restrict k0, const float* __restrict k1,
-                 const float* __restrict k2, int taps, int n, float* const* out) {
-  float* __restrict r = out[0];
-  float* __restrict rx = out[1];
-  float* __restrict ry = out[2];
-  float* __restrict rxx = out[3];
-  float* __restrict rxy = out[4];
-  float* __restrict ryy = out[5];
-  int x0 = 0;
-  for (; x0 + kBlock <= n; x0 += kBlock) {
-    float a_r[kBlock] = {}, a_ry[kBlock] = {}, a_ryy[kBlock] = {};
-    float a_rx[kBlock] = {}, a_rxy[kBlock] = {}, a_rxx[kBlock] = {};
-    for (int j = 0; j < taps; ++j) {
-      const float w0 = k0[j], w1 = k1[j], w2 = k2[j];
-      const float* __restrict h0 = in.rows[0][j] + x0;
-      const float* __restrict h1 = in.rows[1][j] + x0;
-      const float* __restrict h2 = in.rows[2][j] + x0;
-      for (int i = 0; i < kBlock; ++i) {
-        a_r[i] += w0 * h0[i];
-        a_ry[i] += w1 * h0[i];
-        a_ryy[i] += w2 * h0[i];
-        a_rx[i] += w0 * h1[i];
-        a_rxy[i] += w1 * h1[i];
-        a_rxx[i] += w0 * h2[i];
-      }
+                 const float* __restrict k2, int radius, int n, float* const* out) {
+  const Vec8 c0 = splat(k0[radius]), c2 = splat(k2[radius]);
+  for (int x = 0; x < n; x += kLanes) {
+    const Vec8 h0 = load8(in.rows[0][radius] + x);
+    const Vec8 h1 = load8(in.rows[1][radius] + x);
+    const Vec8 h2 = load8(in.rows[2][radius] + x);
+    Vec8 a_r = c0 * h0, a_ry = Vec8{}, a_ryy = c2 * h0;
+    Vec8 a_rx = c0 * h1, a_rxy = Vec8{}, a_rxx = c0 * h2;
+    for (int j = 0; j < radius; ++j) {
+      const int k = 2 * radius - j;
+      const Vec8 w0 = splat(k0[j]), w1 = splat(k1[j]), w2 = splat(k2[j]);
+      const Vec8 h0_lo = load8(in.rows[0][j] + x), h0_hi = load8(in.rows[0][k] + x);
+      const Vec8 h1_lo = load8(in.rows[1][j] + x), h1_hi = load8(in.rows[1][k] + x);
+      const Vec8 h2_sum = load8(in.rows[2][j] + x) + load8(in.rows[2][k] + x);
+      const Vec8 h0_sum = h0_lo + h0_hi;
+      const Vec8 h1_sum = h1_lo + h1_hi;
+      a_r += w0 * h0_sum;
+      a_ry += w1 * (h0_lo - h0_hi);
+      a_ryy += w2 * h0_sum;
+      a_rx += w0 * h1_sum;
+      a_rxy += w1 * (h1_lo - h1_hi);
+      a_rxx += w0 * h2_sum;
     }
-    for (int i = 0; i < kBlock; ++i) {
-      r[x0 + i] = a_r[i];
-      rx[x0 + i] = a_rx[i];
-      ry[x0 + i] = a_ry[i];
-      rxx[x0 + i] = a_rxx[i];
-      rxy[x0 + i] = a_rxy[i];
-      ryy[x0 + i] = a_ryy[i];
+    if (x + kLanes <= n) {
+      store8(out[0] + x, a_r);
+      store8(out[1] + x, a_rx);
+      store8(out[2] + x, a_ry);
+      store8(out[3] + x, a_rxx);
+      store8(out[4] + x, a_rxy);
+      store8(out[5] + x, a_ryy);
+    } else {
+      store_part(out[0] + x, a_r, n - x);
+      store_part(out[1] + x, a_rx, n - x);
+      store_part(out[2] + x, a_ry, n - x);
+      store_part(out[3] + x, a_rxx, n - x);
+      store_part(out[4] + x, a_rxy, n - x);
+      store_part(out[5] + x, a_ryy, n - x);
     }
-  }
-  for (int x = x0; x < n; ++x) {
-    float s_r = 0, s_ry = 0, s_ryy = 0, s_rx = 0, s_rxy = 0, s_rxx = 0;
-    for (int j = 0; j < taps; ++j) {
-      const float h0 = in.rows[0][j][x], h1 = in.rows[1][j][x], h2 = in.rows[2][j][x];
-      s_r += k0[j] * h0;
-      s_ry += k1[j] * h0;
-      s_ryy += k2[j] * h0;
-      s_rx += k0[j] * h1;
-      s_rxy += k1[j] * h1;
-      s_rxx += k0[j] * h2;
-    }
-    r[x] = s_r;
-    rx[x] = s_rx;
-    ry[x] = s_ry;
-    rxx[x] = s_rxx;
-    rxy[x] = s_rxy;
-    ryy[x] = s_ryy;
   }
 }
 
@@ -148,15 +146,26 @@ void GaussianDerivatives::set_kernels(const cv::Mat kernels[3]) {
   for (int o = 0; o < 3; ++o) {
     CV_Assert(kernels[o].type() == CV_32F && kernels[o].rows == 2 * radius_ + 1);
     kernels_[o].assign(kernels[o].ptr<float>(0), kernels[o].ptr<float>(0) + kernels[o].rows);
+    // The passes read taps 0 .. radius: the others are their mirror images, (anti)symmetric.
+    const float sign = o == 1 ? -1.0f : 1.0f;
+    for (int j = 0; j < radius_; ++j) {
+      const float mirrored = kernels_[o][2 * radius_ - j];
+      CV_Assert(std::abs(mirrored - sign * kernels_[o][j]) <=
+                1e-6f * (std::abs(kernels_[o][j]) + 1e-30f));
+      kernels_[o][2 * radius_ - j] = sign * kernels_[o][j];
+    }
+    if (o == 1) CV_Assert(kernels_[o][radius_] == 0.0f);
   }
   ring_width_ = 0;
 }
 
 void GaussianDerivatives::reserve(int max_width) {
-  if (max_width <= ring_width_) return;
-  ring_width_ = max_width;
-  line_.assign(max_width + 2 * radius_, 0.0f);
-  ring_.assign(3 * static_cast<size_t>(2 * radius_ + 1) * max_width, 0.0f);
+  // The passes run over whole registers: rows are padded to a multiple of kLanes.
+  const int padded = (max_width + kLanes - 1) / kLanes * kLanes;
+  if (padded <= ring_width_) return;
+  ring_width_ = padded;
+  line_.assign(padded + 2 * radius_, 0.0f);
+  ring_.assign(3 * static_cast<size_t>(2 * radius_ + 1) * padded, 0.0f);
 }
 
 void GaussianDerivatives::compute(const cv::Mat& on, const cv::Mat& off, const cv::Rect& rect,
@@ -185,16 +194,19 @@ void GaussianDerivatives::compute_typed(const cv::Mat& on, const cv::Mat& off, c
   const int r = radius_;
   const int taps = 2 * r + 1;
   const int w = rect.width;
+  const int padded = (w + kLanes - 1) / kLanes * kLanes;  // what the passes compute
   const int width = on.cols;
   const int height = on.rows;
   // Input columns rect.x - r .. rect.x + w - 1 + r; those outside the frame replicate its border.
+  // The padding beyond them repeats the last value; it reaches only outputs that are not written.
   const int x_first = rect.x - r;
   const int inner_begin = std::max(x_first, 0);
   const int inner_end = std::min(rect.x + w + r, width);
   float* line = line_.data();
-  auto ring_row = [&](int order, int input_row) {
-    const int slot = (input_row % taps + taps) % taps;
-    return ring_.data() + (static_cast<size_t>(order) * taps + slot) * w;
+  // The ring holds the row-pass results of the last `taps` input rows; `slot` is input row yy's.
+  const size_t order_stride = static_cast<size_t>(taps) * ring_width_;
+  auto ring_row = [&](int order, int slot) {
+    return ring_.data() + order * order_stride + static_cast<size_t>(slot) * ring_width_;
   };
   ColumnInputs inputs;
   CV_Assert(taps <= 32);
@@ -202,7 +214,9 @@ void GaussianDerivatives::compute_typed(const cv::Mat& on, const cv::Mat& off, c
   const float* k0 = kernels_[0].data();
   const float* k1 = kernels_[1].data();
   const float* k2 = kernels_[2].data();
-  for (int yy = rect.y - r; yy < rect.y + rect.height + r; ++yy) {
+  int slot = 0;
+  for (int yy = rect.y - r; yy < rect.y + rect.height + r;
+       ++yy, slot = slot + 1 == taps ? 0 : slot + 1) {
     const int sy = std::clamp(yy, 0, height - 1);
     const T* on_row = on.ptr<T>(sy);
     const T* off_row = off.empty() ? nullptr : off.ptr<T>(sy);
@@ -212,18 +226,22 @@ void GaussianDerivatives::compute_typed(const cv::Mat& on, const cv::Mat& off, c
       std::fill(line, line + (inner_begin - x_first), subtract_one(on_row, off_row, 0));
     }
     const int filled = inner_end - x_first;
-    if (filled < w + 2 * r) {
-      std::fill(line + filled, line + w + 2 * r, subtract_one(on_row, off_row, width - 1));
+    if (filled < padded + 2 * r) {
+      const float last =
+          filled < w + 2 * r ? subtract_one(on_row, off_row, width - 1) : line[filled - 1];
+      std::fill(line + filled, line + padded + 2 * r, last);
     }
-    row_pass(line, k0, k1, k2, taps, w, ring_row(0, yy), ring_row(1, yy), ring_row(2, yy));
-    // Output row y = yy - r has all its input rows now.
+    row_pass(line, k0, k1, k2, r, padded, ring_row(0, slot), ring_row(1, slot), ring_row(2, slot));
+    // Output row y = yy - r has all its input rows now: y - r .. y + r, the oldest in the slot
+    // after yy's.
     const int y = yy - r;
     if (y < rect.y) continue;
-    for (int o = 0; o < 3; ++o) {
-      for (int j = 0; j < taps; ++j) inputs.rows[o][j] = ring_row(o, y - r + j);
+    for (int j = 0, s = slot + 1 == taps ? 0 : slot + 1; j < taps;
+         ++j, s = s + 1 == taps ? 0 : s + 1) {
+      for (int o = 0; o < 3; ++o) inputs.rows[o][j] = ring_row(o, s);
     }
     for (int k = 0; k < 6; ++k) outputs[k] = out[k].ptr<float>(y) + rect.x;
-    column_pass(inputs, k0, k1, k2, taps, w, outputs);
+    column_pass(inputs, k0, k1, k2, r, w, outputs);
   }
 }
 

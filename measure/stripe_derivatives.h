@@ -14,9 +14,11 @@ namespace station::measure {
 // with cv::BORDER_REPLICATE at the frame's border. The subtraction (saturating at zero, as
 // subtract_background_exact) is fused with the row pass and each input row is read once: the
 // three row-pass results of the last 2 radius + 1 rows are kept in a ring, and every output row is
-// one column pass over them. Sums run in float in the kernels' order, so the values equal
-// cv::sepFilter2D's to float rounding. The inner loops run along x and are vectorised; on x86-64
-// the hot functions have an AVX2 clone chosen at run time.
+// one column pass over them. The kernels must be symmetric (orders 0, 2) and antisymmetric
+// (order 1), as Steger's are: each pair of mirrored taps costs one multiply-add per order. Sums
+// run in float in registers of 8 lanes (measure/vector_clones.h), with multiply-adds fused in the
+// x86-64-v3 clone, so the values equal cv::sepFilter2D's to float rounding
+// (tests/measure/test_stripe_derivatives.cpp).
 class GaussianDerivatives {
  public:
   enum Index { kR = 0, kRx, kRy, kRxx, kRxy, kRyy };
@@ -41,8 +43,9 @@ class GaussianDerivatives {
 
   int radius_ = 0;
   std::array<std::vector<float>, 3> kernels_;
-  std::vector<float> line_;  // one subtracted input row with the border, rect.width + 2 radius
-  std::vector<float> ring_;  // 3 orders x (2 radius + 1) rows x width
+  // One subtracted input row with the border, rect.width rounded up to 8 lanes + 2 radius.
+  std::vector<float> line_;
+  std::vector<float> ring_;  // 3 orders x (2 radius + 1) rows x ring_width_ (whole registers)
   int ring_width_ = 0;
 };
 

@@ -120,11 +120,12 @@ STATION_VECTOR_CLONES void max_difference(const T* __restrict on, const T* __res
     return;
   }
   for (int x = 0; x < n; ++x) {
+    const T o = on[x], f = off[x];
     T d;
     if constexpr (std::is_floating_point_v<T>) {
-      d = std::max(on[x] - off[x], T(0));
+      d = std::max(o - f, T(0));
     } else {
-      d = static_cast<T>(std::max(on[x], off[x]) - off[x]);
+      d = static_cast<T>(o - std::min(o, f));  // written so that it becomes min, sub and max
     }
     acc[x] = std::max(acc[x], d);
   }

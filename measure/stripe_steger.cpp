@@ -3,10 +3,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <new>
 #include <numbers>
 
-#include <opencv2/core/hal/intrin.hpp>
+#include <sys/mman.h>
+
 #include <opencv2/imgproc.hpp>
+
+#include "measure/vector_clones.h"
 
 namespace station::measure {
 
@@ -67,53 +71,64 @@ void lanczos_weights(double t, double w[6]) {
   for (int i = 0; i < 6; ++i) w[i] /= sum;
 }
 
+// The Lanczos table (StegerExtractor::lanczos_table_): for kTableSteps + 1 offsets t = i /
+// kTableSteps, the 6 weights of lanczos_weights and two zeros, so that an entry is one register.
+constexpr int kTableStride = 8;
+
+// The 6 x 6 Lanczos taps at offsets (tx, ty) in [0, 1) from (x0, y0) of images first .. first +
+// count - 1, all inside them. The weights by linear interpolation in the table (error ~1e-7),
+// a register each; each row of taps is one 8-lane register (the last two lanes weighted 0) and the
+// weights are shared by the images. Float sums of 36 terms: the centre moves by about 1e-6 px, far
+// below the stripe's noise (0.035 px RMS, docs/measurement.md).
+STATION_VECTOR_CLONES
+void sample_inside(const cv::Mat* images, const float* table, int x0, int y0, double tx, double ty,
+                   int first, int count, double* out) {
+  auto weights = [table](double t) {
+    const double u = t * kTableSteps;
+    const int i = std::min(static_cast<int>(u), kTableSteps - 1);
+    const float f = static_cast<float>(u - i);
+    const Vec8 a = load8(table + kTableStride * i);
+    const Vec8 b = load8(table + kTableStride * (i + 1));
+    return a + f * (b - a);
+  };
+  const Vec8 wx = weights(tx);
+  const Vec8 wy = weights(ty);
+  Vec8 w[6];
+  for (int j = 0; j < 6; ++j) w[j] = wx * wy[j];
+  for (int k = first; k < first + count; ++k) {
+    Vec8 acc = Vec8{};
+    for (int j = 0; j < 6; ++j) acc += load8(images[k].ptr<float>(y0 - 2 + j) + (x0 - 2)) * w[j];
+    out[k] = horizontal_sum(acc);
+  }
+}
+
 struct Sampler {
   const cv::Mat* images;
   int width, height;
-  const std::vector<double>* table;  // lanczos_weights at kTableSteps + 1 offsets, 6 per offset
+  const float* table;  // kTableStride per offset (kTableSteps + 1 offsets)
 
   // Lanczos weights at t in [0, 1) by linear interpolation in the table (error ~1e-7).
   void weights(double t, double w[6]) const {
     const double u = t * kTableSteps;
     const int i = std::min(static_cast<int>(u), kTableSteps - 1);
     const double f = u - i;
-    const double* a = table->data() + 6 * i;
-    for (int k = 0; k < 6; ++k) w[k] = a[k] + f * (a[k + 6] - a[k]);
+    const float* a = table + kTableStride * i;
+    const float* b = a + kTableStride;
+    for (int k = 0; k < 6; ++k) w[k] = a[k] + f * (static_cast<double>(b[k]) - a[k]);
   }
 
   // Images first .. first + count - 1 into out[first ..].
   void sample(double x, double y, double out[6], int first = 0, int count = 6) const {
     const int x0 = static_cast<int>(std::floor(x));
     const int y0 = static_cast<int>(std::floor(y));
+    if (x0 >= 2 && y0 >= 2 && x0 + 5 < width && y0 + 3 < height) {
+      // Inside the buffer (every candidate but those at the ROI's border).
+      sample_inside(images, table, x0, y0, x - x0, y - y0, first, count, out);
+      return;
+    }
     double wx[6], wy[6];
     weights(x - x0, wx);
     weights(y - y0, wy);
-#if CV_SIMD128
-    if (x0 >= 2 && y0 >= 2 && x0 + 5 < width && y0 + 3 < height) {
-      // Inside the buffer (every candidate but those at the ROI's border): the 6 x 6 taps as
-      // rows of two 4-lane float registers (the last two lanes weighted 0), the weights shared
-      // by the images. Float sums of 36 terms: the centre moves by about 1e-6 px, far below the
-      // stripe's noise (0.035 px RMS, docs/measurement.md).
-      cv::v_float32x4 lo[6], hi[6];
-      for (int j = 0; j < 6; ++j) {
-        const float wyj = static_cast<float>(wy[j]);
-        lo[j] = cv::v_float32x4(static_cast<float>(wx[0]) * wyj, static_cast<float>(wx[1]) * wyj,
-                                static_cast<float>(wx[2]) * wyj, static_cast<float>(wx[3]) * wyj);
-        hi[j] = cv::v_float32x4(static_cast<float>(wx[4]) * wyj, static_cast<float>(wx[5]) * wyj,
-                                0.0f, 0.0f);
-      }
-      for (int k = first; k < first + count; ++k) {
-        cv::v_float32x4 acc = cv::v_setzero_f32();
-        for (int j = 0; j < 6; ++j) {
-          const float* row = images[k].ptr<float>(y0 - 2 + j) + (x0 - 2);
-          acc = cv::v_fma(cv::v_load(row), lo[j], acc);
-          acc = cv::v_fma(cv::v_load(row + 4), hi[j], acc);
-        }
-        out[k] = cv::v_reduce_sum(acc);
-      }
-      return;
-    }
-#endif
     int xs[6], ys[6];
     for (int i = 0; i < 6; ++i) {
       xs[i] = std::clamp(x0 - 2 + i, 0, width - 1);
@@ -175,9 +190,11 @@ StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(option
     kernels[order] = integrated_gaussian_kernel(sigma_, radius_, order);
   }
   filter_.set_kernels(kernels);
-  lanczos_table_.resize(6 * (kTableSteps + 1));
+  lanczos_table_.assign(kTableStride * (kTableSteps + 1), 0.0f);
   for (int i = 0; i <= kTableSteps; ++i) {
-    lanczos_weights(static_cast<double>(i) / kTableSteps, lanczos_table_.data() + 6 * i);
+    double w[6];
+    lanczos_weights(static_cast<double>(i) / kTableSteps, w);
+    std::copy(w, w + 6, lanczos_table_.begin() + kTableStride * i);
   }
   // A Gaussian profile of peak C and sigma s, smoothed by sigma, has -C s / (s^2 + sigma^2)^1.5
   // as its second derivative at the centre: the contrast thresholds in that unit.
@@ -235,8 +252,24 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
 void StegerExtractor::ensure_buffers(cv::Size roi_size) {
   if (buffer_size_ == roi_size) return;
   buffer_size_ = roi_size;
-  for (auto& d : deriv_) d.create(buffer_size_, CV_32F);
-  index_.create(buffer_size_, CV_32S);
+  // The six derivative images and the index (36 MB for a 1280 x 1024 ROI) are touched only in the
+  // lit tiles, a few hundred rows of a few hundred bytes, each row on its own 4 KiB page: more
+  // pages than the TLB holds. On 2 MiB pages (transparent huge pages, asked for with madvise; a
+  // kernel that gives none leaves 4 KiB pages, which work the same) the refinement and the
+  // filter's stores miss it rarely (docs/measurement.md, "Speed").
+  constexpr size_t kHugePage = size_t{2} << 20;
+  const size_t plane = static_cast<size_t>(roi_size.area()) * sizeof(float);
+  const size_t plane_rounded = (plane + 63) / 64 * 64;
+  const size_t bytes = (7 * plane_rounded + kHugePage - 1) / kHugePage * kHugePage;
+  void* memory = nullptr;
+  if (posix_memalign(&memory, kHugePage, bytes) != 0) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+  madvise(memory, bytes, MADV_HUGEPAGE);  // advice only: failure leaves the 4 KiB pages
+#endif
+  buffer_memory_.reset(memory);
+  char* base = static_cast<char*>(memory);
+  for (int k = 0; k < 6; ++k) deriv_[k] = cv::Mat(buffer_size_, CV_32F, base + k * plane_rounded);
+  index_ = cv::Mat(buffer_size_, CV_32S, base + 6 * plane_rounded);
   index_.setTo(-1);
 }
 
@@ -315,7 +348,8 @@ void StegerExtractor::find_candidates(const cv::Rect& tile) {
 }
 
 bool StegerExtractor::refine(int px, int py, Candidate* c) const {
-  const Sampler sampler{deriv_.data(), buffer_size_.width, buffer_size_.height, &lanczos_table_};
+  const Sampler sampler{deriv_.data(), buffer_size_.width, buffer_size_.height,
+                        lanczos_table_.data()};
   double d[6];
   for (int k = 0; k < 6; ++k) d[k] = deriv_[k].at<float>(py, px);
   double lambda, nx, ny;
@@ -352,8 +386,9 @@ bool StegerExtractor::refine(int px, int py, Candidate* c) const {
   // taken over the local floor, the lower smoothed level on either side of the stripe.
   const double side = side_px();
   auto smoothed_at = [this](double sx, double sy) {
-    const int ix = std::clamp(static_cast<int>(std::lround(sx)), 0, buffer_size_.width - 1);
-    const int iy = std::clamp(static_cast<int>(std::lround(sy)), 0, buffer_size_.height - 1);
+    // Rounding half up, as std::lround for the coordinates that are not clamped to 0.
+    const int ix = std::clamp(static_cast<int>(sx + 0.5), 0, buffer_size_.width - 1);
+    const int iy = std::clamp(static_cast<int>(sy + 0.5), 0, buffer_size_.height - 1);
     return static_cast<double>(deriv_[kR].at<float>(iy, ix));
   };
   // The floor changes slowly: the nearest pixels on either side will do.

@@ -2,6 +2,8 @@
 #pragma once
 
 #include <array>
+#include <cstdlib>
+#include <memory>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -68,10 +70,13 @@ class StegerExtractor final : public StripeExtractor {
   int margin_px_ = 4;           // derivatives are computed this far around the active tiles
   // Distance across the stripe at which its floor is read.
   double side_px() const { return std::max(3.0, 2.5 * std::sqrt(expected_st2_)); }
-  GaussianDerivatives filter_;         // the integrated Gaussian's derivatives, subtraction fused
-  std::vector<double> lanczos_table_;  // interpolation weights, tabulated over the sub-pixel offset
+  GaussianDerivatives filter_;        // the integrated Gaussian's derivatives, subtraction fused
+  std::vector<float> lanczos_table_;  // interpolation weights, tabulated over the sub-pixel offset
 
   std::array<cv::Mat, 6> deriv_;  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles
+  // Their memory, and index_'s: one block on huge pages where the kernel gives them (see
+  // ensure_buffers).
+  std::unique_ptr<void, void (*)(void*)> buffer_memory_{nullptr, std::free};
   TileMask tiles_;
   cv::Mat index_;  // candidate index per pixel, -1 elsewhere (reset after each frame)
   cv::Size buffer_size_;
