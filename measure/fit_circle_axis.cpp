@@ -175,8 +175,8 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   // unless the first fit's residuals set weights (FitOptions::weight_half_window).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
-    const detail::RobustSummary summary =
-        detail::solve_robust(&residual_model, loss.get(), options.max_iterations, c);
+    const detail::RobustSummary summary = detail::solve_robust(
+        &residual_model, loss.get(), options.max_iterations, c, detail::kSectionStepTolerance);
     if (!summary.usable) {
       return detail::invalid_result(model, "the circle fit failed: " + summary.message, n);
     }

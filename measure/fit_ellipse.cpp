@@ -389,8 +389,8 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   weights.clear();
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
-    const detail::RobustSummary summary =
-        detail::solve_robust(&residual_model, loss.get(), options.max_iterations, e);
+    const detail::RobustSummary summary = detail::solve_robust(
+        &residual_model, loss.get(), options.max_iterations, e, detail::kSectionStepTolerance);
     if (!summary.usable) {
       return detail::invalid_result(model, "the ellipse fit failed: " + summary.message, n);
     }

@@ -113,7 +113,7 @@ struct NormalEquations {
 
 template <int P>
 RobustSummary solve_with(ResidualModel* model, const ceres::LossFunction* loss, int max_iterations,
-                         double* x) {
+                         double* x, double step_tolerance) {
   RobustSummary summary;
   const int n = model->residual_count();
   const int p = model->parameter_count();
@@ -133,13 +133,11 @@ RobustSummary solve_with(ResidualModel* model, const ceres::LossFunction* loss, 
   ceres::TinySolver<NormalEquations<P>> solver;
   // TinySolver's loop takes max_num_iterations - 1 steps. Its other stopping rules (absolute
   // gradient, cost and cost change) are off: they would stop at scales that depend on the units.
-  // A step under 1e-9 of |x| (0.1 um for a 100 mm part) leaves the diameter within 1e-7 mm of the
-  // minimum on the rendered profiles, about 1e-6 of its uncertainty.
   solver.options.max_num_iterations = max_iterations + 1;
   solver.options.gradient_tolerance = 0.0;
   solver.options.function_tolerance = 0.0;
   solver.options.cost_threshold = 0.0;
-  solver.options.parameter_tolerance = 1e-9;
+  solver.options.parameter_tolerance = step_tolerance;
   Eigen::Matrix<double, P, 1> xv = Eigen::Map<const Eigen::VectorXd>(x, p);
   const auto& result = solver.Solve(residuals, &xv);
   if (!xv.allFinite()) {
@@ -211,17 +209,17 @@ bool covariance_of(const double* J, int n, int p, bool pseudo_inverse,
 }  // namespace
 
 RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss,
-                           int max_iterations, double* x) {
+                           int max_iterations, double* x, double step_tolerance) {
   // The fits' parameter counts in fixed-size matrices; any other count in dynamic ones.
   switch (model->parameter_count()) {
     case 2:
-      return solve_with<2>(model, loss, max_iterations, x);
+      return solve_with<2>(model, loss, max_iterations, x, step_tolerance);
     case 3:
-      return solve_with<3>(model, loss, max_iterations, x);
+      return solve_with<3>(model, loss, max_iterations, x, step_tolerance);
     case 5:
-      return solve_with<5>(model, loss, max_iterations, x);
+      return solve_with<5>(model, loss, max_iterations, x, step_tolerance);
     default:
-      return solve_with<Eigen::Dynamic>(model, loss, max_iterations, x);
+      return solve_with<Eigen::Dynamic>(model, loss, max_iterations, x, step_tolerance);
   }
 }
 

@@ -35,9 +35,17 @@ struct RobustSummary {
 // Levenberg-Marquardt on the residuals sign(r_i) sqrt(rho(r_i^2)), whose squares sum to the
 // robust cost: the minimum is the one Ceres finds from the same start, each row weighted by
 // rho'(r^2) / sqrt(rho(r^2) / r^2) in the Jacobian (1 for residuals inside the loss's bend). It
-// stops when a step is under 1e-9 of |x|. `loss` may be nullptr.
+// stops when a step is under `step_tolerance` of |x|. `loss` may be nullptr.
+constexpr double kStepTolerance = 1e-9;
+// The section fits' (circle-axis, ellipse): their parameters are the section's centre and semi-axes
+// in mm (|x| of 50 to 100 for a 100 mm part), and where the robust loss bends for some points the
+// last steps shrink only about tenfold each. A step under 1e-7 of |x| saves 3 or 4 of the 10 to 14
+// steps and leaves the diameter within a few 1e-6 mm of the minimum (on the rendered profile of
+// bench/bench_measure.cpp: 3e-6 mm for the ellipse, 7e-7 mm for circle-axis), 1e-4 of its
+// uncertainty.
+constexpr double kSectionStepTolerance = 1e-7;
 RobustSummary solve_robust(ResidualModel* model, const ceres::LossFunction* loss,
-                           int max_iterations, double* x);
+                           int max_iterations, double* x, double step_tolerance = kStepTolerance);
 
 // (J^T J)^-1 at x with the loss's row weights sqrt(rho'(r^2)), as ceres::Covariance with
 // DENSE_SVD computes it: the singular values of the weighted Jacobian, those under 1e-6 of the

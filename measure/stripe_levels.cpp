@@ -131,6 +131,15 @@ STATION_VECTOR_CLONES void max_difference(const T* __restrict on, const T* __res
   }
 }
 
+// The largest of v[0 .. n), n > 0 (a plain loop, which the vectoriser turns into lane-wise
+// maxima; std::max_element's iterator it does not).
+template <typename T>
+STATION_VECTOR_CLONES T span_max(const T* __restrict v, int n) {
+  T m = v[0];
+  for (int x = 1; x < n; ++x) m = std::max(m, v[x]);
+  return m;
+}
+
 template <typename T>
 void compute_tiles(const cv::Mat& on, const cv::Mat& off, double threshold, int tile, int tiles_x,
                    std::vector<T>& acc, std::vector<char>& active) {
@@ -143,9 +152,8 @@ void compute_tiles(const cv::Mat& on, const cv::Mat& off, double threshold, int 
       max_difference(on.ptr<T>(y), off.empty() ? nullptr : off.ptr<T>(y), w, acc.data());
     }
     for (int tx = 0; tx < tiles_x; ++tx) {
-      const auto first = acc.begin() + tx * tile;
-      const auto last = acc.begin() + std::min(w, (tx + 1) * tile);
-      active[ty * tiles_x + tx] = *std::max_element(first, last) >= threshold ? 1 : 0;
+      const int x1 = std::min(w, (tx + 1) * tile);
+      active[ty * tiles_x + tx] = span_max(acc.data() + tx * tile, x1 - tx * tile) >= threshold;
     }
   }
 }

@@ -410,6 +410,22 @@ bool StegerExtractor::refine(int px, int py, Candidate* c) const {
   return true;
 }
 
+namespace {
+
+// The index into follow()'s kOffsets of the direction (dx, dy) (not both 0) rounded to the
+// nearest multiple of 45 degrees, as round(atan2(dy, dx) / 45 degrees) mod 8 without the arc
+// tangent: the sector boundaries lie at 22.5 degrees from the axes, |dy| = tan(22.5) |dx|.
+int nearest_octant(double dx, double dy) {
+  constexpr double kTan22_5 = 0.41421356237309503;  // sqrt(2) - 1
+  const double ax = std::abs(dx), ay = std::abs(dy);
+  if (ay < kTan22_5 * ax) return dx > 0.0 ? 0 : 4;
+  if (ax < kTan22_5 * ay) return dy > 0.0 ? 2 : 6;
+  if (dx > 0.0) return dy > 0.0 ? 1 : 7;
+  return dy > 0.0 ? 3 : 5;
+}
+
+}  // namespace
+
 // Follows the line from candidate `start` in direction (dx, dy), appending the indices it links
 // to forward_. Steger 1998: of the three pixels in the direction of the line, take the unused line
 // point that minimises the distance plus the change of direction.
@@ -421,8 +437,7 @@ int StegerExtractor::follow(int start, double dx, double dy) {
   int count = 0;
   while (true) {
     const Candidate& cc = candidates_[cur];
-    const double angle = std::atan2(dy, dx);
-    const int octant = static_cast<int>(std::lround(angle / (std::numbers::pi / 4.0)) + 8) % 8;
+    const int octant = nearest_octant(dx, dy);
     int best = -1;
     double best_cost = 0.0;
     double best_dx = 0.0, best_dy = 0.0;
@@ -440,9 +455,13 @@ int StegerExtractor::follow(int start, double dx, double dy) {
         jx = -jx;
         jy = -jy;
       }
-      const double turn = std::acos(std::clamp(jx * dx + jy * dy, -1.0, 1.0));
+      // cos(kMaxTurn) = 0.5: well below it the turn is too sharp, and its arc cosine not needed.
+      const double cos_turn = jx * dx + jy * dy;
+      if (cos_turn < 0.49) continue;
+      const double turn = std::acos(std::min(cos_turn, 1.0));
       if (turn > kMaxTurn) continue;
-      const double cost = std::hypot(cj.x - cc.x, cj.y - cc.y) + turn;
+      const double ex = cj.x - cc.x, ey = cj.y - cc.y;
+      const double cost = std::sqrt(ex * ex + ey * ey) + turn;
       if (best < 0 || cost < best_cost) {
         best = j;
         best_cost = cost;
@@ -481,7 +500,8 @@ bool StegerExtractor::link(Polylines* out, const cv::Point& offset) {
         const int j = index_.at<int>(y, x);
         if (j < 0 || used_[j]) continue;
         const Candidate& o = candidates_[j];
-        if (std::hypot(o.x - c.x, o.y - c.y) < 0.05 &&
+        const double ex = o.x - c.x, ey = o.y - c.y;
+        if (ex * ex + ey * ey < 0.05 * 0.05 &&
             (o.strength < c.strength || (o.strength == c.strength && j > i))) {
           used_[j] = 1;
         }
