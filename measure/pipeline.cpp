@@ -155,15 +155,15 @@ void validate(const PipelineOptions& o) {
   if (!why.empty()) throw MeasureError(why);
 }
 
-// The right camera's stripe extraction on a thread that lives as long as the Pipeline: one job
-// at a time, handed over under a mutex, so that no measurement starts a thread. The worker
-// touches only its own extractor and the job's output (the profile's right polylines and
-// stats), which the calling thread leaves alone from start() until wait() returns; what the
-// extractor throws is carried back and rethrown by the caller, so that the result and its reason
+// A thread that lives as long as the Pipeline, for the right camera's stripe extraction (with an
+// extractor of its own) and for half of the pairs' triangulation: one job at a time, handed over
+// under a mutex, so that no measurement starts a thread. A job touches only what its caller
+// leaves alone from start() until wait() returns (the job's outputs, the worker's extractor);
+// what it throws is carried back and rethrown by the caller, so that the result and its reason
 // are those of the one-thread path.
-class Pipeline::StripeWorker {
+class Pipeline::Worker {
  public:
-  explicit StripeWorker(const StripeOptions& options) : extractor_(make_stripe_extractor(options)) {
+  explicit Worker(const StripeOptions& options) : extractor_(make_stripe_extractor(options)) {
     try {
       thread_ = std::thread([this] { loop(); });
     } catch (const std::system_error& e) {
@@ -174,7 +174,7 @@ class Pipeline::StripeWorker {
     pthread_setname_np(thread_.native_handle(), "stripe-right");
   }
 
-  ~StripeWorker() {
+  ~Worker() {
     {
       std::lock_guard lock(mutex_);
       stop_ = true;
@@ -183,25 +183,27 @@ class Pipeline::StripeWorker {
     thread_.join();
   }
 
-  StripeWorker(const StripeWorker&) = delete;
-  StripeWorker& operator=(const StripeWorker&) = delete;
+  Worker(const Worker&) = delete;
+  Worker& operator=(const Worker&) = delete;
 
   // Between jobs only: the thread does not touch it then.
   StripeExtractor& extractor() { return *extractor_; }
 
-  // The frames and the outputs must stay put until wait() returns.
-  void start(const cv::Mat& image, const cv::Mat& off, Polylines* out, StripeStats* stats) {
+  // Runs job() on the thread; `job` (a callable, not copied: nothing is allocated) must stay put
+  // until wait() returns.
+  template <typename Job>
+  void start(Job& job) {
     {
       std::lock_guard lock(mutex_);
-      job_ = Job{&image, &off, out, stats};
-      pending_ = true;
+      job_ = &job;
+      run_ = [](void* j) { (*static_cast<Job*>(j))(); };
       done_ = false;
     }
     job_ready_.notify_one();
   }
 
   struct Outcome {
-    double ms = 0.0;           // the extraction's wall time
+    double ms = 0.0;           // the job's wall time
     std::exception_ptr error;  // what it threw, or null
   };
   // Blocks until the job started last is done.
@@ -212,27 +214,19 @@ class Pipeline::StripeWorker {
   }
 
  private:
-  struct Job {
-    const cv::Mat* image = nullptr;
-    const cv::Mat* off = nullptr;
-    Polylines* out = nullptr;
-    StripeStats* stats = nullptr;
-  };
-
   void loop() {
     std::unique_lock lock(mutex_);
     for (;;) {
-      job_ready_.wait(lock, [this] { return pending_ || stop_; });
+      job_ready_.wait(lock, [this] { return job_ != nullptr || stop_; });
       // The Pipeline waits for every job it starts, so stop never comes with one pending.
       if (stop_) return;
-      const Job job = job_;
-      pending_ = false;
+      void* const job = std::exchange(job_, nullptr);
+      void (*const run)(void*) = run_;
       lock.unlock();
       const auto t = Clock::now();
       std::exception_ptr error;
       try {
-        extractor_->extract(*job.image, *job.off, job.out);
-        *job.stats = extractor_->stats();
+        run(job);
       } catch (...) {
         error = std::current_exception();
       }
@@ -250,8 +244,8 @@ class Pipeline::StripeWorker {
   std::condition_variable job_ready_;
   std::condition_variable job_done_;
   // Under mutex_:
-  Job job_;
-  bool pending_ = false;
+  void* job_ = nullptr;  // pending, until the thread takes it
+  void (*run_)(void*) = nullptr;
   bool done_ = false;
   bool stop_ = false;
   double ms_ = 0.0;
@@ -262,7 +256,7 @@ class Pipeline::StripeWorker {
 Pipeline::Pipeline(const PipelineOptions& options) : options_(options) {
   validate(options_);
   extractor_ = make_stripe_extractor(options_.stripe);
-  if (options_.stripe_threads == 2) worker_ = std::make_unique<StripeWorker>(options_.stripe);
+  if (options_.stripe_threads == 2) worker_ = std::make_unique<Worker>(options_.stripe);
   ensure_profiles(1);
 }
 
@@ -287,6 +281,7 @@ void Pipeline::prepare(cv::Size image_size, int type) {
   extractor_->prepare(image_size, type);
   if (worker_) worker_->extractor().prepare(image_size, type);
   ensure_profiles(1);
+  triangulated_.reserve(8192);
 }
 
 void Pipeline::extract(const cv::Mat& image, const cv::Mat& off, Polylines* out,
@@ -356,7 +351,11 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   const auto stripes = Clock::now();
   auto t = stripes;
   if (worker_) {
-    worker_->start(frames.right, frames.right_off, &right_lines, &stats.right_stripe);
+    auto right_job = [&] {
+      worker_->extractor().extract(frames.right, frames.right_off, &right_lines);
+      stats.right_stripe = worker_->extractor().stats();
+    };
+    worker_->start(right_job);
     t = Clock::now();
     std::exception_ptr left_error;
     try {
@@ -367,7 +366,7 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
       left_error = std::current_exception();
     }
     timings_.stripe_left_ms += ms_since(t);
-    StripeWorker::Outcome right = worker_->wait();
+    Worker::Outcome right = worker_->wait();
     timings_.stripe_right_ms += right.ms;
     timings_.stripe_ms += ms_since(stripes);
     if (left_error) {
@@ -425,7 +424,32 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
 
   t = Clock::now();
   calib::Point3List& points = points_[i];
-  triangulate_pairs(left, right, pairs, options_.triangulation, &points, &stats.triangulation);
+  triangulated_.resize(pairs.size());
+  const auto method = options_.triangulation.method;
+  // With the worker, it triangulates the first half while this thread does the second (2 x 165
+  // pairs for the paper rig: 0.06 ms each, against some 0.01 ms for the hand-over).
+  constexpr size_t kSplitPairs = 64;
+  if (worker_ && pairs.size() >= kSplitPairs) {
+    const size_t half = pairs.size() / 2;
+    const std::span<const StripePair> all(pairs);
+    const std::span<calib::Triangulated> out(triangulated_);
+    auto first_half = [&] {
+      triangulate_each(left, right, all.first(half), method, out.first(half));
+    };
+    worker_->start(first_half);
+    std::exception_ptr error;
+    try {
+      triangulate_each(left, right, all.subspan(half), method, out.subspan(half));
+    } catch (...) {
+      error = std::current_exception();  // held until the worker is done with the pairs
+    }
+    Worker::Outcome worker = worker_->wait();
+    if (error) std::rethrow_exception(error);
+    if (worker.error) std::rethrow_exception(worker.error);
+  } else {
+    triangulate_each(left, right, pairs, method, triangulated_);
+  }
+  keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);
   timings_.triangulation_ms += ms_since(t);
   const TriangulationStats& tri = stats.triangulation;
   const int lost = tri.invalid + tri.rejected;

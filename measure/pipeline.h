@@ -182,13 +182,15 @@ class Pipeline {
   std::string profile(const calib::Camera& left, const calib::Camera& right,
                       const StereoFrames& frames, int i);
 
-  // The right camera's stripe extraction on a thread of its own (stripe_threads = 2).
-  class StripeWorker;
+  // The right camera's stripe extraction and half the triangulation on a thread of its own
+  // (stripe_threads = 2).
+  class Worker;
 
   PipelineOptions options_;
   // Of options_.stripe.method: for both cameras, or for the left one with a worker.
   std::unique_ptr<StripeExtractor> extractor_;
-  std::unique_ptr<StripeWorker> worker_;  // null with stripe_threads = 1
+  std::unique_ptr<Worker> worker_;                 // null with stripe_threads = 1
+  std::vector<calib::Triangulated> triangulated_;  // the pairs' triangulation, before the gate
   std::unique_ptr<StereoPairer> pairer_;
   calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
   // One entry per profile, grown to the most profiles measured and reused.

@@ -5,16 +5,22 @@
 
 namespace station::measure {
 
-void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
-                       std::span<const StripePair> pairs, const TriangulationOptions& options,
-                       std::vector<Eigen::Vector3d>* points, TriangulationStats* stats) {
+void triangulate_each(const calib::Camera& left, const calib::Camera& right,
+                      std::span<const StripePair> pairs, calib::TriangulationMethod method,
+                      std::span<calib::Triangulated> out) {
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    out[i] = calib::triangulate(left, right, pairs[i].left_px, pairs[i].right_px, method);
+  }
+}
+
+void keep_triangulated(std::span<const calib::Triangulated> triangulated,
+                       const TriangulationOptions& options, std::vector<Eigen::Vector3d>* points,
+                       TriangulationStats* stats) {
   points->clear();
   TriangulationStats s;
-  s.pairs = static_cast<int>(pairs.size());
+  s.pairs = static_cast<int>(triangulated.size());
   double sum = 0.0;
-  for (const auto& p : pairs) {
-    const calib::Triangulated t =
-        calib::triangulate(left, right, p.left_px, p.right_px, options.method);
+  for (const calib::Triangulated& t : triangulated) {
     if (!t.valid) {
       ++s.invalid;
       continue;
@@ -30,6 +36,14 @@ void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
   s.points = static_cast<int>(points->size());
   s.rms_reprojection_px = s.points > 0 ? std::sqrt(sum / (2.0 * s.points)) : 0.0;
   if (stats) *stats = s;
+}
+
+void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
+                       std::span<const StripePair> pairs, const TriangulationOptions& options,
+                       std::vector<Eigen::Vector3d>* points, TriangulationStats* stats) {
+  std::vector<calib::Triangulated> triangulated(pairs.size());
+  triangulate_each(left, right, pairs, options.method, triangulated);
+  keep_triangulated(triangulated, options, points, stats);
 }
 
 }  // namespace station::measure
