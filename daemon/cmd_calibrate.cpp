@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cctype>
 #include <charconv>
+#include <cmath>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -19,6 +20,7 @@
 #include "calib/cross_validation.h"
 #include "calib/distortion.h"
 #include "calib/error.h"
+#include "calib/model_selection.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
 #include "calib/target_detect.h"
@@ -35,7 +37,7 @@ struct CalibrateArgs {
   std::vector<std::string> images;  // left, right
   std::string target;
   std::string report_dir;
-  std::string model = "brown";
+  std::string model = "brown";  // or "auto": chosen by leave-one-out error
   std::string terms;
   bool terms_given = false;
   bool fix_skew = false;
@@ -150,14 +152,28 @@ std::string with_lines(const std::string& message, const std::vector<int>& lines
   return result;
 }
 
+// --model auto: the model and its terms are chosen among calib::model_candidates().
+bool auto_model(const CalibrateArgs& a) { return lowercase(a.model) == "auto"; }
+
+// The options as given. With --model auto, the default model (brown k1,k2) with the other options
+// given: the base of every candidate, and what --images detects the target with.
 calib::RefineOptions refine_options(const CalibrateArgs& a) {
   calib::RefineOptions o;
-  const auto model = calib::parse_distortion_model(lowercase(a.model));
-  if (!model) {
-    throw UsageError("--model: unknown distortion model '" + a.model + "'; choose " +
-                     calib::distortion_model_choices());
+  if (auto_model(a)) {
+    if (a.terms_given) {
+      throw UsageError(
+          "--model auto and --terms do not go together: auto chooses the terms with the model; "
+          "leave out --terms, or give a model with it (--model " +
+          calib::distortion_model_choices() + ")");
+    }
+  } else {
+    const auto model = calib::parse_distortion_model(lowercase(a.model));
+    if (!model) {
+      throw UsageError("--model: unknown distortion model '" + a.model + "'; choose " +
+                       calib::distortion_model_choices() + ", or auto");
+    }
+    o.model = *model;
   }
-  o.model = *model;
   o.terms = a.terms_given ? parse_terms(a.terms) : calib::default_terms(o.model);
   o.fix_skew = a.fix_skew;
   o.equal_focal = a.equal_focal;
@@ -235,10 +251,47 @@ int save_and_print(const CalibrateArgs& a, CalibrationReport& report,
   return kExitOk;
 }
 
+// The target points found in both images and their pixels in each, as the calibration used them.
+struct PairPoints {
+  calib::Point3List world;
+  std::vector<calib::Point2List> image;  // left, right
+};
+
+PairPoints pair_points(const calib::StereoImageCalibration& s, const calib::Target& target) {
+  const calib::Point3List all = target.points();
+  PairPoints p;
+  p.image.resize(2);
+  for (int id : s.ids) {
+    p.world.push_back(all[id]);
+    p.image[0].push_back(s.left.find(id)->image_px);
+    p.image[1].push_back(s.right.find(id)->image_px);
+  }
+  return p;
+}
+
+// --model auto: every candidate scored on the points; the error when none calibrates names
+// `input` (empty where the caller names it) and the option.
+calib::ModelSelection select_model(const calib::Point3List& world,
+                                   const std::vector<calib::Point2List>& image,
+                                   calib::ImageSize size, const calib::RefineOptions& base,
+                                   const std::string& input = {}) {
+  try {
+    return calib::select_distortion_model(world, image, size, base);
+  } catch (const calib::CalibError& e) {
+    throw calib::CalibError((input.empty() ? "" : input + ": ") + "--model auto: " + e.what());
+  }
+}
+
+bool same_model(const calib::RefineOptions& a, const calib::RefineOptions& b) {
+  return a.model == b.model && a.terms == b.terms;
+}
+
 // `--images L R --target T`: detect the target in both images, calibrate the pair (with the
-// dots' perspective-bias correction), write overlays into --report DIR, save.
-int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& options,
-                         std::ostream& out, std::ostream& err) {
+// dots' perspective-bias correction), write overlays into --report DIR, save. With --model auto
+// the candidates are scored on the points as calibrated with the default model, and the pair is
+// then calibrated from the images with the chosen one, as that --model and --terms would.
+int run_calibrate_images(const CalibrateArgs& a, calib::RefineOptions options, std::ostream& out,
+                         std::ostream& err) {
   if (a.images.size() != 2) {
     throw UsageError("--images takes two files, the left and the right image");
   }
@@ -253,8 +306,19 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
   const cv::Mat left = calib::load_target_image(a.images[0]);
   const cv::Mat right = calib::load_target_image(a.images[1]);
   calib::StereoImageCalibration s;
+  std::optional<calib::ModelSelection> selection;
   try {
     s = calib::calibrate_from_images(left, right, target, options);
+    if (auto_model(a)) {
+      const PairPoints p = pair_points(s, target);
+      selection = select_model(p.world, p.image, s.stereo.left.camera.image_size, options,
+                               a.images[0] + " " + a.images[1]);
+      const calib::RefineOptions chosen =
+          calib::candidate_options(options, selection->chosen_result().candidate);
+      if (!same_model(chosen, options))
+        s = calib::calibrate_from_images(left, right, target, chosen);
+      options = chosen;
+    }
   } catch (const calib::TargetDetectionError& e) {
     std::string where;
     if (!e.overlay().empty()) {
@@ -284,10 +348,12 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
   report.cameras = {s.stereo.left, s.stereo.right};
   report.rig = s.stereo.geometry;
   report.epipolar_rms_px = s.stereo.epipolar_rms_px;
-  if (a.loo) {
-    const calib::Point3List world = s.left.world(target);
-    report.loo = calib::leave_one_out(world, {s.left.image(), s.right.image()},
-                                      s.stereo.left.camera.image_size, options);
+  report.model_selection = selection;
+  if (selection && a.loo) {
+    report.loo = selection->chosen_result().loo;  // the chosen candidate's, on the same points
+  } else if (a.loo) {
+    const PairPoints p = pair_points(s, target);
+    report.loo = calib::leave_one_out(p.world, p.image, s.stereo.left.camera.image_size, options);
   }
   // The overlays are a side output: if they cannot be written, the calibration is still saved
   // and printed, and the exit status says that only they are missing.
@@ -331,7 +397,7 @@ int run_calibrate_images(const CalibrateArgs& a, const calib::RefineOptions& opt
 
 int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) {
   // Options first: a typo in an option should not wait for a slow calibration to be reported.
-  const calib::RefineOptions options = refine_options(a);
+  calib::RefineOptions options = refine_options(a);
   const calib::ImageSize size =
       a.image_size.empty() ? calib::ImageSize{0, 0} : parse_image_size(a.image_size);
   if (a.images.empty() && !a.report_dir.empty()) {
@@ -355,6 +421,16 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   try {
     report.world_frame = calib::detect_world_frame(c.world, c.image, c.camera_names, options.dlt);
     world = report.world_frame.to_calibration_frame(c.world);
+    if (auto_model(a)) {
+      report.model_selection = select_model(world, c.image, size, options);
+      for (auto& candidate : report.model_selection->candidates) {
+        candidate.failure = with_lines(candidate.failure, c.line_numbers);
+      }
+      // From here on, exactly what --model and --terms of the chosen candidate do.
+      options =
+          calib::candidate_options(options, report.model_selection->chosen_result().candidate);
+      report.options = options;
+    }
     if (c.stereo()) {
       stereo = calib::calibrate_stereo(world, c.image[0], c.image[1], size, size, options);
       report.cameras = {stereo->left, stereo->right};
@@ -368,7 +444,11 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
     throw calib::CalibError(a.points + ": " + with_lines(e.what(), c.line_numbers));
   }
   // Distances and pixels do not change under the mirror: the calibration frame serves.
-  if (a.loo) report.loo = calib::leave_one_out(world, c.image, size, options);
+  if (report.model_selection && a.loo) {
+    report.loo = report.model_selection->chosen_result().loo;  // the same calibrations
+  } else if (a.loo) {
+    report.loo = calib::leave_one_out(world, c.image, size, options);
+  }
 
   calib::CalibrationData data =
       stereo ? calib::make_calibration_data(*stereo, a.target_id)
@@ -403,14 +483,20 @@ Command add_calibrate_command(CLI::App& parent) {
   app->add_option("--report", args->report_dir,
                   "with --images: write per-camera overlays (points, ids, residuals x100)")
       ->type_name("DIR");
-  app->add_option("--model", args->model, "distortion model: " + calib::distortion_model_choices())
+  app->add_option("--model", args->model,
+                  "distortion model: " + calib::distortion_model_choices() +
+                      ", or auto: the candidate with the smallest leave-one-out error (mm for a "
+                      "pair, px for one camera; the simplest within " +
+                      std::to_string(std::lround(100.0 * calib::kModelSelectionTolerance)) +
+                      "% of it wins), its table printed (docs/calibration.md; one calibration "
+                      "per point and candidate)")
       ->capture_default_str()
       ->type_name("MODEL");
   CLI::Option* terms =
       app->add_option("--terms", args->terms,
                       "distortion terms to estimate, comma separated (brown: k1 k2 p1 p2 k3, "
                       "paper: k1 k2); \"\" or none for none [default: k1,k2, none for --model "
-                      "none]")
+                      "none; not with --model auto]")
           ->type_name("LIST");
   app->add_flag("--fix-skew", args->fix_skew, "keep the skew at 0");
   app->add_flag("--equal-focal", args->equal_focal, "estimate one focal length, fy = fx");

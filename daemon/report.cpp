@@ -115,6 +115,70 @@ json camera_json(const calib::CameraCalibration& c, const calib::WorldFrame& fra
   return j;
 }
 
+json numbers_json(const std::vector<double>& values) {
+  json a = json::array();
+  for (double v : values) a.push_back(json_number(v));
+  return a;
+}
+
+// One candidate of --model auto: what it is, whether it was eligible, and its scores.
+json candidate_json(const calib::ModelSelection& s, size_t index) {
+  const calib::CandidateResult& c = s.candidates[index];
+  json j = {{"model", std::string(calib::to_string(c.candidate.model))},
+            {"terms", c.candidate.terms},
+            {"ok", c.ok()},
+            {"failure", c.ok() ? json(nullptr) : json(c.failure)},
+            {"reprojection_rms_px", numbers_json(c.rms_px)},
+            {"loo_rms_px", numbers_json(c.loo.rms_px)}};
+  if (s.stereo) {
+    j["loo_rms_mm"] = json_number(c.ok() ? c.loo.rms_mm : NAN);
+    j["loo_max_mm"] = json_number(c.ok() ? c.max_error : NAN);
+  } else {
+    j["loo_max_px"] = json_number(c.ok() ? c.max_error : NAN);
+  }
+  j["chosen"] = static_cast<int>(index) == s.chosen;
+  return j;
+}
+
+// "model_selection": every candidate's scores, the one chosen and the rule that chose it.
+json model_selection_json(const calib::ModelSelection& s) {
+  json candidates = json::array();
+  for (size_t i = 0; i < s.candidates.size(); ++i) candidates.push_back(candidate_json(s, i));
+  return {{"candidates", candidates},
+          {"chosen", candidate_json(s, static_cast<size_t>(s.chosen))},
+          {"rule", s.rule()},
+          {"criterion", s.criterion()},
+          {"tolerance", s.tolerance}};
+}
+
+// The candidates' table: one row each, the chosen one marked.
+void print_model_selection(std::ostream& out, const calib::ModelSelection& s) {
+  const char* unit = s.stereo ? "mm" : "px";
+  out << "model choice (--model auto: each candidate calibrated from every point and "
+         "leave-one-out)\n";
+  out << format("  %-6s %-15s %-15s %12s %12s\n", "model", "terms",
+                s.stereo ? "reproj px L/R" : "reproj px", format("LOO %s RMS", unit).c_str(),
+                format("LOO %s max", unit).c_str());
+  for (size_t i = 0; i < s.candidates.size(); ++i) {
+    const calib::CandidateResult& c = s.candidates[i];
+    std::string terms;
+    for (const auto& t : c.candidate.terms) terms += (terms.empty() ? "" : ",") + t;
+    std::string reprojection;
+    for (double v : c.rms_px) reprojection += (reprojection.empty() ? "" : "/") + format("%.4f", v);
+    out << format("  %-6s %-15s %-15s ", std::string(calib::to_string(c.candidate.model)).c_str(),
+                  terms.empty() ? "-" : terms.c_str(),
+                  reprojection.empty() ? "-" : reprojection.c_str());
+    if (c.ok()) {
+      out << format("%12.4f %12.4f", c.score, c.max_error)
+          << (static_cast<int>(i) == s.chosen ? "  <- chosen" : "");
+    } else {
+      out << "failed: " << c.failure;
+    }
+    out << "\n";
+  }
+  out << "  rule: " << s.rule() << "\n\n";
+}
+
 // How a parameter entered the refinement, for the text report.
 enum class ParamState { kFree, kFixed, kEqualsFx };
 
@@ -239,18 +303,15 @@ json calibration_json(const CalibrationReport& report) {
   }
   if (report.loo) {
     const calib::LeaveOneOut& l = *report.loo;
-    json rms_px = json::array();
-    for (double v : l.rms_px) rms_px.push_back(json_number(v));
-    json loo = {{"rms_px", rms_px}, {"failed", l.failed}};
+    json loo = {{"rms_px", numbers_json(l.rms_px)}, {"failed", l.failed}};
     if (!l.error_mm.empty()) {
-      json per_point = json::array();
-      for (double v : l.error_mm) per_point.push_back(json_number(v));
       loo["rms_mm"] = json_number(l.rms_mm);
       loo["max_mm"] = json_number(l.max_mm);
-      loo["error_mm"] = per_point;
+      loo["error_mm"] = numbers_json(l.error_mm);
     }
     j["leave_one_out"] = loo;
   }
+  if (report.model_selection) j["model_selection"] = model_selection_json(*report.model_selection);
   j["points_file"] = report.points_file;
   j["target_id"] = report.target_id;
   j["saved_to"] = report.saved_to.empty() ? json(nullptr) : json(report.saved_to);
@@ -277,6 +338,7 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
       << "; skew " << (o.fix_skew ? "fixed at 0" : "free") << "; "
       << (o.equal_focal ? "fy = fx" : "fx, fy free") << "; loss " << calib::to_string(o.loss);
   if (o.loss != calib::LossKind::kNone) out << format(" (scale %g px)", o.loss_scale_px);
+  if (report.model_selection) out << " (chosen by --model auto, table below)";
   out << "\n";
   const calib::WorldFrame& frame = report.world_frame;
   out << "world_frame  " << calib::to_string(frame.handedness);
@@ -286,6 +348,7 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
            "points are in your frame";
   }
   out << "\n\n";
+  if (report.model_selection) print_model_selection(out, *report.model_selection);
   for (const auto& c : report.cameras) {
     print_camera(out, c, o, frame, report.line_numbers, report.point_key);
     out << "\n";

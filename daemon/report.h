@@ -11,6 +11,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include "calib/cross_validation.h"
+#include "calib/model_selection.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
 #include "calib/world_frame.h"
@@ -31,15 +32,18 @@ struct CalibrationReport {
   std::string target_id;
   std::string saved_to;                   // the calibration file written, empty if none
   std::optional<calib::LeaveOneOut> loo;  // with --loo
+  // With --model auto: every candidate's scores and the one chosen (`options` holds its model).
+  std::optional<calib::ModelSelection> model_selection;
 };
 
 // The --json form: {"cameras": [...], "stereo": {...}} (stereo only for a pair), the world frame
-// ("world_frame": "right-handed" or "left-handed", "world_mirror_axis": "z" or null), plus the
-// inputs. NaN (an unavailable standard deviation) becomes null.
+// ("world_frame": "right-handed" or "left-handed", "world_mirror_axis": "z" or null), with --model
+// auto "model_selection": {"candidates": [...], "chosen": {...}, "rule": "..."}, plus the inputs.
+// NaN (an unavailable standard deviation) becomes null.
 nlohmann::ordered_json calibration_json(const CalibrationReport& report);
 
 // The text form: every parameter with its standard deviation, the residuals, the outliers and
-// the rig, in the spirit of mrcal's tools.
+// the rig, in the spirit of mrcal's tools; with --model auto first the table of the candidates.
 void print_calibration_text(std::ostream& out, const CalibrationReport& report);
 
 // Things the operator should act on (unknown image size, outliers), one sentence each, for
