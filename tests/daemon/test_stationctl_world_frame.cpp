@@ -5,8 +5,6 @@
 // left-handed with respect to the image axes. The pixels are the true rig's.
 #include <cmath>
 #include <cstdio>
-#include <fstream>
-#include <iterator>
 #include <memory>
 #include <random>
 #include <sstream>
@@ -107,11 +105,6 @@ class WorldFrameCtl : public ::testing::Test {
 
 std::unique_ptr<test_support::TempDir> WorldFrameCtl::dir_;
 
-std::string read_text(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
 TEST_F(WorldFrameCtl, LeftHandedStereoCalibratesAndTriangulatesInTheUsersFrame) {
   const calib::StereoRig rig = calib::paper_rig();
   const std::string csv = write_points("left_handed.csv", {&rig.left, &rig.right}, truth(), user());
@@ -137,7 +130,7 @@ TEST_F(WorldFrameCtl, LeftHandedStereoCalibratesAndTriangulatesInTheUsersFrame) 
               calib::rig_geometry(rig.left, rig.right).baseline_mm, 1e-6);
 
   // The file says left-handed, and its rotations are rotations.
-  const std::string text = read_text(yaml);
+  const std::string text = test_support::read_text(yaml);
   EXPECT_THAT(text, HasSubstr("world_frame: left-handed\n"));
   EXPECT_THAT(text, HasSubstr("world_mirror_axis: z\n"));
   const calib::CalibrationData data = calib::load_calibration(yaml);
@@ -211,7 +204,7 @@ TEST_F(WorldFrameCtl, RightHandedDataStillSaysRightHanded) {
   EXPECT_TRUE(j["world_mirror_axis"].is_null());
   EXPECT_NEAR(j["cameras"][0]["fx"].get<double>(), rig.left.intrinsics.fx,
               kFocalRelTolerance * rig.left.intrinsics.fx);
-  const std::string text = read_text(yaml);
+  const std::string text = test_support::read_text(yaml);
   EXPECT_THAT(text, HasSubstr("world_frame: right-handed\n"));
   EXPECT_THAT(text, Not(HasSubstr("world_mirror_axis")));
   EXPECT_FALSE(calib::load_calibration(yaml).world_frame.left_handed());
