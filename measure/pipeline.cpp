@@ -4,6 +4,7 @@
 #include <pthread.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -155,6 +156,25 @@ void validate(const PipelineOptions& o) {
   if (!why.empty()) throw MeasureError(why);
 }
 
+// Spins until ready() or for at most `budget`, with the CPU's pause hint, yielding the core every
+// 64 turns to any other thread that wants it; true if ready. A hand-over through a condition
+// variable costs a wake-up of the sleeping thread (some 40 us on this project's CI machine,
+// docs/measurement.md "Threads"), two thirds of the triangulation's half.
+template <typename Ready>
+bool spin_until(Ready ready, std::chrono::microseconds budget) {
+  const auto end = Clock::now() + budget;
+  for (int i = 0;; ++i) {
+    if (ready()) return true;
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+    if (i % 64 == 63) {
+      if (Clock::now() >= end) return ready();
+      std::this_thread::yield();
+    }
+  }
+}
+
 // A thread that lives as long as the Pipeline, for the right camera's stripe extraction (with an
 // extractor of its own) and for half of the pairs' triangulation: one job at a time, handed over
 // under a mutex, so that no measurement starts a thread. A job touches only what its caller
@@ -198,6 +218,8 @@ class Pipeline::Worker {
       job_ = &job;
       run_ = [](void* j) { (*static_cast<Job*>(j))(); };
       done_ = false;
+      done_flag_.store(false, std::memory_order_relaxed);
+      pending_flag_.store(true, std::memory_order_release);
     }
     job_ready_.notify_one();
   }
@@ -208,6 +230,8 @@ class Pipeline::Worker {
   };
   // Blocks until the job started last is done.
   Outcome wait() {
+    // The two halves of a stage end close together: spin a little before sleeping.
+    spin_until([this] { return done_flag_.load(std::memory_order_acquire); }, kSpin);
     std::unique_lock lock(mutex_);
     job_done_.wait(lock, [this] { return done_; });
     return Outcome{ms_, std::exchange(error_, nullptr)};
@@ -217,10 +241,18 @@ class Pipeline::Worker {
   void loop() {
     std::unique_lock lock(mutex_);
     for (;;) {
+      if (job_ == nullptr && !stop_) {
+        // The triangulation's half follows the stripes' within the pairing's time: spin for it
+        // a little before sleeping (at most kSpin of CPU after each job).
+        lock.unlock();
+        spin_until([this] { return pending_flag_.load(std::memory_order_acquire); }, kSpin);
+        lock.lock();
+      }
       job_ready_.wait(lock, [this] { return job_ != nullptr || stop_; });
       // The Pipeline waits for every job it starts, so stop never comes with one pending.
       if (stop_) return;
       void* const job = std::exchange(job_, nullptr);
+      pending_flag_.store(false, std::memory_order_relaxed);
       void (*const run)(void*) = run_;
       lock.unlock();
       const auto t = Clock::now();
@@ -235,9 +267,12 @@ class Pipeline::Worker {
       ms_ = ms;
       error_ = std::move(error);
       done_ = true;
+      done_flag_.store(true, std::memory_order_release);
       job_done_.notify_one();
     }
   }
+
+  static constexpr std::chrono::microseconds kSpin{150};
 
   std::unique_ptr<StripeExtractor> extractor_;
   std::mutex mutex_;
@@ -250,6 +285,10 @@ class Pipeline::Worker {
   bool stop_ = false;
   double ms_ = 0.0;
   std::exception_ptr error_;
+  // Copies of job_ != nullptr and done_ for the spins, written under mutex_; the decisions are
+  // taken under mutex_ as before.
+  std::atomic<bool> pending_flag_{false};
+  std::atomic<bool> done_flag_{false};
   std::thread thread_;  // started last, once everything it reads is constructed
 };
 
