@@ -205,14 +205,16 @@ void save_target(const std::string& path, const Target& target) {
     if (!fs.open(path, cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML)) {
       throw CalibError(path + ": cannot open for writing; check the directory and permissions");
     }
-    fs << "id" << target.id;
-    fs << "feature" << std::string(to_string(target.feature));
+    // cv::write rather than operator<< for the strings, which would read one starting with '[',
+    // '{', ']' or '}' as the start or end of a structure (calib/calib_file.cpp does the same).
+    cv::write(fs, "id", target.id);
+    cv::write(fs, "feature", std::string(to_string(target.feature)));
     if (target.feature == TargetFeature::kDots) fs << "dot_diameter_mm" << target.dot_diameter_mm;
     fs << "planes"
        << "[";
     for (const auto& p : target.planes) {
       fs << "{";
-      fs << "name" << p.name;
+      cv::write(fs, "name", p.name);
       fs << "origin"
          << "[:" << p.origin.x() << p.origin.y() << p.origin.z() << "]";
       fs << "axis_u"

@@ -149,7 +149,11 @@ void save_rig(const std::string& path, const SimRig& rig) {
   try {
     cv::FileStorage fs(
         "", cv::FileStorage::WRITE | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
-    fs << "format" << kFormat << "format_version" << kFormatVersion << "id" << rig.id;
+    // cv::write rather than operator<< for the strings, which would read one starting with '[',
+    // '{', ']' or '}' as the start or end of a structure (calib/calib_file.cpp does the same).
+    cv::write(fs, "format", std::string(kFormat));
+    cv::write(fs, "format_version", kFormatVersion);
+    cv::write(fs, "id", rig.id);
     write_camera(fs, "left", rig.left);
     write_camera(fs, "right", rig.right);
     text = fs.releaseAndGetString();

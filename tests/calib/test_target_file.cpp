@@ -72,6 +72,24 @@ TEST_F(TargetFileTest, TheHandWrittenTargetLoads) {
   EXPECT_EQ(load_target(write(kTarget)).point_count(), 120);
 }
 
+// OpenCV's FileStorage operator<< reads a string starting with '[', '{', ']' or '}' as the start or
+// end of a structure: a target whose id or plane name starts so loaded but could not be saved
+// (found by fuzz_target_file; the input is fuzz/corpus/target_file/id-starts-with-bracket.yaml).
+TEST_F(TargetFileTest, StringsThatStartWithABracketSaveAndLoadBack) {
+  for (const std::string& s : {std::string("]x"), std::string("[x"), std::string("}x"),
+                               std::string("{x"), std::string("]aper\x83")}) {
+    Target t = load_target(write(kTarget));
+    t.id = s;
+    t.planes[0].name = s;
+    const std::string path = file("saved.yaml");
+    save_target(path, t);
+    const Target back = load_target(path);
+    EXPECT_EQ(back.id, s);
+    EXPECT_EQ(back.planes[0].name, s);
+    EXPECT_EQ(back.point_count(), t.point_count());
+  }
+}
+
 TEST_F(TargetFileTest, GridSidesAreLimited) {
   const std::string m =
       error_for(replaced(kTarget, "rows: 6, columns: 10", "rows: 100000, columns: 100000"));

@@ -86,6 +86,19 @@ void expect_error(const std::string& from, const std::string& to, const std::str
   }
 }
 
+// OpenCV's FileStorage operator<< reads a string starting with '[', '{', ']' or '}' as the start or
+// end of a structure: a rig whose id starts so loaded but could not be saved.
+TEST(RigFile, AnIdThatStartsWithABracketSavesAndLoadsBack) {
+  const TempDir dir("rig-bracket");
+  for (const std::string& id :
+       {std::string("]x"), std::string("[x"), std::string("}x"), std::string("{x")}) {
+    SimRig rig = default_rig();
+    rig.id = id;
+    save_rig(dir.file("rig.yaml"), rig);
+    EXPECT_EQ(load_rig(dir.file("rig.yaml")).id, id);
+  }
+}
+
 TEST(RigFile, ErrorsNameTheFileAndTheField) {
   expect_error("format: stationd-sim-rig", "format: stationd-calibration", "format",
                "is not stationd-sim-rig");
