@@ -19,6 +19,11 @@ add_library(station_sim
   truth.cpp
 )
 add_library(station::sim ALIAS station_sim)
+# The cylinder's ray casting works on vectors of four doubles (sim/scene_cylinder.cpp): without
+# errno for the maths functions a square root of a vector is one instruction (the values are
+# the same), and a four-double vector, which changes the ABI without AVX, never crosses a call
+# (its functions are inlined into the AVX2 kernels).
+set_source_files_properties(scene_cylinder.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-Wno-psabi")
 find_package(Threads REQUIRED)
 target_link_libraries(station_sim
   PUBLIC station::calib station::drivers opencv_core opencv_imgproc nlohmann_json::nlohmann_json

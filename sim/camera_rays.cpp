@@ -25,6 +25,7 @@ CameraRays::CameraRays(const calib::Camera& camera)
       valid_[index(i, j)] = 1;
     }
   }
+  all_valid_ = std::all_of(valid_.begin(), valid_.end(), [](std::uint8_t v) { return v != 0; });
 }
 
 bool CameraRays::direction(double u, double v, Eigen::Vector3d* dir) const {

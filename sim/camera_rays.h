@@ -30,6 +30,8 @@ class CameraRays {
   // whether the camera model could be inverted there.
   const Eigen::Vector3d& corner(int i, int j) const { return corners_[index(i, j)]; }
   bool valid(int i, int j) const { return valid_[index(i, j)] != 0; }
+  // Whether every corner is valid (the usual case: renderers then need not ask corner by corner).
+  bool all_valid() const { return all_valid_; }
 
   // Direction of the ray through image point (u, v) inside the image; false outside it or where
   // a neighbouring corner is invalid.
@@ -44,6 +46,7 @@ class CameraRays {
   int height_ = 0;
   std::vector<Eigen::Vector3d> corners_;
   std::vector<std::uint8_t> valid_;
+  bool all_valid_ = false;
 };
 
 }  // namespace station::sim

@@ -77,6 +77,12 @@ class CylinderScene : public Scene {
 
   std::string name() const override { return "cylinder"; }
   RaySample trace(const Ray& ray, double psf_sigma_px) const override;
+  // Both cast several rays at once and skip the stripe's work where a hit is far from the sheet
+  // (scene_cylinder.cpp).
+  void trace_corners(const RayBundle& rays, double psf_sigma_px, double near_widths,
+                     RaySample* samples) const override;
+  void trace_radiance(const RayBundle& rays, double psf_sigma_px, float* ambient,
+                      float* laser) const override;
   bool has_laser() const override { return true; }
   double speckle_contrast() const override { return params_.laser.speckle_contrast; }
 
@@ -97,11 +103,7 @@ class CylinderScene : public Scene {
                  float* offset) const;
 
  private:
-  CylinderSceneParams params_;
-  Eigen::Vector3d axis_;  // unit
-  double radius_ = 0.0;
-  double half_length_ = 0.0;
-  double half_width_ = 0.0;
+  CylinderSceneParams params_;  // axis and sheet normal unit
 };
 
 }  // namespace station::sim
