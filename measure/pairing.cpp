@@ -38,6 +38,15 @@ void validate(const PairingOptions& o) {
   }
 }
 
+namespace {
+
+// The left points that pair() visits: every stride-th, at most options.max_pairs of them.
+int visit_stride(int n_left, int max_pairs) {
+  return max_pairs > 0 ? std::max(1, (n_left + max_pairs - 1) / max_pairs) : 1;
+}
+
+}  // namespace
+
 StereoPairer::StereoPairer(const calib::Camera& left, const calib::Camera& right,
                            const PairingOptions& options)
     : left_(left), right_(right), options_(options) {
@@ -83,6 +92,14 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
                         std::vector<StripePair>* out) {
   out->clear();
   stats_ = PairingStats{};
+  prepare(right);
+  stats_ = plan(left);
+  PairingStats part;
+  search(left, 0, 1, out, &part);
+  merge(part, &stats_);
+}
+
+void StereoPairer::prepare(const Polylines& right) {
   // Right stripe: undistort, take each point's pencil angle, split into monotonic runs.
   right_points_.clear();
   runs_.clear();
@@ -120,36 +137,60 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
       first = last;  // the turning point starts the next run
     }
   }
+}
 
+PairingStats StereoPairer::plan(const Polylines& left) const {
+  PairingStats stats;
   const int n_left = left.total_points();
-  const int stride = options_.max_pairs > 0
-                         ? std::max(1, (n_left + options_.max_pairs - 1) / options_.max_pairs)
-                         : 1;
+  const int stride = visit_stride(n_left, options_.max_pairs);
   // The work is known before the search: every left point visited meets every run (each run's
   // angle range is tested, then one binary search), or every segment with the epipole in view.
   long long segments = 0;
   for (const auto& run : runs_) segments += run.last - run.first;
   const long long visited = (n_left + stride - 1) / stride;
   const long long per_point = epipole_in_view_ ? segments : static_cast<long long>(runs_.size());
-  stats_.segment_tests = visited * per_point;
-  if (stats_.segment_tests > options_.max_segment_tests) {
+  stats.segment_tests = visited * per_point;
+  if (stats.segment_tests > options_.max_segment_tests) {
     throw MeasureError(
         "pairing: " + std::to_string(visited) + " left stripe points against " +
         std::to_string(per_point) + (epipole_in_view_ ? " right segments" : " right runs") +
-        " is " + std::to_string(stats_.segment_tests) +
+        " is " + std::to_string(stats.segment_tests) +
         " tests, more than pairing.max_segment_tests " +
         std::to_string(options_.max_segment_tests) +
         ": the stripes are not one laser line (noise, a lamp, reflections); check the images, "
         "or raise the cap");
   }
+  return stats;
+}
+
+void StereoPairer::merge(const PairingStats& part, PairingStats* total) {
+  total->left_points += part.left_points;
+  total->undistort_failed += part.undistort_failed;
+  total->no_crossing += part.no_crossing;
+  total->ambiguous += part.ambiguous;
+  total->tangent += part.tangent;
+  total->gap += part.gap;
+  total->pairs += part.pairs;
+  total->segment_tests += part.segment_tests;
+}
+
+void StereoPairer::search(const Polylines& left, int part, int parts, std::vector<StripePair>* out,
+                          PairingStats* stats) const {
+  out->clear();
+  *stats = PairingStats{};
+  const int n_left = left.total_points();
+  const int stride = visit_stride(n_left, options_.max_pairs);
+  const long long visited = (n_left + stride - 1) / stride;
+  const int first = static_cast<int>(visited * part / parts) * stride;
+  const int end = std::min<long long>(n_left, visited * (part + 1) / parts * stride);
   const double min_sin = std::sin(options_.min_crossing_angle_deg * std::numbers::pi / 180.0);
   const auto all_left = left.all_points();
-  for (int i = 0; i < n_left; i += stride) {
-    ++stats_.left_points;
+  for (int i = first; i < end; i += stride) {
+    ++stats->left_points;
     const Eigen::Vector2d pl(all_left[i].x, all_left[i].y);
     const auto ideal = left_.undistort_pixel(pl);
     if (!ideal) {
-      ++stats_.undistort_failed;
+      ++stats->undistort_failed;
       continue;
     }
     const Eigen::Vector3d xl = ideal->homogeneous();
@@ -186,11 +227,11 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
       }
     }
     if (crossings == 0) {
-      ++stats_.no_crossing;
+      ++stats->no_crossing;
       continue;
     }
     if (crossings > 1) {
-      ++stats_.ambiguous;
+      ++stats->ambiguous;
       continue;
     }
     const RightPoint& a = right_points_[segment];
@@ -198,16 +239,16 @@ void StereoPairer::pair(const Polylines& left, const Polylines& right,
     const Eigen::Vector2d d = b.ideal - a.ideal;
     const double length = d.norm();
     if (length > options_.max_gap_px) {
-      ++stats_.gap;
+      ++stats->gap;
       continue;
     }
     if (std::abs(line.head<2>().dot(d)) < min_sin * length) {
-      ++stats_.tangent;
+      ++stats->tangent;
       continue;
     }
     out->push_back({pl, crossing(line, segment)});
   }
-  stats_.pairs = static_cast<int>(out->size());
+  stats->pairs = static_cast<int>(out->size());
 }
 
 Eigen::Vector2d StereoPairer::crossing(const Eigen::Vector3d& line, int k) const {

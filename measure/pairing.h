@@ -67,6 +67,18 @@ class StereoPairer {
   void pair(const Polylines& left, const Polylines& right, std::vector<StripePair>* out);
   const PairingStats& stats() const { return stats_; }
 
+  // pair() in steps, so that two threads can share it: prepare() the right stripe, plan() the
+  // search of the left points (it throws where pair() would), then search() parts of the left
+  // points: const, so several threads may search at once, each into its own output and
+  // statistics. The parts' outputs in order, and their statistics summed with plan()'s
+  // (merge()), are pair()'s.
+  void prepare(const Polylines& right);
+  PairingStats plan(const Polylines& left) const;
+  // Part `part` of `parts` of the left points that pair() visits (as many in each, in order).
+  void search(const Polylines& left, int part, int parts, std::vector<StripePair>* out,
+              PairingStats* stats) const;
+  static void merge(const PairingStats& part, PairingStats* total);
+
  private:
   double line_angle(const Eigen::Vector3d& left_ideal) const;
   double point_angle(const Eigen::Vector2d& right_ideal) const;

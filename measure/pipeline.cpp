@@ -321,6 +321,10 @@ void Pipeline::prepare(cv::Size image_size, int type) {
   if (worker_) worker_->extractor().prepare(image_size, type);
   ensure_profiles(1);
   triangulated_.reserve(8192);
+  if (worker_) {
+    worker_pairs_.reserve(8192);
+    worker_triangulated_.reserve(8192);
+  }
 }
 
 void Pipeline::extract(const cv::Mat& image, const cv::Mat& off, Polylines* out,
@@ -387,12 +391,29 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   Polylines& left_lines = left_lines_[i];
   Polylines& right_lines = right_lines_[i];
 
+  // The pairer of these cameras (made again when they change). What its making throws (cameras
+  // that coincide) is held for the pairing stage, so that a stripe missing is said first.
+  std::exception_ptr pairer_error;
+  if (!pairer_ || !same_camera(left, pairer_left_) || !same_camera(right, pairer_right_)) {
+    pairer_.reset();
+    try {
+      pairer_ = std::make_unique<StereoPairer>(left, right, options_.pairing);
+      pairer_left_ = left;
+      pairer_right_ = right;
+    } catch (const MeasureError&) {
+      pairer_error = std::current_exception();
+    }
+  }
+
   const auto stripes = Clock::now();
   auto t = stripes;
   if (worker_) {
+    // The worker also prepares the right stripe for the pairing, while this thread extracts the
+    // left one.
     auto right_job = [&] {
       worker_->extractor().extract(frames.right, frames.right_off, &right_lines);
       stats.right_stripe = worker_->extractor().stats();
+      if (pairer_) pairer_->prepare(right_lines);
     };
     worker_->start(right_job);
     t = Clock::now();
@@ -441,15 +462,53 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   }
 
   t = Clock::now();
-  if (!pairer_ || !same_camera(left, pairer_left_) || !same_camera(right, pairer_right_)) {
-    pairer_ = std::make_unique<StereoPairer>(left, right, options_.pairing);
-    pairer_left_ = left;
-    pairer_right_ = right;
-  }
+  if (pairer_error) std::rethrow_exception(pairer_error);
   std::vector<StripePair>& pairs = pairs_[i];
-  pairer_->pair(left_lines, right_lines, &pairs);
-  stats.pairing = pairer_->stats();
-  timings_.pairing_ms += ms_since(t);
+  calib::Point3List& points = points_[i];
+  const auto method = options_.triangulation.method;
+  // With the worker, it pairs and triangulates the first half of the left points while this
+  // thread does the second (2 x 165 for the paper rig: 0.06 ms for each half's pairing and
+  // as much for its triangulation, against some 0.01 ms for the hand-over).
+  constexpr int kSplitPoints = 64;
+  bool triangulated = false;
+  auto searched = t;
+  if (worker_ && left_lines.total_points() >= kSplitPoints) {
+    PairingStats total = pairer_->plan(left_lines);
+    PairingStats first;
+    PairingStats second;
+    auto first_half = [&] {
+      pairer_->search(left_lines, 0, 2, &worker_pairs_, &first);
+      worker_triangulated_.resize(worker_pairs_.size());
+      triangulate_each(left, right, worker_pairs_, method, worker_triangulated_);
+    };
+    worker_->start(first_half);
+    std::exception_ptr error;
+    try {
+      pairer_->search(left_lines, 1, 2, &pairs, &second);
+      searched = Clock::now();
+      triangulated_.resize(pairs.size());
+      triangulate_each(left, right, pairs, method, triangulated_);
+    } catch (...) {
+      error = std::current_exception();  // held until the worker is done with the stripes
+    }
+    Worker::Outcome worker = worker_->wait();
+    if (error) std::rethrow_exception(error);
+    if (worker.error) std::rethrow_exception(worker.error);
+    // In the left points' order, as pair() and triangulate_each() on one thread give them.
+    pairs.insert(pairs.begin(), worker_pairs_.begin(), worker_pairs_.end());
+    triangulated_.insert(triangulated_.begin(), worker_triangulated_.begin(),
+                         worker_triangulated_.end());
+    StereoPairer::merge(first, &total);
+    StereoPairer::merge(second, &total);
+    stats.pairing = total;
+    // This thread's pairing, then its triangulation and the wait for the worker's.
+    timings_.pairing_ms += std::chrono::duration<double, std::milli>(searched - t).count();
+    triangulated = true;
+  } else {
+    pairer_->pair(left_lines, right_lines, &pairs);
+    stats.pairing = pairer_->stats();
+    timings_.pairing_ms += ms_since(t);
+  }
   const int min_points = options_.fit.min_points;
   if (static_cast<int>(pairs.size()) < min_points) {
     const PairingStats& p = stats.pairing;
@@ -461,31 +520,9 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     return os.str();
   }
 
-  t = Clock::now();
-  calib::Point3List& points = points_[i];
-  triangulated_.resize(pairs.size());
-  const auto method = options_.triangulation.method;
-  // With the worker, it triangulates the first half while this thread does the second (2 x 165
-  // pairs for the paper rig: 0.06 ms each, against some 0.01 ms for the hand-over).
-  constexpr size_t kSplitPairs = 64;
-  if (worker_ && pairs.size() >= kSplitPairs) {
-    const size_t half = pairs.size() / 2;
-    const std::span<const StripePair> all(pairs);
-    const std::span<calib::Triangulated> out(triangulated_);
-    auto first_half = [&] {
-      triangulate_each(left, right, all.first(half), method, out.first(half));
-    };
-    worker_->start(first_half);
-    std::exception_ptr error;
-    try {
-      triangulate_each(left, right, all.subspan(half), method, out.subspan(half));
-    } catch (...) {
-      error = std::current_exception();  // held until the worker is done with the pairs
-    }
-    Worker::Outcome worker = worker_->wait();
-    if (error) std::rethrow_exception(error);
-    if (worker.error) std::rethrow_exception(worker.error);
-  } else {
+  t = triangulated ? searched : Clock::now();
+  if (!triangulated) {
+    triangulated_.resize(pairs.size());
     triangulate_each(left, right, pairs, method, triangulated_);
   }
   keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);

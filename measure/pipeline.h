@@ -191,6 +191,10 @@ class Pipeline {
   std::unique_ptr<StripeExtractor> extractor_;
   std::unique_ptr<Worker> worker_;                 // null with stripe_threads = 1
   std::vector<calib::Triangulated> triangulated_;  // the pairs' triangulation, before the gate
+  // With the worker: the first half of the left points' pairs and their triangulation, which
+  // the worker makes while this thread makes the second half in pairs_ and triangulated_.
+  std::vector<StripePair> worker_pairs_;
+  std::vector<calib::Triangulated> worker_triangulated_;
   std::unique_ptr<StereoPairer> pairer_;
   calib::Camera pairer_left_, pairer_right_;  // the cameras pairer_ was made for
   // One entry per profile, grown to the most profiles measured and reused.

@@ -234,6 +234,53 @@ TEST(Pairing, MaxPairsSpreadsTheChosenPoints) {
   EXPECT_LT((pairs.back().left_px - s.rig.left.project(s.arc(999).back()).value()).norm(), 10.0);
 }
 
+// The steps that let two threads share the pairing (StereoPairer::prepare, plan, search in parts,
+// merge) give pair()'s pairs in its order and its statistics, for every split and with
+// max_pairs's stride, also when the parts are uneven (7 parts of 601 or of 201 points).
+TEST(Pairing, ThePartsOfTheSearchGiveWhatOnePairGives) {
+  const Scene s;
+  const Polylines left = project(s.rig.left, s.arc(600));
+  const Polylines right = project(s.rig.right, s.arc(450, 0.37));
+  for (const int max_pairs : {0, 250}) {
+    PairingOptions o;
+    o.max_pairs = max_pairs;
+    StereoPairer whole(s.rig.left, s.rig.right, o);
+    std::vector<StripePair> expected;
+    whole.pair(left, right, &expected);
+    ASSERT_GT(expected.size(), 150u);
+    for (const int parts : {1, 2, 3, 7}) {
+      SCOPED_TRACE("max_pairs " + std::to_string(max_pairs) + ", " + std::to_string(parts) +
+                   " parts");
+      StereoPairer split(s.rig.left, s.rig.right, o);
+      split.prepare(right);
+      PairingStats total = split.plan(left);
+      std::vector<StripePair> all;
+      for (int k = 0; k < parts; ++k) {
+        std::vector<StripePair> out;
+        PairingStats part;
+        split.search(left, k, parts, &out, &part);
+        EXPECT_EQ(part.pairs, static_cast<int>(out.size()));
+        all.insert(all.end(), out.begin(), out.end());
+        StereoPairer::merge(part, &total);
+      }
+      ASSERT_EQ(all.size(), expected.size());
+      for (size_t i = 0; i < all.size(); ++i) {
+        EXPECT_EQ(all[i].left_px, expected[i].left_px) << i;
+        EXPECT_EQ(all[i].right_px, expected[i].right_px) << i;
+      }
+      const PairingStats& w = whole.stats();
+      EXPECT_EQ(total.left_points, w.left_points);
+      EXPECT_EQ(total.pairs, w.pairs);
+      EXPECT_EQ(total.no_crossing, w.no_crossing);
+      EXPECT_EQ(total.gap, w.gap);
+      EXPECT_EQ(total.tangent, w.tangent);
+      EXPECT_EQ(total.ambiguous, w.ambiguous);
+      EXPECT_EQ(total.undistort_failed, w.undistort_failed);
+      EXPECT_EQ(total.segment_tests, w.segment_tests);
+    }
+  }
+}
+
 TEST(Pairing, EpipoleInsideTheImageFallsBackToTestingEverySegment) {
   // The right camera 150 mm behind the left one and 10 mm aside: the left centre projects near
   // the middle of the right image, the epipolar lines fan out from there over all directions.
