@@ -56,6 +56,15 @@ struct FitOptions {
   // in point order of the first robust fit's residuals (feasible weighted least squares), and fits
   // again; 0 fits unweighted. The uncertainty then comes from the weighted fit's covariance.
   int weight_half_window = 15;
+  // ellipse: the minor axis of a fitted ellipse is biased low under noise (and the major axis
+  // high), by about 2.5 standard deviations of the fitted eccentricity at a circle. On: the
+  // diameter and major axis of fit_ellipse.cpp's debiased_axes, from the fit's covariance, which
+  // removes that bias when the covariance is right (tests/measure/test_fit_ellipse_bias.cpp) but
+  // over- or under-corrects in proportion to its error, and errs high for sections within 0.5 to
+  // 2 sigmas of a circle (docs/measurement.md, "Fits"). Off (the default): 2b and 2a of the fitted
+  // ellipse, the paper's method (sec. 4.2). The section's shape and the axis direction are the
+  // fitted ellipse's either way.
+  bool ellipse_noise_bias_correction = false;
 };
 
 // Throws MeasureError naming the field if an option is out of range.

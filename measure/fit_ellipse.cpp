@@ -223,6 +223,64 @@ Workspace& workspace() {
   return w;
 }
 
+// The semi-axes of the fitted ellipse without their noise bias (FitOptions::
+// ellipse_noise_bias_correction). Write the ellipse (cx, cy, a, b, phi) as m +- |v|: m = (a + b) /
+// 2 and v = ((a - b) / 2) (cos 2 phi, sin 2 phi), the eccentricity vector, both smooth in the
+// conic (v is zero for a circle, and swapping a and b while turning phi by 90 degrees leaves it
+// as it is), so that the fit's error in them is close to Gaussian even at a circle, where phi is
+// not defined: v + e, e ~ N(0, S), S = G C G' with C the fit's covariance of (a, b, phi) and G =
+// dv / d(a, b, phi). The length |v + e| is biased: to second order E|v + e| = |v| + s_perp^2 /
+// (2 |v|), s_perp^2 the variance of e across v (the mean of a Rice distribution, S. O. Rice,
+// "Mathematical analysis of random noise", Bell Syst. Tech. J. 24, 1945, sec. 3.10), and at a
+// circle E|e| is about 1.25 sigma (Rayleigh). So 2b = 2 (m - |v|) is biased low by about 2.5
+// sigma of v at a circle and by s_perp^2 / |v| on a clear ellipse, and the major axis high by as
+// much: that is most of the paper's diameter error at a circle (-0.08 mm at a scatter of 0.19 mm,
+// tests/measure/test_fit_ellipse_bias.cpp), and it is not the conic's own O(sigma^2) bias that
+// K. Kanatani's hyperaccurate fit removes ("Ellipse fitting with hyperaccuracy", IEICE Trans. Inf.
+// & Syst. E89-D(10), 2006), which moves m and v by a few micrometres here (a second-order
+// correction of the orthogonal-distance fit in M. J. Box's form, "Bias in nonlinear estimation",
+// J. R. Stat. Soc. B 33(2), 1971, was tried: 0.003 mm where the expansion holds, and three times
+// too much on a 57-point arc at 1.1 mm of scatter, where it does not; not kept).
+//
+// The length is estimated as rho = sign(q) sqrt(|q|), q = |v|^2 - s_perp^2 - kBiasAlpha s_par^2
+// exp(-kBiasBeta |v|^2 / tr S), s_par^2 the variance of e along v: for |v| of many sigmas rho =
+// |v| - s_perp^2 / (2 |v|), the second-order term taken out, and at v = 0 the last term makes the
+// mean of rho zero within 0.03 sigma for any shape of S (kBiasAlpha 1.3 and kBiasBeta 1 from a
+// Monte Carlo over shapes and lengths). No estimator of a length is unbiased at every length (a
+// length is not an analytic function of the mean): between, at |v| of 0.5 to 2 sigmas (3 to 6
+// degrees of tilt at D 101 mm and 0.2 mm of scatter), rho errs low by up to 0.4 sigma, where |v|
+// errs high by as much.
+constexpr double kBiasAlpha = 1.3;
+constexpr double kBiasBeta = 1.0;
+
+struct Axes {
+  double minor, major;
+};
+
+// `cov`: the fit's (J'J)^-1 of (cx, cy, a, b, phi) (detail::robust_covariance); variance_scale
+// turns it into mm^2 (sigma^2, and the correlation time where it is counted).
+Axes debiased_axes(const double* e, const Eigen::MatrixXd& cov, double variance_scale) {
+  const double m = 0.5 * (e[2] + e[3]);
+  const double h = 0.5 * (e[2] - e[3]);
+  const double c2 = std::cos(2.0 * e[4]);
+  const double s2 = std::sin(2.0 * e[4]);
+  const Eigen::Vector2d v(h * c2, h * s2);
+  Eigen::Matrix<double, 2, 3> G;
+  G << 0.5 * c2, -0.5 * c2, -2.0 * h * s2, 0.5 * s2, -0.5 * s2, 2.0 * h * c2;
+  const Eigen::Matrix3d C = variance_scale * cov.block<3, 3>(2, 2);
+  const Eigen::Matrix2d S = G * C * G.transpose();
+  const double trace = S.trace();
+  const double length2 = v.squaredNorm();
+  if (!(trace > 0.0) || !std::isfinite(trace)) return {m - std::abs(h), m + std::abs(h)};
+  const Eigen::Vector2d u =
+      length2 > 0.0 ? Eigen::Vector2d(v / std::sqrt(length2)) : Eigen::Vector2d(c2, s2);
+  const double s_par = u.dot(S * u);
+  const double s_perp = std::max(0.0, trace - s_par);
+  const double q = length2 - s_perp - kBiasAlpha * s_par * std::exp(-kBiasBeta * length2 / trace);
+  const double rho = q >= 0.0 ? std::sqrt(q) : -std::sqrt(-q);
+  return {m - rho, m + rho};
+}
+
 }  // namespace
 
 void ellipse_foot_point(double u, double v, double a, double b, double* cos_t, double* sin_t) {
@@ -439,6 +497,13 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   result.arc_deg = arc_deg;
   result.diameter_mm = 2.0 * b;
   result.major_axis_mm = 2.0 * a;
+  if (options.ellipse_noise_bias_correction && cov_ok) {
+    // The covariance in mm^2: as the uncertainty's (detail::diameter_uncertainty).
+    const double tau = options.correlated_residuals ? result.correlation_time : 1.0;
+    const Axes axes = debiased_axes(e, cov, result.sigma_mm * result.sigma_mm * tau);
+    result.diameter_mm = 2.0 * axes.minor;
+    result.major_axis_mm = 2.0 * axes.major;
+  }
   result.uncertainty_mm =
       cov_ok ? detail::diameter_uncertainty(cov(minor, minor), result, options) : std::nan("");
 

@@ -81,6 +81,11 @@ constexpr double kCircleMeanLimitMm = 0.005;
 constexpr double kCircleSigmaLimitMm = 0.010;
 constexpr double kEllipseMeanLimitMm = 0.03;
 constexpr double kUncertaintyRatioTolerance = 0.30;
+// The free ellipse with its noise-bias correction (FitOptions::ellipse_noise_bias_correction, off
+// by default; its figures print as "ellipse cor"): |mean error| of its diameter, asserted to the
+// trials' resolution (plus 3 standard errors of their mean: 12 seeds at a sigma of 0.25 to 0.65 mm
+// resolve 0.2 to 0.55 mm, 30 seeds 0.17 mm).
+constexpr double kEllipseBiasLimitMm = 0.01;
 
 // What each scenario asserts today: |mean error| and 1-sigma scatter for both fits (mm), and
 // the range of reported / seen for both.
@@ -199,7 +204,9 @@ struct CameraPair {
 };
 
 struct ScenarioResult {
-  std::vector<Series> circle, ellipse;  // one per camera pair
+  // One per camera pair; corrected: the ellipse with the noise-bias correction
+  // (FitOptions::ellipse_noise_bias_correction on), on the same frames.
+  std::vector<Series> circle, ellipse, corrected;
 };
 
 // Where the part is seen: the section circle's points lit by the sheet and facing both cameras
@@ -316,8 +323,12 @@ class RenderedScenarios : public ::testing::Test {
     ScenarioResult out;
     out.circle.resize(pairs.size());
     out.ellipse.resize(pairs.size());
+    out.corrected.resize(pairs.size());
     Pipeline circle(rendered_options(FitModel::kCircleAxis));
     Pipeline ellipse(rendered_options(FitModel::kEllipse));
+    PipelineOptions corrected_options = rendered_options(FitModel::kEllipse);
+    corrected_options.fit.ellipse_noise_bias_correction = true;
+    Pipeline corrected(corrected_options);
     for (int seed = 0; seed < seeds; ++seed) {
       const Frames f = frames(scene, kTrialSeedBase + seed);
       if (seed == 0 && view)
@@ -327,8 +338,11 @@ class RenderedScenarios : public ::testing::Test {
                                               f.off[0], f.off[1]);
         const Result re = ellipse.measure_pair(*pairs[c].left, *pairs[c].right, f.on[0], f.on[1],
                                                f.off[0], f.off[1]);
+        const Result rp = corrected.measure_pair(*pairs[c].left, *pairs[c].right, f.on[0], f.on[1],
+                                                 f.off[0], f.off[1]);
         out.circle[c].add(rc, D, major);
         out.ellipse[c].add(re, D, major);
+        out.corrected[c].add(rp, D, major);
       }
     }
     return out;
@@ -357,11 +371,30 @@ void print_series(const char* model, const Series& s, int seeds) {
 
 // Prints the figures against the goal's limits and asserts the limits met today.
 void report_and_check(const std::string& name, const Series& circle, const Series& ellipse,
-                      int seeds, const MetLimits& met, double truth_arc_deg) {
+                      const Series& corrected, int seeds, const MetLimits& met,
+                      double truth_arc_deg) {
   SCOPED_TRACE(name);
   const Stats c = summarise(circle.err, circle.unc), e = summarise(ellipse.err, ellipse.unc);
   print_series("circle-axis", circle, seeds);
   print_series("ellipse", ellipse, seeds);
+  print_series("ellipse cor", corrected, seeds);
+  // The correction's shift, frame by frame.
+  std::vector<double> shift;
+  for (size_t i = 0; i < ellipse.err.size(); ++i) {
+    shift.push_back(corrected.err[i] - ellipse.err[i]);
+  }
+  const Stats sh = summarise(shift, shift);
+  const Stats k = summarise(corrected.err, corrected.unc);
+  const double k_se = k.sigma / std::sqrt(k.n);
+  std::printf(
+      "[ figures  ]   ellipse noise-bias correction: %+.4f mm (sigma %.4f) on these frames; "
+      "corrected |mean| <= %.3f + 3 standard errors of %.4f: %s\n",
+      sh.mean, sh.sigma, kEllipseBiasLimitMm, k_se,
+      verdict(std::abs(k.mean) <= kEllipseBiasLimitMm + 3.0 * k_se));
+  // The bias goal to the resolution of these trials (tests/measure/test_fit_ellipse_bias.cpp
+  // tests it to 0.01 mm over 6000 synthetic draws).
+  EXPECT_EQ(corrected.invalid, 0) << corrected.first_reason;
+  EXPECT_LE(std::abs(k.mean), kEllipseBiasLimitMm + 3.0 * k_se);
   std::printf(
       "[ limits   ]   %s: circle |mean| <= %.3f: %s; circle sigma <= %.3f: %s; ellipse |mean| <= "
       "%.3f: %s; reported/seen within %.0f%%: circle %s, ellipse %s\n",
@@ -419,7 +452,7 @@ void RenderedScenarios::diameter_scenario(double diameter_mm, const MetLimits& m
     EXPECT_GE(view.lit_pixels[k], 50) << name << ", " << kNames[k];
     EXPECT_GE(view.min_margin_px[k], 5.0) << name << ", " << kNames[k];
   }
-  report_and_check(name, r.circle[0], r.ellipse[0], seeds, met, view.truth_arc_deg);
+  report_and_check(name, r.circle[0], r.ellipse[0], r.corrected[0], seeds, met, view.truth_arc_deg);
   std::printf("[ timing   ]   %s: %.1f s\n", name, seconds_since(t0));
 }
 
@@ -443,7 +476,8 @@ TEST_F(RenderedScenarios, LaserTilt) {
     const ScenarioResult r = run(scene, seeds, {truth}, &view);
     print_view(name, view);
     std::printf("[ scenario ]   major axis D / cos(tilt) = %.3f mm\n", major);
-    report_and_check(name, r.circle[0], r.ellipse[0], seeds, kMetTilt, view.truth_arc_deg);
+    report_and_check(name, r.circle[0], r.ellipse[0], r.corrected[0], seeds, kMetTilt,
+                     view.truth_arc_deg);
     const Stats em = summarise(r.ellipse[0].major_err, r.ellipse[0].unc);
     const Stats cm = summarise(r.circle[0].major_err, r.circle[0].unc);
     std::printf(
@@ -529,8 +563,10 @@ TEST_F(RenderedScenarios, CalibratedFromImages) {
   std::printf("[ figures  ] chain, true calibration:\n");
   print_series("circle-axis", r.circle[0], seeds);
   print_series("ellipse", r.ellipse[0], seeds);
+  print_series("ellipse cor", r.corrected[0], seeds);
   std::printf("[ figures  ] chain, calibration from the images:\n");
-  report_and_check("chain", r.circle[1], r.ellipse[1], seeds, kMetChain, view.truth_arc_deg);
+  report_and_check("chain", r.circle[1], r.ellipse[1], r.corrected[1], seeds, kMetChain,
+                   view.truth_arc_deg);
   // The calibration's share: calibrated minus true, frame by frame.
   std::vector<double> dc, de;
   for (int i = 0; i < seeds; ++i) {
