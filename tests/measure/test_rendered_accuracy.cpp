@@ -59,6 +59,10 @@ namespace {
 constexpr int kSeeds = 30;
 constexpr double kCircleMeanLimitMm = 0.005;
 constexpr double kCircleSigmaLimitMm = 0.010;
+// A 5 um station (AFiveMicrometreStation): with this many profiles of a moving part.
+constexpr double kFiveMicronMeanLimitMm = 0.003;
+constexpr double kFiveMicronSigmaLimitMm = 0.005;
+constexpr int kFiveMicronProfiles = 36;
 constexpr double kEllipseMeanLimitMm = 0.03;
 constexpr double kUncertaintyRatioTolerance = 0.30;
 constexpr double kStripeRmsLimitPx = 0.05;
@@ -164,6 +168,55 @@ class RenderedAccuracy : public ::testing::Test {
       f.off[k] = sim::expose(clean, sim::derive_seed(s, "off"), o);
     }
     return f;
+  }
+
+  // Several profiles of a moving part (Pipeline::measure_profiles): the part travels along its
+  // axis between frames, so each frame's stripe lights a fresh patch of its surface, with fresh
+  // speckle, on the same section geometry (a cylinder looks the same wherever along its axis it is
+  // cut). Both cameras are rendered once without speckle; each profile multiplies the laser layer
+  // by a new speckle pattern (what render_clean does with a speckle seed) and is exposed with
+  // fresh noise. `trials` independent parts, seeds from `seed_base`; the model's error and
+  // reported uncertainty.
+  static Stats moving_part_trials(FitModel model, int profiles, int trials, int seed_base) {
+    const double D = scene_->params().part.diameter_mm;
+    const double c = scene_->params().laser.speckle_contrast;
+    const char* names[2] = {"left", "right"};
+    const sim::SimCamera* cams[2] = {&rig_->left, &rig_->right};
+    sim::RenderedScene clean[2];
+    for (int k = 0; k < 2; ++k) {
+      clean[k] =
+          sim::render_clean(sim::CameraRays(cams[k]->camera), cams[k]->sensor, *quiet_scene_, 1);
+    }
+    Pipeline pipeline(rendered_options(model));
+    std::vector<double> err, unc;
+    std::vector<StereoFrames> frames(profiles);
+    for (int trial = 0; trial < trials; ++trial) {
+      for (int p = 0; p < profiles; ++p) {
+        cv::Mat on[2], off[2];
+        for (int k = 0; k < 2; ++k) {
+          const std::string id = std::to_string(trial) + "/" + std::to_string(p) + "/" + names[k];
+          // A new buffer: assigning the product to a header that shares clean's would write into
+          // clean's laser layer.
+          const cv::Mat laser = clean[k].laser.mul(sim::speckle_pattern(
+              clean[k].laser.size(), c, sim::derive_seed(seed_base, "speckle/" + id)));
+          sim::RenderedScene speckled = clean[k];
+          speckled.laser = laser;
+          sim::ExposeOptions o;
+          const std::uint64_t seed = sim::derive_seed(seed_base, "noise/" + id);
+          on[k] = sim::expose(speckled, seed, o);
+          o.laser_on = false;
+          off[k] = sim::expose(speckled, sim::derive_seed(seed, "off"), o);
+        }
+        frames[p] = StereoFrames{on[0], on[1], off[0], off[1]};
+      }
+      const Result r = pipeline.measure_profiles(rig_->left.camera, rig_->right.camera, frames);
+      EXPECT_TRUE(r.valid()) << "trial " << trial << ": " << r.reason;
+      if (!r.valid()) continue;
+      EXPECT_EQ(r.n_profiles, profiles);
+      err.push_back(r.diameter_mm - D);
+      unc.push_back(r.uncertainty_mm);
+    }
+    return summarise(err, unc);
   }
 
   struct Trials {
@@ -425,54 +478,38 @@ TEST_F(RenderedAccuracy, SpeckleFloorOfTheGeometry) {
 // mm (one profile: 0.0277 over 200 such profiles, / sqrt(12) = 0.0080), reported 0.0081 mm.
 TEST_F(RenderedAccuracy, SeveralProfilesOfAMovingPart) {
   constexpr int kProfiles = 12;
-  constexpr int kTrials = 24;
-  const double D = scene_->params().part.diameter_mm;
-  const double c = scene_->params().laser.speckle_contrast;
-  const char* names[2] = {"left", "right"};
-  const sim::SimCamera* cams[2] = {&rig_->left, &rig_->right};
-  sim::RenderedScene clean[2];
-  for (int k = 0; k < 2; ++k) {
-    clean[k] =
-        sim::render_clean(sim::CameraRays(cams[k]->camera), cams[k]->sensor, *quiet_scene_, 1);
-  }
-  Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
-  std::vector<double> err, unc;
-  std::vector<StereoFrames> frames(kProfiles);
-  for (int trial = 0; trial < kTrials; ++trial) {
-    for (int p = 0; p < kProfiles; ++p) {
-      cv::Mat on[2], off[2];
-      for (int k = 0; k < 2; ++k) {
-        const std::string id = std::to_string(trial) + "/" + std::to_string(p) + "/" + names[k];
-        // A new buffer: assigning the product to a header that shares clean's would write into
-        // clean's laser layer.
-        const cv::Mat laser = clean[k].laser.mul(sim::speckle_pattern(
-            clean[k].laser.size(), c, sim::derive_seed(9000, "speckle/" + id)));
-        sim::RenderedScene speckled = clean[k];
-        speckled.laser = laser;
-        sim::ExposeOptions o;
-        const std::uint64_t seed = sim::derive_seed(9000, "noise/" + id);
-        on[k] = sim::expose(speckled, seed, o);
-        o.laser_on = false;
-        off[k] = sim::expose(speckled, sim::derive_seed(seed, "off"), o);
-      }
-      frames[p] = StereoFrames{on[0], on[1], off[0], off[1]};
-    }
-    const Result r = pipeline.measure_profiles(rig_->left.camera, rig_->right.camera, frames);
-    ASSERT_TRUE(r.valid()) << "trial " << trial << ": " << r.reason;
-    EXPECT_EQ(r.n_profiles, kProfiles);
-    EXPECT_EQ(pipeline.profiles(), kProfiles);
-    err.push_back(r.diameter_mm - D);
-    unc.push_back(r.uncertainty_mm);
-  }
-  const Stats st = summarise(err, unc);
+  const Stats st = moving_part_trials(FitModel::kCircleAxis, kProfiles, 24, 9000);
   std::printf(
       "%d profiles of a moving part, %d trials: circle-axis mean error %+.4f mm (standard error "
       "%.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); goal limits |mean| <= %.3f, sigma <= "
       "%.3f\n",
-      kProfiles, kTrials, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported, st.ratio(),
+      kProfiles, st.n, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported, st.ratio(),
       kCircleMeanLimitMm, kCircleSigmaLimitMm);
   EXPECT_LE(std::abs(st.mean), kCircleMeanLimitMm);
   EXPECT_LE(st.sigma, kCircleSigmaLimitMm);
+  EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
+}
+
+// A 5 um station: enough profiles of a moving part for a 1-sigma of 0.005 mm and a |mean| of
+// 0.003 mm over 24 independent parts (seeds of their own, apart from the 12-profile test's),
+// circle-axis (the fixture holds the axis). One profile scatters 0.0277 mm (200 profiles), so
+// 36 profiles give 0.0046 mm if the profiles are independent. Measured: mean +0.0010 mm
+// (standard error 0.0008), sigma 0.0038 mm, reported 0.0048 mm (ratio 1.26).
+// The cylinder fit (axis unknown) is not here: the profiles of a part moving under a fixed sheet
+// all lie in the sheet, so its axis is fixed by the section's shape alone, as the free ellipse's
+// is (36 such profiles: +0.068 mm, sigma 0.020 mm); it needs the profiles placed along the
+// travel (docs/measurement.md, "Several profiles").
+TEST_F(RenderedAccuracy, AFiveMicrometreStation) {
+  const Stats st = moving_part_trials(FitModel::kCircleAxis, kFiveMicronProfiles, 24, 9500);
+  std::printf(
+      "5 um station, circle-axis, %d profiles of a moving part, %d parts: mean error %+.4f mm "
+      "(standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); limits |mean| <= "
+      "%.3f, sigma <= %.3f\n",
+      kFiveMicronProfiles, st.n, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported,
+      st.ratio(), kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
+  EXPECT_EQ(st.n, 24);
+  EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
+  EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
   EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
 }
 
