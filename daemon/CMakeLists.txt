@@ -58,6 +58,10 @@ target_link_libraries(station_daemon
          station_daemon_report station::calib station::measure station::drivers station::sim station::backends
   PRIVATE opencv_imgcodecs opencv_imgproc)
 
+# The type-1 gauge study's statistics (Cg, Cgk, the bias's t-test) for `stationctl study`.
+add_library(station_daemon_study gauge_study.cpp)
+target_link_libraries(station_daemon_study PUBLIC station::options PRIVATE Eigen3::Eigen)
+
 add_executable(stationd stationd_main.cpp)
 target_link_libraries(stationd PRIVATE station::daemon CLI11::CLI11)
 install(TARGETS stationd)
@@ -67,11 +71,12 @@ add_executable(stationctl
   cmd_history.cpp
   cmd_measure.cpp
   cmd_online.cpp
+  cmd_study.cpp
   cmd_triangulate.cpp
   stationctl_main.cpp
 )
 target_link_libraries(stationctl PRIVATE
   station::calib station::measure station_daemon_store station_daemon_service station_daemon_config
-  station_daemon_report
+  station_daemon_report station_daemon_study
   CLI11::CLI11 nlohmann_json::nlohmann_json station::options opencv_imgcodecs opencv_imgproc)
 install(TARGETS stationctl)

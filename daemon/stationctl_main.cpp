@@ -11,6 +11,7 @@
 #include "daemon/cmd_history.h"
 #include "daemon/cmd_measure.h"
 #include "daemon/cmd_online.h"
+#include "daemon/cmd_study.h"
 #include "daemon/cmd_triangulate.h"
 #include "daemon/command.h"
 
@@ -43,21 +44,22 @@ int exit_status(ErrorCode code) {
 
 int run(int argc, char** argv) {
   CLI::App app{
-      "stationctl: talk to stationd (status, measure, calibrate, snapshot, reload, history), and "
-      "calibrate, triangulate and measure offline from files",
+      "stationctl: talk to stationd (status, measure, calibrate, snapshot, reload, history, "
+      "study), and calibrate, triangulate, measure and study offline from files",
       "stationctl"};
   app.set_version_flag("--version", STATION_VERSION);
   app.require_subcommand(1);
   app.footer(
       "Run 'stationctl <command> --help' for a command's options.\n"
       "Exit status: 0 done; 1 unexpected failure, or stationd refused; 2 bad options, files or\n"
-      "data (the message names them); 3 measure: no valid result; 4 the result was printed and\n"
-      "saved, but a side output (--overlay, --report) could not be written.");
+      "data (the message names them); 3 measure, study: no valid result; 4 the result was\n"
+      "printed and saved, but a side output (--overlay, --report, study's charts) could not be\n"
+      "written; 5 study: the gauge is not capable (Cg, Cgk or resolution below the limit).");
   const std::vector<station::daemon::Command> commands = {
       station::daemon::add_calibrate_command(app), station::daemon::add_triangulate_command(app),
       station::daemon::add_measure_command(app),   station::daemon::add_history_command(app),
       station::daemon::add_status_command(app),    station::daemon::add_snapshot_command(app),
-      station::daemon::add_reload_command(app),
+      station::daemon::add_reload_command(app),    station::daemon::add_study_command(app),
   };
 
   // CLI11 reports an unknown command as "a subcommand is required"; name it instead.
