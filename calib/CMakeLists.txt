@@ -14,6 +14,7 @@ add_library(station_calib
   dlt.cpp
   image_file.cpp
   input_file.cpp
+  laser_plane.cpp
   model_selection.cpp
   paper_rig.cpp
   perspective_bias.cpp

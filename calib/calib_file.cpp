@@ -30,6 +30,21 @@
 //      R: !!opencv-matrix              left, X_right = R X_left + t; 3x3 d
 //      t: !!opencv-matrix              3x1 d, mm
 //      baseline_mm, convergence_deg, epipolar_rms_px: <real>
+//   laser_plane:                       optional: the laser sheet (calib/laser_plane.h), in the
+//      point: !!opencv-matrix          frame of the camera poses; 3x1 d, mm, on the plane
+//      normal: !!opencv-matrix         3x1 d, unit within 1e-6 (normalised on load)
+//      sigma_offset_mm: <real>         standard deviation along the normal at point
+//      sigma_tilt_deg: !!opencv-matrix 1x2 d, of the normal's tilt towards the points' longest
+//                                      in-plane direction, then across it (degrees)
+//      rms_mm: <real>                  RMS distance of the points from the plane, >= 0
+//      points: <int>                   points used, >= 3
+//      source: "target images"         or "cylinder" or "online"
+//
+// format_version rule: the loader ignores unknown keys, so a node added as optional (as
+// laser_plane was) keeps format_version 1: older readers load such a file as before and ignore
+// the node, and this reader loads files without it exactly as before. A change that an older
+// reader would misread (a key's meaning, unit or layout changed, or a new node made required)
+// bumps format_version to 2, and the loader then keeps reading 1.
 //
 // Every number is finite except the standard deviations, which are finite and >= 0 or NaN.
 // A matrix is accepted with dt d or f; an integer is accepted where a real is expected.
@@ -95,7 +110,7 @@ using Values = YamlChecker::Values;
 const std::set<std::string>& reserved_keys() {
   static const std::set<std::string> keys = {
       "format",      "format_version",    "software_version", "created", "target_id",
-      "world_frame", "world_mirror_axis", "camera_names",     "rig"};
+      "world_frame", "world_mirror_axis", "camera_names",     "rig",     "laser_plane"};
   return keys;
 }
 
@@ -230,6 +245,37 @@ void check_rig_consistency(const Checker& c, const Camera& left, const Camera& r
   }
 }
 
+// The sources `stationctl calibrate` and stationd write (docs/calibration.md, "The laser plane").
+const std::set<std::string>& laser_plane_sources() {
+  static const std::set<std::string> sources = {"target images", "cylinder", "online"};
+  return sources;
+}
+
+// A normal within this of unit length is normalised on load; a save writes 17 digits.
+constexpr double kUnitNormalTolerance = 1e-6;
+
+void validate_laser_plane(const Checker& c, const LaserPlane& p) {
+  c.check_finite("laser_plane.point", Eigen::MatrixXd(p.point));
+  c.check_finite("laser_plane.normal", Eigen::MatrixXd(p.normal));
+  if (!(std::abs(p.normal.norm() - 1.0) <= kUnitNormalTolerance)) {
+    c.fail("laser_plane.normal", "is " + vector_text(p.normal) + ", of length " +
+                                     yaml_number(p.normal.norm()) +
+                                     ": a normal must be a unit vector (within " +
+                                     yaml_number(kUnitNormalTolerance) + ")");
+  }
+  check_std(c, "laser_plane.sigma_offset_mm", p.sigma_offset_mm);
+  for (int i = 0; i < 2; ++i) check_std(c, "laser_plane.sigma_tilt_deg", p.sigma_tilt_deg[i]);
+  check_non_negative(c, "laser_plane.rms_mm", p.rms_mm);
+  if (p.points < 3) {
+    c.fail("laser_plane.points",
+           "a plane is fitted to 3 points at least, got " + std::to_string(p.points));
+  }
+  if (laser_plane_sources().count(p.source) == 0) {
+    c.fail("laser_plane.source",
+           "expected \"target images\", \"cylinder\" or \"online\", got \"" + p.source + "\"");
+  }
+}
+
 void validate_data(const Checker& c, const CalibrationData& d) {
   if (d.world_frame.mirrored_axis < 0 || d.world_frame.mirrored_axis > 2) {
     c.fail("world_mirror_axis",
@@ -259,6 +305,7 @@ void validate_data(const Checker& c, const CalibrationData& d) {
     check_non_negative(c, "rig.epipolar_rms_px", d.epipolar_rms_px);
     check_rig_consistency(c, d.cameras[0].camera, d.cameras[1].camera, *d.rig);
   }
+  if (d.laser_plane) validate_laser_plane(c, *d.laser_plane);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -304,6 +351,23 @@ RigGeometry parse_rig(const Checker& c, const cv::FileNode& node, double* epipol
   g.convergence_deg = c.read_real(node, "rig", "convergence_deg");
   *epipolar_rms_px = c.read_real(node, "rig", "epipolar_rms_px");
   return g;
+}
+
+LaserPlane parse_laser_plane(const Checker& c, const cv::FileNode& node) {
+  const std::string f = "laser_plane";
+  c.check_map(node, f,
+              "a map (point, normal, sigma_offset_mm, sigma_tilt_deg, rms_mm, points, source)");
+  LaserPlane p;
+  p.point = c.read_matrix(node, f, "point", 3, 1, Values::kFinite);
+  p.normal = c.read_matrix(node, f, "normal", 3, 1, Values::kFinite);
+  p.sigma_offset_mm = c.read_real(node, f, "sigma_offset_mm", Values::kStd);
+  p.sigma_tilt_deg = c.read_matrix(node, f, "sigma_tilt_deg", 1, 2, Values::kStd).transpose();
+  p.rms_mm = c.read_real(node, f, "rms_mm");
+  p.points = c.read_int(node, f, "points");
+  p.source = c.read_string(node, f, "source");
+  validate_laser_plane(c, p);
+  p.normal.normalize();
+  return p;
 }
 
 // world_frame and world_mirror_axis, both optional in a right-handed file.
@@ -423,6 +487,8 @@ CalibrationData parse_calibration(const std::string& text, const std::string& pa
 
   const cv::FileNode rig = root["rig"];
   if (!rig.isNone()) d.rig = parse_rig(c, rig, &d.epipolar_rms_px);
+  const cv::FileNode laser_plane = root["laser_plane"];
+  if (!laser_plane.isNone()) d.laser_plane = parse_laser_plane(c, laser_plane);
   validate_data(c, d);
   return d;
 }
@@ -474,6 +540,18 @@ std::string serialize(const CalibrationData& d) {
     cv::write(fs, "baseline_mm", d.rig->baseline_mm);
     cv::write(fs, "convergence_deg", d.rig->convergence_deg);
     cv::write(fs, "epipolar_rms_px", d.epipolar_rms_px);
+    fs.endWriteStruct();
+  }
+  if (d.laser_plane) {
+    const LaserPlane& p = *d.laser_plane;
+    fs.startWriteStruct("laser_plane", cv::FileNode::MAP);
+    write_matrix(fs, "point", p.point);
+    write_matrix(fs, "normal", p.normal);
+    cv::write(fs, "sigma_offset_mm", p.sigma_offset_mm);
+    write_matrix(fs, "sigma_tilt_deg", p.sigma_tilt_deg.transpose());
+    cv::write(fs, "rms_mm", p.rms_mm);
+    cv::write(fs, "points", p.points);
+    cv::write(fs, "source", p.source);
     fs.endWriteStruct();
   }
   return fs.releaseAndGetString();

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "calib/camera.h"
+#include "calib/laser_plane.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
 #include "calib/world_frame.h"
@@ -25,6 +26,9 @@ struct CalibrationData {
   // Present when there are two cameras: the right camera relative to the left.
   std::optional<RigGeometry> rig;
   double epipolar_rms_px = 0.0;
+  // The laser sheet's plane in the world frame (the cameras' calibration frame), when it was
+  // calibrated (`stationctl calibrate --laser`); files without it load as before.
+  std::optional<LaserPlane> laser_plane;
   // The frame the cameras' poses map: the user's (right-handed), or the mirror of a left-handed
   // user frame (calib/world_frame.h). Triangulated points go back through world_frame.
   WorldFrame world_frame;
@@ -48,7 +52,9 @@ void save_calibration(const std::string& path, const CalibrationData& data);
 // Reads and validates every field. Throws CalibError naming the file and the field for a missing
 // file, bad YAML, a missing field, a wrong type or size, a non-finite number, an R that is not a
 // rotation, an unknown distortion model, a non-positive focal length or image size, a world_frame
-// that is neither right-handed nor left-handed, a mirror axis that is not x, y or z.
+// that is neither right-handed nor left-handed, a mirror axis that is not x, y or z, and in the
+// optional laser_plane a non-finite point or normal, a normal that is not unit (1e-6), a negative
+// standard deviation or RMS, fewer than 3 points or an unknown source.
 CalibrationData load_calibration(const std::string& path);
 
 }  // namespace station::calib

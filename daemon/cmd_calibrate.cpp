@@ -20,6 +20,8 @@
 #include "calib/cross_validation.h"
 #include "calib/distortion.h"
 #include "calib/error.h"
+#include "calib/image_file.h"
+#include "calib/laser_plane.h"
 #include "calib/model_selection.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
@@ -27,6 +29,13 @@
 #include "calib/target_file.h"
 #include "daemon/cmd_online.h"
 #include "daemon/report.h"
+#include "measure/error.h"
+#include "measure/fit.h"
+#include "measure/pairing.h"
+#include "measure/pipeline.h"
+#include "measure/stripe_extractor.h"
+#include "measure/stripe_methods.h"
+#include "measure/triangulate_pairs.h"
 
 namespace station::daemon {
 
@@ -49,6 +58,9 @@ struct CalibrateArgs {
   std::string out;
   bool json = false;
   bool loo = false;
+  std::vector<std::string> laser;      // --laser: left, right with the laser on
+  std::vector<std::string> laser_off;  // --laser-off: left, right of the same view, laser off
+  std::string laser_cylinder;          // --laser-cylinder MM: the laser images show this part
   std::string socket = default_control_socket();  // online form
   bool dry_run = false;                           // online form
   bool force = false;                             // online form
@@ -212,6 +224,8 @@ void check_files(const CalibrateArgs& a) {
   std::vector<FileUse> inputs, outputs;
   if (!a.points.empty()) inputs.push_back({"--points", a.points, a.points});
   for (const auto& image : a.images) inputs.push_back({"--images", image, image});
+  for (const auto& image : a.laser) inputs.push_back({"--laser", image, image});
+  for (const auto& image : a.laser_off) inputs.push_back({"--laser-off", image, image});
   if (!a.target.empty()) inputs.push_back({"--target", a.target, a.target});
   if (!a.out.empty()) {
     outputs.push_back({"--out", a.out, a.out});
@@ -286,6 +300,142 @@ bool same_model(const calib::RefineOptions& a, const calib::RefineOptions& b) {
   return a.model == b.model && a.terms == b.terms;
 }
 
+// --laser L_ON R_ON [--laser-off L_OFF R_OFF] [--laser-cylinder MM]: the laser's images, read
+// before the calibration so that a wrong file is reported at once.
+struct LaserImages {
+  std::string label;  // "L_ON R_ON", for messages and the report
+  cv::Mat left, right, left_off, right_off;
+  std::optional<double> cylinder_mm;
+};
+
+void check_laser_options(const CalibrateArgs& a) {
+  if (a.laser.empty()) {
+    if (!a.laser_off.empty()) {
+      throw UsageError(
+          "--laser-off goes with --laser: give the laser-on images with --laser L_ON R_ON");
+    }
+    if (!a.laser_cylinder.empty()) {
+      throw UsageError(
+          "--laser-cylinder goes with --laser: give the laser-on images of the part with --laser "
+          "L_ON R_ON");
+    }
+    return;
+  }
+  if (a.images.empty()) {
+    throw UsageError(
+        "--laser goes with --images L R --target T: the laser plane is triangulated with the "
+        "calibration made from the target images");
+  }
+  if (a.laser.size() != 2) {
+    throw UsageError("--laser takes two files, the left and the right image with the laser on");
+  }
+  if (!a.laser_off.empty() && a.laser_off.size() != 2) {
+    throw UsageError(
+        "--laser-off takes two files, the left and the right image with the laser off");
+  }
+}
+
+LaserImages load_laser_images(const CalibrateArgs& a, cv::Size size) {
+  LaserImages images;
+  images.label = a.laser[0] + " " + a.laser[1];
+  if (!a.laser_cylinder.empty()) {
+    images.cylinder_mm = parse_number("--laser-cylinder", a.laser_cylinder, "millimetres",
+                                      NumberRange::kPositive, "101.417");
+  }
+  // The stripe is triangulated with the cameras calibrated from the target images: the laser
+  // images must come from the same cameras at the same size.
+  calib::ImageLimits limits;
+  limits.expected = size;
+  images.left = calib::read_grey_image(a.laser[0], "--laser left image", limits);
+  images.right = calib::read_grey_image(a.laser[1], "--laser right image", limits);
+  if (!a.laser_off.empty()) {
+    images.left_off = calib::read_grey_image(a.laser_off[0], "--laser-off left image", limits);
+    images.right_off = calib::read_grey_image(a.laser_off[1], "--laser-off right image", limits);
+    for (int k = 0; k < 2; ++k) {
+      const cv::Mat& on = k == 0 ? images.left : images.right;
+      const cv::Mat& off = k == 0 ? images.left_off : images.right_off;
+      if (on.depth() != off.depth()) {
+        throw UsageError("--laser-off '" + a.laser_off[k] + "' has " +
+                         std::to_string(off.depth() == CV_16U ? 16 : 8) + "-bit pixels, --laser '" +
+                         a.laser[k] + "' " + std::to_string(on.depth() == CV_16U ? 16 : 8) +
+                         "-bit: give laser-off images taken as the laser-on ones were");
+      }
+    }
+  }
+  return images;
+}
+
+// The stripe's centres in one camera's laser image; no stripe is the user's to fix.
+measure::Polylines extract_stripe(const cv::Mat& on, const cv::Mat& off, const std::string& path,
+                                  const char* side) {
+  const measure::StripeOptions options;  // the defaults, as `stationctl measure` uses them
+  const auto extractor = measure::make_stripe_extractor(options);
+  measure::Polylines stripes;
+  try {
+    extractor->extract(on, off, &stripes);
+  } catch (const measure::MeasureError& e) {
+    throw calib::CalibError("--laser " + std::string(side) + " image '" + path + "': " + e.what());
+  }
+  if (stripes.size() == 0) {
+    throw calib::CalibError(
+        "--laser " + std::string(side) + " image '" + path + "': no laser stripe found (no ridge " +
+        std::to_string(std::lround(options.min_length_px)) + " px long rises " +
+        std::to_string(std::lround(options.start_contrast_dn)) + " DN over " +
+        (off.empty() ? "its surroundings" : "the laser-off image") +
+        "); check that the laser was on and its stripe crosses the target in view of both "
+        "cameras, and that the exposure does not saturate it");
+  }
+  return stripes;
+}
+
+// The laser plane from the stripe in the laser images, triangulated with the calibration just
+// made: the points lie on the sheet where it crosses the target's two plates (or the part).
+LaserPlaneReport calibrate_laser_plane(const LaserImages& images, const CalibrateArgs& a,
+                                       const calib::StereoCalibration& stereo) {
+  LaserPlaneReport r;
+  r.images = images.label;
+  const measure::Polylines left = extract_stripe(images.left, images.left_off, a.laser[0], "left");
+  const measure::Polylines right =
+      extract_stripe(images.right, images.right_off, a.laser[1], "right");
+  r.left_stripe_points = left.total_points();
+  r.right_stripe_points = right.total_points();
+  const calib::Camera& lc = stereo.left.camera;
+  const calib::Camera& rc = stereo.right.camera;
+  std::vector<measure::StripePair> pairs;
+  std::vector<Eigen::Vector3d> points;
+  measure::TriangulationStats triangulation;
+  try {
+    measure::PairingStats pairing;
+    pairs = measure::pair_stripes(lc, rc, left, right, {}, &pairing);
+    measure::triangulate_pairs(lc, rc, pairs, {}, &points, &triangulation);
+  } catch (const measure::MeasureError& e) {
+    throw calib::CalibError("--laser " + images.label + ": " + e.what());
+  }
+  r.pairs = static_cast<int>(pairs.size());
+  // The sheet gate's limit (measure/pipeline.h, PlausibilityOptions): the points of one sheet
+  // scatter by the stripe noise times the cameras' scale at them.
+  const measure::PlausibilityOptions gates;
+  calib::LaserPlaneOptions options;
+  if (!points.empty()) {
+    const double scatter_mm = gates.stripe_noise_px * measure::mean_mm_per_px(lc, rc, points);
+    options.max_rms_mm = std::max(gates.max_plane_rms_factor * scatter_mm, gates.min_rms_limit_mm);
+  }
+  r.max_rms_mm = options.max_rms_mm;
+  const std::string source = images.cylinder_mm ? "cylinder" : "target images";
+  r.estimate = calib::estimate_laser_plane(points, options, "--laser " + images.label, source);
+  if (images.cylinder_mm) {
+    // The part's known diameter checks the plane's points: the ellipse of the section has it as
+    // its minor axis whatever the sheet's tilt.
+    const std::vector<calib::Point3List> profiles = {points};
+    const measure::FitResult fit =
+        measure::fit_profiles(measure::FitModel::kEllipse, profiles, measure::FitOptions{});
+    r.cylinder_mm = *images.cylinder_mm;
+    r.fitted_diameter_mm = fit.valid ? fit.diameter_mm : NAN;
+    r.fitted_uncertainty_mm = fit.valid ? fit.uncertainty_mm : NAN;
+  }
+  return r;
+}
+
 // `--images L R --target T`: detect the target in both images, calibrate the pair (with the
 // dots' perspective-bias correction), write overlays into --report DIR, save. With --model auto
 // the candidates are scored on the points as calibrated with the default model, and the pair is
@@ -305,6 +455,8 @@ int run_calibrate_images(const CalibrateArgs& a, calib::RefineOptions options, s
   const calib::Target target = calib::load_target(a.target);
   const cv::Mat left = calib::load_target_image(a.images[0]);
   const cv::Mat right = calib::load_target_image(a.images[1]);
+  std::optional<LaserImages> laser;
+  if (!a.laser.empty()) laser = load_laser_images(a, left.size());
   calib::StereoImageCalibration s;
   std::optional<calib::ModelSelection> selection;
   try {
@@ -349,6 +501,7 @@ int run_calibrate_images(const CalibrateArgs& a, calib::RefineOptions options, s
   report.rig = s.stereo.geometry;
   report.epipolar_rms_px = s.stereo.epipolar_rms_px;
   report.model_selection = selection;
+  if (laser) report.laser_plane = calibrate_laser_plane(*laser, a, s.stereo);
   if (selection && a.loo) {
     report.loo = selection->chosen_result().loo;  // the chosen candidate's, on the same points
   } else if (a.loo) {
@@ -384,8 +537,9 @@ int run_calibrate_images(const CalibrateArgs& a, calib::RefineOptions options, s
     if (!a.report_dir.empty() && overlay_error.empty())
       out << "report       " << a.report_dir << "/{left,right}_overlay.png\n";
   }
-  const int status =
-      save_and_print(a, report, calib::make_calibration_data(s.stereo, report.target_id), out, err);
+  calib::CalibrationData data = calib::make_calibration_data(s.stereo, report.target_id);
+  if (report.laser_plane) data.laser_plane = report.laser_plane->estimate.plane;
+  const int status = save_and_print(a, report, data, out, err);
   if (!overlay_error.empty()) {
     err << "stationctl: warning: --report '" << a.report_dir << "': " << overlay_error
         << "; the calibration itself is " << (report.saved_to.empty() ? "printed" : "saved")
@@ -400,6 +554,7 @@ int run_calibrate(const CalibrateArgs& a, std::ostream& out, std::ostream& err) 
   calib::RefineOptions options = refine_options(a);
   const calib::ImageSize size =
       a.image_size.empty() ? calib::ImageSize{0, 0} : parse_image_size(a.image_size);
+  check_laser_options(a);
   if (a.images.empty() && !a.report_dir.empty()) {
     throw UsageError(
         "--report goes with --images: the overlays are drawn on the target images; leave it out "
@@ -478,6 +633,21 @@ Command add_calibrate_command(CLI::App& parent) {
           ->expected(2)
           ->type_name("L.png R.png");
   points->excludes(images);
+  app->add_option("--laser", args->laser,
+                  "with --images: the left and the right image of the same target pose with the "
+                  "laser on; the stripe is triangulated and the laser plane estimated and saved "
+                  "(docs/calibration.md, \"The laser plane\")")
+      ->expected(2)
+      ->type_name("L_ON.png R_ON.png");
+  app->add_option("--laser-off", args->laser_off,
+                  "with --laser: the same view with the laser off, subtracted before the stripe "
+                  "is searched")
+      ->expected(2)
+      ->type_name("L_OFF.png R_OFF.png");
+  app->add_option("--laser-cylinder", args->laser_cylinder,
+                  "with --laser: the laser images show a cylinder of this diameter (mm) instead "
+                  "of the target; its section's fitted diameter is reported as a check")
+      ->type_name("MM");
   app->add_option("--target", args->target, "target file (YAML) shown in the images")
       ->type_name("T.yaml");
   app->add_option("--report", args->report_dir,
@@ -533,9 +703,10 @@ Command add_calibrate_command(CLI::App& parent) {
             if (points->count() == 0 && images->count() == 0) {
               // Options of the offline forms without their input are a mistake, not a request
               // to the daemon.
-              for (const char* name : {"--target", "--report", "--out", "--image-size",
-                                       "--target-id", "--loo", "--terms", "--model", "--loss",
-                                       "--loss-scale", "--fix-skew", "--equal-focal"}) {
+              for (const char* name :
+                   {"--target", "--report", "--out", "--image-size", "--target-id", "--loo",
+                    "--terms", "--model", "--loss", "--loss-scale", "--fix-skew", "--equal-focal",
+                    "--laser", "--laser-off", "--laser-cylinder"}) {
                 if (app_ref->count(name) > 0) {
                   throw UsageError(std::string(name) +
                                    " belongs to the offline forms: give --points FILE.csv or "

@@ -279,6 +279,65 @@ void print_camera(std::ostream& out, const calib::CameraCalibration& c,
   }
 }
 
+// Angle between the stereo baseline and the laser sheet (deg), NaN without two cameras.
+double baseline_angle_deg(const CalibrationReport& report, const calib::LaserPlane& plane) {
+  if (report.cameras.size() != 2) return NAN;
+  const Eigen::Vector3d baseline =
+      report.cameras[1].camera.pose.center() - report.cameras[0].camera.pose.center();
+  return calib::angle_to_plane_deg(plane, baseline);
+}
+
+json laser_plane_json(const CalibrationReport& report, const LaserPlaneReport& l) {
+  const calib::LaserPlane& p = l.estimate.plane;
+  json j = {{"point", vector_json(p.point)},
+            {"normal", vector_json(p.normal)},
+            {"sigma_offset_mm", json_number(p.sigma_offset_mm)},
+            {"sigma_tilt_deg",
+             json::array({json_number(p.sigma_tilt_deg[0]), json_number(p.sigma_tilt_deg[1])})},
+            {"tilt_axes",
+             json::array({vector_json(l.estimate.long_axis), vector_json(l.estimate.short_axis)})},
+            {"rms_mm", json_number(p.rms_mm)},
+            {"max_rms_mm", json_number(l.max_rms_mm)},
+            {"points", p.points},
+            {"dropped", l.estimate.dropped},
+            {"spread_mm", vector_json(l.estimate.spread_mm)},
+            {"source", p.source},
+            {"images", l.images},
+            {"stripe_points", json::array({l.left_stripe_points, l.right_stripe_points})},
+            {"pairs", l.pairs},
+            {"baseline_angle_deg", json_number(baseline_angle_deg(report, p))}};
+  if (l.cylinder_mm) {
+    j["cylinder"] = {{"diameter_mm", json_number(*l.cylinder_mm)},
+                     {"fitted_diameter_mm", json_number(l.fitted_diameter_mm)},
+                     {"fitted_uncertainty_mm", json_number(l.fitted_uncertainty_mm)},
+                     {"error_mm", json_number(l.fitted_diameter_mm - *l.cylinder_mm)}};
+  }
+  return j;
+}
+
+void print_laser_plane(std::ostream& out, const CalibrationReport& report,
+                       const LaserPlaneReport& l) {
+  const calib::LaserPlane& p = l.estimate.plane;
+  out << "laser plane (" << p.source << ": " << l.images << ")\n";
+  out << "  point        " << vector_text(p.point, "%.4f") << " mm\n";
+  out << "  normal       " << vector_text(p.normal, "%.6f") << "\n";
+  out << format(
+      "  sigma        offset %#.2g mm; tilt %#.2g deg along the stripe, %#.2g deg across\n",
+      p.sigma_offset_mm, p.sigma_tilt_deg[0], p.sigma_tilt_deg[1]);
+  out << format("  RMS          %.4f mm over %d points (%d dropped; limit %.4f mm)\n", p.rms_mm,
+                p.points, l.estimate.dropped, l.max_rms_mm);
+  out << format("  stripe       %d / %d points left / right, %d pairs\n", l.left_stripe_points,
+                l.right_stripe_points, l.pairs);
+  out << format("  baseline     %.3f deg between the baseline and the sheet\n",
+                baseline_angle_deg(report, p));
+  if (l.cylinder_mm) {
+    out << format("  cylinder     %.4f mm fitted +- %.4f, %.4f given: error %+.4f mm\n",
+                  l.fitted_diameter_mm, l.fitted_uncertainty_mm, *l.cylinder_mm,
+                  l.fitted_diameter_mm - *l.cylinder_mm);
+  }
+  out << "\n";
+}
+
 }  // namespace
 
 json json_number(double value) { return std::isfinite(value) ? json(value) : json(nullptr); }
@@ -312,6 +371,7 @@ json calibration_json(const CalibrationReport& report) {
     j["leave_one_out"] = loo;
   }
   if (report.model_selection) j["model_selection"] = model_selection_json(*report.model_selection);
+  if (report.laser_plane) j["laser_plane"] = laser_plane_json(report, *report.laser_plane);
   j["points_file"] = report.points_file;
   j["target_id"] = report.target_id;
   j["saved_to"] = report.saved_to.empty() ? json(nullptr) : json(report.saved_to);
@@ -375,6 +435,7 @@ void print_calibration_text(std::ostream& out, const CalibrationReport& report) 
     if (l.failed > 0) out << format("  %d calibrations failed without their point\n", l.failed);
     out << "\n";
   }
+  if (report.laser_plane) print_laser_plane(out, report, *report.laser_plane);
   if (!report.saved_to.empty()) out << "saved        " << report.saved_to << "\n";
 }
 

@@ -11,12 +11,27 @@
 #include <opencv2/core/mat.hpp>
 
 #include "calib/cross_validation.h"
+#include "calib/laser_plane.h"
 #include "calib/model_selection.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
 #include "calib/world_frame.h"
 
 namespace station::daemon {
+
+// The laser plane of `stationctl calibrate --laser`: the estimate and what led to it.
+struct LaserPlaneReport {
+  calib::LaserPlaneEstimate estimate;
+  std::string images;  // the laser-on images, "L_ON R_ON"
+  int left_stripe_points = 0;
+  int right_stripe_points = 0;
+  int pairs = 0;            // stereo pairs of stripe points
+  double max_rms_mm = 0.0;  // the RMS the stripe noise allows (calib::LaserPlaneOptions)
+  // --laser-cylinder: the part's diameter given, and the ellipse fit's of the stripe points.
+  std::optional<double> cylinder_mm;
+  double fitted_diameter_mm = 0.0;
+  double fitted_uncertainty_mm = 0.0;
+};
 
 // Everything a report says about one calibration run.
 struct CalibrationReport {
@@ -34,11 +49,14 @@ struct CalibrationReport {
   std::optional<calib::LeaveOneOut> loo;  // with --loo
   // With --model auto: every candidate's scores and the one chosen (`options` holds its model).
   std::optional<calib::ModelSelection> model_selection;
+  std::optional<LaserPlaneReport> laser_plane;  // with --laser
 };
 
 // The --json form: {"cameras": [...], "stereo": {...}} (stereo only for a pair), the world frame
 // ("world_frame": "right-handed" or "left-handed", "world_mirror_axis": "z" or null), with --model
-// auto "model_selection": {"candidates": [...], "chosen": {...}, "rule": "..."}, plus the inputs.
+// auto "model_selection": {"candidates": [...], "chosen": {...}, "rule": "..."}, with --laser
+// "laser_plane": {"point", "normal", "sigma_offset_mm", "sigma_tilt_deg", "rms_mm", "points",
+// "dropped", "source", "baseline_angle_deg", ...}, plus the inputs.
 // NaN (an unavailable standard deviation) becomes null.
 nlohmann::ordered_json calibration_json(const CalibrationReport& report);
 

@@ -944,5 +944,145 @@ TEST_F(LoadErrorTest, RigThatContradictsTheCameraPosesIsRefused) {
               HasSubstr("restore the file as saved, or recalibrate"));
 }
 
+// ---------------------------------------------------------------------------------------------
+// The optional laser_plane node.
+
+LaserPlane SheetPlane() {
+  LaserPlane p;
+  p.point = Eigen::Vector3d(70.125, 120.0625, 35.3333333333333333);
+  p.normal = Eigen::Vector3d(0.0523, 0.9985, -0.0175).normalized();
+  p.sigma_offset_mm = 0.00123456789;
+  p.sigma_tilt_deg = Eigen::Vector2d(0.0034567, 0.0123456);
+  p.rms_mm = 0.0187654321;
+  p.points = 517;
+  p.source = "target images";
+  return p;
+}
+
+const char kLaserPlane[] =
+    "laser_plane:\n"
+    "   point: !!opencv-matrix\n"
+    "      rows: 3\n"
+    "      cols: 1\n"
+    "      dt: d\n"
+    "      data: [ 70., 120., 35. ]\n"
+    "   normal: !!opencv-matrix\n"
+    "      rows: 3\n"
+    "      cols: 1\n"
+    "      dt: d\n"
+    "      data: [ 0., 1., 0. ]\n"
+    "   sigma_offset_mm: 0.001\n"
+    "   sigma_tilt_deg: !!opencv-matrix\n"
+    "      rows: 1\n"
+    "      cols: 2\n"
+    "      dt: d\n"
+    "      data: [ 0.003, 0.0125 ]\n"
+    "   rms_mm: 0.02\n"
+    "   points: 500\n"
+    "   source: \"target images\"\n";
+
+TEST_F(CalibFileTest, LaserPlaneRoundTripsEveryField) {
+  CalibrationData d = PaperRigData();
+  d.laser_plane = SheetPlane();
+  const std::string path = file("calib.yaml");
+  save_calibration(path, d);
+  const CalibrationData back = load_calibration(path);
+  ExpectDataEqual(d, back);
+  ASSERT_TRUE(back.laser_plane.has_value());
+  const LaserPlane& a = *d.laser_plane;
+  const LaserPlane& b = *back.laser_plane;
+  // 17 significant digits: bit for bit, as the cameras' numbers.
+  EXPECT_EQ(b.point, a.point);
+  EXPECT_NEAR((b.normal - a.normal).norm(), 0.0, 1e-15);  // normalised again on load
+  EXPECT_EQ(b.sigma_offset_mm, a.sigma_offset_mm);
+  EXPECT_EQ(b.sigma_tilt_deg, a.sigma_tilt_deg);
+  EXPECT_EQ(b.rms_mm, a.rms_mm);
+  EXPECT_EQ(b.points, a.points);
+  EXPECT_EQ(b.source, a.source);
+  const std::string text = ReadText(path);
+  EXPECT_THAT(text, HasSubstr("format_version: 1\n"));  // an optional node keeps version 1
+  EXPECT_THAT(text, HasSubstr("laser_plane:\n"));
+  EXPECT_THAT(text, HasSubstr("source: target images\n"));
+
+  // Not computed: NaN standard deviations survive, as the cameras' do.
+  d.laser_plane->sigma_tilt_deg[1] = kNaN;
+  d.laser_plane->source = "cylinder";
+  save_calibration(path, d);
+  const CalibrationData nan_back = load_calibration(path);
+  EXPECT_TRUE(std::isnan(nan_back.laser_plane->sigma_tilt_deg[1]));
+  EXPECT_EQ(nan_back.laser_plane->source, "cylinder");
+}
+
+TEST_F(CalibFileTest, FilesWithoutTheLaserPlaneLoadAsBefore) {
+  const CalibrationData d = PaperRigData();
+  const std::string path = file("calib.yaml");
+  save_calibration(path, d);
+  EXPECT_THAT(ReadText(path), Not(HasSubstr("laser_plane")));
+  const CalibrationData back = load_calibration(path);
+  ExpectDataEqual(d, back);
+  EXPECT_FALSE(back.laser_plane.has_value());
+}
+
+TEST_F(CalibFileTest, InvalidLaserPlaneIsNotSaved) {
+  const std::string path = file("calib.yaml");
+  CalibrationData d = PaperRigData();
+  d.laser_plane = SheetPlane();
+  d.laser_plane->normal *= 1.001;
+  try {
+    save_calibration(path, d);
+    FAIL() << "no exception";
+  } catch (const CalibError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("laser_plane.normal"));
+  }
+  EXPECT_FALSE(fs::exists(path));
+}
+
+TEST_F(LoadErrorTest, HandWrittenLaserPlaneLoads) {
+  WriteText(file("laser.yaml"), GoodStereoText() + kLaserPlane);
+  const CalibrationData d = load_calibration(file("laser.yaml"));
+  ASSERT_TRUE(d.laser_plane.has_value());
+  EXPECT_EQ(d.laser_plane->point, Eigen::Vector3d(70.0, 120.0, 35.0));
+  EXPECT_EQ(d.laser_plane->normal, Eigen::Vector3d(0.0, 1.0, 0.0));
+  EXPECT_EQ(d.laser_plane->sigma_tilt_deg, Eigen::Vector2d(0.003, 0.0125));
+  EXPECT_EQ(d.laser_plane->points, 500);
+  // A normal within 1e-6 of unit length is normalised on load.
+  WriteText(file("near.yaml"), Edit(GoodStereoText() + kLaserPlane,
+                                    "laser_plane:", "[ 0., 1., 0. ]", "[ 0., 1.0000005, 0. ]"));
+  EXPECT_EQ(load_calibration(file("near.yaml")).laser_plane->normal, Eigen::Vector3d::UnitY());
+}
+
+TEST_F(LoadErrorTest, BadLaserPlaneFieldsAreNamed) {
+  const std::string good = GoodStereoText() + kLaserPlane;
+  const std::string a = "laser_plane:";
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 0., 1., 0. ]", "[ 0., 2., 0. ]")),
+              HasSubstr("laser_plane.normal: is [ 0, 2, 0 ], of length 2: a normal must be a unit "
+                        "vector"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 0., 1., 0. ]", "[ 0., 0., 0. ]")),
+              HasSubstr("laser_plane.normal"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 70., 120., 35. ]", "[ 70., .nan, 35. ]")),
+              HasSubstr("laser_plane.point"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "sigma_offset_mm: 0.001", "sigma_offset_mm: -0.001")),
+              HasSubstr("laser_plane.sigma_offset_mm: a standard deviation cannot be negative"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 0.003, 0.0125 ]", "[ 0.003, -1. ]")),
+              HasSubstr("laser_plane.sigma_tilt_deg: a standard deviation cannot be negative"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 0.003, 0.0125 ]", "[ 0.003 ]")),
+              HasSubstr("laser_plane.sigma_tilt_deg"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "rms_mm: 0.02", "rms_mm: -0.02")),
+              HasSubstr("laser_plane.rms_mm: cannot be negative"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "rms_mm: 0.02\n", "")),
+              HasSubstr("laser_plane.rms_mm: missing"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "points: 500", "points: 2")),
+              HasSubstr("laser_plane.points: a plane is fitted to 3 points at least, got 2"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "\"target images\"", "\"guess\"")),
+              HasSubstr("laser_plane.source: expected \"target images\", \"cylinder\" or "
+                        "\"online\", got \"guess\""));
+  EXPECT_THAT(ErrorFor(GoodStereoText() + "laser_plane: 3\n"),
+              HasSubstr("laser_plane: expected a map"));
+  // A camera cannot take the node's name.
+  EXPECT_THAT(ErrorFor(Edit(Edit(GoodSingleText(), "camera_names", "\"camera\"", "\"laser_plane\""),
+                            "camera:", "camera:", "laser_plane:")),
+              HasSubstr("is a top-level key of the file"));
+}
+
 }  // namespace
 }  // namespace station::calib
