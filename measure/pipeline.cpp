@@ -146,6 +146,12 @@ void validate(const PipelineOptions& o) {
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
+  if (o.travel_direction &&
+      !(o.travel_direction->allFinite() && o.travel_direction->norm() > 0.0)) {
+    throw MeasureError(
+        "pipeline option travel_direction must be a finite, non-zero vector (the direction the "
+        "part moves in, world frame); leave it unset for profiles taken where they are seen");
+  }
   if (o.stripe_threads != 1 && o.stripe_threads != 2) {
     throw MeasureError("pipeline option stripe_threads " + std::to_string(o.stripe_threads) +
                        " must be 1 (both cameras' stripes on the calling thread) or 2 (the right "
@@ -639,6 +645,14 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
       throw MeasureError(prefix + e.what());
     }
     if (!why.empty()) return invalid_result(prefix + why);
+    if (options_.travel_direction) {
+      const double travel = frames[i].travel_mm;
+      if (!std::isfinite(travel)) {
+        return invalid_result(prefix + "its travel_mm is not a finite number; check the encoder");
+      }
+      const Eigen::Vector3d shift = -travel * options_.travel_direction->normalized();
+      for (Eigen::Vector3d& p : points_[i]) p += shift;
+    }
   }
 
   const auto t = Clock::now();

@@ -81,6 +81,13 @@ struct PipelineOptions {
   // the results are the same bit for bit, and with a core free for the worker the stripe stage
   // takes about one camera's time instead of two.
   int stripe_threads = 1;
+  // Several profiles of a part moving under the fixed sheet lie in the sheet, all of them: the
+  // cylinder fit then finds the axis from the section's shape alone. With the direction of the
+  // part's travel (world frame; any length, made a unit vector) each profile's points are moved
+  // back along it by the profile's StereoFrames::travel_mm, into the part's own frame, so that
+  // the profiles stand along the part as they were taken from it. Unset: the points stay where
+  // they were seen.
+  std::optional<Eigen::Vector3d> travel_direction;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the
@@ -90,6 +97,10 @@ void validate(const PipelineOptions& options);
 // A stereo pair of laser-on frames and their laser-off frames (which may be empty).
 struct StereoFrames {
   cv::Mat left, right, left_off, right_off;
+  // Where the part was along its travel when the frames were taken (an encoder's count times its
+  // mm a count, or the conveyor's speed times the time since the first profile), mm; used with
+  // PipelineOptions::travel_direction.
+  double travel_mm = 0.0;
 };
 
 // Per-stage counts of one profile of the last measurement, for diagnosis.

@@ -572,6 +572,57 @@ TEST(Pipeline, StripeThreadsIsOneOrTwo) {
   }
 }
 
+// PipelineOptions::travel_direction moves each profile's points back along the travel by its
+// StereoFrames::travel_mm (into the part's frame); a direction that is no direction is an option
+// error, a travel that is no number an invalid result naming the profile.
+TEST(Pipeline, ProfilesAreMovedBackAlongTheTravel) {
+  const Scene s(10.0);
+  const Frames& f = frames_10deg();
+  PipelineOptions o = circle_axis_options(s);
+  Pipeline still(o);
+  o.travel_direction = Eigen::Vector3d(0, 2, 0);  // any length
+  Pipeline moving(o);
+  const StereoFrames a{f.left, f.right, f.left_off, f.right_off, 0.0};
+  const StereoFrames b{f.left, f.right, f.left_off, f.right_off, 3.5};
+  const std::vector<StereoFrames> frames = {a, b};
+  const Result rs = still.measure_profiles(s.rig.left, s.rig.right, frames);
+  const Result rm = moving.measure_profiles(s.rig.left, s.rig.right, frames);
+  ASSERT_TRUE(rs.valid()) << rs.reason;
+  ASSERT_TRUE(rm.valid()) << rm.reason;
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_EQ(moving.points(i).size(), still.points(i).size());
+    ASSERT_FALSE(still.points(i).empty());
+    for (size_t k = 0; k < still.points(i).size(); ++k) {
+      const Eigen::Vector3d shift = moving.points(i)[k] - still.points(i)[k];
+      EXPECT_NEAR(shift.y(), -frames[i].travel_mm, 1e-12);
+      EXPECT_EQ(shift.x(), 0.0);
+      EXPECT_EQ(shift.z(), 0.0);
+    }
+  }
+  // Circle-axis projects along the axis: the travel along it changes nothing but rounding.
+  EXPECT_NEAR(rm.diameter_mm, rs.diameter_mm, 1e-9);
+
+  const std::vector<StereoFrames> bad = {
+      a, {f.left, f.right, f.left_off, f.right_off, std::numeric_limits<double>::quiet_NaN()}};
+  const Result r = moving.measure_profiles(s.rig.left, s.rig.right, bad);
+  EXPECT_FALSE(r.valid());
+  EXPECT_EQ(r.reason.rfind("profile 2 of 2: its travel_mm is not a finite number", 0), 0u)
+      << r.reason;
+
+  for (const Eigen::Vector3d& d :
+       {Eigen::Vector3d(0, 0, 0),
+        Eigen::Vector3d(0, std::numeric_limits<double>::quiet_NaN(), 0)}) {
+    PipelineOptions w = o;
+    w.travel_direction = d;
+    try {
+      Pipeline p(w);
+      ADD_FAILURE() << "travel_direction " << d.transpose() << " accepted";
+    } catch (const MeasureError& e) {
+      EXPECT_NE(std::string(e.what()).find("travel_direction"), std::string::npos) << e.what();
+    }
+  }
+}
+
 // prepare() only allocates ahead of time: the first measurement after it gives exactly what an
 // unprepared pipeline gives. Its speed is a benchmark figure (printed here, asserted nowhere: tests
 // do not fail on a timing).

@@ -63,6 +63,7 @@ constexpr double kCircleSigmaLimitMm = 0.010;
 constexpr double kFiveMicronMeanLimitMm = 0.003;
 constexpr double kFiveMicronSigmaLimitMm = 0.005;
 constexpr int kFiveMicronProfiles = 36;
+constexpr double kFiveMicronPitchMm = 2.0;  // the cylinder's profiles along the travel
 constexpr double kEllipseMeanLimitMm = 0.03;
 constexpr double kUncertaintyRatioTolerance = 0.30;
 constexpr double kStripeRmsLimitPx = 0.05;
@@ -177,7 +178,11 @@ class RenderedAccuracy : public ::testing::Test {
   // by a new speckle pattern (what render_clean does with a speckle seed) and is exposed with
   // fresh noise. `trials` independent parts, seeds from `seed_base`; the model's error and
   // reported uncertainty.
-  static Stats moving_part_trials(FitModel model, int profiles, int trials, int seed_base) {
+  // With `pitch_mm`, the part travels that far along its axis between profiles and the pipeline
+  // is told so (PipelineOptions::travel_direction, StereoFrames::travel_mm): the section rendered
+  // is the same at every position along an ideal cylinder, so the frames are too.
+  static Stats moving_part_trials(FitModel model, int profiles, int trials, int seed_base,
+                                  double pitch_mm = 0.0) {
     const double D = scene_->params().part.diameter_mm;
     const double c = scene_->params().laser.speckle_contrast;
     const char* names[2] = {"left", "right"};
@@ -187,7 +192,9 @@ class RenderedAccuracy : public ::testing::Test {
       clean[k] =
           sim::render_clean(sim::CameraRays(cams[k]->camera), cams[k]->sensor, *quiet_scene_, 1);
     }
-    Pipeline pipeline(rendered_options(model));
+    PipelineOptions options = rendered_options(model);
+    if (pitch_mm > 0.0) options.travel_direction = scene_->params().part.axis_direction;
+    Pipeline pipeline(options);
     std::vector<double> err, unc;
     std::vector<StereoFrames> frames(profiles);
     for (int trial = 0; trial < trials; ++trial) {
@@ -207,7 +214,7 @@ class RenderedAccuracy : public ::testing::Test {
           o.laser_on = false;
           off[k] = sim::expose(speckled, sim::derive_seed(seed, "off"), o);
         }
-        frames[p] = StereoFrames{on[0], on[1], off[0], off[1]};
+        frames[p] = StereoFrames{on[0], on[1], off[0], off[1], p * pitch_mm};
       }
       const Result r = pipeline.measure_profiles(rig_->left.camera, rig_->right.camera, frames);
       EXPECT_TRUE(r.valid()) << "trial " << trial << ": " << r.reason;
@@ -491,26 +498,34 @@ TEST_F(RenderedAccuracy, SeveralProfilesOfAMovingPart) {
 }
 
 // A 5 um station: enough profiles of a moving part for a 1-sigma of 0.005 mm and a |mean| of
-// 0.003 mm over 24 independent parts (seeds of their own, apart from the 12-profile test's),
-// circle-axis (the fixture holds the axis). One profile scatters 0.0277 mm (200 profiles), so
-// 36 profiles give 0.0046 mm if the profiles are independent. Measured: mean +0.0010 mm
-// (standard error 0.0008), sigma 0.0038 mm, reported 0.0048 mm (ratio 1.26).
-// The cylinder fit (axis unknown) is not here: the profiles of a part moving under a fixed sheet
-// all lie in the sheet, so its axis is fixed by the section's shape alone, as the free ellipse's
-// is (36 such profiles: +0.068 mm, sigma 0.020 mm); it needs the profiles placed along the
-// travel (docs/measurement.md, "Several profiles").
+// 0.003 mm over 24 independent parts (seeds of their own, apart from the 12-profile test's).
+// Circle-axis (the fixture holds the axis): one profile scatters 0.0277 mm (200 profiles), so 36
+// give 0.0046 mm if the profiles are independent. The cylinder fit (axis unknown) needs the
+// profiles placed along the travel (PipelineOptions::travel_direction, here 2 mm a profile): the
+// profiles of a part moving under the fixed sheet all lie in the sheet, and without the travel the
+// axis is fixed by the section's shape alone, as the free ellipse's is. Measured: see
+// docs/measurement.md, "Several profiles".
 TEST_F(RenderedAccuracy, AFiveMicrometreStation) {
-  const Stats st = moving_part_trials(FitModel::kCircleAxis, kFiveMicronProfiles, 24, 9500);
-  std::printf(
-      "5 um station, circle-axis, %d profiles of a moving part, %d parts: mean error %+.4f mm "
-      "(standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); limits |mean| <= "
-      "%.3f, sigma <= %.3f\n",
-      kFiveMicronProfiles, st.n, st.mean, st.sigma / std::sqrt(st.n), st.sigma, st.reported,
-      st.ratio(), kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
-  EXPECT_EQ(st.n, 24);
-  EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
-  EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
-  EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
+  struct Case {
+    FitModel model;
+    double pitch_mm;
+  };
+  for (const Case& c :
+       {Case{FitModel::kCircleAxis, 0.0}, Case{FitModel::kCylinder, kFiveMicronPitchMm}}) {
+    const std::string model(to_string(c.model));
+    SCOPED_TRACE(model);
+    const Stats st = moving_part_trials(c.model, kFiveMicronProfiles, 24, 9500, c.pitch_mm);
+    std::printf(
+        "5 um station, %s, %d profiles of a moving part %.0f mm apart, %d parts: mean error "
+        "%+.4f mm (standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); limits "
+        "|mean| <= %.3f, sigma <= %.3f\n",
+        model.c_str(), kFiveMicronProfiles, c.pitch_mm, st.n, st.mean, st.sigma / std::sqrt(st.n),
+        st.sigma, st.reported, st.ratio(), kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
+    EXPECT_EQ(st.n, 24);
+    EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
+    EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
+    EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
+  }
 }
 
 // What speckle costs at the stripe itself: the Cramer-Rao bound of a stripe centre, with and
