@@ -87,6 +87,10 @@ struct MeasureConfig {
   // measure.axis: finite, not all zero; required unless the model is the ellipse.
   std::optional<std::array<double, 3>> axis;
   int profiles = 1;  // measure.profiles 1..64; the ellipse takes 1 only
+  // measure.profile_pitch_mm [0, 1000]: how far the part travels along measure.axis between two
+  // profiles (the conveyor's speed times the time between them); the profiles are fitted where
+  // they were taken along the part (measure::PipelineOptions::travel_direction). 0: where seen.
+  double profile_pitch_mm = 0.0;
   // measure.stripe_threads 1..2: 2 extracts the right camera's stripes on a thread of their own
   // (measure::PipelineOptions::stripe_threads).
   int stripe_threads = 2;

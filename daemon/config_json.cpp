@@ -71,6 +71,7 @@ json to_json(const Config& c) {
       {"model", measure::to_string(c.measure.model)},
       {"axis", c.measure.axis ? json(*c.measure.axis) : json(nullptr)},
       {"profiles", c.measure.profiles},
+      {"profile_pitch_mm", c.measure.profile_pitch_mm},
       {"stripe_threads", c.measure.stripe_threads},
       {"nominal_mm", nan_json(c.measure.nominal_mm)},
       {"tolerance_mm", nan_json(c.measure.tolerance_mm)},

@@ -165,6 +165,10 @@ const std::vector<SectionDef>& schema() {
            {"model", [](const Field& f, Config& c) { read_fit_model(f, c.measure.model); }, true},
            {"axis", [](const Field& f, Config& c) { read_axis(f, c.measure.axis); }},
            {"profiles", [](const Field& f, Config& c) { read_int(f, 1, 64, c.measure.profiles); }},
+           {"profile_pitch_mm",
+            [](const Field& f, Config& c) {
+              read_number(f, {0, 1000}, c.measure.profile_pitch_mm);
+            }},
            {"stripe_threads",
             [](const Field& f, Config& c) { read_int(f, 1, 2, c.measure.stripe_threads); }},
            {"nominal_mm",

@@ -52,6 +52,8 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
   o.tolerance.tolerance_mm = m.tolerance_mm;
   o.gates = m.gates;
   o.stripe_threads = m.stripe_threads;
+  // The part travels along its axis (measure.profile_pitch_mm): StereoFrames::travel_mm.
+  if (m.profile_pitch_mm > 0.0 && o.fit.axis_direction) o.travel_direction = o.fit.axis_direction;
   measure::validate(o);
   return o;
 }
@@ -107,6 +109,7 @@ json Station::measure(const Job& job) {
           f.right = std::move(r.frames->lit.right.image);
           f.left_off = std::move(r.frames->dark.left.image);
           f.right_off = std::move(r.frames->dark.right.image);
+          f.travel_mm = p * config_.measure.profile_pitch_mm;
           frames.push_back(std::move(f));
           break;
         }

@@ -124,6 +124,7 @@ TEST_F(ConfigTest, DefaultsFillEveryKeyNotGiven) {
   ASSERT_TRUE(c.measure.axis);
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0, 1, 0}));
   EXPECT_EQ(c.measure.profiles, 1);
+  EXPECT_EQ(c.measure.profile_pitch_mm, 0.0);
   EXPECT_EQ(c.measure.stripe_threads, 2);
   EXPECT_TRUE(std::isnan(c.measure.nominal_mm));
   EXPECT_TRUE(std::isnan(c.measure.tolerance_mm));
@@ -196,6 +197,7 @@ settle_us = 300
 model = "cylinder"
 axis = [0.1, 0.9, -0.2]
 profiles = 6
+profile_pitch_mm = 2.5
 stripe_threads = 1
 nominal_mm = 50.8
 tolerance_mm = 0.02
@@ -265,6 +267,7 @@ TEST_F(ConfigTest, EveryKeyIsRead) {
   ASSERT_TRUE(c.measure.axis);
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0.1, 0.9, -0.2}));
   EXPECT_EQ(c.measure.profiles, 6);
+  EXPECT_EQ(c.measure.profile_pitch_mm, 2.5);
   EXPECT_EQ(c.measure.stripe_threads, 1);
   EXPECT_EQ(c.measure.nominal_mm, 50.8);
   EXPECT_EQ(c.measure.tolerance_mm, 0.02);
@@ -302,6 +305,8 @@ TEST_F(ConfigTest, OutOfRangeNamesFileLineKeyAndRange) {
             "to 10");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[cameras]\n  gain_db = 60.5\n"),
             "test.toml:4:3: cameras.gain_db = 60.5 is out of range: give -20..60");
+  EXPECT_EQ(error_of(std::string(kMinimal) + "profile_pitch_mm = -2\n"),
+            "test.toml:3:1: measure.profile_pitch_mm = -2 is out of range: give 0..1000");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[sim]\nseed = -1\n"),
             "test.toml:4:1: sim.seed = -1 is out of range: give 0 or more");
   EXPECT_EQ(error_of(std::string(kMinimal) + "[plc]\nrtu_baud = 14400\n"),
@@ -775,7 +780,7 @@ TEST_F(ConfigTest, ChangedKeysNamesWhatDiffers) {
   EXPECT_THAT(changed_keys(parse(kMinimal), parse(kMinimal, {"cameras.gain_db=0"})),
               ElementsAre("cameras.gain_db"));
   // Every key of the default config differs from the every-key config, and each once.
-  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 56u);
+  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 57u);
 }
 
 TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
@@ -799,7 +804,7 @@ TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
   for (const auto& [section, value] : j.items()) {
     if (value.is_object()) keys += value.size();
   }
-  EXPECT_EQ(keys, 56u);
+  EXPECT_EQ(keys, 57u);
   // Unset values are null, not a made-up number.
   const nlohmann::json d = to_json(parse(kMinimal));
   EXPECT_TRUE(d["cameras"]["exposure_us"].is_null());
