@@ -414,26 +414,31 @@ void write_scaled_calibration(const std::string& from, const std::string& to, do
 
 struct StudyRun {
   json study;
-  json history;  // the store's results, by id
+  std::string err;  // stationctl's stderr
+  json history;     // the store's results, by id
   double seconds = 0;
 };
 
 // stationd on `calibration`, then `stationctl study` with `args`; the exit status expected.
+// `sets`: more --set items for stationd.
 StudyRun run_on_stationd(const TempDir& dir, const std::string& calibration, int expected_status,
-                         const std::string& args) {
+                         const std::string& args, int repeats = kRepeats,
+                         std::vector<std::string> sets = {}) {
   StudyRun run;
-  Stationd s(dir, load_margins({"measure.profiles=" + std::to_string(kProfiles),
-                                "sim.speckle_pool=" + std::to_string(kSpecklePool)}));
+  sets.push_back("measure.profiles=" + std::to_string(kProfiles));
+  sets.push_back("sim.speckle_pool=" + std::to_string(kSpecklePool));
+  Stationd s(dir, load_margins(sets));
   std::filesystem::copy_file(calibration, s.calibration_file(),
                              std::filesystem::copy_options::overwrite_existing);
   EXPECT_TRUE(s.start_and_wait());
   const auto t0 = Clock::now();
   const CommandResult r = s.stationctl(
       "study --json --reference " + std::to_string(kTrueDiameterMm) + " --tolerance " +
-      std::to_string(kToleranceMm) + " --repeats " + std::to_string(kRepeats) + " " + args);
+      std::to_string(kToleranceMm) + " --repeats " + std::to_string(repeats) + " " + args);
   run.seconds = seconds_since(t0);
   EXPECT_EQ(r.status, expected_status) << describe(r) << s.log();
   run.study = stdout_json(r.out, r.err);
+  run.err = r.err;
   run.history = s.history_json();
   return run;
 }
@@ -525,6 +530,38 @@ TEST(StudyOnStationd, TrueCalibrationPassesAndAScaleErrorOfFiveHundredthsPercent
       bias, predicted, g["mean_mm"].get<double>(), (kScale - 1.0) * g["mean_mm"].get<double>(),
       (bias - predicted) / se);
   EXPECT_LE(std::abs(bias - predicted), 3 * se);
+}
+
+// A measurement without a valid result is not skipped: the right camera drops its exposures 20
+// to 22 (1 is the warm-up, each profile takes a laser-on and a laser-off one, so measurements 1
+// and 2 and measurement 3's first profile take 2 to 19, and a failed attempt ends at its dropped
+// frame), the three capture attempts of measurement 3's second profile (docs/operations.md,
+// "Fault matrix"). The study names it with its id and reason, computes the figures from the
+// other 4 and exits 3.
+TEST(StudyOnStationd, AnInvalidMeasurementIsNamedAndFailsTheStudy) {
+  TempDir dir;
+  const std::string truth = true_calibration(dir);
+  TempDir run_dir("study_drop");
+  const StudyRun run = run_on_stationd(
+      run_dir, truth, 3, "", 5, {"cameras.right_options.faults=\"drop@20,drop@21,drop@22\""});
+  const json& j = run.study;
+  EXPECT_EQ(j["repeats_total"], 5);
+  EXPECT_EQ(j["n"], 4);
+  EXPECT_EQ(j["n_invalid"], 1);
+  ASSERT_EQ(j["invalid"].size(), 1u) << j.dump();
+  EXPECT_EQ(j["invalid"][0]["repeat"], 3);
+  EXPECT_EQ(j["invalid"][0]["measurement_id"], 3);
+  EXPECT_THAT(j["invalid"][0]["reason"].get<std::string>(), HasSubstr("frame 22"));
+  EXPECT_THAT(run.err, HasSubstr("repeat 3 (measurement 3): capture failed"));
+  EXPECT_THAT(run.err, HasSubstr("--allow-invalid"));
+  // The other four are the store's valid results 1, 2, 4 and 5.
+  std::vector<std::uint64_t> valid_ids;
+  for (const json& rep : j["repeats"]) {
+    if (rep["valid"].get<bool>()) valid_ids.push_back(rep["measurement_id"].get<std::uint64_t>());
+  }
+  EXPECT_EQ(valid_ids, (std::vector<std::uint64_t>{1, 2, 4, 5}));
+  ASSERT_EQ(run.history.size(), 5u);
+  EXPECT_EQ(run.history[2]["decision"], "invalid");
 }
 
 }  // namespace
