@@ -11,11 +11,14 @@
 #include <cstdio>
 #include <exception>
 #include <mutex>
+#include <numbers>
 #include <sstream>
 #include <string>
 #include <system_error>
 #include <thread>
 #include <utility>
+
+#include <Eigen/Geometry>
 
 #include "measure/error.h"
 #include "measure/plane.h"
@@ -123,6 +126,9 @@ std::optional<DiameterRange> plausible_range(const Tolerance& t, const Plausibil
                                o.nominal_range_tolerances * t.tolerance_mm);
   return DiameterRange{t.nominal_mm - half, t.nominal_mm + half};
 }
+
+// One camera's rays closer than this to the laser sheet are not crossed with it (one_camera).
+constexpr double kMinRaySheetAngleDeg = 5.0;
 
 double mean_mm_per_px(const calib::Camera& left, const calib::Camera& right,
                       std::span<const Eigen::Vector3d> points) {
@@ -454,6 +460,10 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   }
   const bool seen_left = !left_lines.empty();
   const bool seen_right = !right_lines.empty();
+  if (seen_left != seen_right && options_.laser_plane) {
+    if (pairer_error) std::rethrow_exception(pairer_error);
+    return seen_left ? one_camera(left, left_lines, i) : one_camera(right, right_lines, i);
+  }
   if (!seen_left || !seen_right) {
     std::ostringstream os;
     if (!seen_left && !seen_right) {
@@ -561,7 +571,98 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   // The laser sheet is a plane: its points off their own plane are what the sheet gate judges.
   const PlaneFit plane = fit_plane_robust(points);
   if (plane.valid) stats.plane_rms_mm = plane.rms_mm;
+  stats.cameras_used = 2;
   return {};
+}
+
+std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& lines, int i,
+                                 double offset_mm, const Eigen::Vector2d& tilt) {
+  const calib::LaserPlane& sheet = *options_.laser_plane;
+  // The plane, moved and turned about its point for the uncertainty (in-plane axes u, v).
+  const Eigen::Vector3d n0 = sheet.normal.normalized();
+  const Eigen::Vector3d u = n0.unitOrthogonal();
+  const Eigen::Vector3d v = n0.cross(u);
+  const Eigen::Vector3d n = (n0 + tilt.x() * u + tilt.y() * v).normalized();
+  const Eigen::Vector3d origin = sheet.point + offset_mm * n0;
+  const Eigen::Matrix3d Rt = camera.pose.R.transpose();
+  const Eigen::Vector3d centre = camera.pose.center();
+  const double f = 0.5 * (std::abs(camera.intrinsics.fx) + std::abs(camera.intrinsics.fy));
+  // A ray within this angle of the sheet crosses it too far from where a pixel's error allows.
+  const double min_sin = std::sin(kMinRaySheetAngleDeg * std::numbers::pi / 180.0);
+  calib::Point3List& points = points_[i];
+  points.clear();
+  double sheet_mm_per_px = 0.0;
+  int grazing = 0;
+  for (const StripePoint& p : lines.all_points()) {
+    const auto ideal = camera.undistort(Eigen::Vector2d(p.x, p.y));
+    if (!ideal) continue;
+    const Eigen::Vector3d d = (Rt * ideal->homogeneous()).normalized();
+    const double along = n.dot(d);
+    if (std::abs(along) < min_sin) {
+      ++grazing;
+      continue;
+    }
+    const double s = n.dot(origin - centre) / along;
+    if (!(s > 0.0)) continue;  // the sheet behind the camera along this ray
+    const Eigen::Vector3d x = centre + s * d;
+    points.push_back(x);
+    // A pixel across the ray moves the crossing by depth / f, over the ray's angle to the sheet.
+    sheet_mm_per_px += camera.pose.to_camera(x).z() / f / std::abs(along);
+  }
+  PipelineStats& stats = stats_[i];
+  stats.cameras_used = 1;
+  stats.plane_rms_mm = std::nan("");  // on the plane by construction: no sheet gate
+  const int min_points = options_.fit.min_points;
+  if (static_cast<int>(points.size()) < min_points) {
+    std::ostringstream os;
+    os << "laser stripe found in the " << camera.name << " image only, and too few of its "
+       << "points cross the calibrated laser plane: " << points.size() << " < " << min_points
+       << " (" << grazing << " rays within " << kMinRaySheetAngleDeg
+       << " degrees of the sheet); check the other camera's view and exposure";
+    return os.str();
+  }
+  stats.mm_per_px = sheet_mm_per_px / static_cast<double>(points.size());
+  return {};
+}
+
+double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camera& right, int n) {
+  // The diameter's change when the plane moves by its standard deviation along its normal and
+  // turns by its larger tilt's about either in-plane axis, in quadrature (a first-order
+  // propagation by finite differences; the tilts' axes are not stored, so the larger one serves
+  // for both). The points of the one-camera profiles are put back after.
+  const calib::LaserPlane& sheet = *options_.laser_plane;
+  const double offset = std::isfinite(sheet.sigma_offset_mm) ? sheet.sigma_offset_mm : 0.0;
+  const double tilt_deg = sheet.sigma_tilt_deg.allFinite() ? sheet.sigma_tilt_deg.maxCoeff() : 0.0;
+  const double tilt = tilt_deg * std::numbers::pi / 180.0;
+  const FitResult nominal = fit_;
+  double sum = 0.0;
+  const std::pair<double, Eigen::Vector2d> steps[] = {
+      {offset, {0, 0}}, {0.0, {tilt, 0}}, {0.0, {0, tilt}}};
+  for (const auto& [dz, dt] : steps) {
+    if (dz == 0.0 && dt.isZero()) continue;
+    bool ok = true;
+    for (int i = 0; i < n && ok; ++i) {
+      if (stats_[i].cameras_used != 1) continue;
+      const bool left_seen = !left_lines_[i].empty();
+      ok = one_camera(left_seen ? left : right, left_seen ? left_lines_[i] : right_lines_[i], i, dz,
+                      dt)
+               .empty();
+    }
+    const FitResult moved =
+        ok ? fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
+                          options_.fit)
+           : FitResult{};
+    // A perturbed fit that fails leaves the share unknown: NaN, so the result is not trusted.
+    const double d = moved.valid ? moved.diameter_mm - nominal.diameter_mm : std::nan("");
+    sum += d * d;
+  }
+  for (int i = 0; i < n; ++i) {
+    if (stats_[i].cameras_used != 1) continue;
+    const bool left_seen = !left_lines_[i].empty();
+    one_camera(left_seen ? left : right, left_seen ? left_lines_[i] : right_lines_[i], i);
+  }
+  fit_ = nominal;
+  return std::sqrt(sum);
 }
 
 std::string Pipeline::judge(int n, double diameter_mm) {
@@ -658,6 +759,10 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
                       options_.fit);
+  int cameras_used = 2;
+  for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
+  double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only
+  if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, n);
   timings_.fit_ms = ms_since(t);
 
   std::string doubt = fit_.valid ? judge(n, fit_.diameter_mm) : fit_.reason;
@@ -672,7 +777,8 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   }
   Result r;
   r.diameter_mm = fit_.diameter_mm;
-  r.uncertainty_mm = fit_.uncertainty_mm;
+  r.uncertainty_mm = std::hypot(fit_.uncertainty_mm, plane_share_mm);
+  r.cameras_used = cameras_used;
   r.major_axis_mm = fit_.major_axis_mm;
   r.n_points = fit_.n_points;
   r.n_profiles = n;

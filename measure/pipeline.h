@@ -12,6 +12,7 @@
 
 #include "calib/camera.h"
 #include "calib/dlt.h"
+#include "calib/laser_plane.h"
 #include "measure/fit.h"
 #include "measure/pairing.h"
 #include "measure/result.h"
@@ -88,6 +89,12 @@ struct PipelineOptions {
   // the profiles stand along the part as they were taken from it. Unset: the points stay where
   // they were seen.
   std::optional<Eigen::Vector3d> travel_direction;
+  // The laser sheet's calibrated plane (calib::CalibrationData::laser_plane, world frame). With it
+  // a profile whose stripe one camera does not see (a part half hidden from it, a camera's view
+  // blocked) is measured from the other camera alone: each stripe point is its ray's crossing
+  // with the plane. The result says so (Result::cameras_used 1) and its uncertainty holds the
+  // plane's share. Unset: such a profile is invalid, as before.
+  std::optional<calib::LaserPlane> laser_plane;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the
@@ -111,6 +118,7 @@ struct PipelineStats {
   TriangulationStats triangulation;
   double mm_per_px = std::numeric_limits<double>::quiet_NaN();     // mean_mm_per_px of its points
   double plane_rms_mm = std::numeric_limits<double>::quiet_NaN();  // RMS off their robust plane
+  int cameras_used = 0;  // 2: stereo; 1: one camera's rays through the laser plane
 };
 
 // What the gates compared in the last measurement (NaN where a gate was not reached), for
@@ -217,6 +225,14 @@ class Pipeline {
   int profile_count_ = 0;
   // The plausibility gates after a valid fit: the reason of the first that fails, or empty.
   std::string judge(int n, double diameter_mm);
+  // Profile i from one camera's stripe and the laser plane (PipelineOptions::laser_plane), the
+  // plane moved by `offset_mm` along its normal and turned by `tilt` (rad, about its in-plane
+  // axes) for the uncertainty's share of the plane; "" or why it failed.
+  // The laser plane's share of the diameter's standard uncertainty when profiles were measured
+  // by one camera.
+  double laser_plane_share(const calib::Camera& left, const calib::Camera& right, int n);
+  std::string one_camera(const calib::Camera& camera, const Polylines& lines, int i,
+                         double offset_mm = 0.0, const Eigen::Vector2d& tilt = {0, 0});
 
   FitResult fit_;
   GateFigures gates_;

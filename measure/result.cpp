@@ -151,6 +151,7 @@ void to_json(nlohmann::json& j, const Result& r) {
       {"model", r.model},
       {"n_points", r.n_points},
       {"n_profiles", r.n_profiles},
+      {"cameras_used", r.cameras_used},
       {"rms_fit_mm", number(r.rms_fit_mm)},
       {"arc_deg", number(r.arc_deg)},
       {"decision", std::string(to_string(r.decision))},
@@ -191,6 +192,14 @@ void from_json(const nlohmann::json& j, Result& r) {
     r.n_profiles = np.get<int>();
   } else {
     r.n_profiles = r.n_points > 0 ? 1 : 0;
+  }
+  r.cameras_used = 2;  // optional: results written before it existed were stereo
+  if (j.contains("cameras_used")) {
+    const auto& c = j.at("cameras_used");
+    if (!c.is_number_integer() || c.get<long long>() < 1 || c.get<long long>() > 2) {
+      throw MeasureError("measurement result: 'cameras_used' must be 1 or 2");
+    }
+    r.cameras_used = c.get<int>();
   }
   r.rms_fit_mm = get_number(j, "rms_fit_mm");
   r.arc_deg = get_number(j, "arc_deg");

@@ -52,8 +52,11 @@ struct Result {
   std::string model;             // "ellipse", "circle-axis" or "cylinder"
   int n_points = 0;              // 3D points in the fit
   int n_profiles = 0;            // profiles (stereo pairs of frames) fitted together
-  double rms_fit_mm = kNaN;      // RMS orthogonal residual of the fit
-  double arc_deg = kNaN;         // lit arc around the axis
+  // 2: every profile seen by both cameras; 1 (degraded): a profile seen by one camera only,
+  // measured from its rays through the calibrated laser plane (PipelineOptions::laser_plane).
+  int cameras_used = 2;
+  double rms_fit_mm = kNaN;  // RMS orthogonal residual of the fit
+  double arc_deg = kNaN;     // lit arc around the axis
   Decision decision = Decision::kInvalid;
   std::string reason;  // why invalid; empty otherwise
   std::uint64_t measurement_id = 0;
@@ -72,6 +75,7 @@ struct Result {
 Result invalid_result(std::string reason);
 
 // JSON with the keys diameter_mm, uncertainty_mm, major_axis_mm, model, n_points, n_profiles,
+// cameras_used (optional on reading: 2),
 // rms_fit_mm, arc_deg, decision, reason, measurement_id, part_id, captured_at, completed_at (ISO
 // 8601 UTC with microseconds), cycle_time_ms, nominal_mm, tolerance_mm and timings_ms. NaN is null.
 // nlohmann's ADL hooks: `nlohmann::json j = result;`, `j.get<Result>()`.

@@ -623,6 +623,86 @@ TEST(Pipeline, ProfilesAreMovedBackAlongTheTravel) {
   }
 }
 
+// With the calibrated laser plane (PipelineOptions::laser_plane) a profile that one camera does
+// not see is measured from the other camera's rays through the plane: valid, cameras_used 1, the
+// diameter within the stereo tolerance of the truth (the painted stripe lies exactly in the
+// plane), the uncertainty larger by the plane's share; without the plane it stays invalid, and a
+// plane moved off the sheet moves the diameter. Stereo profiles do not use the plane. The paper
+// rig's right camera sees this sheet (tilted 10 degrees towards the left camera) within 5 degrees
+// of edge-on, every ray of its stripe: its crossings are refused, by name, not guessed.
+TEST(Pipeline, OneCameraIsEnoughWithTheLaserPlane) {
+  const Scene s(10.0);
+  const Frames& both = frames_10deg();
+  const Frames left_only = render(s, kArcDeg, 1, true, false);
+  const Frames right_only = render(s, kArcDeg, 1, false, true);
+  PipelineOptions o = circle_axis_options(s);
+  Pipeline stereo_only(o);
+  calib::LaserPlane sheet;
+  sheet.point = s.laser.point;
+  sheet.normal = s.laser.normal;
+  sheet.sigma_offset_mm = 0.01;
+  sheet.sigma_tilt_deg = Eigen::Vector2d(0.005, 0.01);
+  o.laser_plane = sheet;
+  Pipeline with_plane(o);
+  auto measure = [&](Pipeline& p, const Frames& f) {
+    return p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+  };
+  const Result stereo = measure(with_plane, both);
+  ASSERT_TRUE(stereo.valid()) << stereo.reason;
+  EXPECT_EQ(stereo.cameras_used, 2);
+  const Result plain = measure(stereo_only, both);
+  EXPECT_EQ(stereo.diameter_mm, plain.diameter_mm);
+  EXPECT_EQ(stereo.uncertainty_mm, plain.uncertainty_mm);
+  for (const Frames* f : {&left_only, &right_only}) {
+    const char* seen = f == &left_only ? "left" : "right";
+    SCOPED_TRACE(seen);
+    const Result refused = measure(stereo_only, *f);
+    EXPECT_FALSE(refused.valid());
+    EXPECT_NE(refused.reason.find(std::string("found in the ") + seen + " image only"),
+              std::string::npos)
+        << refused.reason;
+    const Result r = measure(with_plane, *f);
+    if (f == &right_only) {
+      EXPECT_FALSE(r.valid());
+      EXPECT_NE(r.reason.find("rays within 5 degrees of the sheet"), std::string::npos)
+          << r.reason;
+      continue;
+    }
+    ASSERT_TRUE(r.valid()) << r.reason;
+    EXPECT_EQ(r.cameras_used, 1);
+    EXPECT_NEAR(r.diameter_mm, kDiameterMm, kCircleAxisToleranceMm);
+    EXPECT_GT(r.uncertainty_mm, 0.0);
+    std::printf("%s camera only: D %.4f mm (error %+.4f) +- %.4f mm; stereo %.4f +- %.4f mm\n",
+                seen, r.diameter_mm, r.diameter_mm - kDiameterMm, r.uncertainty_mm,
+                stereo.diameter_mm, stereo.uncertainty_mm);
+    EXPECT_EQ(nlohmann::json(r).at("cameras_used"), 1);
+    // The plane's share: a plane known 10 times less well gives a larger uncertainty.
+    PipelineOptions loose = o;
+    loose.laser_plane->sigma_offset_mm = 0.1;
+    loose.laser_plane->sigma_tilt_deg = Eigen::Vector2d(0.05, 0.1);
+    Pipeline loose_plane(loose);
+    const Result rl = measure(loose_plane, *f);
+    ASSERT_TRUE(rl.valid()) << rl.reason;
+    EXPECT_EQ(rl.diameter_mm, r.diameter_mm);
+    EXPECT_GT(rl.uncertainty_mm, 1.5 * r.uncertainty_mm);
+    // A plane 2 mm off the sheet: the rays cross it elsewhere, and the diameter moves.
+    PipelineOptions off = o;
+    off.laser_plane->point += 2.0 * s.laser.normal;
+    Pipeline off_plane(off);
+    const Result ro = measure(off_plane, *f);
+    ASSERT_TRUE(ro.valid()) << ro.reason;
+    EXPECT_GT(std::abs(ro.diameter_mm - r.diameter_mm), 10 * kCircleAxisToleranceMm);
+  }
+  // Several profiles, one of them seen by one camera: the result is degraded.
+  const std::vector<StereoFrames> mixed = {
+      {both.left, both.right, both.left_off, both.right_off},
+      {left_only.left, left_only.right, left_only.left_off, left_only.right_off}};
+  const Result rm = with_plane.measure_profiles(s.rig.left, s.rig.right, mixed);
+  ASSERT_TRUE(rm.valid()) << rm.reason;
+  EXPECT_EQ(rm.cameras_used, 1);
+  EXPECT_NEAR(rm.diameter_mm, kDiameterMm, kCircleAxisToleranceMm);
+}
+
 // prepare() only allocates ahead of time: the first measurement after it gives exactly what an
 // unprepared pipeline gives. Its speed is a benchmark figure (printed here, asserted nowhere: tests
 // do not fail on a timing).

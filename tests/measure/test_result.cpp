@@ -67,9 +67,9 @@ TEST(Json, KeysAndRoundTrip) {
   const Result r = sample();
   const nlohmann::json j = r;
   for (const char* key :
-       {"diameter_mm", "uncertainty_mm", "major_axis_mm", "model", "n_points", "rms_fit_mm",
-        "arc_deg", "decision", "reason", "measurement_id", "part_id", "captured_at", "completed_at",
-        "cycle_time_ms", "nominal_mm", "tolerance_mm", "timings_ms"}) {
+       {"diameter_mm", "uncertainty_mm", "major_axis_mm", "model", "n_points", "cameras_used",
+        "rms_fit_mm", "arc_deg", "decision", "reason", "measurement_id", "part_id", "captured_at",
+        "completed_at", "cycle_time_ms", "nominal_mm", "tolerance_mm", "timings_ms"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_EQ(j.at("decision"), "pass");
@@ -86,6 +86,14 @@ TEST(Json, KeysAndRoundTrip) {
   EXPECT_EQ(back.completed_at, r.completed_at);
   EXPECT_EQ(back.timings.stripe_left_ms, r.timings.stripe_left_ms);
   EXPECT_EQ(back.timings.stripe_ms, r.timings.stripe_ms);
+  EXPECT_EQ(back.cameras_used, 2);
+  Result degraded = r;
+  degraded.cameras_used = 1;
+  EXPECT_EQ(nlohmann::json(degraded).get<Result>().cameras_used, 1);
+  // Results written before cameras_used existed were stereo.
+  nlohmann::json old = j;
+  old.erase("cameras_used");
+  EXPECT_EQ(old.get<Result>().cameras_used, 2);
 }
 
 TEST(Json, InvalidResultsCarryNullsAndTheReason) {
@@ -118,6 +126,17 @@ TEST(Json, MalformedInputNamesTheKey) {
   j = sample();
   j["captured_at"] = "yesterday";
   EXPECT_THROW(j.get<Result>(), MeasureError);
+  for (const nlohmann::json& bad : {nlohmann::json(0), nlohmann::json(3), nlohmann::json("2")}) {
+    j = sample();
+    j["cameras_used"] = bad;
+    try {
+      j.get<Result>();
+      ADD_FAILURE() << "cameras_used " << bad.dump() << " accepted";
+    } catch (const MeasureError& e) {
+      EXPECT_NE(std::string(e.what()).find("'cameras_used' must be 1 or 2"), std::string::npos)
+          << e.what();
+    }
+  }
   EXPECT_THROW(nlohmann::json::array().get<Result>(), MeasureError);
 }
 
