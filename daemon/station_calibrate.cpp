@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Geometry>
+
 #include "calib/calib_file.h"
 #include "calib/distortion.h"
 #include "calib/error.h"
@@ -30,6 +32,35 @@ using detail::format_mm;
 using detail::ok_reply;
 using detail::sim_station_name;
 using nlohmann::json;
+
+namespace {
+
+// The laser plane of the file being replaced, carried into the new calibration: the laser is
+// mounted with the cameras, so the sheet stays where it was relative to them, and a point the old
+// calibration triangulates at X the new one triangulates at about T X, T the rigid motion that
+// best maps the target's points as the old calibration triangulates them onto the same pixels'
+// new triangulations (least squares, S. Umeyama, IEEE PAMI 13(4), 1991; Eigen::umeyama). Only
+// for a rig that has not moved (the caller checks the target's points,
+// calibration.max_change_mm).
+calib::LaserPlane carry_laser_plane(const calib::LaserPlane& old,
+                                    const std::vector<Eigen::Vector3d>& before,
+                                    const std::vector<Eigen::Vector3d>& after) {
+  const auto columns = [](const std::vector<Eigen::Vector3d>& v) {
+    Eigen::Matrix3Xd m(3, static_cast<Eigen::Index>(v.size()));
+    for (std::size_t i = 0; i < v.size(); ++i) m.col(static_cast<Eigen::Index>(i)) = v[i];
+    return m;
+  };
+  const Eigen::Matrix4d T = Eigen::umeyama(columns(before), columns(after), false);
+  calib::LaserPlane p = old;
+  p.point = T.topLeftCorner<3, 3>() * old.point + T.topRightCorner<3, 1>();
+  p.normal = (T.topLeftCorner<3, 3>() * old.normal).normalized();
+  Eigen::Index largest;
+  p.normal.cwiseAbs().maxCoeff(&largest);
+  if (p.normal(largest) < 0.0) p.normal = -p.normal;  // the file's sign rule (calib/laser_plane.h)
+  return p;
+}
+
+}  // namespace
 
 json Station::calibrate(const Job& job) {
   const bool dry_run = job.args.value("dry_run", false);
@@ -106,6 +137,8 @@ json Station::calibrate(const Job& job) {
       }
     }
     std::optional<double> change_mm;
+    // The target's points as both calibrations triangulate them (columns), for the laser plane.
+    std::vector<Eigen::Vector3d> points_before, points_after;
     if (left_camera_ && right_camera_) {
       const calib::Point2List lp = s.left.image();
       const calib::Point2List rp = s.right.image();
@@ -114,8 +147,11 @@ json Station::calibrate(const Job& job) {
         const auto before = calib::triangulate(*left_camera_, *right_camera_, lp[i], rp[i]);
         const auto after =
             calib::triangulate(s.stereo.left.camera, s.stereo.right.camera, lp[i], rp[i]);
-        if (before.valid && after.valid)
+        if (before.valid && after.valid) {
           worst = std::max(worst, (before.point - after.point).norm());
+          points_before.push_back(before.point);
+          points_after.push_back(after.point);
+        }
       }
       change_mm = worst;
       if (worst > config_.calibration.max_change_mm && !force) {
@@ -136,12 +172,41 @@ json Station::calibrate(const Job& job) {
     report.rig = s.stereo.geometry;
     report.epipolar_rms_px = s.stereo.epipolar_rms_px;
 
+    // The laser plane is calibrated offline (`stationctl calibrate --laser`); the target is
+    // captured here with the laser off. The current file's plane is kept, moved into the new
+    // world frame, when the rig has not moved; otherwise it is dropped and the reply says so.
+    calib::CalibrationData data = calib::make_calibration_data(s.stereo, target.id);
+    std::string laser_plane_note;
+    std::optional<calib::LaserPlane> old_plane;
+    try {
+      if (left_camera_) old_plane = calib::load_calibration(config_.calibration.file).laser_plane;
+    } catch (const calib::CalibError&) {
+      // The current file cannot be read again (replaced meanwhile): nothing to carry.
+    }
+    if (old_plane) {
+      if (change_mm && *change_mm <= config_.calibration.max_change_mm &&
+          points_before.size() >= 3) {
+        data.laser_plane = carry_laser_plane(*old_plane, points_before, points_after);
+        laser_plane_note =
+            "the laser plane of the previous calibration is kept (the rig has not moved: the "
+            "target's points by " +
+            format_mm(*change_mm, 3) +
+            " mm), moved as the new calibration moves the target's points";
+      } else {
+        laser_plane_note =
+            "the laser plane of the previous calibration is dropped: the rig moved (the target's "
+            "points by " +
+            format_mm(change_mm.value_or(NAN), 3) +
+            " mm); calibrate it again with `stationctl calibrate --images L R --target T --laser "
+            "L_ON R_ON`";
+      }
+    }
+
     bool saved = false;
     abandon_if_stopping();
     if (problems.empty() && !dry_run) {
       report.saved_to = config_.calibration.file;
-      calib::save_calibration(config_.calibration.file,
-                              calib::make_calibration_data(s.stereo, target.id));
+      calib::save_calibration(config_.calibration.file, data);
       saved = true;
       load_calibration_file();
       log(Priority::kNotice, "calibration saved to " + config_.calibration.file);
@@ -156,6 +221,8 @@ json Station::calibrate(const Job& job) {
     reply["change_mm"] = change_mm ? json(*change_mm) : json(nullptr);
     reply["points"] = s.ids.size();
     reply["overlays"] = {left_overlay, right_overlay};
+    reply["laser_plane"] = laser_plane_note.empty() ? json(nullptr) : json(laser_plane_note);
+    if (!laser_plane_note.empty()) log(Priority::kNotice, laser_plane_note);
     if (!problems.empty()) {
       reply["ok"] = false;
       std::string text = "calibration refused, nothing saved: ";

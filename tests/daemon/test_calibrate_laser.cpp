@@ -31,6 +31,7 @@
 
 #include "calib/calib_file.h"
 #include "calib/target_file.h"
+#include "tests/daemon/stationd_harness.h"
 #include "tests/support/files.h"
 #include "tests/support/run_command.h"
 
@@ -373,6 +374,51 @@ TEST_F(CalibrateLaser, BadLaserInputsAreExit2AndNamed) {
   r = run_command(images + "--laser-off " + on);
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("--laser-off goes with --laser"));
+}
+
+// The online calibration captures the target with the laser off: it keeps the current file's
+// laser plane when the rig has not moved, moved as the new calibration moves the target's
+// triangulated points. The sim rig shows the same target again, so the sheet must stay where it
+// was, within the two calibrations' noise (limits 0.01 deg and 0.01 mm).
+TEST(CalibrateLaserOnline, ARecalibrationOfAStillRigKeepsThePlane) {
+  test_support::TempDir dir;
+  daemon::harness::Stationd s(dir);
+  ASSERT_TRUE(s.start_and_wait());
+  ASSERT_TRUE(s.calibrate());
+  const std::string file = s.calibration_file();
+  calib::CalibrationData before = calib::load_calibration(file);
+  ASSERT_FALSE(before.laser_plane.has_value());
+  calib::LaserPlane plane;
+  plane.point = Eigen::Vector3d(70.0, 120.0, 70.0);
+  plane.normal = Eigen::Vector3d(0.05, 1.0, -0.02).normalized();
+  plane.sigma_offset_mm = 0.0003;
+  plane.sigma_tilt_deg = Eigen::Vector2d(0.0002, 0.0005);
+  plane.rms_mm = 0.006;
+  plane.points = 661;
+  plane.source = "target images";
+  before.laser_plane = plane;
+  calib::save_calibration(file, before);
+
+  const CommandResult r = s.stationctl("calibrate --json");
+  ASSERT_EQ(r.status, 0) << test_support::describe(r) << s.log();
+  const json reply = json::parse(r.out);
+  EXPECT_THAT(reply["laser_plane"].get<std::string>(),
+              HasSubstr("the laser plane of the previous calibration is kept"));
+  const calib::CalibrationData after = calib::load_calibration(file);
+  ASSERT_TRUE(after.laser_plane.has_value());
+  const calib::LaserPlane& p = *after.laser_plane;
+  EXPECT_EQ(p.points, plane.points);
+  EXPECT_EQ(p.source, plane.source);
+  EXPECT_EQ(p.rms_mm, plane.rms_mm);
+  const double angle_deg =
+      180.0 / M_PI * std::acos(std::min(1.0, std::abs(p.normal.dot(plane.normal))));
+  std::printf(
+      "laser plane carried over by the online calibration: normal moved %.5f deg, plane "
+      "moved %.5f mm (target points by up to %.5f mm)\n",
+      angle_deg, std::abs(plane.normal.dot(p.point - plane.point)),
+      reply["change_mm"].get<double>());
+  EXPECT_LT(angle_deg, 0.01);
+  EXPECT_LT(std::abs(plane.normal.dot(p.point - plane.point)), 0.01);
 }
 
 }  // namespace
