@@ -34,6 +34,7 @@ struct MeasureArgs {
   bool nominal_given = false, tolerance_given = false;
   std::string overlay_dir;
   bool json = false;
+  bool one_camera = false;  // a pair one camera does not see, by the other and the laser plane
   std::string socket = default_control_socket();  // online form
   std::string part_id;                            // online form
 };
@@ -128,6 +129,10 @@ void print_result(const measure::Result& result, std::ostream& out) {
     out << line;
     std::snprintf(line, sizeof line, "profiles     %d\n", result.n_profiles);
     out << line;
+    if (result.cameras_used == 1) {
+      out << "cameras      1 (degraded: a stripe seen by one camera only, measured through the "
+             "laser plane)\n";
+    }
     if (std::isfinite(result.nominal_mm)) {
       std::snprintf(line, sizeof line, "tolerance    %.4f +- %.4f mm\n", result.nominal_mm,
                     result.tolerance_mm);
@@ -239,6 +244,14 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     throw UsageError(a.calib +
                      ": measuring needs cameras 'left' and 'right'; calibrate the pair "
                      "with stationctl calibrate --images or a stereo --points file");
+  }
+  if (a.one_camera) {
+    if (!data.laser_plane) {
+      throw UsageError("--one-camera needs the laser plane, and " + a.calib +
+                       " has none: calibrate it with stationctl calibrate --images ... --laser "
+                       "(docs/calibration.md, \"The laser plane\"), or leave --one-camera out");
+    }
+    options.laser_plane = data.laser_plane;  // the cameras' frame, as the file keeps it
   }
   std::vector<measure::StereoFrames> frames(n_pairs);
   for (size_t i = 0; i < n_pairs; ++i) {
@@ -356,6 +369,9 @@ Command add_measure_command(CLI::App& parent) {
                   "write each image with the stripe centres and the fitted curve")
       ->type_name("DIR");
   app->add_flag("--json", args->json, "print the result as one JSON object");
+  app->add_flag("--one-camera", args->one_camera,
+                "measure a pair whose stripe one camera does not see from the other camera and "
+                "the calibration's laser plane (degraded; the result says cameras_used 1)");
   app->add_option("--socket", args->socket,
                   "online form (no --calib, no --images): stationd's control socket")
       ->capture_default_str()
@@ -365,8 +381,8 @@ Command add_measure_command(CLI::App& parent) {
   CLI::App* app_ref = app;
   return {app, [args, nominal, tolerance, app_ref](std::ostream& out, std::ostream& err) {
             if (args->calib.empty() && args->images.empty()) {
-              for (const char* name :
-                   {"--off", "--model", "--axis", "--nominal", "--tolerance", "--overlay"}) {
+              for (const char* name : {"--off", "--model", "--axis", "--nominal", "--tolerance",
+                                       "--overlay", "--one-camera"}) {
                 if (app_ref->count(name) > 0) {
                   throw UsageError(std::string(name) +
                                    " belongs to the offline form: give --calib C.yaml and "

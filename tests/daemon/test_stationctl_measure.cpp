@@ -8,6 +8,7 @@
 // within 1 mm; three profiles fitted together report an uncertainty at most 0.8 times one
 // profile's (1 / sqrt(3) = 0.58 for independent profiles).
 
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -21,6 +22,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "calib/calib_file.h"
 #include "tests/support/run_command.h"
 
 namespace station {
@@ -184,6 +186,65 @@ TEST_F(MeasureCli, AStripeInOneImageOnlyIsInvalid) {
   EXPECT_EQ(r.status, 3) << r.err;
   EXPECT_THAT(r.out, HasSubstr("decision     invalid"));
   EXPECT_THAT(r.out, HasSubstr("laser stripe found in the left image only"));
+}
+
+// --one-camera: with the calibration's laser plane (here the renderer's true sheet from
+// truth.json, with a plane known to 0.005 mm and 0.005 degrees), a pair whose right image shows no
+// stripe is measured from the left camera alone, and says so; without the plane it is a usage
+// error naming what to do. Limits: within 3 reported standard uncertainties of the true 101.417
+// mm, the uncertainty above the stereo one's (0.027 mm). On this rig one camera scatters 0.02 to
+// 0.07 mm (docs/measurement.md, "One camera").
+TEST_F(MeasureCli, OneCameraThroughTheLaserPlane) {
+  calib::CalibrationData data = calib::load_calibration(part(2) + "/calib.yaml");
+  std::ifstream truth_file(part(2) + "/truth.json");
+  const nlohmann::json truth = nlohmann::json::parse(truth_file);
+  const auto xyz = [](const nlohmann::json& v) {
+    return Eigen::Vector3d(v[0].get<double>(), v[1].get<double>(), v[2].get<double>());
+  };
+  calib::LaserPlane sheet;
+  sheet.point = xyz(truth["laser_plane"]["point"]);
+  sheet.normal = xyz(truth["laser_plane"]["normal"]).normalized();
+  if (sheet.normal.maxCoeff() < -sheet.normal.minCoeff()) sheet.normal = -sheet.normal;
+  sheet.sigma_offset_mm = 0.005;
+  sheet.sigma_tilt_deg = Eigen::Vector2d(0.005, 0.005);
+  sheet.points = 500;
+  sheet.source = "target images";
+  data.laser_plane = sheet;
+  const std::string with_plane = dir_ + "/calib_with_plane.yaml";
+  calib::save_calibration(with_plane, data);
+
+  const std::string left_only =
+      " --images " + part(2) + "/left.png " + part(2) + "/right_off.png --off" + off(2);
+  const std::string right_only =
+      " --images " + part(2) + "/left_off.png " + part(2) + "/right.png --off" + off(2);
+  for (const std::string* images : {&left_only, &right_only}) {
+    const char* seen = images == &left_only ? "left" : "right";
+    SCOPED_TRACE(seen);
+    const CtlResult r = run_command(kCtl + " measure --calib " + with_plane + *images +
+                                    " --axis 0,1,0 --one-camera --json");
+    ASSERT_EQ(r.status, 0) << r.err << r.out;
+    const nlohmann::json j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j.at("cameras_used"), 1);
+    const double d = j.at("diameter_mm").get<double>();
+    const double u = j.at("uncertainty_mm").get<double>();
+    std::printf("%s camera only, through the true laser plane: D %.4f mm (error %+.4f) +- %.4f\n",
+                seen, d, d - 101.417, u);
+    EXPECT_LE(std::abs(d - 101.417), 3.0 * u);
+    EXPECT_GT(u, 0.027);
+  }
+  const CtlResult text = run_command(kCtl + " measure --calib " + with_plane + left_only +
+                                     " --axis 0,1,0 --one-camera");
+  EXPECT_THAT(text.out, HasSubstr("cameras      1 (degraded"));
+  // Both cameras: stereo, the plane unused.
+  const CtlResult both = run_command(kCtl + " measure --calib " + with_plane + " --images" + on(2) +
+                                     " --off" + off(2) + " --axis 0,1,0 --one-camera --json");
+  ASSERT_EQ(both.status, 0) << both.err;
+  EXPECT_EQ(nlohmann::json::parse(both.out).at("cameras_used"), 2);
+  // Without the plane in the file.
+  const CtlResult no_plane = run_command(measure() + left_only + " --axis 0,1,0 --one-camera");
+  EXPECT_EQ(no_plane.status, 2);
+  EXPECT_THAT(no_plane.err, HasSubstr("--one-camera needs the laser plane"));
+  EXPECT_THAT(no_plane.err, HasSubstr("--laser"));
 }
 
 TEST_F(MeasureCli, AFailedProfileIsNamed) {
