@@ -18,6 +18,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       [](const CalibrationData& loaded, const CalibrationData& again) {
         return again.cameras.size() == loaded.cameras.size() &&
                again.rig.has_value() == loaded.rig.has_value() &&
-               again.target_id == loaded.target_id;
+               again.target_id == loaded.target_id &&
+               again.laser_plane.has_value() == loaded.laser_plane.has_value() &&
+               (!loaded.laser_plane || (again.laser_plane->points == loaded.laser_plane->points &&
+                                        again.laser_plane->source == loaded.laser_plane->source));
       });
 }
