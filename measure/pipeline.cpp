@@ -625,11 +625,19 @@ std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& l
   return {};
 }
 
-double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camera& right, int n) {
+void Pipeline::move_along_travel(int i, double travel_mm) {
+  const Eigen::Vector3d shift = -travel_mm * options_.travel_direction->normalized();
+  for (Eigen::Vector3d& p : points_[i]) p += shift;
+}
+
+double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camera& right,
+                                   std::span<const StereoFrames> frames) {
+  const int n = static_cast<int>(frames.size());
   // The diameter's change when the plane moves by its standard deviation along its normal and
   // turns by its larger tilt's about either in-plane axis, in quadrature (a first-order
   // propagation by finite differences; the tilts' axes are not stored, so the larger one serves
-  // for both). The points of the one-camera profiles are put back after.
+  // for both). The points of the one-camera profiles are made again from their stripes, and
+  // placed along the travel as run() placed them; put back as they were after.
   const calib::LaserPlane& sheet = *options_.laser_plane;
   const double offset = std::isfinite(sheet.sigma_offset_mm) ? sheet.sigma_offset_mm : 0.0;
   const double tilt_deg = sheet.sigma_tilt_deg.allFinite() ? sheet.sigma_tilt_deg.maxCoeff() : 0.0;
@@ -638,15 +646,20 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
   double sum = 0.0;
   const std::pair<double, Eigen::Vector2d> steps[] = {
       {offset, {0, 0}}, {0.0, {tilt, 0}}, {0.0, {0, tilt}}};
+  // Profile i's points from its one camera with the plane moved by dz and turned by dt.
+  const auto remake = [&](int i, double dz, const Eigen::Vector2d& dt) {
+    const bool left_seen = !left_lines_[i].empty();
+    const bool ok = one_camera(left_seen ? left : right,
+                               left_seen ? left_lines_[i] : right_lines_[i], i, dz, dt)
+                        .empty();
+    if (ok && options_.travel_direction) move_along_travel(i, frames[i].travel_mm);
+    return ok;
+  };
   for (const auto& [dz, dt] : steps) {
     if (dz == 0.0 && dt.isZero()) continue;
     bool ok = true;
     for (int i = 0; i < n && ok; ++i) {
-      if (stats_[i].cameras_used != 1) continue;
-      const bool left_seen = !left_lines_[i].empty();
-      ok = one_camera(left_seen ? left : right, left_seen ? left_lines_[i] : right_lines_[i], i, dz,
-                      dt)
-               .empty();
+      if (stats_[i].cameras_used == 1) ok = remake(i, dz, dt);
     }
     const FitResult moved =
         ok ? fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
@@ -657,9 +670,7 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
     sum += d * d;
   }
   for (int i = 0; i < n; ++i) {
-    if (stats_[i].cameras_used != 1) continue;
-    const bool left_seen = !left_lines_[i].empty();
-    one_camera(left_seen ? left : right, left_seen ? left_lines_[i] : right_lines_[i], i);
+    if (stats_[i].cameras_used == 1) remake(i, 0.0, Eigen::Vector2d::Zero());
   }
   fit_ = nominal;
   return std::sqrt(sum);
@@ -751,8 +762,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
       if (!std::isfinite(travel)) {
         return invalid_result(prefix + "its travel_mm is not a finite number; check the encoder");
       }
-      const Eigen::Vector3d shift = -travel * options_.travel_direction->normalized();
-      for (Eigen::Vector3d& p : points_[i]) p += shift;
+      move_along_travel(i, travel);
     }
   }
 
@@ -762,7 +772,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   int cameras_used = 2;
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only
-  if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, n);
+  if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, frames);
   timings_.fit_ms = ms_since(t);
 
   std::string doubt = fit_.valid ? judge(n, fit_.diameter_mm) : fit_.reason;

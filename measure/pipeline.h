@@ -230,7 +230,10 @@ class Pipeline {
   // axes) for the uncertainty's share of the plane; "" or why it failed.
   // The laser plane's share of the diameter's standard uncertainty when profiles were measured
   // by one camera.
-  double laser_plane_share(const calib::Camera& left, const calib::Camera& right, int n);
+  double laser_plane_share(const calib::Camera& left, const calib::Camera& right,
+                           std::span<const StereoFrames> frames);
+  // Moves profile i's points back along PipelineOptions::travel_direction by travel_mm.
+  void move_along_travel(int i, double travel_mm);
   std::string one_camera(const calib::Camera& camera, const Polylines& lines, int i,
                          double offset_mm = 0.0, const Eigen::Vector2d& tilt = {0, 0});
 

@@ -664,8 +664,7 @@ TEST(Pipeline, OneCameraIsEnoughWithTheLaserPlane) {
     const Result r = measure(with_plane, *f);
     if (f == &right_only) {
       EXPECT_FALSE(r.valid());
-      EXPECT_NE(r.reason.find("rays within 5 degrees of the sheet"), std::string::npos)
-          << r.reason;
+      EXPECT_NE(r.reason.find("rays within 5 degrees of the sheet"), std::string::npos) << r.reason;
       continue;
     }
     ASSERT_TRUE(r.valid()) << r.reason;
@@ -701,6 +700,25 @@ TEST(Pipeline, OneCameraIsEnoughWithTheLaserPlane) {
   ASSERT_TRUE(rm.valid()) << rm.reason;
   EXPECT_EQ(rm.cameras_used, 1);
   EXPECT_NEAR(rm.diameter_mm, kDiameterMm, kCircleAxisToleranceMm);
+  // With the travel too: the one-camera profile's points stay moved along it after its plane
+  // share is taken (which makes them again from the stripe), as the stereo profile's do.
+  PipelineOptions travel = o;
+  travel.travel_direction = Eigen::Vector3d::UnitY();
+  Pipeline moving(travel);
+  std::vector<StereoFrames> moved = mixed;
+  moved[0].travel_mm = 1.5;
+  moved[1].travel_mm = 3.5;
+  const Result rt = moving.measure_profiles(s.rig.left, s.rig.right, moved);
+  ASSERT_TRUE(rt.valid()) << rt.reason;
+  EXPECT_EQ(rt.cameras_used, 1);
+  EXPECT_NEAR(rt.diameter_mm, rm.diameter_mm, 1e-9);  // circle-axis: along its axis
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_EQ(moving.points(i).size(), with_plane.points(i).size()) << i;
+    for (size_t k = 0; k < moving.points(i).size(); ++k) {
+      EXPECT_NEAR((moving.points(i)[k] - with_plane.points(i)[k]).y(), -moved[i].travel_mm, 1e-9)
+          << "profile " << i << ", point " << k;
+    }
+  }
 }
 
 // prepare() only allocates ahead of time: the first measurement after it gives exactly what an
