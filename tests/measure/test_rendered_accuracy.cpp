@@ -226,6 +226,22 @@ class RenderedAccuracy : public ::testing::Test {
     return summarise(err, unc);
   }
 
+  // One fit of the 5 um station: its trials, printed and checked against the limits.
+  static void check_five_micrometre_station(FitModel model, double pitch_mm) {
+    const std::string name(to_string(model));
+    const Stats st = moving_part_trials(model, kFiveMicronProfiles, 24, 9500, pitch_mm);
+    std::printf(
+        "5 um station, %s, %d profiles of a moving part %.0f mm apart, %d parts: mean error "
+        "%+.4f mm (standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); limits "
+        "|mean| <= %.3f, sigma <= %.3f\n",
+        name.c_str(), kFiveMicronProfiles, pitch_mm, st.n, st.mean, st.sigma / std::sqrt(st.n),
+        st.sigma, st.reported, st.ratio(), kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
+    EXPECT_EQ(st.n, 24);
+    EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
+    EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
+    EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
+  }
+
   struct Trials {
     Stats circle, ellipse;
   };
@@ -505,27 +521,13 @@ TEST_F(RenderedAccuracy, SeveralProfilesOfAMovingPart) {
 // profiles of a part moving under the fixed sheet all lie in the sheet, and without the travel the
 // axis is fixed by the section's shape alone, as the free ellipse's is. Measured: see
 // docs/measurement.md, "Several profiles".
-TEST_F(RenderedAccuracy, AFiveMicrometreStation) {
-  struct Case {
-    FitModel model;
-    double pitch_mm;
-  };
-  for (const Case& c :
-       {Case{FitModel::kCircleAxis, 0.0}, Case{FitModel::kCylinder, kFiveMicronPitchMm}}) {
-    const std::string model(to_string(c.model));
-    SCOPED_TRACE(model);
-    const Stats st = moving_part_trials(c.model, kFiveMicronProfiles, 24, 9500, c.pitch_mm);
-    std::printf(
-        "5 um station, %s, %d profiles of a moving part %.0f mm apart, %d parts: mean error "
-        "%+.4f mm (standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f); limits "
-        "|mean| <= %.3f, sigma <= %.3f\n",
-        model.c_str(), kFiveMicronProfiles, c.pitch_mm, st.n, st.mean, st.sigma / std::sqrt(st.n),
-        st.sigma, st.reported, st.ratio(), kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
-    EXPECT_EQ(st.n, 24);
-    EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
-    EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
-    EXPECT_NEAR(st.ratio(), 1.0, kUncertaintyRatioTolerance);
-  }
+// Two tests, so that CTest runs the two fits side by side (about 45 and 95 s on one core).
+TEST_F(RenderedAccuracy, AFiveMicrometreStationCircleAxis) {
+  check_five_micrometre_station(FitModel::kCircleAxis, 0.0);
+}
+
+TEST_F(RenderedAccuracy, AFiveMicrometreStationCylinder) {
+  check_five_micrometre_station(FitModel::kCylinder, kFiveMicronPitchMm);
 }
 
 // What speckle costs at the stripe itself: the Cramer-Rao bound of a stripe centre, with and
