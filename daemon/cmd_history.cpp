@@ -154,7 +154,7 @@ constexpr const char* kCsvHeader =
     "measurement_id,part_id,captured_at,completed_at,diameter_mm,uncertainty_mm,major_axis_mm,"
     "model,n_points,n_profiles,rms_fit_mm,arc_deg,decision,reason,cycle_time_ms,nominal_mm,"
     "tolerance_mm,stripe_left_ms,stripe_right_ms,pairing_ms,triangulation_ms,fit_ms,total_ms,"
-    "calibration_created";
+    "calibration_created,cameras_used";
 
 std::string csv_line(const StoredResult& stored) {
   const measure::Result& r = stored.result;
@@ -183,6 +183,7 @@ std::string csv_line(const StoredResult& stored) {
       number_text(r.timings.fit_ms),
       number_text(r.timings.total_ms),
       csv_field(stored.calibration_created),
+      std::to_string(r.cameras_used),
   };
   std::string line;
   for (const auto& f : fields) line += (line.empty() ? "" : ",") + f;
@@ -221,12 +222,12 @@ std::string fixed(double v, int decimals) {
 }
 
 struct TableRow {
-  std::string id, part, captured_at, diameter, uncertainty, decision, cycle, reason;
+  std::string id, part, captured_at, diameter, uncertainty, decision, cameras, cycle, reason;
 };
 
 void print_table(std::ostream& out, const std::vector<TableRow>& rows) {
-  const TableRow header = {"id",       "part",     "captured_at", "diameter_mm", "uncertainty_mm",
-                           "decision", "cycle_ms", "reason"};
+  const TableRow header = {"id",       "part",    "captured_at", "diameter_mm", "uncertainty_mm",
+                           "decision", "cameras", "cycle_ms",    "reason"};
   size_t id_w = header.id.size(), part_w = header.part.size();
   for (const auto& r : rows) {
     id_w = std::max(id_w, r.id.size());
@@ -244,7 +245,7 @@ void print_table(std::ostream& out, const std::vector<TableRow>& rows) {
     std::string l = pad_left(r.id, id_w) + "  " + pad_right(r.part, part_w) + "  " +
                     pad_right(r.captured_at, 27) + "  " + pad_left(r.diameter, 11) + "  " +
                     pad_left(r.uncertainty, 14) + "  " + pad_right(r.decision, 9) + "  " +
-                    pad_left(r.cycle, 8) + "  " + r.reason;
+                    pad_left(r.cameras, 7) + "  " + pad_left(r.cycle, 8) + "  " + r.reason;
     while (!l.empty() && l.back() == ' ') l.pop_back();
     out << l << "\n";
   };
@@ -310,11 +311,11 @@ int run_history(const HistoryArgs& a, std::ostream& out, std::ostream& err) {
       } else if (a.csv) {
         out << csv_line(stored) << "\n";
       } else {
-        rows.push_back({std::to_string(r.measurement_id),
-                        r.part_id.empty() ? "-" : printable(r.part_id),
-                        measure::format_timestamp(r.captured_at), fixed(r.diameter_mm, 4),
-                        fixed(r.uncertainty_mm, 4), std::string(measure::to_string(r.decision)),
-                        fixed(r.cycle_time_ms, 1), printable(r.reason)});
+        rows.push_back(
+            {std::to_string(r.measurement_id), r.part_id.empty() ? "-" : printable(r.part_id),
+             measure::format_timestamp(r.captured_at), fixed(r.diameter_mm, 4),
+             fixed(r.uncertainty_mm, 4), std::string(measure::to_string(r.decision)),
+             std::to_string(r.cameras_used), fixed(r.cycle_time_ms, 1), printable(r.reason)});
       }
       ++shown;
     });

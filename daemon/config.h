@@ -91,6 +91,11 @@ struct MeasureConfig {
   // profiles (the conveyor's speed times the time between them); the profiles are fitted where
   // they were taken along the part (measure::PipelineOptions::travel_direction). 0: where seen.
   double profile_pitch_mm = 0.0;
+  // measure.one_camera: a profile whose stripe one camera does not see is measured by the other
+  // camera through the calibration's laser plane (measure::PipelineOptions::laser_plane), flagged
+  // as degraded (Result::cameras_used 1, PLC status bit 8). Off: such a profile is invalid. It
+  // needs a calibration with a laser plane (stationctl calibrate --laser); without one it is off.
+  bool one_camera = false;
   // measure.stripe_threads 1..2: 2 extracts the right camera's stripes on a thread of their own
   // (measure::PipelineOptions::stripe_threads).
   int stripe_threads = 2;

@@ -72,6 +72,7 @@ json to_json(const Config& c) {
       {"axis", c.measure.axis ? json(*c.measure.axis) : json(nullptr)},
       {"profiles", c.measure.profiles},
       {"profile_pitch_mm", c.measure.profile_pitch_mm},
+      {"one_camera", c.measure.one_camera},
       {"stripe_threads", c.measure.stripe_threads},
       {"nominal_mm", nan_json(c.measure.nominal_mm)},
       {"tolerance_mm", nan_json(c.measure.tolerance_mm)},

@@ -169,6 +169,7 @@ const std::vector<SectionDef>& schema() {
             [](const Field& f, Config& c) {
               read_number(f, {0, 1000}, c.measure.profile_pitch_mm);
             }},
+           {"one_camera", [](const Field& f, Config& c) { read_bool(f, c.measure.one_camera); }},
            {"stripe_threads",
             [](const Field& f, Config& c) { read_int(f, 1, 2, c.measure.stripe_threads); }},
            {"nominal_mm",

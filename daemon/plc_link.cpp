@@ -54,6 +54,7 @@ void PlcLink::begin_measurement() {
   busy_ = true;
   result_valid_ = false;
   result_pass_ = false;
+  result_one_camera_ = false;
   refresh_status_word();
 }
 
@@ -62,6 +63,7 @@ void PlcLink::publish(const measure::Result& r, std::uint32_t part_id) {
   encode_result(r, part_id, order_, status_.data() + (kResultAddress - kStatusAddress));
   result_valid_ = true;
   result_pass_ = r.decision == measure::Decision::kPass;
+  result_one_camera_ = r.valid() && r.cameras_used == 1;
   busy_ = false;
   ++counters_.results;
   refresh_status_word();
@@ -131,7 +133,8 @@ void PlcLink::write_control(int address, const std::uint16_t* values, int count)
   if (rising & control_bits::kResultAck) {
     ++counters_.result_acks;
     result_valid_ = false;
-    result_pass_ = false;  // pass is only ever shown beside a valid result
+    result_pass_ = false;  // pass and one camera are only ever shown beside a valid result
+    result_one_camera_ = false;
   }
   if (falling & control_bits::kTrigger) trigger_ack_ = false;
   if (rising & control_bits::kTrigger) {
@@ -151,6 +154,7 @@ void PlcLink::write_control(int address, const std::uint16_t* values, int count)
       busy_ = true;
       result_valid_ = false;
       result_pass_ = false;
+      result_one_camera_ = false;
     } else {
       // Never queued: the PLC sees no trigger ack and must try again when trigger ready is on.
       ++counters_.refused_triggers;
@@ -173,6 +177,7 @@ void PlcLink::refresh_status_word() {
   if (busy) word |= status_bits::kBusy;
   if (result_valid_) word |= status_bits::kResultValid;
   if (result_valid_ && result_pass_) word |= status_bits::kResultPass;
+  if (result_valid_ && result_one_camera_) word |= status_bits::kResultOneCamera;
   if (state_ == StationState::kFault || fault_ != FaultCode::kNone) word |= status_bits::kFault;
   if (calibrated_) word |= status_bits::kCalibrated;
   status_[reg::kStatusWord - kStatusAddress] = word;

@@ -76,6 +76,7 @@ class PlcLink {
   bool trigger_ack_ = false;
   bool result_valid_ = false;
   bool result_pass_ = false;
+  bool result_one_camera_ = false;  // the result was measured by one camera (degraded)
   PlcCounters counters_;
 };
 

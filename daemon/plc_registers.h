@@ -44,7 +44,7 @@ inline constexpr std::uint16_t kTriggerEnable = 1 << 0, kTrigger = 1 << 1, kResu
 namespace status_bits {
 inline constexpr std::uint16_t kOnline = 1 << 0, kTriggerReady = 1 << 1, kTriggerAck = 1 << 2,
                                kBusy = 1 << 3, kResultValid = 1 << 4, kResultPass = 1 << 5,
-                               kFault = 1 << 6, kCalibrated = 1 << 7;
+                               kFault = 1 << 6, kCalibrated = 1 << 7, kResultOneCamera = 1 << 8;
 }  // namespace status_bits
 
 enum class FaultCode : std::uint16_t {

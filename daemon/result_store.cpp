@@ -1,4 +1,5 @@
-// The result store on SQLite: WAL, synchronous=FULL, one transaction per result, schema version 1.
+// The result store on SQLite: WAL, synchronous=FULL, one transaction per result, schema version 2
+// (a file of schema 1 is migrated when stationd opens it, and read as it is by stationctl).
 #include "daemon/result_store.h"
 
 #include <fcntl.h>
@@ -19,7 +20,8 @@ namespace station::daemon {
 
 namespace {
 
-constexpr int kSchemaVersion = 1;
+// Schema 2 adds cameras_used (2: stereo; 1: one camera through the laser plane, degraded).
+constexpr int kSchemaVersion = 2;
 constexpr int kBusyTimeoutMs = 5000;  // a reader's snapshot never makes the writer fail
 // Bounds the -wal file that checkpoints leave behind; the data is in the main file by then.
 constexpr long long kWalSizeLimitBytes = 4 * 1024 * 1024;
@@ -29,11 +31,21 @@ constexpr const char* kChanged =
     "; the file was changed by another program, move it away or set results.database to another "
     "file";
 
-// The columns of schema 1, in the order the SELECTs below read them.
-constexpr const char* kColumns =
+// The columns of schema 1, in the order the SELECTs below read them; schema 2 adds cameras_used.
+constexpr const char* kColumnsOfSchema1 =
     "measurement_id, part_id, captured_at, captured_at_us, completed_at, diameter_mm, "
     "uncertainty_mm, major_axis_mm, model, n_points, n_profiles, rms_fit_mm, arc_deg, decision, "
     "reason, cycle_time_ms, nominal_mm, tolerance_mm, timings_json, calibration_created";
+
+// The columns to read from a file of this schema: those it lacks read as their default.
+std::string columns(int version) {
+  return std::string(kColumnsOfSchema1) + (version >= 2 ? ", cameras_used" : ", 2 AS cameras_used");
+}
+
+// From schema 1 to 2, in one transaction with the version.
+constexpr const char* kMigrate1To2Sql =
+    "ALTER TABLE results ADD COLUMN cameras_used INTEGER NOT NULL DEFAULT 2;"
+    "PRAGMA user_version = 2;";
 
 constexpr const char* kSchemaSql =
     "CREATE TABLE results ("
@@ -56,10 +68,11 @@ constexpr const char* kSchemaSql =
     " nominal_mm REAL,"
     " tolerance_mm REAL,"
     " timings_json TEXT NOT NULL,"
-    " calibration_created TEXT NOT NULL);"
+    " calibration_created TEXT NOT NULL,"
+    " cameras_used INTEGER NOT NULL DEFAULT 2);"
     "CREATE INDEX results_captured_at_us ON results (captured_at_us);"
     "CREATE INDEX results_part_id ON results (part_id);"
-    "PRAGMA user_version = 1;";
+    "PRAGMA user_version = 2;";
 
 // What the operator can do about a failed SQLite call, by its primary result code.
 std::string hint(int code) {
@@ -107,7 +120,7 @@ class Statement {
     if (rc != SQLITE_OK) {
       const std::string message = error_text(db);
       if (is_not_a_database(rc) || (rc & 0xff) == SQLITE_ERROR) {
-        // A missing table or column: the file holds something else than schema 1.
+        // A missing table or column: the file holds something else than a result schema.
         throw StoreError(path + " is not a result database: " + message + "; " + kMoveAway);
       }
       throw StoreError("cannot read " + path + ": " + message + "; " + hint(rc));
@@ -307,7 +320,7 @@ void ResultStore::open() {
   int persist = 1;
   sqlite3_file_control(db_, "main", SQLITE_FCNTL_PERSIST_WAL, &persist);
 
-  if (empty_file_) create_schema();
+  if (empty_file_ || version_ < kSchemaVersion) update_schema();
 }
 
 void ResultStore::check_schema() const {
@@ -338,21 +351,23 @@ void ResultStore::check_schema() const {
                      "(tables but no schema version); " +
                      kMoveAway);
   }
-  if (version != kSchemaVersion) {
+  if (version < 1 || version > kSchemaVersion) {
     throw StoreError(path_ + " is not a result database: its schema version is " +
-                     std::to_string(version) + " and this stationd knows version " +
+                     std::to_string(version) + " and this stationd knows versions 1 to " +
                      std::to_string(kSchemaVersion) +
                      (version > kSchemaVersion ? " (it was written by a newer stationd); " : "; ") +
                      "install the stationd that wrote it, or " + kMoveAway);
   }
   // Preparing a statement that names every column proves the table has them.
-  Statement columns(db_, std::string("SELECT ") + kColumns + " FROM results LIMIT 0", path_);
+  Statement named(db_, "SELECT " + columns(version) + " FROM results LIMIT 0", path_);
+  version_ = version;
 }
 
-void ResultStore::create_schema() {
+void ResultStore::update_schema() {
   char* error = nullptr;
-  // IMMEDIATE: a second stationd starting on the same file waits instead of racing.
+  // IMMEDIATE: a second stationd starting on the same file waits, then finds it done.
   int rc = sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, &error);
+  std::string what = "cannot create the tables of the result database " + path_ + ": ";
   if (rc == SQLITE_OK) {
     sqlite3_free(error);
     error = nullptr;
@@ -362,17 +377,25 @@ void ResultStore::create_schema() {
       sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
       throw;
     }
-    if (empty_file_) rc = sqlite3_exec(db_, kSchemaSql, nullptr, nullptr, &error);
+    const int from = empty_file_ ? 0 : version_;
+    if (from == 0) {
+      rc = sqlite3_exec(db_, kSchemaSql, nullptr, nullptr, &error);
+    } else if (from == 1) {
+      what = "cannot migrate the result database " + path_ + " from schema 1 to " +
+             std::to_string(kSchemaVersion) + " (rolled back: it is still whole, of schema 1): ";
+      rc = sqlite3_exec(db_, kMigrate1To2Sql, nullptr, nullptr, &error);
+    }
     if (rc == SQLITE_OK) rc = sqlite3_exec(db_, "COMMIT", nullptr, nullptr, &error);
+    if (rc == SQLITE_OK && from > 0 && from < kSchemaVersion) migrated_from_ = from;
   }
   if (rc != SQLITE_OK) {
     const std::string message = error_text(db_);
     sqlite3_free(error);
     if (sqlite3_get_autocommit(db_) == 0) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
-    throw StoreError("cannot create the tables of the result database " + path_ + ": " + message +
-                     "; " + hint(rc));
+    throw StoreError(what + message + "; " + hint(rc));
   }
   empty_file_ = false;
+  version_ = kSchemaVersion;
 }
 
 std::uint64_t ResultStore::last_measurement_id() const {
@@ -425,12 +448,12 @@ void ResultStore::append(const measure::Result& r, const std::string& calibratio
     }
 
     Statement insert(db_,
-                     std::string("INSERT INTO results (") + kColumns +
+                     "INSERT INTO results (" + columns(kSchemaVersion) +
                          ") VALUES (:measurement_id, :part_id, :captured_at, :captured_at_us, "
                          ":completed_at, :diameter_mm, :uncertainty_mm, :major_axis_mm, :model, "
                          ":n_points, :n_profiles, :rms_fit_mm, :arc_deg, :decision, :reason, "
                          ":cycle_time_ms, :nominal_mm, :tolerance_mm, :timings_json, "
-                         ":calibration_created)",
+                         ":calibration_created, :cameras_used)",
                      path_);
     sqlite3_stmt* s = insert.get();
     bind_int(s, ":measurement_id", static_cast<long long>(r.measurement_id));
@@ -453,6 +476,7 @@ void ResultStore::append(const measure::Result& r, const std::string& calibratio
     bind_real(s, ":tolerance_mm", r.tolerance_mm);
     bind_text(s, ":timings_json", timings_json(r.timings));
     bind_text(s, ":calibration_created", calibration_created);
+    bind_int(s, ":cameras_used", r.cameras_used);
     rc = sqlite3_step(s);
     if (rc != SQLITE_DONE) throw StoreError(what + error_text(db_) + "; " + hint(rc));
 
@@ -555,6 +579,11 @@ StoredResult read_row(sqlite3_stmt* s, const std::string& path) {
   r.timings.fit_ms = timing("fit_ms");
   r.timings.total_ms = timing("total_ms");
   stored.calibration_created = column_text(s, 19);
+  const long long cameras = sqlite3_column_int64(s, 20);
+  if (cameras != 1 && cameras != 2) {
+    throw StoreError(row + "cameras_used " + std::to_string(cameras) + " is not 1 or 2" + kChanged);
+  }
+  r.cameras_used = static_cast<int>(cameras);
   return stored;
 }
 
@@ -567,13 +596,13 @@ void ResultStore::for_each(const HistoryQuery& q,
                      ")");
   }
   std::lock_guard lock(mutex_);
-  if (empty_file_) check_schema();
+  // Again each time: stationd may have created the tables or migrated them since.
+  if (empty_file_ || version_ < kSchemaVersion) check_schema();
   if (empty_file_) return;
   // The newest `limit` by id, then turned round: ids follow the station's order even when the
   // wall clock was set back.
   Statement stmt(db_,
-                 std::string("SELECT * FROM (SELECT ") + kColumns + " FROM results" +
-                     where_clause(q) +
+                 "SELECT * FROM (SELECT " + columns(version_) + " FROM results" + where_clause(q) +
                      " ORDER BY measurement_id DESC LIMIT :limit) ORDER BY measurement_id",
                  path_);
   bind_filters(stmt.get(), q);

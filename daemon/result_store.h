@@ -73,19 +73,28 @@ class ResultStore {
                 const std::function<void(const StoredResult&)>& visit) const;
 
   std::uint64_t count() const;
+  // The schema version the file had when this store migrated it to the current one (stationd
+  // logs it), or 0 if it did not.
+  int migrated_from() const { return migrated_from_; }
+
   // How many results match `query`'s since and part_id, whatever its limit.
   std::uint64_t count_matching(const HistoryQuery& query) const;
 
  private:
   void open();
-  void create_schema();
-  // Sets empty_file_ for a file without tables yet; throws for a file that is not schema 1.
+  // Creates the tables in an empty file, or migrates schema 1 to the current one, in one
+  // transaction (kReadWrite only).
+  void update_schema();
+  // Sets empty_file_ for a file without tables yet and version_; throws for a file that is not a
+  // result database of schema 1 or later up to this one.
   void check_schema() const;
 
   std::string path_;
   Mode mode_;
   sqlite3* db_ = nullptr;
   mutable bool empty_file_ = false;  // a read-only view of a file stationd has not initialised yet
+  mutable int version_ = 0;  // the file's schema version (read-only views may see an older one)
+  int migrated_from_ = 0;
   // One connection, used by the writer thread and by readers in the same process.
   mutable std::mutex mutex_;
 };

@@ -153,6 +153,11 @@ int Station::run() {
                              config_.plc.bind + ":" + std::to_string(modbus_->tcp_port()) +
                              ", control socket " + config_.control.socket + ", results " +
                              store_.path() + " (last id " + std::to_string(last_id_) + ")");
+  if (store_.migrated_from() > 0) {
+    log(Priority::kNotice, "results " + store_.path() + " migrated from schema " +
+                               std::to_string(store_.migrated_from()) +
+                               " to 2 (column cameras_used added; every earlier result stereo)");
+  }
   if (config_.measure.free_run_interval_ms > 0) {
     next_free_run_ = Clock::now() + std::chrono::microseconds(static_cast<std::int64_t>(
                                         config_.measure.free_run_interval_ms * 1000.0));

@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "calib/camera.h"
+#include "calib/laser_plane.h"
 #include "calib/world_frame.h"
 #include "daemon/config.h"
 #include "daemon/control_socket.h"
@@ -32,6 +33,14 @@
 #include "measure/result.h"
 
 namespace station::daemon {
+
+// What the measurement takes from the calibration file besides the two cameras.
+struct MeasureCalibration {
+  // Its world frame: the configured axis is mirrored into it when left-handed.
+  calib::WorldFrame frame;
+  // The laser sheet's plane, when the file has one (stationctl calibrate --laser).
+  std::optional<calib::LaserPlane> laser_plane;
+};
 
 std::string_view to_string(StationState state);  // "starting", "not-calibrated", ...
 
@@ -110,8 +119,8 @@ class Station {
   measure::PipelineOptions pipeline_options_;
   std::unique_ptr<measure::Pipeline> pipeline_;
   std::optional<calib::Camera> left_camera_, right_camera_;
-  // The calibration's world frame: the configured axis is mirrored into it when left-handed.
-  calib::WorldFrame world_frame_;
+  // The calibration's world frame and laser plane, for the measurement's options.
+  MeasureCalibration measure_calibration_;
   std::string calibration_created_;
   std::string calibration_problem_;
 

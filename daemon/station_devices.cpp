@@ -143,7 +143,7 @@ void Station::close_devices() {
 
 void Station::load_calibration_file() {
   std::optional<calib::Camera> left, right;
-  calib::WorldFrame frame;
+  MeasureCalibration extra;
   std::string created, problem;
   const std::string& path = config_.calibration.file;
   std::error_code ec;
@@ -166,7 +166,8 @@ void Station::load_calibration_file() {
       } else {
         left = l->camera;
         right = r->camera;
-        frame = data.world_frame;
+        extra.frame = data.world_frame;
+        extra.laser_plane = data.laser_plane;
         created = data.created;
       }
     } catch (const std::exception& e) {
@@ -181,12 +182,24 @@ void Station::load_calibration_file() {
     calibration_problem_ = problem;
   }
   // The configured axis is in the user's frame; a mirrored calibration needs it mirrored too.
-  const bool frame_changed = frame.handedness != world_frame_.handedness ||
-                             frame.mirrored_axis != world_frame_.mirrored_axis;
-  world_frame_ = frame;
-  if (frame_changed && config_.measure.axis) apply_measure_config();
+  // With measure.one_camera the pipeline holds the calibration's laser plane, whatever it is now.
+  const calib::WorldFrame& frame = extra.frame;
+  const MeasureCalibration& was = measure_calibration_;
+  const bool frame_changed =
+      frame.handedness != was.frame.handedness || frame.mirrored_axis != was.frame.mirrored_axis;
+  measure_calibration_ = extra;
+  if ((frame_changed && config_.measure.axis) || config_.measure.one_camera) {
+    apply_measure_config();
+  }
   if (problem.empty()) {
-    log(Priority::kInfo, "calibration " + path + " (created " + created + ")");
+    log(Priority::kInfo, "calibration " + path + " (created " + created + ")" +
+                             (extra.laser_plane ? ", with the laser plane" : ""));
+    if (config_.measure.one_camera && !extra.laser_plane) {
+      log(Priority::kWarning,
+          "measure.one_camera is on but " + path +
+              " has no laser plane, so a profile that one camera does not see stays invalid: "
+              "calibrate the plane with stationctl calibrate --laser (docs/calibration.md)");
+    }
   } else {
     log(Priority::kWarning, "not calibrated: " + problem);
   }

@@ -40,7 +40,8 @@ namespace detail {
 
 // The measurement's options; the stripe stage's levels follow the cameras' bit depth.
 measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c,
-                                          const calib::WorldFrame& frame) {
+                                          const MeasureCalibration& calibration) {
+  const calib::WorldFrame& frame = calibration.frame;
   measure::PipelineOptions o;
   o.stripe.bit_depth = drivers::bit_depth(drivers::parse_pixel_format(c.pixel_format));
   o.model = m.model;
@@ -54,6 +55,7 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
   o.stripe_threads = m.stripe_threads;
   // The part travels along its axis (measure.profile_pitch_mm): StereoFrames::travel_mm.
   if (m.profile_pitch_mm > 0.0 && o.fit.axis_direction) o.travel_direction = o.fit.axis_direction;
+  if (m.one_camera) o.laser_plane = calibration.laser_plane;
   measure::validate(o);
   return o;
 }
@@ -61,7 +63,7 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
 }  // namespace detail
 
 void Station::apply_measure_config() {
-  pipeline_options_ = pipeline_options(config_.measure, config_.cameras, world_frame_);
+  pipeline_options_ = pipeline_options(config_.measure, config_.cameras, measure_calibration_);
   pipeline_ = std::make_unique<measure::Pipeline>(pipeline_options_);
   if (devices_) {
     pipeline_->prepare(devices_->left->frame_size(),

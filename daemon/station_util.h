@@ -28,11 +28,12 @@ namespace detail {
 
 using nlohmann::json;
 
-// The measurement's options; the stripe stage's levels follow the cameras' bit depth, and the
-// configured axis (in the user's world frame) goes into the calibration's frame. Throws
-// MeasureError for options the pipeline refuses (station_jobs.cpp).
+// The measurement's options; the stripe stage's levels follow the cameras' bit depth, the
+// configured axis (in the user's world frame) goes into the calibration's frame, and with
+// measure.one_camera the calibration's laser plane lets one camera measure. Throws MeasureError
+// for options the pipeline refuses (station_jobs.cpp).
 measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasConfig& c,
-                                          const calib::WorldFrame& frame = {});
+                                          const MeasureCalibration& calibration = {});
 
 // The fault a device failure of this kind puts the station in (docs/register-map.md); defined
 // in station_devices.cpp.

@@ -365,6 +365,9 @@ void SimCameraDevice::worker(std::stop_token stop) {
           case FaultKind::kDesync:
             skip_id = true;
             break;
+          case FaultKind::kBlind:
+            blind_ = true;
+            break;
           case FaultKind::kDisconnect:
             why = "injected disconnect at exposure " + std::to_string(n) + ", back after " +
                   std::to_string(it->down.count()) + " ms";
@@ -373,6 +376,7 @@ void SimCameraDevice::worker(std::stop_token stop) {
         }
         it = faults_.erase(it);
       }
+      if (blind_) exposure.laser = drivers::LaserState::kOff;  // the stripe unseen
       if (!disconnected_) {
         if (skip_id) ++next_frame_id_;
         frame_id = next_frame_id_++;

@@ -168,6 +168,7 @@ class SimCameraDevice final : public drivers::Camera {
   std::uint64_t next_frame_id_ = 1;
   std::int64_t epoch_ns_ = 0;  // Power-on, on CLOCK_MONOTONIC.
   bool disconnected_ = false;
+  bool blind_ = false;           // a blind fault fired: laser-on exposures show no stripe
   std::int64_t back_at_ns_ = 0;  // When a disconnected camera answers again.
   std::string disconnect_reason_;
   bool callback_fired_ = false;

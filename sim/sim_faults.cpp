@@ -1,4 +1,4 @@
-// The fault schedule's text form: "drop@5,stall@10,disconnect@20:500ms,desync@30".
+// The fault schedule's text form: "drop@5,stall@10,disconnect@20:500ms,desync@30,blind@40".
 #include "sim/sim_faults.h"
 
 #include <charconv>
@@ -42,6 +42,8 @@ std::string_view to_string(FaultKind kind) {
       return "disconnect";
     case FaultKind::kDesync:
       return "desync";
+    case FaultKind::kBlind:
+      return "blind";
   }
   return "unknown";
 }
@@ -58,7 +60,7 @@ std::vector<Fault> parse_faults(std::string_view text) {
       throw DeviceError(ErrorKind::kConfig, "sim",
                         "fault '" + item +
                             "' is not KIND@FRAME (e.g. drop@5, stall@10, "
-                            "disconnect@20:500ms, desync@30)");
+                            "disconnect@20:500ms, desync@30, blind@40)");
     }
     const std::string kind = item.substr(0, at);
     std::string rest = item.substr(at + 1);
@@ -71,10 +73,12 @@ std::vector<Fault> parse_faults(std::string_view text) {
       fault.kind = FaultKind::kDisconnect;
     } else if (kind == "desync") {
       fault.kind = FaultKind::kDesync;
+    } else if (kind == "blind") {
+      fault.kind = FaultKind::kBlind;
     } else {
       throw DeviceError(ErrorKind::kConfig, "sim",
                         "fault '" + item + "': unknown kind '" + kind +
-                            "' (use drop, stall, disconnect or desync)");
+                            "' (use drop, stall, disconnect, desync or blind)");
     }
     const auto colon = rest.find(':');
     if (colon != std::string::npos) {

@@ -17,6 +17,9 @@ enum class FaultKind {
                 // reconnect() succeeds once Fault::down has passed.
   kDesync,      // The camera's frame counter skips one id (a frame lost inside the camera):
                 // the pair's ids no longer fit (kDesync) until StereoCapture resyncs.
+  kBlind,       // From this exposure on the camera does not see the laser stripe (its view of
+                // the part blocked, a dirty window): laser-on frames show the scene unlit by the
+                // laser, as laser-off ones do. Frames keep coming; the measurement must cope.
 };
 
 std::string_view to_string(FaultKind kind);
@@ -29,7 +32,8 @@ struct Fault {
   std::chrono::milliseconds down{0};  // kDisconnect only: how long the camera stays unreachable.
 };
 
-// "drop@5,stall@10,disconnect@20:500ms,desync@30": KIND@FRAME, and for disconnect an optional
+// "drop@5,stall@10,disconnect@20:500ms,desync@30,blind@40": KIND@FRAME, and for disconnect an
+// optional
 // ":DURATION" (ms or s, default 0: back as soon as reconnect() is called). A count of frames
 // cannot say when a camera comes back, since no frame is taken while it is gone, so the return is
 // timed. Throws drivers::DeviceError(kConfig) naming the bad item.

@@ -103,7 +103,7 @@ if(TARGET daemon_test_stationd)
   find_package(PkgConfig REQUIRED)
   pkg_check_modules(STATIOND_TEST_MODBUS REQUIRED IMPORTED_TARGET libmodbus)
   foreach(t daemon_test_stationd daemon_test_stationd_faults daemon_test_stationd_signals
-            daemon_test_stationd_fault_matrix daemon_test_study)
+            daemon_test_stationd_fault_matrix daemon_test_study daemon_test_stationd_one_camera)
     if(TARGET ${t})
       target_link_libraries(${t} PRIVATE PkgConfig::STATIOND_TEST_MODBUS)
     endif()

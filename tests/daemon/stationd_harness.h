@@ -82,7 +82,8 @@ inline constexpr std::uint16_t kEnable = 0x0001, kTrigger = 0x0002, kResultAck =
 namespace status {
 inline constexpr std::uint16_t kOnline = 0x0001, kTriggerReady = 0x0002, kTriggerAck = 0x0004,
                                kBusy = 0x0008, kResultValid = 0x0010, kResultPass = 0x0020,
-                               kFault = 0x0040, kCalibrated = 0x0080;
+                               kFault = 0x0040, kCalibrated = 0x0080,
+                               kResultOneCamera = 0x0100;
 }  // namespace status
 inline constexpr std::int32_t kInvalidInt32 = INT32_MIN;
 

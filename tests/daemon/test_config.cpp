@@ -125,6 +125,7 @@ TEST_F(ConfigTest, DefaultsFillEveryKeyNotGiven) {
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0, 1, 0}));
   EXPECT_EQ(c.measure.profiles, 1);
   EXPECT_EQ(c.measure.profile_pitch_mm, 0.0);
+  EXPECT_FALSE(c.measure.one_camera);
   EXPECT_EQ(c.measure.stripe_threads, 2);
   EXPECT_TRUE(std::isnan(c.measure.nominal_mm));
   EXPECT_TRUE(std::isnan(c.measure.tolerance_mm));
@@ -198,6 +199,7 @@ model = "cylinder"
 axis = [0.1, 0.9, -0.2]
 profiles = 6
 profile_pitch_mm = 2.5
+one_camera = true
 stripe_threads = 1
 nominal_mm = 50.8
 tolerance_mm = 0.02
@@ -268,6 +270,7 @@ TEST_F(ConfigTest, EveryKeyIsRead) {
   EXPECT_EQ(*c.measure.axis, (std::array<double, 3>{0.1, 0.9, -0.2}));
   EXPECT_EQ(c.measure.profiles, 6);
   EXPECT_EQ(c.measure.profile_pitch_mm, 2.5);
+  EXPECT_TRUE(c.measure.one_camera);
   EXPECT_EQ(c.measure.stripe_threads, 1);
   EXPECT_EQ(c.measure.nominal_mm, 50.8);
   EXPECT_EQ(c.measure.tolerance_mm, 0.02);
@@ -780,7 +783,7 @@ TEST_F(ConfigTest, ChangedKeysNamesWhatDiffers) {
   EXPECT_THAT(changed_keys(parse(kMinimal), parse(kMinimal, {"cameras.gain_db=0"})),
               ElementsAre("cameras.gain_db"));
   // Every key of the default config differs from the every-key config, and each once.
-  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 57u);
+  EXPECT_EQ(changed_keys(parse(kMinimal), a).size(), 58u);
 }
 
 TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
@@ -804,7 +807,7 @@ TEST_F(ConfigTest, ToJsonShowsEveryKeyWithResolvedPaths) {
   for (const auto& [section, value] : j.items()) {
     if (value.is_object()) keys += value.size();
   }
-  EXPECT_EQ(keys, 57u);
+  EXPECT_EQ(keys, 58u);
   // Unset values are null, not a made-up number.
   const nlohmann::json d = to_json(parse(kMinimal));
   EXPECT_TRUE(d["cameras"]["exposure_us"].is_null());

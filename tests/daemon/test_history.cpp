@@ -130,8 +130,9 @@ class History : public ::testing::Test {
     store.append(result(3, "A-1", "2026-12-16T10:00:00.500000Z", Decision::kInvalid, NAN), "");
     store.append(result(4, kNewline, "2026-12-17T00:00:00.000000Z", Decision::kPass, 19.9987),
                  "2026-12-01T08:00:00.000000Z");
-    store.append(result(5, kSql, "2026-12-17T12:00:00.000000Z", Decision::kFailLow, 19.9),
-                 "2026-12-01T08:00:00.000000Z");
+    Result one_camera = result(5, kSql, "2026-12-17T12:00:00.000000Z", Decision::kFailLow, 19.9);
+    one_camera.cameras_used = 1;  // degraded: one camera through the laser plane
+    store.append(one_camera, "2026-12-01T08:00:00.000000Z");
   }
   static void TearDownTestSuite() { scratch_.reset(); }
 
@@ -157,7 +158,7 @@ TEST_F(History, PrintsATableOldestFirst) {
   const auto l = lines(run.out);
   ASSERT_EQ(l.size(), 6u) << run.out;  // the newline inside a part id does not make a line
   for (const char* column : {"id", "part", "captured_at", "diameter_mm", "uncertainty_mm",
-                             "decision", "cycle_ms", "reason"}) {
+                             "decision", "cameras", "cycle_ms", "reason"}) {
     EXPECT_THAT(l[0], HasSubstr(column));
   }
   EXPECT_THAT(l[1], HasSubstr("A-1"));
@@ -178,6 +179,10 @@ TEST_F(History, PrintsATableOldestFirst) {
   const size_t decision_column = l[0].find("decision");
   EXPECT_EQ(l[1].find("pass"), decision_column);
   EXPECT_EQ(l[5].find("fail-low"), decision_column);
+  // The cameras column, right-aligned: 2 for stereo, 1 for a degraded (one-camera) result.
+  const size_t cameras_end = l[0].find("cameras") + std::string("cameras").size();
+  EXPECT_EQ(l[1].substr(cameras_end - 1, 1), "2") << l[1];
+  EXPECT_EQ(l[5].substr(cameras_end - 1, 1), "1") << l[5];
 }
 
 TEST_F(History, JsonIsAnArrayOfResultObjectsThatReadBack) {
@@ -197,6 +202,8 @@ TEST_F(History, JsonIsAnArrayOfResultObjectsThatReadBack) {
   EXPECT_EQ(j[2]["calibration_created"], "");
   EXPECT_EQ(j[3]["part_id"], kNewline);
   EXPECT_EQ(j[4]["part_id"], kSql);
+  EXPECT_EQ(j[0]["cameras_used"], 2);
+  EXPECT_EQ(j[4]["cameras_used"], 1);
   // Each object is measure::Result's JSON form: it reads back into one.
   const Result back = j[1].get<Result>();
   EXPECT_EQ(back.measurement_id, 2u);
@@ -214,12 +221,13 @@ TEST_F(History, CsvQuotesCommasQuotesAndNewlines) {
   const auto rows = parse_csv(run.out);
   ASSERT_EQ(rows.size(), 6u) << run.out;
   const auto& header = rows[0];
-  ASSERT_EQ(header.size(), 24u);
+  ASSERT_EQ(header.size(), 25u);
   EXPECT_EQ(header[0], "measurement_id");
   EXPECT_EQ(header[1], "part_id");
   EXPECT_EQ(header[4], "diameter_mm");
   EXPECT_EQ(header[12], "decision");
   EXPECT_EQ(header[23], "calibration_created");
+  EXPECT_EQ(header[24], "cameras_used");
   for (size_t i = 1; i < rows.size(); ++i) ASSERT_EQ(rows[i].size(), header.size()) << i;
   EXPECT_EQ(rows[1][1], "A-1");
   EXPECT_EQ(rows[1][4], "20.0012");
@@ -230,6 +238,8 @@ TEST_F(History, CsvQuotesCommasQuotesAndNewlines) {
   EXPECT_EQ(rows[4][1], kNewline);
   EXPECT_EQ(rows[5][1], kSql);
   EXPECT_EQ(rows[5][0], "5");
+  EXPECT_EQ(rows[1][24], "2");
+  EXPECT_EQ(rows[5][24], "1");
 }
 
 TEST_F(History, SinceTakesIsoTimesAndDays) {

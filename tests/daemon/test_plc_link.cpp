@@ -351,6 +351,41 @@ TEST_F(Handshake, BeginMeasurementClearsTheLastResult) {
   EXPECT_EQ(link.status_block()[at(reg::kDecision)], 3);
 }
 
+// A result from one camera through the laser plane (degraded, Result::cameras_used 1) turns bit 8
+// on beside result valid; result ack, a new trigger and the next stereo result turn it off, and an
+// invalid result never shows it.
+TEST_F(Handshake, OneCameraResultsShowBitEight) {
+  using namespace control_bits;
+  link.set_station(StationState::kReady, true, FaultCode::kNone);
+  Result degraded = example_result();
+  degraded.cameras_used = 1;
+  link.publish(degraded, 7);
+  EXPECT_EQ(status(), 0x01B1);  // online, valid, pass, calibrated, one camera
+  EXPECT_EQ(status_bits::kResultOneCamera, 0x0100);
+  write_word(kTriggerEnable | kResultAck);
+  EXPECT_EQ(status(), 0x0083);  // valid, pass and one camera off together
+
+  link.publish(degraded, 8);
+  EXPECT_EQ(status() & 0x0100, 0x0100);
+  link.begin_measurement();
+  EXPECT_EQ(status() & 0x0100, 0);
+
+  link.publish(example_result(), 9);  // stereo
+  EXPECT_EQ(status() & 0x0100, 0);
+
+  Result invalid = degraded;
+  invalid.decision = Decision::kInvalid;
+  link.publish(invalid, 10);
+  EXPECT_EQ(status() & 0x0110, 0x0010);  // valid without one camera
+
+  // A new trigger clears it as it clears result valid.
+  link.publish(degraded, 11);
+  write_word(kTriggerEnable);
+  const std::uint16_t block[3] = {kTriggerEnable | kTrigger, 0, 12};
+  link.write_control(0, block, 3);
+  EXPECT_EQ(status() & 0x0110, 0);
+}
+
 TEST(PlcLinkWordOrder, TheFloatFollowsTheConfiguredOrder) {
   PlcLink link(FloatWordOrder::kCDAB);
   EXPECT_EQ(link.status_block()[at(reg::kDiameterMm)], 0x0000);  // NaN before any result

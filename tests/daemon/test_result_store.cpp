@@ -64,6 +64,7 @@ Result sample(std::uint64_t id, const std::string& part = "") {
   r.nominal_mm = 20.0;
   r.tolerance_mm = 0.05;
   r.timings = {10.0 + k, 11.0 + k, 12.0 + k, 13.0 + k, 14.0 + k, 60.0 + k, 21.0 + k};
+  r.cameras_used = id % 5 == 0 ? 1 : 2;
   return r;
 }
 
@@ -102,6 +103,7 @@ void expect_same(const Result& want, const Result& got) {
                      "triangulation_ms");
   expect_same_number(want.timings.fit_ms, got.timings.fit_ms, "fit_ms");
   expect_same_number(want.timings.total_ms, got.timings.total_ms, "total_ms");
+  EXPECT_EQ(want.cameras_used, got.cameras_used);
 }
 
 std::vector<std::uint64_t> ids(const std::vector<StoredResult>& results) {
@@ -243,7 +245,7 @@ TEST_F(ResultStoreTest, ReopenContinuesFromTheLastStoredId) {
   EXPECT_EQ(store.last_measurement_id(), 4u);
 }
 
-TEST_F(ResultStoreTest, UsesWalAndSchemaVersionOneWithIndexes) {
+TEST_F(ResultStoreTest, UsesWalAndSchemaVersionTwoWithIndexes) {
   {
     ResultStore store(db());
     store.append(sample(1), "");
@@ -259,7 +261,7 @@ TEST_F(ResultStoreTest, UsesWalAndSchemaVersionOneWithIndexes) {
   EXPECT_EQ(header[19], 2);
   RawDb raw(db());
   EXPECT_EQ(raw.value("PRAGMA journal_mode"), "wal");
-  EXPECT_EQ(raw.value("PRAGMA user_version"), "1");
+  EXPECT_EQ(raw.value("PRAGMA user_version"), "2");
   EXPECT_EQ(raw.value("SELECT count(*) FROM sqlite_master WHERE type = 'index' AND tbl_name = "
                       "'results' AND (sql LIKE '%(captured_at_us)%' OR sql LIKE '%(part_id)%')"),
             "2");
@@ -383,17 +385,109 @@ TEST_F(ResultStoreTest, RefusesANewerSchemaVersion) {
   { ResultStore store(path); }
   {
     RawDb raw(path);
-    raw.exec("PRAGMA user_version = 2");
+    raw.exec("PRAGMA user_version = 3");
   }
   for (const auto mode : {ResultStore::Mode::kReadWrite, ResultStore::Mode::kReadOnly}) {
     try {
       ResultStore store(path, mode);
-      FAIL() << "schema 2 was opened";
+      FAIL() << "schema 3 was opened";
     } catch (const StoreError& e) {
       EXPECT_THAT(e.what(), HasSubstr(path + " is not a result database: "));
-      EXPECT_THAT(e.what(), HasSubstr("schema version is 2"));
+      EXPECT_THAT(e.what(),
+                  HasSubstr("schema version is 3 and this stationd knows versions 1 to 2"));
       EXPECT_THAT(e.what(), HasSubstr("newer stationd"));
     }
+  }
+}
+
+// A file of schema 1 as the stationd before schema 2 wrote it, with one result.
+void write_schema_1(const std::string& path) {
+  RawDb raw(path);
+  raw.exec(
+      "CREATE TABLE results (measurement_id INTEGER PRIMARY KEY, part_id TEXT NOT NULL,"
+      " captured_at TEXT NOT NULL, captured_at_us INTEGER NOT NULL, completed_at TEXT NOT NULL,"
+      " diameter_mm REAL, uncertainty_mm REAL, major_axis_mm REAL, model TEXT NOT NULL,"
+      " n_points INTEGER NOT NULL, n_profiles INTEGER NOT NULL, rms_fit_mm REAL, arc_deg REAL,"
+      " decision TEXT NOT NULL, reason TEXT NOT NULL, cycle_time_ms REAL, nominal_mm REAL,"
+      " tolerance_mm REAL, timings_json TEXT NOT NULL, calibration_created TEXT NOT NULL);"
+      "CREATE INDEX results_captured_at_us ON results (captured_at_us);"
+      "CREATE INDEX results_part_id ON results (part_id);"
+      "PRAGMA user_version = 1;"
+      "INSERT INTO results VALUES (7, 'P7', '2026-12-16T10:00:07.123456Z', 1797415207123456,"
+      " '2026-12-16T10:00:07.373463Z', 20.007, 0.002007, 20.507, 'circle-axis', 1007, 4, 0.01007,"
+      " 120.7, 'pass', '', 250.007, 20.0, 0.05, '{\"total_ms\": 28.0}', '2026-12-01T08:00:00Z');");
+}
+
+// stationctl history reads a schema-1 file as it is (cameras_used 2 for every row, as they were
+// all stereo) and changes nothing; stationd migrates it to schema 2 in one transaction, keeping
+// every row, and stores one-camera results in it.
+TEST_F(ResultStoreTest, ASchemaOneFileIsReadAsItIsAndMigratedByTheWriter) {
+  const std::string path = db();
+  write_schema_1(path);
+  {
+    ResultStore reader(path, ResultStore::Mode::kReadOnly);
+    const auto rows = reader.query({});
+    ASSERT_EQ(rows.size(), 1u);
+    EXPECT_EQ(rows[0].result.measurement_id, 7u);
+    EXPECT_EQ(rows[0].result.diameter_mm, 20.007);
+    EXPECT_EQ(rows[0].result.cameras_used, 2);
+    EXPECT_EQ(rows[0].result.timings.total_ms, 28.0);
+    EXPECT_EQ(rows[0].calibration_created, "2026-12-01T08:00:00Z");
+    EXPECT_EQ(reader.migrated_from(), 0);
+  }
+  EXPECT_EQ(RawDb(path).value("PRAGMA user_version"), "1");
+
+  {
+    ResultStore writer(path);
+    EXPECT_EQ(writer.migrated_from(), 1);
+    EXPECT_EQ(writer.last_measurement_id(), 7u);
+    Result one = sample(10);
+    ASSERT_EQ(one.cameras_used, 1);
+    writer.append(one, "c");
+    const auto rows = writer.query({});
+    ASSERT_EQ(rows.size(), 2u);
+    EXPECT_EQ(rows[0].result.part_id, "P7");
+    EXPECT_EQ(rows[0].result.cameras_used, 2);
+    expect_same(one, rows[1].result);
+  }
+  RawDb raw(path);
+  EXPECT_EQ(raw.value("PRAGMA user_version"), "2");
+  EXPECT_EQ(raw.value("SELECT group_concat(cameras_used) FROM results"), "2,1");
+  // Opened again: nothing more to migrate.
+  ResultStore again(path);
+  EXPECT_EQ(again.migrated_from(), 0);
+  EXPECT_EQ(again.count(), 2u);
+}
+
+// A reader that opened the file at schema 1 sees the rows stationd stores after migrating it.
+TEST_F(ResultStoreTest, AReaderOpenedBeforeTheMigrationReadsTheNewColumn) {
+  const std::string path = db();
+  write_schema_1(path);
+  ResultStore reader(path, ResultStore::Mode::kReadOnly);
+  ASSERT_EQ(reader.count(), 1u);
+  {
+    ResultStore writer(path);
+    writer.append(sample(10), "");
+  }
+  const auto rows = reader.query({});
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].result.cameras_used, 1);
+}
+
+// A cameras_used that another program wrote is named, not taken.
+TEST_F(ResultStoreTest, ACamerasUsedOtherThanOneOrTwoIsNamed) {
+  const std::string path = db();
+  {
+    ResultStore store(path);
+    store.append(sample(1), "");
+  }
+  RawDb(path).exec("UPDATE results SET cameras_used = 3");
+  ResultStore store(path, ResultStore::Mode::kReadOnly);
+  try {
+    store.query({});
+    FAIL() << "cameras_used 3 was read";
+  } catch (const StoreError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("result 1: cameras_used 3 is not 1 or 2"));
   }
 }
 

@@ -479,15 +479,17 @@ TEST_F(SimBackend, ReconnectWaitsForTheCameraAndRestartsItsCounters) {
 
 TEST_F(SimBackend, OptionsAndFaultsAreChecked) {
   const auto faults =
-      parse_faults("drop@5,stall@10,disconnect@20:500ms,desync@30,disconnect@40:2s");
-  ASSERT_EQ(faults.size(), 5u);
+      parse_faults("drop@5,stall@10,disconnect@20:500ms,desync@30,disconnect@40:2s,blind@50");
+  ASSERT_EQ(faults.size(), 6u);
+  EXPECT_EQ(faults[5].kind, FaultKind::kBlind);
+  EXPECT_EQ(faults[5].frame, 50u);
   EXPECT_EQ(faults[2].kind, FaultKind::kDisconnect);
   EXPECT_EQ(faults[2].down, milliseconds(500));
   EXPECT_EQ(faults[4].down, milliseconds(2000));
   EXPECT_EQ(to_string(faults),
-            "drop@5,stall@10,disconnect@20:500ms,desync@30,disconnect@40:2000ms");
-  for (const char* bad :
-       {"drop", "explode@3", "drop@0", "drop@x", "stall@4:10ms", "disconnect@2:y"}) {
+            "drop@5,stall@10,disconnect@20:500ms,desync@30,disconnect@40:2000ms,blind@50");
+  for (const char* bad : {"drop", "explode@3", "drop@0", "drop@x", "stall@4:10ms", "disconnect@2:y",
+                          "blind@3:10ms"}) {
     try {
       parse_faults(bad);
       ADD_FAILURE() << "accepted " << bad;
