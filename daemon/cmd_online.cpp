@@ -115,13 +115,18 @@ std::string default_control_socket() {
   return env && *env ? env : "/run/stationd/control.sock";
 }
 
-int run_online_measure(const std::string& socket, const std::string& part_id, bool as_json,
-                       std::ostream& out, std::ostream& err) {
+json measure_request(const std::string& part_id) {
   json request = {{"command", "measure"}};
   if (!part_id.empty()) request["part_id"] = part_id;
+  return request;
+}
+
+int run_online_measure(const std::string& socket, const std::string& part_id, bool as_json,
+                       std::ostream& out, std::ostream& err) {
+  const json request = measure_request(part_id);
   json reply;
   try {
-    reply = ask(socket, request, std::chrono::seconds(150));
+    reply = ask(socket, request, kJobReplyTimeout);
   } catch (const ControlError& e) {
     throw ControlError(std::string(e.what()) +
                        "; to measure from files instead, give --calib C.yaml --images L.png R.png");
@@ -223,7 +228,7 @@ Command add_snapshot_command(CLI::App& parent) {
   return {app, [args, dir](std::ostream& out, std::ostream& err) {
             json request = {{"command", "snapshot"}};
             if (!dir->empty()) request["dir"] = std::filesystem::absolute(*dir).string();
-            const json reply = ask(args->socket, request, std::chrono::seconds(150));
+            const json reply = ask(args->socket, request, kJobReplyTimeout);
             if (!reply.value("ok", false)) return refused(reply, args->json, out, err);
             if (args->json) {
               out << reply.dump() << "\n";
@@ -240,18 +245,18 @@ Command add_reload_command(CLI::App& parent) {
   CLI::App* app = parent.add_subcommand(
       "reload", "Make stationd read its configuration and calibration again (as SIGHUP does)");
   add_common(app, *args);
-  return {
-      app, [args](std::ostream& out, std::ostream& err) {
-        const json reply = ask(args->socket, {{"command", "reload"}}, std::chrono::seconds(150));
-        if (!reply.value("ok", false)) return refused(reply, args->json, out, err);
-        if (args->json) {
-          out << reply.dump() << "\n";
-        } else {
-          out << "reloaded; applied: " << reply.value("applied", json::array()).dump()
-              << "; need a restart: " << reply.value("need_restart", json::array()).dump() << "\n";
-        }
-        return kExitOk;
-      }};
+  return {app, [args](std::ostream& out, std::ostream& err) {
+            const json reply = ask(args->socket, {{"command", "reload"}}, kJobReplyTimeout);
+            if (!reply.value("ok", false)) return refused(reply, args->json, out, err);
+            if (args->json) {
+              out << reply.dump() << "\n";
+            } else {
+              out << "reloaded; applied: " << reply.value("applied", json::array()).dump()
+                  << "; need a restart: " << reply.value("need_restart", json::array()).dump()
+                  << "\n";
+            }
+            return kExitOk;
+          }};
 }
 
 }  // namespace station::daemon

@@ -1,12 +1,22 @@
 // stationctl's online commands: they talk to a running stationd over its control socket.
 #pragma once
 
+#include <chrono>
 #include <ostream>
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "daemon/command.h"
 
 namespace station::daemon {
+
+// How long stationctl waits for stationd's reply to a job: a measurement of up to 64 profiles, a
+// calibration, a snapshot, a reload that reopens the devices (each waits for the job before it).
+inline constexpr std::chrono::seconds kJobReplyTimeout{150};
+
+// The control socket's measure request (docs/operations.md), with the part id if not empty.
+nlohmann::json measure_request(const std::string& part_id);
 
 // $STATIOND_SOCKET if set, else /run/stationd/control.sock (the unit's RuntimeDirectory).
 std::string default_control_socket();

@@ -100,8 +100,7 @@ std::vector<Repeat> measure_on_stationd(const StudyArgs& a, int repeats) {
                        "; to study results from files instead, give --results FILE... or "
                        "--values FILE");
   }
-  json request = {{"command", "measure"}};
-  if (!a.part_id.empty()) request["part_id"] = a.part_id;
+  const json request = measure_request(a.part_id);
   std::vector<Repeat> out;
   std::uint64_t last_id = 0;
   for (int k = 1; k <= repeats; ++k) {
@@ -110,7 +109,7 @@ std::vector<Repeat> measure_on_stationd(const StudyArgs& a, int repeats) {
                                 " repeats: fix the cause and run it again";
     json reply;
     try {
-      reply = client->request(request, std::chrono::seconds(150));
+      reply = client->request(request, kJobReplyTimeout);
     } catch (const ControlError& e) {
       throw ControlError(which + ": " + e.what() + stopped);
     }
