@@ -10,6 +10,8 @@ add_library(station_measure
   pipeline.cpp
   plane.cpp
   robust_least_squares.cpp
+  sheet_outliers.cpp
+  tilt_bias.cpp
   result.cpp
   stripe_cleaning.cpp
   stripe_columns.cpp

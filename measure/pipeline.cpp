@@ -149,6 +149,8 @@ void validate(const PipelineOptions& o) {
   validate(o.fit);
   validate(o.tolerance);
   validate(o.gates);
+  validate(o.sheet_outliers);
+  validate(o.tilt_bias);
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
@@ -568,6 +570,7 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     return os.str();
   }
   stats.mm_per_px = mean_mm_per_px(left, right, points);
+  if (std::string why = drop_off_sheet_points(i); !why.empty()) return why;
   // The laser sheet is a plane: its points off their own plane are what the sheet gate judges.
   const PlaneFit plane = fit_plane_robust(points);
   if (plane.valid) stats.plane_rms_mm = plane.rms_mm;
@@ -623,6 +626,49 @@ std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& l
   }
   stats.mm_per_px = sheet_mm_per_px / static_cast<double>(points.size());
   return {};
+}
+
+std::string Pipeline::drop_off_sheet_points(int i) {
+  PipelineStats& stats = stats_[i];
+  stats.sheet = SheetOutlierStats{};
+  stats.off_sheet = 0;
+  const SheetOutlierOptions& o = options_.sheet_outliers;
+  if (!options_.laser_plane || o.max_distance_factor == 0.0) return {};
+  const double limit = sheet_outlier_limit_mm(o, options_.gates.stripe_noise_px * stats.mm_per_px);
+  stats.sheet = drop_off_sheet(*options_.laser_plane, limit, &points_[i]);
+  stats.off_sheet = stats.sheet.off_sheet;
+  if (std::string why = off_sheet_reason(stats.sheet, o); !why.empty()) return why;
+  const int min_points = options_.fit.min_points;
+  if (static_cast<int>(points_[i].size()) < min_points) {
+    return "too few points on the calibrated laser plane: " + std::to_string(points_[i].size()) +
+           " < " + std::to_string(min_points) + " (" + std::to_string(stats.off_sheet) +
+           " further than " + fixed(limit, 3) +
+           " mm from it); check the stripes for reflections, or recalibrate the laser plane "
+           "(stationctl calibrate --laser) if the rig or the laser moved";
+  }
+  return {};
+}
+
+void Pipeline::take_off_tilt_bias(const calib::Camera& left, const calib::Camera& right,
+                                  std::span<const StereoFrames> frames) {
+  const auto part = part_cylinder(fit_);
+  if (!part) return;
+  const int n = static_cast<int>(frames.size());
+  for (int i = 0; i < n; ++i) {
+    stats_[i].tilt_bias = TiltBiasStats{};
+    if (stats_[i].cameras_used != 2) continue;
+    // The points and the part where the cameras saw them, when run() moved them along the travel.
+    const Eigen::Vector3d to_world =
+        options_.travel_direction
+            ? Eigen::Vector3d(frames[i].travel_mm * options_.travel_direction->normalized())
+            : Eigen::Vector3d::Zero();
+    PartCylinder seen = *part;
+    seen.axis_point += to_world;
+    stats_[i].tilt_bias = correct_tilt_bias(*options_.laser_plane, options_.tilt_bias, seen, left,
+                                            right, to_world, &points_[i]);
+  }
+  fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
+                      options_.fit);
 }
 
 void Pipeline::move_along_travel(int i, double travel_mm) {
@@ -769,6 +815,9 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
                       options_.fit);
+  if (options_.tilt_bias.enabled && options_.laser_plane && fit_.valid) {
+    take_off_tilt_bias(left, right, frames);
+  }
   int cameras_used = 2;
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only

@@ -16,7 +16,9 @@
 #include "measure/fit.h"
 #include "measure/pairing.h"
 #include "measure/result.h"
+#include "measure/sheet_outliers.h"
 #include "measure/stripe.h"
+#include "measure/tilt_bias.h"
 #include "measure/triangulate_pairs.h"
 
 namespace station::measure {
@@ -93,8 +95,15 @@ struct PipelineOptions {
   // a profile whose stripe one camera does not see (a part half hidden from it, a camera's view
   // blocked) is measured from the other camera alone: each stripe point is its ray's crossing
   // with the plane. The result says so (Result::cameras_used 1) and its uncertainty holds the
-  // plane's share. Unset: such a profile is invalid, as before.
+  // plane's share. Unset: such a profile is invalid, as before. With it, too, stereo points off
+  // the plane are dropped before the fit (sheet_outliers), and a profile mostly off it is invalid.
   std::optional<calib::LaserPlane> laser_plane;
+  // The outlier gate against laser_plane (measure/sheet_outliers.h); off without laser_plane.
+  SheetOutlierOptions sheet_outliers;
+  // The laser's shading shift of the stripe centres (measure/tilt_bias.h), predicted at each
+  // stereo point from a first fit's surface and taken off before the fit is made again; off
+  // without laser_plane, and for one-camera profiles (their points are on the plane already).
+  TiltBiasOptions tilt_bias;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the
@@ -119,6 +128,11 @@ struct PipelineStats {
   double mm_per_px = std::numeric_limits<double>::quiet_NaN();     // mean_mm_per_px of its points
   double plane_rms_mm = std::numeric_limits<double>::quiet_NaN();  // RMS off their robust plane
   int cameras_used = 0;  // 2: stereo; 1: one camera's rays through the laser plane
+  // Stereo points dropped off the calibrated laser plane (PipelineOptions::sheet_outliers), and
+  // the gate's figures; off_sheet 0 and the figures NaN without the plane.
+  int off_sheet = 0;
+  SheetOutlierStats sheet;
+  TiltBiasStats tilt_bias;  // what PipelineOptions::tilt_bias moved
 };
 
 // What the gates compared in the last measurement (NaN where a gate was not reached), for
@@ -232,6 +246,12 @@ class Pipeline {
   // by one camera.
   double laser_plane_share(const calib::Camera& left, const calib::Camera& right,
                            std::span<const StereoFrames> frames);
+  // The outlier gate against the calibrated laser plane on profile i's stereo points: "" or why
+  // the profile is invalid.
+  std::string drop_off_sheet_points(int i);
+  // The tilt-bias correction of the stereo profiles' points from the first fit, and the fit again.
+  void take_off_tilt_bias(const calib::Camera& left, const calib::Camera& right,
+                          std::span<const StereoFrames> frames);
   // Moves profile i's points back along PipelineOptions::travel_direction by travel_mm.
   void move_along_travel(int i, double travel_mm);
   std::string one_camera(const calib::Camera& camera, const Polylines& lines, int i,
