@@ -82,50 +82,93 @@ std::optional<PartCylinder> part_cylinder(const FitResult& fit) {
   return PartCylinder{fit.centre, fit.axis_direction.normalized(), 0.5 * fit.diameter_mm};
 }
 
-std::optional<Eigen::Vector3d> predicted_sheet_offset(
-    const calib::LaserPlane& plane, const TiltBiasOptions& options, const PartCylinder& part,
-    const calib::Camera& left, const calib::Camera& right, const Eigen::Vector3d& point) {
+namespace {
+
+// The surface frame at the point and the shading's slopes there.
+struct Footprint {
+  SurfacePoint x0;
+  Eigen::Vector3d ex, ey;        // across the stripe (d's gradient on the surface), along it
+  double sx2 = 0.0;              // the sheet's variance across the stripe on the surface, mm^2
+  double slope[2] = {0.0, 0.0};  // d ln I / dx, d ln I / dy, 1/mm
+};
+
+std::optional<Footprint> footprint(const calib::LaserPlane& plane, const TiltBiasOptions& options,
+                                   const PartCylinder& part, const Eigen::Vector3d& point) {
   const auto x0 = on_surface(part, point);
   if (!x0 || !options.laser_source) return std::nullopt;
+  Footprint f{*x0, {}, {}};
   const Eigen::Vector3d& n = x0->n;
   const Eigen::Vector3d N = plane.normal.normalized();
   // d's gradient on the surface; a sheet nearly tangent to the surface has no stripe to speak of.
   const Eigen::Vector3d grad = N - n * n.dot(N);
   const double g = grad.norm();
   if (!(g > 1e-3)) return std::nullopt;
-  const Eigen::Vector3d ex = grad / g;
-  const Eigen::Vector3d ey = n.cross(ex);
+  f.ex = grad / g;
+  f.ey = n.cross(f.ex);
   // The slopes of ln I over the footprint, by central differences over 10 um (the stripe is a
   // few tenths of a mm wide; the irradiance varies over the part's radius).
   constexpr double h = 0.01;
   const Eigen::Vector3d& source = *options.laser_source;
-  double slope[2];
   for (int k = 0; k < 2; ++k) {
-    const Eigen::Vector3d& e = k == 0 ? ex : ey;
+    const Eigen::Vector3d& e = k == 0 ? f.ex : f.ey;
     const auto plus = log_irradiance(part, source, x0->x + h * e);
     const auto minus = log_irradiance(part, source, x0->x - h * e);
     if (!plus || !minus) return std::nullopt;
-    slope[k] = (*plus - *minus) / (2.0 * h);
+    f.slope[k] = (*plus - *minus) / (2.0 * h);
   }
   const double s = 0.25 * options.sheet_width_mm;  // the 1/e^2 half-width is 2 sigma
-  const double sx2 = (s / g) * (s / g);
+  f.sx2 = (s / g) * (s / g);
+  return f;
+}
+
+// One camera's shift and the projection's Jacobian at the footprint.
+struct CameraShift {
+  StripeShift shift;
+  Eigen::Matrix<double, 2, 3> J;
+};
+
+std::optional<CameraShift> camera_shift(const Footprint& f, const calib::Camera& camera) {
+  const auto J = projection_jacobian(camera, f.x0.x);
+  if (!J) return std::nullopt;
+  Eigen::Matrix<double, 3, 2> tangent;
+  tangent << f.ex, f.ey;
+  const Eigen::Matrix2d A = *J * tangent;
+  if (!(std::abs(A.determinant()) > 1e-12)) return std::nullopt;  // seen edge-on
+  const Eigen::Matrix2d M = (A.transpose() * A).inverse();
+  const double x_k = f.sx2 * (f.slope[0] + f.slope[1] * M(0, 1) / M(0, 0));
+  const Eigen::Vector2d across = A.inverse().transpose() * Eigen::Vector2d::UnitX();
+  const double scale = across.norm();  // sqrt(M_xx): mm of x per px across the ridge
+  return CameraShift{{across / scale, x_k / scale}, *J};
+}
+
+}  // namespace
+
+std::optional<StripeShift> predicted_stripe_shift(const calib::LaserPlane& plane,
+                                                  const TiltBiasOptions& options,
+                                                  const PartCylinder& part,
+                                                  const calib::Camera& camera,
+                                                  const Eigen::Vector3d& point) {
+  const auto f = footprint(plane, options, part, point);
+  if (!f) return std::nullopt;
+  const auto c = camera_shift(*f, camera);
+  if (!c) return std::nullopt;
+  return c->shift;
+}
+
+std::optional<Eigen::Vector3d> predicted_sheet_offset(
+    const calib::LaserPlane& plane, const TiltBiasOptions& options, const PartCylinder& part,
+    const calib::Camera& left, const calib::Camera& right, const Eigen::Vector3d& point) {
+  const auto f = footprint(plane, options, part, point);
+  if (!f) return std::nullopt;
+  Eigen::Matrix<double, 3, 2> moves;  // the two directions the stereo point may be moved in
+  moves << f->x0.n, f->ex;
   Eigen::Matrix2d rows;
   Eigen::Vector2d shifts_px;
-  Eigen::Matrix<double, 3, 2> tangent;
-  tangent << ex, ey;
-  Eigen::Matrix<double, 3, 2> moves;  // the two directions the stereo point may be moved in
-  moves << n, ex;
   for (int k = 0; k < 2; ++k) {
-    const auto J = projection_jacobian(k == 0 ? left : right, x0->x);
-    if (!J) return std::nullopt;
-    const Eigen::Matrix2d A = *J * tangent;
-    if (!(std::abs(A.determinant()) > 1e-12)) return std::nullopt;  // seen edge-on
-    const Eigen::Matrix2d M = (A.transpose() * A).inverse();
-    const double x_k = sx2 * (slope[0] + slope[1] * M(0, 1) / M(0, 0));
-    const Eigen::Vector2d across = A.inverse().transpose() * Eigen::Vector2d::UnitX();
-    const double scale = across.norm();  // sqrt(M_xx): mm of x per px across the ridge
-    rows.row(k) = (across / scale).transpose() * *J * moves;
-    shifts_px(k) = x_k / scale;
+    const auto c = camera_shift(*f, k == 0 ? left : right);
+    if (!c) return std::nullopt;
+    rows.row(k) = c->shift.across_px.transpose() * c->J * moves;
+    shifts_px(k) = c->shift.shift_px;
   }
   const Eigen::FullPivLU<Eigen::Matrix2d> lu(rows);
   if (!lu.isInvertible()) return std::nullopt;

@@ -15,7 +15,9 @@ namespace station::measure {
 
 // The tilt-bias correction (PipelineOptions::tilt_bias). Off by default; it needs the calibrated
 // laser plane (PipelineOptions::laser_plane), the sheet's width and the laser's position, none of
-// which the stereo points tell.
+// which the stereo points tell. On the simulator's renders it does not take the tilt bias off
+// (docs/measurement.md, "Tilt bias": the first-order shift it predicts is a tenth of what the
+// stripe centres err by, and it moves the diameter by +0.0014 mm at every tilt): leave it off.
 struct TiltBiasOptions {
   bool enabled = false;
   // The sheet's 1/e^2 full width at the part, mm (the laser's data sheet or a knife-edge scan at
@@ -70,6 +72,20 @@ std::optional<PartCylinder> part_cylinder(const FitResult& fit);
 std::optional<Eigen::Vector3d> predicted_sheet_offset(
     const calib::LaserPlane& plane, const TiltBiasOptions& options, const PartCylinder& part,
     const calib::Camera& left, const calib::Camera& right, const Eigen::Vector3d& point);
+
+// One camera's stripe centre near the surface point `point` (world mm, on `part`): moved by
+// shift_px along the unit image direction across_px (across the stripe, towards increasing
+// distance from the sheet) from the image of the sheet's centre, as predicted_sheet_offset
+// derives; nullopt where it is not defined.
+struct StripeShift {
+  Eigen::Vector2d across_px = Eigen::Vector2d::UnitX();
+  double shift_px = 0.0;
+};
+std::optional<StripeShift> predicted_stripe_shift(const calib::LaserPlane& plane,
+                                                  const TiltBiasOptions& options,
+                                                  const PartCylinder& part,
+                                                  const calib::Camera& camera,
+                                                  const Eigen::Vector3d& point);
 
 struct TiltBiasStats {
   int corrected = 0;          // points moved

@@ -802,5 +802,37 @@ TEST(Pipeline, RepeatedMeasurementsDoNotGrowTheHeap) {
 #endif
 }
 
+// The laser-plane options (sheet_outliers, tilt_bias) are checked by name; the tilt-bias
+// correction needs the sheet's width and the laser's position only when it is enabled.
+TEST(Pipeline, SheetOptionsAreValidatedByName) {
+  const auto refused = [](const PipelineOptions& o, const std::string& field) {
+    try {
+      Pipeline p(o);
+      ADD_FAILURE() << field << " accepted";
+    } catch (const MeasureError& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  PipelineOptions o;
+  o.sheet_outliers.max_off_fraction = 0.0;
+  refused(o, "sheet_outliers option max_off_fraction");
+  o = PipelineOptions{};
+  o.sheet_outliers.max_distance_factor = -1.0;
+  refused(o, "sheet_outliers option max_distance_factor");
+  o = PipelineOptions{};
+  o.sheet_outliers.min_distance_mm = std::nan("");
+  refused(o, "sheet_outliers option min_distance_mm");
+  o = PipelineOptions{};
+  o.tilt_bias.enabled = true;
+  refused(o, "tilt_bias option sheet_width_mm");
+  o.tilt_bias.sheet_width_mm = 0.3;
+  refused(o, "tilt_bias option laser_source");
+  o.tilt_bias.laser_source = Eigen::Vector3d(290, 120, 520);
+  EXPECT_NO_THROW(Pipeline{o});
+  o.tilt_bias.enabled = false;
+  o.tilt_bias.sheet_width_mm = 0.0;
+  EXPECT_NO_THROW(Pipeline{o});  // off: nothing needed
+}
+
 }  // namespace
 }  // namespace station::measure
