@@ -12,13 +12,19 @@
 //    -0.0039 / -0.0054 mm at 20 / 30. Asserted: |error after| <= kGapLimitMm, which catches a
 //    correction that goes wrong by more than its own size.
 //  - ModelAgainstRenderer: each camera's stripe centres on the same renders against the image of
-//    the sheet's centre (sim::stripe_truth), across the stripe: the shading shift predicted
-//    (predicted_stripe_shift) is a small part of what the centres err by; asserted: its RMS is
-//    under kPredictedShareLimit of the centres' RMS offset at every tilt, so that the first-order
-//    shading is not what biases the diameter (docs/measurement.md, "Tilt bias").
+//    the sheet's centre (sim::stripe_truth), across the stripe, for Steger's centres and for the
+//    rows method's (one peak per image row; the stripe runs down both images): the shading shift
+//    predicted (predicted_stripe_shift) is a small part of what the centres err by; asserted: its
+//    RMS is under kPredictedShareLimit of the centres' RMS offset at every tilt, so that the
+//    first-order shading is not what biases the diameter. What does: Steger's centres ripple with
+//    the stripe's phase on the pixel grid, more with the tilt; asserted: at 30 degrees their
+//    first harmonic is over kRippleRatio times the rows method's in both cameras, and the rows
+//    method's circle-axis error changes by at most kRowsTrendLimitMm between 10 and 30 degrees
+//    (docs/measurement.md, "Tilt bias").
 //  - NoScatterAdded: kSeeds trials with the simulator's speckle and noise at 30 degrees; the
 //    correction's change of the diameter, trial by trial, scatters by at most
 //    kAddedScatterFraction of the diameter's own scatter.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -30,6 +36,7 @@
 #include <Eigen/Geometry>
 
 #include "measure/pipeline.h"
+#include "measure/stripe_methods.h"
 #include "measure/tilt_bias.h"
 #include "sim/camera_rays.h"
 #include "sim/render.h"
@@ -46,6 +53,8 @@ constexpr double kDiameterMm = 101.417;
 constexpr double kGoalMm = 0.001;
 constexpr double kGapLimitMm = 0.005;  // GAP: goal kGoalMm
 constexpr double kPredictedShareLimit = 0.25;
+constexpr double kRippleRatio = 3.0;
+constexpr double kRowsTrendLimitMm = 0.001;
 constexpr int kSeeds = 6;
 constexpr std::uint64_t kSeedBase = 7000;
 constexpr double kAddedScatterFraction = 0.1;
@@ -119,58 +128,84 @@ TEST(TiltBias, NoiseFree) {
 
 TEST(TiltBias, ModelAgainstRenderer) {
   const sim::SimRig rig = sim::default_rig();
+  const StripeMethod methods[2] = {StripeMethod::kSteger, StripeMethod::kRows};
+  const char* method_names[2] = {"steger", "rows"};
+  double ripple_30[2][2] = {{0, 0}, {0, 0}};  // [method][camera]
+  std::vector<double> rows_error;             // at 10, 20, 30 degrees
   for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
     const sim::CylinderSceneParams p = scene_params(tilt, false);
     const sim::CylinderScene scene(p);
     const Frames f = render(rig, scene, kSeedBase, true);
-    const PipelineOptions o = options(p, false);
-    Pipeline pipeline(o);
-    const Result r = measure(pipeline, rig, f);
-    ASSERT_TRUE(r.valid()) << r.reason;
-    const PartCylinder truth{p.part.axis_point, p.part.axis_direction.normalized(),
-                             0.5 * p.part.diameter_mm};
-    const sim::StripeTruth t = sim::stripe_truth(rig, scene, 0.02);
-    for (int k = 0; k < 2; ++k) {
-      const Polylines& lines = k == 0 ? pipeline.left_stripes() : pipeline.right_stripes();
-      const std::vector<Eigen::Vector2d>& centre_px = k == 0 ? t.left : t.right;
-      const calib::Camera& camera = k == 0 ? rig.left.camera : rig.right.camera;
-      double seen2 = 0.0, predicted2 = 0.0;
-      int n = 0;
-      // The centres' ripple with the stripe's phase on the pixel grid across it (x: the stripe
-      // runs down both images): the first harmonic of the offsets in the phase of x.
-      Eigen::Matrix3d normal = Eigen::Matrix3d::Zero();
-      Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
-      for (const StripePoint& q : lines.all_points()) {
-        const Eigen::Vector2d x(q.x, q.y);
-        size_t best = 0;
-        for (size_t j = 1; j < centre_px.size(); ++j) {
-          if ((centre_px[j] - x).squaredNorm() < (centre_px[best] - x).squaredNorm()) best = j;
+    for (int m = 0; m < 2; ++m) {
+      PipelineOptions o = options(p, false);
+      o.stripe.method = methods[m];
+      Pipeline pipeline(o);
+      const Result r = measure(pipeline, rig, f);
+      ASSERT_TRUE(r.valid()) << r.reason;
+      std::printf("tilt %4.1f deg, %s: circle-axis error %+.5f mm\n", tilt, method_names[m],
+                  r.diameter_mm - kDiameterMm);
+      if (m == 1 && tilt > 0.0) rows_error.push_back(r.diameter_mm - kDiameterMm);
+      const PartCylinder truth{p.part.axis_point, p.part.axis_direction.normalized(),
+                               0.5 * p.part.diameter_mm};
+      const sim::StripeTruth t = sim::stripe_truth(rig, scene, 0.02);
+      for (int k = 0; k < 2; ++k) {
+        const Polylines& lines = k == 0 ? pipeline.left_stripes() : pipeline.right_stripes();
+        const std::vector<Eigen::Vector2d>& centre_px = k == 0 ? t.left : t.right;
+        const calib::Camera& camera = k == 0 ? rig.left.camera : rig.right.camera;
+        double seen2 = 0.0, predicted2 = 0.0;
+        int n = 0;
+        // The centres' ripple with the stripe's phase on the pixel grid across it (x: the stripe
+        // runs down both images): the first harmonic of the offsets in the phase of x, fitted
+        // together with a cubic in the angle around the axis (the offsets' trend along the arc).
+        using Vector6d = Eigen::Matrix<double, 6, 1>;
+        Eigen::Matrix<double, 6, 6> normal = Eigen::Matrix<double, 6, 6>::Zero();
+        Vector6d rhs = Vector6d::Zero();
+        for (const StripePoint& q : lines.all_points()) {
+          const Eigen::Vector2d x(q.x, q.y);
+          size_t best = 0;
+          for (size_t j = 1; j < centre_px.size(); ++j) {
+            if ((centre_px[j] - x).squaredNorm() < (centre_px[best] - x).squaredNorm()) best = j;
+          }
+          const auto shift =
+              predicted_stripe_shift(*o.laser_plane, o.tilt_bias, truth, camera, t.points[best]);
+          if (!shift) continue;
+          const double seen = (x - centre_px[best]).dot(shift->across_px);
+          const double phase =
+              2.0 * std::numbers::pi * (centre_px[best].x() - std::floor(centre_px[best].x()));
+          const double u = t.angle_deg[best] / 90.0;
+          Vector6d basis;
+          basis << std::cos(phase), std::sin(phase), 1.0, u, u * u, u * u * u;
+          normal += basis * basis.transpose();
+          rhs += basis * seen;
+          seen2 += seen * seen;
+          predicted2 += shift->shift_px * shift->shift_px;
+          ++n;
         }
-        const auto shift =
-            predicted_stripe_shift(*o.laser_plane, o.tilt_bias, truth, camera, t.points[best]);
-        if (!shift) continue;
-        const double seen = (x - centre_px[best]).dot(shift->across_px);
-        const double phase =
-            2.0 * std::numbers::pi * (centre_px[best].x() - std::floor(centre_px[best].x()));
-        const Eigen::Vector3d basis(1.0, std::cos(phase), std::sin(phase));
-        normal += basis * basis.transpose();
-        rhs += basis * seen;
-        seen2 += seen * seen;
-        predicted2 += shift->shift_px * shift->shift_px;
-        ++n;
+        ASSERT_GT(n, r.n_points / 2);
+        const double seen_rms = std::sqrt(seen2 / n), predicted_rms = std::sqrt(predicted2 / n);
+        const Vector6d harmonic = normal.ldlt().solve(rhs);
+        const double ripple = harmonic.head<2>().norm();
+        std::printf(
+            "  %s camera, %d centres: across the stripe off the sheet's centre by %.5f px RMS "
+            "(pixel-phase ripple %.5f px); the predicted shading shift %.5f px RMS (%.2f of it, "
+            "limit %.2f)\n",
+            k == 0 ? "left" : "right", n, seen_rms, ripple, predicted_rms, predicted_rms / seen_rms,
+            kPredictedShareLimit);
+        EXPECT_LT(predicted_rms, kPredictedShareLimit * seen_rms) << tilt << " " << k;
+        if (tilt == 30.0) ripple_30[m][k] = ripple;
       }
-      ASSERT_GT(n, r.n_points / 2);
-      const double seen_rms = std::sqrt(seen2 / n), predicted_rms = std::sqrt(predicted2 / n);
-      const Eigen::Vector3d harmonic = normal.ldlt().solve(rhs);
-      std::printf(
-          "tilt %4.1f deg, %s camera, %d centres: across the stripe off the sheet's centre by "
-          "%.5f px RMS (pixel-phase ripple %.5f px); the predicted shading shift %.5f px RMS "
-          "(%.2f of it, limit %.2f)\n",
-          tilt, k == 0 ? "left" : "right", n, seen_rms, harmonic.tail<2>().norm(), predicted_rms,
-          predicted_rms / seen_rms, kPredictedShareLimit);
-      EXPECT_LT(predicted_rms, kPredictedShareLimit * seen_rms) << tilt << " " << k;
     }
   }
+  // Steger's centres ripple with the pixel phase where the rows' do not, and the rows' diameter
+  // does not follow the tilt.
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_GT(ripple_30[0][k], kRippleRatio * ripple_30[1][k]) << k;
+  }
+  ASSERT_EQ(rows_error.size(), 3u);
+  const auto [lo, hi] = std::minmax_element(rows_error.begin(), rows_error.end());
+  std::printf("rows: circle-axis errors at 10 to 30 degrees within %.5f mm (limit %.3f)\n",
+              *hi - *lo, kRowsTrendLimitMm);
+  EXPECT_LE(*hi - *lo, kRowsTrendLimitMm);
 }
 
 TEST(TiltBias, NoScatterAdded) {
