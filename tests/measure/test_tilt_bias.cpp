@@ -185,12 +185,26 @@ TEST(TiltBias, ModelAgainstRenderer) {
         const double seen_rms = std::sqrt(seen2 / n), predicted_rms = std::sqrt(predicted2 / n);
         const Vector6d harmonic = normal.ldlt().solve(rhs);
         const double ripple = harmonic.head<2>().norm();
+        // How far the stripe leans from the image's columns (mean over its segments), and how
+        // far the centres lie from the pixel centres they were found at.
+        const auto points = lines.all_points();
+        double lean_deg = 0.0, off_px = 0.0;
+        int segments = 0;
+        for (size_t j = 1; j < points.size(); ++j) {
+          const double dx = points[j].x - points[j - 1].x, dy = points[j].y - points[j - 1].y;
+          if (std::hypot(dx, dy) > 3.0) continue;  // another polyline
+          lean_deg += std::atan(std::abs(dx / dy)) * 180.0 / std::numbers::pi;
+          off_px += std::hypot(points[j].x - std::round(points[j].x),
+                               points[j].y - std::round(points[j].y));
+          ++segments;
+        }
         std::printf(
             "  %s camera, %d centres: across the stripe off the sheet's centre by %.5f px RMS "
             "(pixel-phase ripple %.5f px); the predicted shading shift %.5f px RMS (%.2f of it, "
-            "limit %.2f)\n",
+            "limit %.2f); the stripe leans %.1f deg from the columns, its centres %.3f px from "
+            "pixel centres\n",
             k == 0 ? "left" : "right", n, seen_rms, ripple, predicted_rms, predicted_rms / seen_rms,
-            kPredictedShareLimit);
+            kPredictedShareLimit, lean_deg / segments, off_px / segments);
         EXPECT_LT(predicted_rms, kPredictedShareLimit * seen_rms) << tilt << " " << k;
         if (tilt == 30.0) ripple_30[m][k] = ripple;
       }
