@@ -245,13 +245,15 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
                      ": measuring needs cameras 'left' and 'right'; calibrate the pair "
                      "with stationctl calibrate --images or a stereo --points file");
   }
+  // The cameras' frame, as the file keeps it: stereo points off the sheet are dropped.
+  options.laser_plane = data.laser_plane;
   if (a.one_camera) {
     if (!data.laser_plane) {
       throw UsageError("--one-camera needs the laser plane, and " + a.calib +
                        " has none: calibrate it with stationctl calibrate --images ... --laser "
                        "(docs/calibration.md, \"The laser plane\"), or leave --one-camera out");
     }
-    options.laser_plane = data.laser_plane;  // the cameras' frame, as the file keeps it
+    options.one_camera = true;
   }
   std::vector<measure::StereoFrames> frames(n_pairs);
   for (size_t i = 0; i < n_pairs; ++i) {

@@ -55,7 +55,10 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
   o.stripe_threads = m.stripe_threads;
   // The part travels along its axis (measure.profile_pitch_mm): StereoFrames::travel_mm.
   if (m.profile_pitch_mm > 0.0 && o.fit.axis_direction) o.travel_direction = o.fit.axis_direction;
-  if (m.one_camera) o.laser_plane = calibration.laser_plane;
+  // The calibration's plane drops stereo points off the sheet; one camera measures with it if
+  // measure.one_camera allows.
+  o.laser_plane = calibration.laser_plane;
+  o.one_camera = m.one_camera;
   measure::validate(o);
   return o;
 }

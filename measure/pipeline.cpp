@@ -462,7 +462,7 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   }
   const bool seen_left = !left_lines.empty();
   const bool seen_right = !right_lines.empty();
-  if (seen_left != seen_right && options_.laser_plane) {
+  if (seen_left != seen_right && options_.one_camera && options_.laser_plane) {
     if (pairer_error) std::rethrow_exception(pairer_error);
     return seen_left ? one_camera(left, left_lines, i) : one_camera(right, right_lines, i);
   }

@@ -92,12 +92,14 @@ struct PipelineOptions {
   // they were seen.
   std::optional<Eigen::Vector3d> travel_direction;
   // The laser sheet's calibrated plane (calib::CalibrationData::laser_plane, world frame). With it
-  // a profile whose stripe one camera does not see (a part half hidden from it, a camera's view
-  // blocked) is measured from the other camera alone: each stripe point is its ray's crossing
-  // with the plane. The result says so (Result::cameras_used 1) and its uncertainty holds the
-  // plane's share. Unset: such a profile is invalid, as before. With it, too, stereo points off
-  // the plane are dropped before the fit (sheet_outliers), and a profile mostly off it is invalid.
+  // stereo points off the plane are dropped before the fit (sheet_outliers), and a profile mostly
+  // off it is invalid.
   std::optional<calib::LaserPlane> laser_plane;
+  // With laser_plane: a profile whose stripe one camera does not see (a part half hidden from it,
+  // a camera's view blocked) is measured from the other camera alone, each stripe point its ray's
+  // crossing with the plane. The result says so (Result::cameras_used 1) and its uncertainty
+  // holds the plane's share. Off, or without the plane: such a profile is invalid.
+  bool one_camera = false;
   // The outlier gate against laser_plane (measure/sheet_outliers.h); off without laser_plane.
   SheetOutlierOptions sheet_outliers;
   // The laser's shading shift of the stripe centres (measure/tilt_bias.h), predicted at each

@@ -643,7 +643,11 @@ TEST(Pipeline, OneCameraIsEnoughWithTheLaserPlane) {
   sheet.sigma_offset_mm = 0.01;
   sheet.sigma_tilt_deg = Eigen::Vector2d(0.005, 0.01);
   o.laser_plane = sheet;
+  o.one_camera = true;
   Pipeline with_plane(o);
+  PipelineOptions gate_only = o;  // the plane for the outlier gate, one camera not allowed
+  gate_only.one_camera = false;
+  Pipeline plane_not_for_one_camera(gate_only);
   auto measure = [&](Pipeline& p, const Frames& f) {
     return p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
   };
@@ -661,6 +665,9 @@ TEST(Pipeline, OneCameraIsEnoughWithTheLaserPlane) {
     EXPECT_NE(refused.reason.find(std::string("found in the ") + seen + " image only"),
               std::string::npos)
         << refused.reason;
+    const Result not_allowed = measure(plane_not_for_one_camera, *f);
+    EXPECT_FALSE(not_allowed.valid());
+    EXPECT_EQ(not_allowed.reason, refused.reason);
     const Result r = measure(with_plane, *f);
     if (f == &right_only) {
       EXPECT_FALSE(r.valid());
