@@ -21,6 +21,7 @@ add_library(station_measure
   stripe_options.cpp
   stripe_polylines.cpp
   stripe_steger.cpp
+  point_precision.cpp
   triangulate_pairs.cpp
 )
 add_library(station::measure ALIAS station_measure)

@@ -225,6 +225,38 @@ bool local_weights(std::span<const double> residuals, int half_window, double ou
   return true;
 }
 
+bool expected_weights(const FitOptions& options, size_t n, std::vector<double>* weights) {
+  weights->clear();
+  if (options.weights != FitWeights::kExpected || n == 0) return false;
+  size_t total = 0;
+  for (const auto& profile : options.point_sigmas_mm) total += profile.size();
+  if (total != n) return false;
+  for (const auto& profile : options.point_sigmas_mm) {
+    for (double sigma : profile) {
+      if (!(sigma > 0.0 && std::isfinite(sigma))) {
+        weights->clear();
+        return false;
+      }
+      weights->push_back(sigma);
+    }
+  }
+  // The median, in place (the order is restored from the sigmas below).
+  const auto middle = weights->begin() + static_cast<std::ptrdiff_t>(n / 2);
+  std::nth_element(weights->begin(), middle, weights->end());
+  const double floor = 0.25 * *middle;
+  size_t i = 0;
+  double sum = 0.0;
+  for (const auto& profile : options.point_sigmas_mm) {
+    for (double sigma : profile) sum += (*weights)[i++] = 1.0 / std::max(sigma, floor);
+  }
+  for (double& w : *weights) w *= static_cast<double>(n) / sum;
+  return true;
+}
+
+bool residual_weighting(const FitOptions& options, bool expected) {
+  return !expected && options.weights != FitWeights::kNone;
+}
+
 bool sector_weights(std::span<const double> angles_rad, std::span<const double> residuals,
                     double sector_deg, double outlier_sigmas, std::vector<double>* weights) {
   const int n = static_cast<int>(residuals.size());

@@ -7,6 +7,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -16,6 +17,9 @@
 #include "measure/fit_models.h"
 
 namespace station::measure {
+
+// Where the fits' point weights come from (FitOptions::weights).
+enum class FitWeights { kExpected, kResiduals, kNone };
 
 struct FitOptions {
   // Robust loss of the geometric fit; it bends at loss_scale_sigmas robust sigmas, the sigma
@@ -51,11 +55,28 @@ struct FitOptions {
   // Monte Carlo", Statistical Science 7(4), 1992: the initial monotone positive sequence).
   bool correlated_residuals = true;
   // Points are not equally precise: where a camera sees the surface at a grazing angle or the
-  // stripe is dim, a pixel of stripe error is worth more millimetres. With a half-window h > 0,
-  // circle-axis and ellipse weight each residual by 1 / its local RMS, over the 2h + 1 neighbours
-  // in point order of the first robust fit's residuals (feasible weighted least squares), and fits
-  // again; 0 fits unweighted. The uncertainty then comes from the weighted fit's covariance.
+  // stripe is dim, a pixel of stripe error is worth more millimetres. circle-axis, ellipse and
+  // cylinder weight each residual by a point's weight (normalised to a mean of 1) and take the
+  // uncertainty from the weighted fit's covariance (the residual-variance scaling and the
+  // correlation time still apply):
+  //   kExpected: 1 / the point's expected sigma along the section's normal, point_sigmas_mm (the
+  //     pipeline's, from each stripe centre's strength and width and the two rays' geometry:
+  //     measure/point_precision.h); without them (or with a count that is not the points') as
+  //     kResiduals.
+  //   kResiduals: 1 / the local RMS over the 2h + 1 neighbours in point order of the first robust
+  //     fit's residuals (feasible weighted least squares), h = weight_half_window, and a second
+  //     fit (with several profiles, circle-axis pools sectors around the axis instead); these
+  //     residuals share each point's own speckle, so the weights favour the points that happen to
+  //     lie close (docs/measurement.md, "Fits"). h = 0 fits unweighted.
+  //   kNone: unweighted.
+  // The default is kResiduals, the best on the rendered tests (docs/measurement.md, "Fits": the
+  // speckle leaves every centre about 0.03 px whatever its strength, so the expected sigmas vary
+  // only 1.6 times over the arc, and on one profile the residual weights scatter 10% less).
+  FitWeights weights = FitWeights::kResiduals;
   int weight_half_window = 15;
+  // Expected sigma (mm) of each point along the section's normal, one vector per profile given to
+  // the fit, parallel to its points (Pipeline fills it); a view, valid for the call. Empty: none.
+  std::span<const std::vector<double>> point_sigmas_mm;
   // ellipse: the minor axis of a fitted ellipse is biased low under noise (and the major axis
   // high), by about 2.5 standard deviations of the fitted eccentricity at a circle. On: the
   // diameter and major axis of fit_ellipse.cpp's debiased_axes, from the fit's covariance, which

@@ -163,8 +163,10 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   std::vector<double>& residuals = ws.residuals;
   std::vector<double>& weights = ws.weights;
   std::vector<double>& plain = ws.plain;
-  weights.clear();
-  circle_residuals(pts, c, {}, &residuals);
+  // Expected weights (FitOptions::weights) from the start; residual weights after the first fit.
+  const bool expected = detail::expected_weights(options, pts.size(), &weights);
+  if (expected) residual_model.set_weights(weights);
+  circle_residuals(pts, c, weights, &residuals);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   double cost = 0.0;
   Eigen::MatrixXd& cov = ws.cov;
@@ -172,7 +174,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   detail::SharedLoss loss(options.loss, scale);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
-  // unless the first fit's residuals set weights (FitOptions::weight_half_window).
+  // unless the first fit's residuals set weights (FitOptions::kResiduals).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary = detail::solve_robust(
@@ -185,7 +187,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
     result.converged = result.converged && summary.converged;
     cost = summary.cost;
     bool reweighted = false;
-    if (round == 0) {
+    if (round == 0 && detail::residual_weighting(options, expected)) {
       if (profile_sizes.size() >= 2 && options.weight_half_window > 0) {
         circle_angles(pts, c, &ws.angles);
         profile_residuals(pts, c, profile_sizes, &plain);

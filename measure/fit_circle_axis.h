@@ -25,10 +25,11 @@ std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points)
 // starts from the Kasa circle and minimises the geometric distances |p - c| - r under a robust
 // loss (detail::solve_robust, ceres::TinySolver). Diameter 2r, its uncertainty from the 3 x 3
 // covariance. Invalid, with the reason, for too few points, collinear points, an arc under
-// min_arc_deg or a failed fit.
+// min_arc_deg or a failed fit. FitOptions::point_sigmas_mm, for kExpected weights, are those of
+// all the points in order.
 //
-// `profile_sizes`, if given, splits the points (in order) into profiles, for the weights
-// (FitOptions::weight_half_window): each point's local noise is then taken from its profile's own
+// `profile_sizes`, if given, splits the points (in order) into profiles, for the residual weights
+// (FitOptions::kResiduals): each point's local noise is then taken from its profile's own
 // circle, so that a profile that happens to lie off the common circle (its speckle) does not
 // count as noisy and lose weight.
 FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,

@@ -30,6 +30,9 @@ class CylinderResiduals final : public detail::ResidualModel {
  public:
   explicit CylinderResiduals(std::span<const Eigen::Vector3d> local) : local_(local) {}
 
+  // Each residual (and its Jacobian row) times its weight; empty: all 1.
+  void set_weights(std::span<const double> weights) { weights_ = weights; }
+
   int residual_count() const override { return static_cast<int>(local_.size()); }
   int parameter_count() const override { return 5; }
 
@@ -55,19 +58,21 @@ class CylinderResiduals final : public detail::ResidualModel {
       const Eigen::Vector3d w = local_[i] - p;
       const Eigen::Vector3d c = w.cross(d);
       const double norm = c.norm();
-      r[i] = norm - radius;
+      const double weight = weights_.empty() ? 1.0 : weights_[i];
+      r[i] = (norm - radius) * weight;
       if (jacobian == nullptr) continue;
       const Eigen::Vector3d u = c / norm;
       const Eigen::Matrix<double, 1, 5> row =
-          -d.cross(u).transpose() * dp + u.cross(w).transpose() * dd;
+          weight * (-d.cross(u).transpose() * dp + u.cross(w).transpose() * dd);
       for (int k = 0; k < 4; ++k) jacobian[k * n + i] = row(k);  // column-major
-      jacobian[4 * n + i] = -sign;
+      jacobian[4 * n + i] = -sign * weight;
     }
     return true;
   }
 
  private:
   std::span<const Eigen::Vector3d> local_;
+  std::span<const double> weights_;
 };
 
 struct Chart {
@@ -84,14 +89,17 @@ struct Solution {
   double ssr = 0.0;  // unweighted, to compare starts
   int iterations = 0;
   bool converged = true;
-  std::vector<double> residuals;
+  std::vector<double> residuals;  // weighted, as the covariance's
   Eigen::MatrixXd cov;
   bool cov_ok = false;
 };
 
-std::vector<double> cylinder_residuals(std::span<const Eigen::Vector3d> local, const double* q) {
+std::vector<double> cylinder_residuals(std::span<const Eigen::Vector3d> local, const double* q,
+                                       std::span<const double> weights = {}) {
   std::vector<double> r(local.size());
-  CylinderResiduals(local).evaluate(q, r.data(), nullptr);
+  CylinderResiduals model(local);
+  model.set_weights(weights);
+  model.evaluate(q, r.data(), nullptr);
   return r;
 }
 
@@ -126,7 +134,7 @@ void axis_of(const Chart& chart, const double* q, Eigen::Vector3d* point, Eigen:
 
 Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& centroid,
                     const Eigen::Vector3d& direction, const std::optional<Eigen::Vector3d>& point,
-                    const FitOptions& options) {
+                    std::span<const double> weights, const FitOptions& options) {
   Solution s;
   const Eigen::Vector3d d = direction.normalized();
   const Plane across{centroid, d};
@@ -149,10 +157,11 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
   for (size_t i = 0; i < points.size(); ++i) {
     local[i] = s.chart.R0.transpose() * (points[i] - s.chart.c0);
   }
-  std::vector<double> residuals = cylinder_residuals(local, s.q);
+  std::vector<double> residuals = cylinder_residuals(local, s.q, weights);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
   detail::SharedLoss loss(options.loss, scale);
   CylinderResiduals model(local);
+  model.set_weights(weights);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
   for (int round = 0; round < 2; ++round) {
@@ -167,7 +176,7 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
     s.iterations += summary.iterations;
     s.converged = s.converged && summary.converged;
     s.cost = summary.cost;
-    residuals = cylinder_residuals(local, s.q);
+    residuals = cylinder_residuals(local, s.q, weights);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
     const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
     scale = next;
@@ -179,7 +188,7 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
   }
   s.residuals = residuals;
   s.ssr = 0.0;
-  for (double r : residuals) s.ssr += r * r;
+  for (double r : cylinder_residuals(local, s.q)) s.ssr += r * r;
   s.ok = true;
   return s;
 }
@@ -210,7 +219,14 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
   } else {
     FitOptions ellipse_options = options;
     ellipse_options.min_arc_deg = 0.0;
-    const FitResult e = fit_ellipse(profiles[largest], ellipse_options);
+    // Each profile's ellipse with its own points' sigmas.
+    const auto ellipse_of = [&](size_t k) {
+      if (options.point_sigmas_mm.size() == profiles.size()) {
+        ellipse_options.point_sigmas_mm = options.point_sigmas_mm.subspan(k, 1);
+      }
+      return fit_ellipse(profiles[k], ellipse_options);
+    };
+    const FitResult e = ellipse_of(static_cast<size_t>(largest));
     if (e.section) {
       const double lean =
           std::acos(std::clamp(e.section->semi_minor_mm / e.section->semi_major_mm, 0.0, 1.0));
@@ -224,8 +240,8 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
       if (plane.valid) starts.push_back(plane.plane.normal);
     }
     if (profiles.size() >= 2) {
-      const FitResult first = fit_ellipse(profiles.front(), ellipse_options);
-      const FitResult last = fit_ellipse(profiles.back(), ellipse_options);
+      const FitResult first = ellipse_of(0);
+      const FitResult last = ellipse_of(profiles.size() - 1);
       if (first.section && last.section) {
         const Eigen::Vector3d dc = last.section->centre - first.section->centre;
         if (dc.norm() > 1.0) starts.push_back(dc.normalized());
@@ -237,10 +253,14 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
                                   n);
   }
 
+  // Expected weights (FitOptions::weights); the cylinder has no residual weights of its own
+  // (kResiduals fits it unweighted).
+  std::vector<double> weights;
+  detail::expected_weights(options, all.size(), &weights);
   Solution best;
   std::string last_message;
   for (const auto& d : starts) {
-    Solution s = solve_from(all, centroid, d, options.axis_point, options);
+    Solution s = solve_from(all, centroid, d, options.axis_point, weights, options);
     if (!s.ok) {
       last_message = s.message;
       continue;
@@ -253,7 +273,10 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
   result.model = model;
   result.iterations = best.iterations;
   result.converged = best.converged;
+  // Sigma and correlation time from the weighted residuals, which the covariance is of; the RMS
+  // reported is of the plain distances, in mm.
   detail::finish_statistics(best.residuals, best.cost, 5, options, &result);
+  result.rms_mm = std::sqrt(best.ssr / n);
   Eigen::Vector3d axis_point, axis;
   axis_of(best.chart, best.q, &axis_point, &axis);
   // The point of the axis nearest the points' centroid.

@@ -54,6 +54,16 @@ double correlation_time(std::span<const double> series);
 bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
                    std::vector<double>* weights);
 
+// Weights from options.point_sigmas_mm (FitOptions::kExpected) for the n points of the fit (all
+// profiles' in order): 1 / sigma, each sigma floored at a quarter of the median (weights at most 4
+// times the typical one, as local_weights), normalised to a mean of 1. False (weights emptied)
+// when options.weights is not kExpected, the sigmas are not n finite positive values, or n is 0.
+bool expected_weights(const FitOptions& options, size_t n, std::vector<double>* weights);
+
+// Whether a fit weights its points from its first robust fit's residuals (kResiduals, or kExpected
+// without expected weights), given what expected_weights returned.
+bool residual_weighting(const FitOptions& options, bool expected);
+
 // The same from the residuals in each sector of sector_deg around a centre (angles_rad, in
 // (-pi, pi]) instead of each point's neighbours: for several profiles of one section, where the
 // points at one angle are equally precise whichever profile they come from, and a point's own

@@ -432,6 +432,10 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   result.model = model;
   EllipseResiduals residual_model(pts, &ws.feet);
   std::vector<double>& residuals = ws.residuals;
+  // Expected weights (FitOptions::weights) from the start; residual weights after the first fit.
+  std::vector<double>& weights = ws.weights;
+  const bool expected = detail::expected_weights(options, pts.size(), &weights);
+  if (expected) residual_model.set_weights(weights);
   residuals.resize(pts.size());
   residual_model.evaluate(e, residuals.data(), nullptr);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));
@@ -442,9 +446,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   detail::SharedLoss loss(options.loss, scale);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
-  // unless the first fit's residuals set weights (FitOptions::weight_half_window).
-  std::vector<double>& weights = ws.weights;
-  weights.clear();
+  // unless the first fit's residuals set weights (FitOptions::kResiduals).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary = detail::solve_robust(
@@ -460,7 +462,7 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
     cost = summary.cost;
     residual_model.evaluate(e, residuals.data(), nullptr);
     bool reweighted = false;
-    if (round == 0) {
+    if (round == 0 && detail::residual_weighting(options, expected)) {
       reweighted = detail::local_weights(residuals, options.weight_half_window,
                                          options.outlier_sigmas, &weights);
       if (reweighted) {

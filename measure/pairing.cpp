@@ -113,6 +113,8 @@ void StereoPairer::prepare(const Polylines& right) {
       rp.ok = ideal.has_value();
       rp.ideal = ideal.value_or(Eigen::Vector2d::Zero());
       rp.angle = rp.ok ? point_angle(rp.ideal) : 0.0;
+      rp.strength = p.strength;
+      rp.width = p.width;
       rp.line_begin = base;
       right_points_.push_back(rp);
     }
@@ -246,7 +248,13 @@ void StereoPairer::search(const Polylines& left, int part, int parts, std::vecto
       ++stats->tangent;
       continue;
     }
-    out->push_back({pl, crossing(line, segment)});
+    // The strength and width where the line crosses the chord.
+    const double sa = line.dot(a.ideal.homogeneous());
+    const double sb = line.dot(b.ideal.homogeneous());
+    const double along = sa / (sa - sb);
+    out->push_back({pl, crossing(line, segment), all_left[i].strength, all_left[i].width,
+                    a.strength + along * (b.strength - a.strength),
+                    a.width + along * (b.width - a.width)});
   }
   stats->pairs = static_cast<int>(out->size());
 }

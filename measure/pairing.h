@@ -30,10 +30,16 @@ struct PairingOptions {
 // Throws MeasureError naming the field if an option is out of range.
 void validate(const PairingOptions& options);
 
-// A matched pair, in distorted pixel coordinates (as the images see them).
+// A matched pair, in distorted pixel coordinates (as the images see them), with the stripe's
+// strength and width at each (StripePoint's; on the right interpolated along the crossed segment)
+// for the points' expected precision (measure/point_precision.h). 0: not known.
 struct StripePair {
   Eigen::Vector2d left_px = Eigen::Vector2d::Zero();
   Eigen::Vector2d right_px = Eigen::Vector2d::Zero();
+  double left_strength_dn = 0.0;
+  double left_width_px = 0.0;
+  double right_strength_dn = 0.0;
+  double right_width_px = 0.0;
 };
 
 struct PairingStats {
@@ -99,6 +105,7 @@ class StereoPairer {
     Eigen::Vector2d ideal;
     Eigen::Vector2d distorted;
     double angle;
+    double strength, width;
     bool ok;
     int line_begin, line_end;  // its polyline's points in right_points_, [begin, end)
   };

@@ -320,11 +320,13 @@ void Pipeline::ensure_profiles(int n) {
   right_lines_.resize(n);
   pairs_.resize(n);
   points_.resize(n);
+  sigmas_.resize(n);
   stats_.resize(n);
   for (size_t i = old; i < static_cast<size_t>(n); ++i) {
     for (auto* lines : {&left_lines_[i], &right_lines_[i]}) lines->reserve(8192, 64);
     pairs_[i].reserve(8192);
     points_[i].reserve(8192);
+    sigmas_[i].reserve(8192);
   }
 }
 
@@ -364,6 +366,7 @@ Result Pipeline::measure_profiles(const calib::Camera& left, const calib::Camera
     right_lines_[i].clear();
     pairs_[i].clear();
     points_[i].clear();
+    sigmas_[i].clear();
     stats_[i] = PipelineStats{};
   }
   profile_count_ = static_cast<int>(frames.size());
@@ -542,6 +545,9 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     triangulate_each(left, right, pairs, method, triangulated_);
   }
   keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);
+  expected_sigmas(left, right, pairs, triangulated_, points,
+                  options_.triangulation.max_reprojection_px, options_.triangulation.precision,
+                  &sigmas_[i]);
   timings_.triangulation_ms += ms_since(t);
   const TriangulationStats& tri = stats.triangulation;
   const int lost = tri.invalid + tri.rejected;
@@ -591,6 +597,7 @@ std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& l
   const double min_sin = std::sin(kMinRaySheetAngleDeg * std::numbers::pi / 180.0);
   calib::Point3List& points = points_[i];
   points.clear();
+  sigmas_[i].clear();
   double sheet_mm_per_px = 0.0;
   int grazing = 0;
   for (const StripePoint& p : lines.all_points()) {
@@ -663,7 +670,7 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
     }
     const FitResult moved =
         ok ? fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                          options_.fit)
+                          fit_options(n))
            : FitResult{};
     // A perturbed fit that fails leaves the share unknown: NaN, so the result is not trusted.
     const double d = moved.valid ? moved.diameter_mm - nominal.diameter_mm : std::nan("");
@@ -674,6 +681,15 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
   }
   fit_ = nominal;
   return std::sqrt(sum);
+}
+
+FitOptions Pipeline::fit_options(int n) const {
+  FitOptions options = options_.fit;
+  for (int i = 0; i < n; ++i) {
+    if (sigmas_[i].size() != points_[i].size()) return options;
+  }
+  options.point_sigmas_mm = std::span<const std::vector<double>>(sigmas_.data(), n);
+  return options;
 }
 
 std::string Pipeline::judge(int n, double diameter_mm) {
@@ -768,7 +784,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
 
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                      options_.fit);
+                      fit_options(n));
   int cameras_used = 2;
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only

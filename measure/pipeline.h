@@ -187,6 +187,9 @@ class Pipeline {
   const Polylines& right_stripes(int profile = 0) const { return right_lines_.at(profile); }
   const std::vector<StripePair>& pairs(int profile = 0) const { return pairs_.at(profile); }
   const calib::Point3List& points(int profile = 0) const { return points_.at(profile); }
+  // Each point's expected error along the section's normal, mm (expected_sigmas), parallel to
+  // points(profile); empty for a profile from one camera.
+  const std::vector<double>& point_sigmas(int profile = 0) const { return sigmas_.at(profile); }
   const PipelineStats& stats(int profile = 0) const { return stats_.at(profile); }
   const FitResult& fit() const { return fit_; }
   const GateFigures& gates() const { return gates_; }
@@ -221,8 +224,11 @@ class Pipeline {
   std::vector<Polylines> right_lines_;
   std::vector<std::vector<StripePair>> pairs_;
   std::vector<calib::Point3List> points_;
+  std::vector<std::vector<double>> sigmas_;  // parallel to points_
   std::vector<PipelineStats> stats_;
   int profile_count_ = 0;
+  // options_.fit with the n profiles' expected sigmas, when every one has them.
+  FitOptions fit_options(int n) const;
   // The plausibility gates after a valid fit: the reason of the first that fails, or empty.
   std::string judge(int n, double diameter_mm);
   // Profile i from one camera's stripe and the laser plane (PipelineOptions::laser_plane), the

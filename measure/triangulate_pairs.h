@@ -9,6 +9,7 @@
 #include "calib/camera.h"
 #include "calib/triangulate.h"
 #include "measure/pairing.h"
+#include "measure/point_precision.h"
 
 namespace station::measure {
 
@@ -17,6 +18,9 @@ struct TriangulationOptions {
   // Pairs whose triangulated point reprojects further than this from either observation are
   // dropped (a mismatch the epipolar pairing could not see, or a point behind a camera).
   double max_reprojection_px = 1.0;
+  // The model of each point's expected precision (measure/point_precision.h), for the fits'
+  // weights (FitOptions::kExpected).
+  PrecisionOptions precision;
 };
 
 struct TriangulationStats {

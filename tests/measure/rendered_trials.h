@@ -3,6 +3,8 @@
 #pragma once
 
 #include <cmath>
+#include <cstdlib>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Core>
@@ -35,10 +37,18 @@ inline Stats summarise(const std::vector<double>& err, const std::vector<double>
 }
 
 // The default pipeline with `model`, the part's axis known along world Y (the default scene's).
+// STATION_TEST_WEIGHTS=expected|residuals|none sets FitOptions::weights (diagnosis: the figures
+// of docs/measurement.md's weights table).
 inline PipelineOptions rendered_options(FitModel model) {
   PipelineOptions o;
   o.model = model;
   o.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
+  if (const char* w = std::getenv("STATION_TEST_WEIGHTS")) {
+    const std::string_view v(w);
+    if (v == "expected") o.fit.weights = FitWeights::kExpected;
+    if (v == "residuals") o.fit.weights = FitWeights::kResiduals;
+    if (v == "none") o.fit.weights = FitWeights::kNone;
+  }
   return o;
 }
 

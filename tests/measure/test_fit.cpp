@@ -2,6 +2,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -220,6 +221,75 @@ TEST_P(Noisy, UncertaintyMatchesTheScatterAndCircleAxisIsTighter) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_name);
+
+// Points of unequal precision, their sigmas known (FitOptions::kExpected): the section tilted 15
+// degrees, 300 points on the 140-degree arc, 3D Gaussian noise whose sigma grows from 0.005 mm in
+// the arc's middle to 0.04 mm at its ends (a camera that sees the ends at a grazing angle), for
+// circle-axis, ellipse and cylinder (two profiles 60 mm apart), 60 seeds each. Limits: weighted by
+// the expected sigmas, unbiased within 4 standard errors and the reported uncertainty within 30%
+// of the scatter; and tighter than unweighted (kNone) by at least 1.15 times. Measured (sd,
+// reported / sd): circle-axis 0.0097 mm, 1.11 (residual weights 0.0102, 0.97; unweighted 0.0122,
+// 0.75); ellipse 0.0535, 1.03 (0.0569, 0.84; 0.0697, 0.70); cylinder 0.0065, 1.17 (0.0082, 0.80;
+// 0.0081, 0.81).
+calib::Point3List uneven_points(const Section& s, std::uint64_t seed, std::vector<double>* sigmas) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  calib::Point3List out;
+  sigmas->clear();
+  for (int i = 0; i < kPoints; ++i) {
+    const double u = i / (kPoints - 1.0) - 0.5;  // -0.5 .. 0.5 along the arc
+    const double sigma = 0.005 + 0.035 * (2.0 * u) * (2.0 * u);
+    const double t = (30.0 + kArcDeg * u) * kDeg;
+    out.push_back(s.ellipse.point(t) + sigma * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+    sigmas->push_back(sigma);
+  }
+  return out;
+}
+
+TEST(ExpectedWeights, UnbiasedTighterAndTheirUncertaintyMatchesTheScatter) {
+  const Section a = make_section(15.0, -30.0);
+  const Section b = make_section(15.0, 30.0);
+  for (const FitModel model : {FitModel::kCircleAxis, FitModel::kEllipse, FitModel::kCylinder}) {
+    Scatter by_weights[3];
+    const FitWeights kinds[3] = {FitWeights::kExpected, FitWeights::kResiduals, FitWeights::kNone};
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> d;
+      double reported = 0.0;
+      for (int seed = 1; seed <= kSeeds; ++seed) {
+        std::vector<std::vector<double>> sigmas(2);
+        std::vector<calib::Point3List> profiles{uneven_points(a, 7000 + seed, &sigmas[0])};
+        if (model == FitModel::kCylinder) {
+          profiles.push_back(uneven_points(b, 8000 + seed, &sigmas[1]));
+        } else {
+          sigmas.resize(1);
+        }
+        FitOptions o;
+        if (model == FitModel::kCircleAxis) o.axis_direction = a.cylinder.direction;
+        o.weights = kinds[k];
+        o.point_sigmas_mm = sigmas;
+        const FitResult r = fit_profiles(model, profiles, o);
+        EXPECT_TRUE(r.valid) << r.reason;
+        d.push_back(r.diameter_mm);
+        reported += r.uncertainty_mm;
+      }
+      Scatter& out = by_weights[k];
+      for (double x : d) out.mean += x / d.size();
+      for (double x : d) out.sd += (x - out.mean) * (x - out.mean) / (d.size() - 1);
+      out.sd = std::sqrt(out.sd);
+      out.reported = reported / d.size();
+    }
+    const Scatter& w = by_weights[0];
+    std::printf(
+        "%-11s expected weights: sd %.4f mm, reported %.4f mm (ratio %.2f), bias %+.4f mm; "
+        "residual weights sd %.4f (ratio %.2f); unweighted sd %.4f (ratio %.2f)\n",
+        std::string(to_string(model)).c_str(), w.sd, w.reported, w.reported / w.sd,
+        w.mean - kDiameterMm, by_weights[1].sd, by_weights[1].reported / by_weights[1].sd,
+        by_weights[2].sd, by_weights[2].reported / by_weights[2].sd);
+    EXPECT_LT(std::abs(w.mean - kDiameterMm), 4.0 * w.sd / std::sqrt(kSeeds)) << to_string(model);
+    EXPECT_NEAR(w.reported / w.sd, 1.0, kUncertaintyRatio) << to_string(model);
+    EXPECT_LT(1.15 * w.sd, by_weights[2].sd) << to_string(model);
+  }
+}
 
 TEST(Cylinder, RecoversAxisAndRadiusFromTwoProfiles) {
   // Two laser planes 60 mm apart along the part, both tilted 20 degrees.

@@ -37,6 +37,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -45,6 +46,7 @@
 
 #include "measure/pairing.h"
 #include "measure/pipeline.h"
+#include "measure/point_precision.h"
 #include "measure/triangulate_pairs.h"
 #include "sim/render.h"
 #include "sim/rig_file.h"
@@ -171,6 +173,13 @@ class RenderedAccuracy : public ::testing::Test {
     return f;
   }
 
+  // Trial `seed` (frames(seed)) measured by `pipeline` with the true calibration.
+  static Result measure(Pipeline& pipeline, int seed) {
+    const Frames f = frames(seed);
+    return pipeline.measure_pair(rig_->left.camera, rig_->right.camera, f.on[0], f.on[1], f.off[0],
+                                 f.off[1]);
+  }
+
   // Several profiles of a moving part (Pipeline::measure_profiles): the part travels along its
   // axis between frames, so each frame's stripe lights a fresh patch of its surface, with fresh
   // speckle, on the same section geometry (a cylinder looks the same wherever along its axis it is
@@ -291,10 +300,8 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
               truth_->lit_arc_deg, truth_->angle_deg.front(), truth_->angle_deg.back());
   const double truth_span = truth_->angle_deg.back() - truth_->angle_deg.front();
   for (int seed = 0; seed < 3; ++seed) {
-    const Frames f = frames(seed);
     Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
-    const Result r = pipeline.measure_pair(rig_->left.camera, rig_->right.camera, f.on[0], f.on[1],
-                                           f.off[0], f.off[1]);
+    const Result r = measure(pipeline, seed);
     ASSERT_TRUE(r.valid()) << r.reason;
     std::printf("seed %d: D %.4f (err %+.4f) +- %.4f, n %d, arc %.1f\n", seed, r.diameter_mm,
                 r.diameter_mm - D, r.uncertainty_mm, r.n_points, r.arc_deg);
@@ -361,6 +368,77 @@ TEST_F(RenderedAccuracy, StripeCentresAgainstTruth) {
     std::printf("\n");
     EXPECT_LE(std::sqrt(rs2 / np), 0.05);
     EXPECT_LE(std::abs(ys / np), 0.01);
+  }
+}
+
+// The points' expected precision (measure/point_precision.h) against what the renders scatter:
+// over 4 seeds of the default scene, each stripe centre's expected sigma (its strength and width
+// and PrecisionOptions' defaults) against its offset from truth.json, and each triangulated
+// point's expected sigma along the section's normal (Pipeline::point_sigmas) against its radial
+// error from the true cylinder, both in three bins of the expected sigma (terciles). Limits: in
+// every bin the RMS error within a factor 1.25 of the RMS expected sigma, and the points'
+// expected sigmas spread (the largest tercile's RMS at least 1.3 times the smallest's: the
+// weights have something to say). Measured: centres 0.0314 / 0.0322 / 0.0458 px expected, seen
+// 0.0317 / 0.0339 / 0.0433 (ratios 1.01, 1.05, 0.95; 2493 centres); points 0.0194 / 0.0262 /
+// 0.0307 mm expected, seen 0.0208 / 0.0281 / 0.0297 (1.07, 1.07, 0.97; 1202 points).
+TEST_F(RenderedAccuracy, ExpectedSigmasMatchTheScatter) {
+  constexpr double kExpectedSigmaFactor = 1.25;
+  const double D = scene_->params().part.diameter_mm;
+  const Eigen::Vector3d c = scene_->params().part.axis_point;
+  const PrecisionOptions precision;
+  // (expected sigma, error) of stripe centres (both cameras) and of 3D points.
+  std::vector<std::pair<double, double>> centres, points;
+  for (int seed = 0; seed < 4; ++seed) {
+    Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
+    const Result r = measure(pipeline, seed);
+    ASSERT_TRUE(r.valid()) << r.reason;
+    for (int k = 0; k < 2; ++k) {
+      const TruthLine line{k == 0 ? truth_->left : truth_->right};
+      for (const StripePoint& p :
+           (k == 0 ? pipeline.left_stripes() : pipeline.right_stripes()).all_points()) {
+        double d;
+        int i;
+        if (!line.signed_offset({p.x, p.y}, &d, &i)) {
+          continue;
+        }
+        centres.push_back({stripe_centre_sigma_px(p.strength, p.width, precision), d});
+      }
+    }
+    const auto& sigmas = pipeline.point_sigmas();
+    ASSERT_EQ(sigmas.size(), pipeline.points().size());
+    for (size_t i = 0; i < sigmas.size(); ++i) {
+      const Eigen::Vector3d& X = pipeline.points()[i];
+      const Eigen::Vector2d q(X.x() - c.x(), X.z() - c.z());
+      points.push_back({sigmas[i], q.norm() - D / 2});
+    }
+  }
+  for (auto* set : {&centres, &points}) {
+    const bool px = set == &centres;
+    std::sort(set->begin(), set->end());
+    const size_t n = set->size();
+    ASSERT_GT(n, 300u);
+    double rms_expected[3];
+    std::printf("%s:", px ? "stripe centres (px)" : "points along the normal (mm)");
+    for (int b = 0; b < 3; ++b) {
+      double se = 0.0, sr = 0.0;
+      const size_t first = n * b / 3, end = n * (b + 1) / 3;
+      for (size_t i = first; i < end; ++i) {
+        se += (*set)[i].first * (*set)[i].first;
+        sr += (*set)[i].second * (*set)[i].second;
+      }
+      rms_expected[b] = std::sqrt(se / (end - first));
+      const double rms_seen = std::sqrt(sr / (end - first));
+      std::printf(" tercile %d: expected %.4f, seen %.4f (ratio %.2f);", b + 1, rms_expected[b],
+                  rms_seen, rms_seen / rms_expected[b]);
+      EXPECT_GT(rms_seen, rms_expected[b] / kExpectedSigmaFactor)
+          << (px ? "centres" : "points") << ", bin " << b;
+      EXPECT_LT(rms_seen, rms_expected[b] * kExpectedSigmaFactor)
+          << (px ? "centres" : "points") << ", bin " << b;
+    }
+    std::printf(" %zu\n", n);
+    if (!px) {
+      EXPECT_GT(rms_expected[2], 1.3 * rms_expected[0]);
+    }
   }
 }
 
