@@ -545,9 +545,12 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     triangulate_each(left, right, pairs, method, triangulated_);
   }
   keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);
-  expected_sigmas(left, right, pairs, triangulated_, points,
-                  options_.triangulation.max_reprojection_px, options_.triangulation.precision,
-                  &sigmas_[i]);
+  // Only for the fits that use them: 0.027 ms a profile of 330 points (bench_measure).
+  if (options_.fit.weights == FitWeights::kExpected) {
+    expected_sigmas(left, right, pairs, triangulated_, points,
+                    options_.triangulation.max_reprojection_px, options_.triangulation.precision,
+                    &sigmas_[i]);
+  }
   timings_.triangulation_ms += ms_since(t);
   const TriangulationStats& tri = stats.triangulation;
   const int lost = tri.invalid + tri.rejected;

@@ -188,7 +188,8 @@ class Pipeline {
   const std::vector<StripePair>& pairs(int profile = 0) const { return pairs_.at(profile); }
   const calib::Point3List& points(int profile = 0) const { return points_.at(profile); }
   // Each point's expected error along the section's normal, mm (expected_sigmas), parallel to
-  // points(profile); empty for a profile from one camera.
+  // points(profile), with options.fit.weights kExpected; empty otherwise and for a profile from one
+  // camera.
   const std::vector<double>& point_sigmas(int profile = 0) const { return sigmas_.at(profile); }
   const PipelineStats& stats(int profile = 0) const { return stats_.at(profile); }
   const FitResult& fit() const { return fit_; }

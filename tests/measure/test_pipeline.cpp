@@ -752,27 +752,31 @@ TEST(Pipeline, RepeatedMeasurementsDoNotGrowTheHeap) {
   for (int threads : {1, 2}) {
     for (StripeMethod method : {StripeMethod::kSteger, StripeMethod::kRows}) {
       for (FitModel model : {FitModel::kEllipse, FitModel::kCircleAxis, FitModel::kCylinder}) {
-        PipelineOptions o = circle_axis_options(s);
-        o.model = model;
-        o.stripe.method = method;
-        o.stripe_threads = threads;
-        Pipeline p(o);
-        // The first measurement sizes the buffers.
-        p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
-        const long long before = g_live_bytes;
-        for (int i = 0; i < 20; ++i) {
-          const Result r =
-              p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
-          ASSERT_TRUE(r.valid());
-          if (getenv("HEAPDBG")) std::printf("  %d: %+lld\n", i, g_live_bytes - before);
+        // The default weights, and the expected ones with the points' sigmas beside them.
+        for (FitWeights weights : {FitWeights::kResiduals, FitWeights::kExpected}) {
+          PipelineOptions o = circle_axis_options(s);
+          o.model = model;
+          o.stripe.method = method;
+          o.stripe_threads = threads;
+          o.fit.weights = weights;
+          Pipeline p(o);
+          // The first measurement sizes the buffers.
+          p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+          const long long before = g_live_bytes;
+          for (int i = 0; i < 20; ++i) {
+            const Result r =
+                p.measure_pair(s.rig.left, s.rig.right, f.left, f.right, f.left_off, f.right_off);
+            ASSERT_TRUE(r.valid());
+            if (getenv("HEAPDBG")) std::printf("  %d: %+lld\n", i, g_live_bytes - before);
+          }
+          const long long after = g_live_bytes;
+          std::printf(
+              "%s %s, %d stripe thread(s): live heap %lld bytes after the first measurement, %+lld "
+              "after 20 more\n",
+              std::string(to_string(method)).c_str(), std::string(to_string(model)).c_str(),
+              threads, before, after - before);
+          EXPECT_EQ(after, before);
         }
-        const long long after = g_live_bytes;
-        std::printf(
-            "%s %s, %d stripe thread(s): live heap %lld bytes after the first measurement, %+lld "
-            "after 20 more\n",
-            std::string(to_string(method)).c_str(), std::string(to_string(model)).c_str(), threads,
-            before, after - before);
-        EXPECT_EQ(after, before);
       }
     }
   }

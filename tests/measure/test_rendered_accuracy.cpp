@@ -389,7 +389,9 @@ TEST_F(RenderedAccuracy, ExpectedSigmasMatchTheScatter) {
   // (expected sigma, error) of stripe centres (both cameras) and of 3D points.
   std::vector<std::pair<double, double>> centres, points;
   for (int seed = 0; seed < 4; ++seed) {
-    Pipeline pipeline(rendered_options(FitModel::kCircleAxis));
+    PipelineOptions options = rendered_options(FitModel::kCircleAxis);
+    options.fit.weights = FitWeights::kExpected;
+    Pipeline pipeline(options);
     const Result r = measure(pipeline, seed);
     ASSERT_TRUE(r.valid()) << r.reason;
     for (int k = 0; k < 2; ++k) {
