@@ -65,9 +65,9 @@ struct FitOptions {
   //     kResiduals.
   //   kResiduals: 1 / the local RMS over the 2h + 1 neighbours in point order of the first robust
   //     fit's residuals (feasible weighted least squares), h = weight_half_window, and a second
-  //     fit (with several profiles, circle-axis pools sectors around the axis instead); these
-  //     residuals share each point's own speckle, so the weights favour the points that happen to
-  //     lie close (docs/measurement.md, "Fits"). h = 0 fits unweighted.
+  //     fit (with several profiles, circle-axis and cylinder pool sectors around the axis
+  //     instead); these residuals share each point's own speckle, so the weights favour the
+  //     points that happen to lie close (docs/measurement.md, "Fits"). h = 0 fits unweighted.
   //   kNone: unweighted.
   // The default is kResiduals, the best on the rendered tests (docs/measurement.md, "Fits": the
   // speckle leaves every centre about 0.03 px whatever its strength, so the expected sigmas vary

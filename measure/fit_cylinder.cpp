@@ -103,8 +103,8 @@ std::vector<double> cylinder_residuals(std::span<const Eigen::Vector3d> local, c
   return r;
 }
 
-// Angular extent of the (chart-frame) points around the chart's axis.
-double cylinder_arc_deg(std::span<const Eigen::Vector3d> local, const double* q) {
+// Angles (radians) of the (chart-frame) points around the chart's axis.
+std::vector<double> cylinder_angles(std::span<const Eigen::Vector3d> local, const double* q) {
   const Eigen::Matrix3d R =
       Eigen::AngleAxisd(std::hypot(q[0], q[1]), std::hypot(q[0], q[1]) > 0.0
                                                     ? Eigen::Vector3d(q[0], q[1], 0.0).normalized()
@@ -117,8 +117,17 @@ double cylinder_arc_deg(std::span<const Eigen::Vector3d> local, const double* q)
     const Eigen::Vector3d w = R.transpose() * (local[i] - p);
     angles[i] = std::atan2(w.y(), w.x());
   }
+  return angles;
+}
+
+// Angular extent of the (chart-frame) points around the chart's axis.
+double cylinder_arc_deg(std::span<const Eigen::Vector3d> local, const double* q) {
+  std::vector<double> angles = cylinder_angles(local, q);
   return detail::arc_span_deg(&angles);
 }
+
+// Sectors of the several-profile residual weights (detail::sector_weights), as circle-axis's.
+constexpr double kWeightSectorDeg = 2.0;
 
 // Axis and radius of a chart's parameters, in world coordinates.
 void axis_of(const Chart& chart, const double* q, Eigen::Vector3d* point, Eigen::Vector3d* dir) {
@@ -134,8 +143,13 @@ void axis_of(const Chart& chart, const double* q, Eigen::Vector3d* point, Eigen:
 
 Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector3d& centroid,
                     const Eigen::Vector3d& direction, const std::optional<Eigen::Vector3d>& point,
-                    std::span<const double> weights, const FitOptions& options) {
+                    std::span<const double> expected, int profiles, const FitOptions& options) {
   Solution s;
+  // The weights: the expected ones from the start, or (FitOptions::kResiduals) the first fit's
+  // residuals', as circle-axis's: pooled in sectors around the axis for several profiles, in a
+  // window along the stripe for one.
+  std::vector<double> own;
+  std::span<const double> weights = expected;
   const Eigen::Vector3d d = direction.normalized();
   const Plane across{centroid, d};
   Eigen::Vector3d e1, e2;
@@ -163,7 +177,8 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
   CylinderResiduals model(local);
   model.set_weights(weights);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
-  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters.
+  // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
+  // unless the first fit's residuals set weights.
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary =
@@ -176,9 +191,23 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
     s.iterations += summary.iterations;
     s.converged = s.converged && summary.converged;
     s.cost = summary.cost;
+    bool reweighted = false;
+    if (round == 0 && detail::residual_weighting(options, !expected.empty())) {
+      const std::vector<double> plain = cylinder_residuals(local, s.q);
+      reweighted = profiles >= 2
+                       ? options.weight_half_window > 0 &&
+                             detail::sector_weights(cylinder_angles(local, s.q), plain,
+                                                    kWeightSectorDeg, options.outlier_sigmas, &own)
+                       : detail::local_weights(plain, options.weight_half_window,
+                                               options.outlier_sigmas, &own);
+      if (reweighted) {
+        weights = own;
+        model.set_weights(weights);
+      }
+    }
     residuals = cylinder_residuals(local, s.q, weights);
     const double next = detail::loss_scale(options, detail::robust_sigma(residuals));
-    const bool last = round == 1 || std::abs(next - scale) <= 0.25 * scale;
+    const bool last = round == 1 || (!reweighted && std::abs(next - scale) <= 0.25 * scale);
     scale = next;
     if (!last) continue;
     if (cylinder_arc_deg(local, s.q) >= options.min_arc_deg) {
@@ -253,14 +282,14 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
                                   n);
   }
 
-  // Expected weights (FitOptions::weights); the cylinder has no residual weights of its own
-  // (kResiduals fits it unweighted).
+  // Expected weights (FitOptions::weights), or residual weights in each start's fit.
   std::vector<double> weights;
   detail::expected_weights(options, all.size(), &weights);
   Solution best;
   std::string last_message;
   for (const auto& d : starts) {
-    Solution s = solve_from(all, centroid, d, options.axis_point, weights, options);
+    Solution s = solve_from(all, centroid, d, options.axis_point, weights,
+                            static_cast<int>(profiles.size()), options);
     if (!s.ok) {
       last_message = s.message;
       continue;

@@ -229,7 +229,7 @@ INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_
 // the expected sigmas, unbiased within 4 standard errors and the reported uncertainty within 30%
 // of the scatter; and tighter than unweighted (kNone) by at least 1.15 times. Measured (sd,
 // reported / sd): circle-axis 0.0097 mm, 1.11 (residual weights 0.0102, 0.97; unweighted 0.0122,
-// 0.75); ellipse 0.0535, 1.03 (0.0569, 0.84; 0.0697, 0.70); cylinder 0.0065, 1.17 (0.0082, 0.80;
+// 0.75); ellipse 0.0535, 1.03 (0.0569, 0.84; 0.0697, 0.70); cylinder 0.0065, 1.17 (0.0074, 0.88;
 // 0.0081, 0.81).
 calib::Point3List uneven_points(const Section& s, std::uint64_t seed, std::vector<double>* sigmas) {
   std::mt19937_64 rng(seed);
