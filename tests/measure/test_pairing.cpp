@@ -1,5 +1,7 @@
 // Epipolar pairing and triangulation of stripes projected from the paper rig.
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <vector>
 
@@ -71,6 +73,42 @@ double distance_to_section(const Scene& s, const Eigen::Vector3d& X) {
   const Eigen::Vector3d w = X - s.cylinder.point;
   const double radial = (w - w.dot(s.cylinder.direction) * s.cylinder.direction).norm();
   return std::hypot(radial - s.cylinder.radius_mm, s.laser.signed_distance(X));
+}
+
+// Each pair carries the stripes' strength and width for the points' expected precision
+// (measure/point_precision.h): the left point's own, the right interpolated along the crossed
+// segment. Both stripes' strength and width are the same linear function of the arc's parameter
+// (strength 100 to 300 DN, width 2 to 4 px), sampled at 301 and 401 points, so a right point at
+// the left point's surface point has the left's values. Limits: within 0.01 DN and 1e-4 px (a
+// step of the right stripe changes them by 0.5 DN and 0.005 px; measured 0.0013 DN, 1e-5 px).
+TEST(Pairs, CarryTheStripesStrengthAndWidth) {
+  const Scene s;
+  const auto lines = [&](const calib::Camera& cam, int n) {
+    Polylines out;
+    out.begin_polyline();
+    const auto pts = s.arc(n);
+    for (int i = 0; i <= n; ++i) {
+      const auto p = cam.project(pts[i]);
+      EXPECT_TRUE(p.has_value());
+      const double u = static_cast<double>(i) / n;
+      out.push_back({p->x(), p->y(), 100.0 + 200.0 * u, 2.0 + 2.0 * u});
+    }
+    return out;
+  };
+  const Polylines left = lines(s.rig.left, 300);
+  const Polylines right = lines(s.rig.right, 400);
+  const auto pairs = pair_stripes(s.rig.left, s.rig.right, left, right);
+  ASSERT_GT(pairs.size(), 200u);
+  double worst_strength = 0.0, worst_width = 0.0;
+  for (const StripePair& p : pairs) {
+    worst_strength = std::max(worst_strength, std::abs(p.right_strength_dn - p.left_strength_dn));
+    worst_width = std::max(worst_width, std::abs(p.right_width_px - p.left_width_px));
+    EXPECT_GE(p.left_strength_dn, 100.0);
+  }
+  std::printf("%zu pairs: right strength within %.4f DN, width within %.5f px of the left's\n",
+              pairs.size(), worst_strength, worst_width);
+  EXPECT_LT(worst_strength, 0.01);
+  EXPECT_LT(worst_width, 1e-4);
 }
 
 TEST(Scene, TheArcIsSeenByBothCamerasAndCrossesTheEpipolarLines) {
