@@ -174,7 +174,7 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   detail::SharedLoss loss(options.loss, scale);
   // Two rounds: the loss scale from the start's residuals, then from the first fit's; the second
   // is skipped when the scale has settled (within 25%), as it then changes nothing that matters,
-  // unless the first fit's residuals set weights (FitOptions::kResiduals).
+  // unless the first fit's residuals set weights (FitWeights::kResiduals).
   for (int round = 0; round < 2; ++round) {
     if (round == 1) loss.set_scale(scale);
     const detail::RobustSummary summary = detail::solve_robust(

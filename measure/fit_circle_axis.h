@@ -29,7 +29,7 @@ std::optional<Circle2d> fit_circle_kasa(std::span<const Eigen::Vector2d> points)
 // all the points in order.
 //
 // `profile_sizes`, if given, splits the points (in order) into profiles, for the residual weights
-// (FitOptions::kResiduals): each point's local noise is then taken from its profile's own
+// (FitWeights::kResiduals): each point's local noise is then taken from its profile's own
 // circle, so that a profile that happens to lie off the common circle (its speckle) does not
 // count as noisy and lose weight.
 FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,

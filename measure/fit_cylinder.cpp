@@ -145,7 +145,7 @@ Solution solve_from(std::span<const Eigen::Vector3d> points, const Eigen::Vector
                     const Eigen::Vector3d& direction, const std::optional<Eigen::Vector3d>& point,
                     std::span<const double> expected, int profiles, const FitOptions& options) {
   Solution s;
-  // The weights: the expected ones from the start, or (FitOptions::kResiduals) the first fit's
+  // The weights: the expected ones from the start, or (FitWeights::kResiduals) the first fit's
   // residuals', as circle-axis's: pooled in sectors around the axis for several profiles, in a
   // window along the stripe for one.
   std::vector<double> own;

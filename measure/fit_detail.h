@@ -54,7 +54,7 @@ double correlation_time(std::span<const double> series);
 bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
                    std::vector<double>* weights);
 
-// Weights from options.point_sigmas_mm (FitOptions::kExpected) for the n points of the fit (all
+// Weights from options.point_sigmas_mm (FitWeights::kExpected) for the n points of the fit (all
 // profiles' in order): 1 / sigma, each sigma floored at a quarter of the median (weights at most 4
 // times the typical one, as local_weights), normalised to a mean of 1. False (weights emptied)
 // when options.weights is not kExpected, the sigmas are not n finite positive values, or n is 0.

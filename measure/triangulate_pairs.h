@@ -19,7 +19,7 @@ struct TriangulationOptions {
   // dropped (a mismatch the epipolar pairing could not see, or a point behind a camera).
   double max_reprojection_px = 1.0;
   // The model of each point's expected precision (measure/point_precision.h), for the fits'
-  // weights (FitOptions::kExpected).
+  // weights (FitWeights::kExpected).
   PrecisionOptions precision;
 };
 

@@ -222,7 +222,7 @@ TEST_P(Noisy, UncertaintyMatchesTheScatterAndCircleAxisIsTighter) {
 
 INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_name);
 
-// Points of unequal precision, their sigmas known (FitOptions::kExpected): the section tilted 15
+// Points of unequal precision, their sigmas known (FitWeights::kExpected): the section tilted 15
 // degrees, 300 points on the 140-degree arc, 3D Gaussian noise whose sigma grows from 0.005 mm in
 // the arc's middle to 0.04 mm at its ends (a camera that sees the ends at a grazing angle), for
 // circle-axis, ellipse and cylinder (two profiles 60 mm apart), 60 seeds each. Limits: weighted by
