@@ -322,11 +322,13 @@ void Pipeline::ensure_profiles(int n) {
   right_lines_.resize(n);
   pairs_.resize(n);
   points_.resize(n);
+  sigmas_.resize(n);
   stats_.resize(n);
   for (size_t i = old; i < static_cast<size_t>(n); ++i) {
     for (auto* lines : {&left_lines_[i], &right_lines_[i]}) lines->reserve(8192, 64);
     pairs_[i].reserve(8192);
     points_[i].reserve(8192);
+    sigmas_[i].reserve(8192);
   }
 }
 
@@ -366,6 +368,7 @@ Result Pipeline::measure_profiles(const calib::Camera& left, const calib::Camera
     right_lines_[i].clear();
     pairs_[i].clear();
     points_[i].clear();
+    sigmas_[i].clear();
     stats_[i] = PipelineStats{};
   }
   profile_count_ = static_cast<int>(frames.size());
@@ -544,6 +547,12 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     triangulate_each(left, right, pairs, method, triangulated_);
   }
   keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);
+  // Only for the fits that use them: 0.027 ms a profile of 330 points (bench_measure).
+  if (options_.fit.weights == FitWeights::kExpected) {
+    expected_sigmas(left, right, pairs, triangulated_, points,
+                    options_.triangulation.max_reprojection_px, options_.triangulation.precision,
+                    &sigmas_[i]);
+  }
   timings_.triangulation_ms += ms_since(t);
   const TriangulationStats& tri = stats.triangulation;
   const int lost = tri.invalid + tri.rejected;
@@ -594,6 +603,7 @@ std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& l
   const double min_sin = std::sin(kMinRaySheetAngleDeg * std::numbers::pi / 180.0);
   calib::Point3List& points = points_[i];
   points.clear();
+  sigmas_[i].clear();
   double sheet_mm_per_px = 0.0;
   int grazing = 0;
   for (const StripePoint& p : lines.all_points()) {
@@ -668,7 +678,7 @@ void Pipeline::take_off_tilt_bias(const calib::Camera& left, const calib::Camera
                                             right, to_world, &points_[i]);
   }
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                      options_.fit);
+                      fit_options(n));
 }
 
 void Pipeline::move_along_travel(int i, double travel_mm) {
@@ -709,7 +719,7 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
     }
     const FitResult moved =
         ok ? fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                          options_.fit)
+                          fit_options(n))
            : FitResult{};
     // A perturbed fit that fails leaves the share unknown: NaN, so the result is not trusted.
     const double d = moved.valid ? moved.diameter_mm - nominal.diameter_mm : std::nan("");
@@ -720,6 +730,15 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
   }
   fit_ = nominal;
   return std::sqrt(sum);
+}
+
+FitOptions Pipeline::fit_options(int n) const {
+  FitOptions options = options_.fit;
+  for (int i = 0; i < n; ++i) {
+    if (sigmas_[i].size() != points_[i].size()) return options;
+  }
+  options.point_sigmas_mm = std::span<const std::vector<double>>(sigmas_.data(), n);
+  return options;
 }
 
 std::string Pipeline::judge(int n, double diameter_mm) {
@@ -814,7 +833,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
 
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                      options_.fit);
+                      fit_options(n));
   if (options_.tilt_bias.enabled && options_.laser_plane && fit_.valid) {
     take_off_tilt_bias(left, right, frames);
   }
