@@ -3,6 +3,7 @@ add_library(station_calib
   atomic_file.cpp
   calib_file.cpp
   calibrate_images.cpp
+  camera_covariance.cpp
   camera.cpp
   camera_yaml.cpp
   correspondence_csv.cpp

@@ -246,42 +246,59 @@ CameraCalibration refine_camera(const Camera& initial, const Point3List& world,
     }
   }
 
-  // Covariance of the parameters, scaled by the residual variance.
+  // Covariance of the parameters, scaled by the residual variance: every pair of blocks, so that
+  // the joint matrix (calib/camera_covariance.h) holds the correlations too.
   ceres::Covariance::Options cov_options;
   cov_options.algorithm_type = ceres::DENSE_SVD;
   cov_options.num_threads = 1;
   ceres::Covariance covariance(cov_options);
-  std::vector<std::pair<const double*, const double*>> blocks = {
-      {intr.data(), intr.data()}, {rotation.data(), rotation.data()}, {t.data(), t.data()}};
-  if (!dist_constant) blocks.emplace_back(dist.data(), dist.data());
+  // Each block, its size and its first index in the 16-vector, and the factor from the solver's
+  // units to the Camera's (the distortion is solved scaled by dist_scale).
+  struct Block {
+    const double* data;
+    int size;
+    int start;
+    double scale;
+  };
+  std::vector<Block> parts = {{intr.data(), kIntrinsicCount, kCovFx, 1.0},
+                              {rotation.data(), 3, kCovRotation, 1.0},
+                              {t.data(), 3, kCovT, 1.0}};
+  if (!dist_constant) parts.push_back({dist.data(), 5, kCovDistortion, dist_scale});
+  std::vector<std::pair<const double*, const double*>> blocks;
+  for (size_t a = 0; a < parts.size(); ++a) {
+    for (size_t b = a; b < parts.size(); ++b) blocks.emplace_back(parts[a].data, parts[b].data);
+  }
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  ParameterStd& sd = result.std;
   if (dof > 0 && covariance.Compute(blocks, &problem)) {
     const double s2 = ssr / dof;
-    double ci[kIntrinsicCount * kIntrinsicCount];
-    double c3[9];
-    double cd[25];
-    covariance.GetCovarianceBlock(intr.data(), intr.data(), ci);
-    auto sq = [s2](double var) { return std::sqrt(std::max(var, 0.0) * s2); };
-    sd.fx = sq(ci[kFx * 6]);
-    sd.fy = options.equal_focal ? sd.fx : sq(ci[kFy * 6]);
-    sd.skew = sq(ci[kSkew * 6]);
-    sd.cx = sq(ci[kCx * 6]);
-    sd.cy = sq(ci[kCy * 6]);
-    covariance.GetCovarianceBlock(rotation.data(), rotation.data(), c3);
-    for (int i = 0; i < 3; ++i) sd.rotation[i] = sq(c3[i * 4]);
-    covariance.GetCovarianceBlock(t.data(), t.data(), c3);
-    for (int i = 0; i < 3; ++i) sd.t[i] = sq(c3[i * 4]);
-    if (!dist_constant) {
-      covariance.GetCovarianceBlock(dist.data(), dist.data(), cd);
-      for (int i = 0; i < 5; ++i) sd.dist[i] = sq(cd[i * 6]) * dist_scale;
+    CameraCovariance& C = result.covariance;
+    C.setZero();
+    double buffer[25];
+    for (const Block& a : parts) {
+      for (const Block& b : parts) {
+        covariance.GetCovarianceBlock(a.data, b.data, buffer);  // row-major, a.size x b.size
+        for (int i = 0; i < a.size; ++i) {
+          for (int j = 0; j < b.size; ++j) {
+            C(a.start + i, b.start + j) = buffer[i * b.size + j] * s2 * a.scale * b.scale;
+          }
+        }
+      }
     }
+    if (options.equal_focal) {
+      // fy is fx: the same row and column, fully correlated.
+      C.row(kCovFy) = C.row(kCovFx);
+      C.col(kCovFy) = C.col(kCovFx);
+    }
+    C = 0.5 * (C + C.transpose()).eval();
+    result.std = std_from_covariance(C);
     result.covariance_ok = true;
   } else {
+    ParameterStd& sd = result.std;
     sd.fx = sd.fy = sd.skew = sd.cx = sd.cy = nan;
     sd.dist.fill(nan);
     sd.rotation.setConstant(nan);
     sd.t.setConstant(nan);
+    result.covariance.setConstant(nan);
   }
   return result;
 }

@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 
 #include "calib/camera.h"
+#include "calib/camera_covariance.h"
 #include "calib/dlt.h"
 #include "calib/world_frame.h"
 
@@ -57,6 +58,10 @@ struct CameraCalibration {
   std::vector<Eigen::Vector2d> residuals;  // projected minus observed, px, per point
   std::vector<int> outliers;               // indices of points past outlier_sigma
   ParameterStd std;
+  // The joint covariance of the parameters (calib/camera_covariance.h for the order), scaled by
+  // the residual variance sigma_px^2 as std is: std's entries are the roots of its diagonal. Zero
+  // rows and columns for fixed parameters; NaN where covariance_ok is false.
+  CameraCovariance covariance = CameraCovariance::Zero();
   bool covariance_ok = false;
   int iterations = 0;
   bool converged = false;
