@@ -26,6 +26,13 @@
 //         distortion: !!opencv-matrix  1xN d, N as for distortion_coefficients
 //         rotation: !!opencv-matrix    3x1 d, angle-axis, rad
 //         t: !!opencv-matrix           3x1 d, mm
+//      covariance: !!opencv-matrix     optional: 16x16 d, the joint covariance of the parameters
+//                                      (calib/camera_covariance.h), in this order: fx fy skew cx
+//                                      cy (px), distortion 0..4 (the coefficients' own units, as
+//                                      in distortion_coefficients, zero past the model's), the
+//                                      rotation's angle-axis (rad), t (mm); zero rows and columns
+//                                      for fixed parameters. Finite, symmetric, diagonal >= 0.
+//                                      Without it the measurement has no calibration share.
 //   rig:                               with two cameras only: the right camera relative to the
 //      R: !!opencv-matrix              left, X_right = R X_left + t; 3x3 d
 //      t: !!opencv-matrix              3x1 d, mm
@@ -41,10 +48,10 @@
 //      source: "target images"         or "cylinder" or "online"
 //
 // format_version rule: the loader ignores unknown keys, so a node added as optional (as
-// laser_plane was) keeps format_version 1: older readers load such a file as before and ignore
-// the node, and this reader loads files without it exactly as before. A change that an older
-// reader would misread (a key's meaning, unit or layout changed, or a new node made required)
-// bumps format_version to 2, and the loader then keeps reading 1.
+// laser_plane and a camera's covariance were) keeps format_version 1: older readers load such a
+// file as before and ignore the node, and this reader loads files without it exactly as before. A
+// change that an older reader would misread (a key's meaning, unit or layout changed, or a new node
+// made required) bumps format_version to 2, and the loader then keeps reading 1.
 //
 // Every number is finite except the standard deviations, which are finite and >= 0 or NaN.
 // A matrix is accepted with dt d or f; an integer is accepted where a real is expected.
@@ -152,6 +159,31 @@ void check_non_negative(const Checker& c, const std::string& field, double v) {
   if (v < 0.0) c.fail(field, "cannot be negative, got " + yaml_number(v));
 }
 
+// Symmetric to this fraction of sqrt(C_ii C_jj); a save writes 17 significant digits.
+constexpr double kCovarianceSymmetry = 1e-6;
+
+// A covariance: finite, symmetric, no negative variance.
+void check_covariance(const Checker& c, const std::string& field, const CameraCovariance& m) {
+  c.check_finite(field, Eigen::MatrixXd(m));
+  for (int i = 0; i < kCameraParameterCount; ++i) {
+    if (m(i, i) < 0.0) {
+      c.fail(field, "a variance cannot be negative, got " + yaml_number(m(i, i)) +
+                        " on the diagonal for " + std::string(camera_parameter_names()[i]) +
+                        " (row " + std::to_string(i) + ")");
+    }
+  }
+  for (int i = 0; i < kCameraParameterCount; ++i) {
+    for (int j = i + 1; j < kCameraParameterCount; ++j) {
+      const double limit = kCovarianceSymmetry * std::sqrt(m(i, i) * m(j, j));
+      if (std::abs(m(i, j) - m(j, i)) > limit) {
+        c.fail(field, "not symmetric: row " + std::to_string(i) + " column " + std::to_string(j) +
+                          " is " + yaml_number(m(i, j)) + " but row " + std::to_string(j) +
+                          " column " + std::to_string(i) + " is " + yaml_number(m(j, i)));
+      }
+    }
+  }
+}
+
 void validate_record(const Checker& c, const CameraRecord& r) {
   const Camera& cam = r.camera;
   const std::string& n = cam.name;
@@ -189,6 +221,7 @@ void validate_record(const Checker& c, const CameraRecord& r) {
   for (int i = 0; i < distortion_size(cam.model); ++i) check_std(c, sd + "distortion", s.dist[i]);
   for (int i = 0; i < 3; ++i) check_std(c, sd + "rotation", s.rotation[i]);
   for (int i = 0; i < 3; ++i) check_std(c, sd + "t", s.t[i]);
+  if (r.covariance) check_covariance(c, n + ".covariance", *r.covariance);
 }
 
 std::string vector_text(const Eigen::Vector3d& v) {
@@ -339,6 +372,14 @@ CameraRecord parse_camera(const Checker& c, const cv::FileNode& root, const std:
   for (int i = 0; i < distortion_size(model); ++i) s.dist[i] = sd(0, i);
   s.rotation = c.read_matrix(sn, std_field, "rotation", 3, 1, Values::kStd);
   s.t = c.read_matrix(sn, std_field, "t", 3, 1, Values::kStd);
+  if (!node["covariance"].isNone()) {
+    const std::string field = name + ".covariance";
+    const CameraCovariance m = c.read_matrix(
+        node, name, "covariance", kCameraParameterCount, kCameraParameterCount, Values::kFinite,
+        "the joint covariance of fx fy skew cx cy, distortion 0..4, rotation, t");
+    check_covariance(c, field, m);
+    r.covariance = 0.5 * (m + m.transpose());
+  }
   return r;
 }
 
@@ -512,6 +553,7 @@ void write_record(cv::FileStorage& fs, const CameraRecord& r) {
   write_matrix(fs, "rotation", r.std.rotation);
   write_matrix(fs, "t", r.std.t);
   fs.endWriteStruct();
+  if (r.covariance) write_matrix(fs, "covariance", *r.covariance);
   fs.endWriteStruct();
 }
 
@@ -595,6 +637,7 @@ CameraRecord make_record(const CameraCalibration& c) {
   r.std = c.std;
   r.rms_px = c.rms_px;
   r.n_points = c.n_points;
+  if (c.covariance_ok && c.covariance.allFinite()) r.covariance = c.covariance;
   return r;
 }
 

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "calib/camera.h"
+#include "calib/camera_covariance.h"
 #include "calib/laser_plane.h"
 #include "calib/refine.h"
 #include "calib/stereo.h"
@@ -19,6 +20,10 @@ struct CameraRecord {
   ParameterStd std;
   double rms_px = 0.0;
   int n_points = 0;
+  // The joint covariance of the camera's parameters (calib/camera_covariance.h has the order),
+  // when the calibration computed it; files without it load as before, and the measurement's
+  // uncertainty then has no share of this camera's calibration.
+  std::optional<CameraCovariance> covariance;
 };
 
 struct CalibrationData {
@@ -54,7 +59,9 @@ void save_calibration(const std::string& path, const CalibrationData& data);
 // rotation, an unknown distortion model, a non-positive focal length or image size, a world_frame
 // that is neither right-handed nor left-handed, a mirror axis that is not x, y or z, and in the
 // optional laser_plane a non-finite point or normal, a normal that is not unit (1e-6), a negative
-// standard deviation or RMS, fewer than 3 points or an unknown source.
+// standard deviation or RMS, fewer than 3 points or an unknown source, and in a camera's optional
+// covariance a matrix that is not 16x16, not finite, not symmetric (1e-6 of the root of its
+// diagonal entries' product) or with a negative diagonal entry.
 CalibrationData load_calibration(const std::string& path);
 
 }  // namespace station::calib

@@ -1084,5 +1084,80 @@ TEST_F(LoadErrorTest, BadLaserPlaneFieldsAreNamed) {
               HasSubstr("is a top-level key of the file"));
 }
 
+// The optional per-camera covariance node.
+// A covariance with recognisable entries: variance 2 + i on the diagonal, 0.5 between fx and cx,
+// and a fixed parameter (dist4) with a zero row and column.
+CameraCovariance MarkedCovariance() {
+  CameraCovariance m = CameraCovariance::Zero();
+  for (int i = 0; i < kCameraParameterCount; ++i) m(i, i) = 2.0 + i;
+  m(kCovFx, kCovCx) = m(kCovCx, kCovFx) = 0.5;
+  m(kCovDistortion + 4, kCovDistortion + 4) = 0.0;
+  m(kCovRotation, kCovT + 2) = m(kCovT + 2, kCovRotation) = 1.0 / 3.0;
+  return m;
+}
+
+TEST_F(CalibFileTest, CameraCovarianceRoundTripsAndIsOptional) {
+  CalibrationData d = PaperRigData();
+  d.cameras[0].covariance = MarkedCovariance();
+  const std::string path = file("calib.yaml");
+  save_calibration(path, d);
+  EXPECT_THAT(ReadText(path), HasSubstr("covariance: !!opencv-matrix"));
+  const CalibrationData back = load_calibration(path);
+  ExpectDataEqual(d, back);
+  ASSERT_TRUE(back.cameras[0].covariance.has_value());
+  EXPECT_EQ(*back.cameras[0].covariance, *d.cameras[0].covariance);  // 17 digits: exact
+  EXPECT_FALSE(back.cameras[1].covariance.has_value());
+  // Without the node in either camera, the file has none and loads as before.
+  const CalibrationData plain = PaperRigData();
+  save_calibration(path, plain);
+  EXPECT_THAT(ReadText(path), Not(HasSubstr("covariance")));
+  EXPECT_FALSE(load_calibration(path).cameras[0].covariance.has_value());
+}
+
+TEST(CalibrationData, RecordTakesTheCovarianceWhenItWasComputed) {
+  CameraCalibration c;
+  c.camera = paper_rig().left;
+  c.covariance = MarkedCovariance();
+  c.covariance_ok = true;
+  ASSERT_TRUE(make_record(c).covariance.has_value());
+  EXPECT_EQ(*make_record(c).covariance, MarkedCovariance());
+  c.covariance_ok = false;
+  EXPECT_FALSE(make_record(c).covariance.has_value());
+}
+
+TEST_F(CalibFileTest, InvalidCovarianceIsNotSaved) {
+  const std::string path = file("calib.yaml");
+  CalibrationData d = PaperRigData();
+  d.cameras[1].covariance = MarkedCovariance();
+  (*d.cameras[1].covariance)(kCovCy, kCovCy) = -1.0;
+  try {
+    save_calibration(path, d);
+    FAIL() << "no exception";
+  } catch (const CalibError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("right.covariance: a variance cannot be negative"));
+    EXPECT_THAT(e.what(), HasSubstr("for cy (row 4)"));
+  }
+  EXPECT_FALSE(fs::exists(path));
+}
+
+TEST_F(LoadErrorTest, BadCovarianceIsNamed) {
+  CalibrationData d = PaperRigData();
+  d.cameras[0].covariance = MarkedCovariance();
+  save_calibration(file("good.yaml"), d);
+  const std::string good = ReadText(file("good.yaml"));
+  const std::string a = "covariance:";
+  // fx-cx is 0.5 on both sides; one side changed breaks the symmetry.
+  const std::string half = "5.0000000000000000e-01";
+  ASSERT_THAT(good, HasSubstr(half));
+  EXPECT_THAT(ErrorFor(Edit(good, a, half, "6.0000000000000000e-01")),
+              HasSubstr("left.covariance: not symmetric: row 0 column 3"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, half, ".nan")), HasSubstr("left.covariance"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "[ 2., ", "[ -2., ")),
+              HasSubstr("left.covariance: a variance cannot be negative"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "rows: 16", "rows: 8")), HasSubstr("left.covariance"));
+  EXPECT_THAT(ErrorFor(Edit(good, a, "!!opencv-matrix", "3\n   unused: !!opencv-matrix")),
+              HasSubstr("left.covariance"));
+}
+
 }  // namespace
 }  // namespace station::calib
