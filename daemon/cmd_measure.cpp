@@ -127,6 +127,14 @@ void print_result(const measure::Result& result, std::ostream& out) {
                   "%.1f deg\n",
                   result.major_axis_mm, result.n_points, result.rms_fit_mm, result.arc_deg);
     out << line;
+    std::snprintf(line, sizeof line, "expanded     +- %.4f mm (k = %g)\n",
+                  result.expanded_uncertainty_mm, result.coverage_factor);
+    out << line;
+    for (const measure::UncertaintyComponent& c : result.uncertainty_budget) {
+      std::snprintf(line, sizeof line, "budget       %-13s %.4f mm\n", c.name.c_str(), c.mm);
+      out << line;
+    }
+    if (!result.uncertainty_note.empty()) out << "budget       " << result.uncertainty_note << "\n";
     std::snprintf(line, sizeof line, "profiles     %d\n", result.n_profiles);
     out << line;
     if (result.cameras_used == 1) {
@@ -253,6 +261,9 @@ int run_measure(const MeasureArgs& a, std::ostream& out, std::ostream& err) {
     }
     options.laser_plane = data.laser_plane;  // the cameras' frame, as the file keeps it
   }
+  // The calibration's share of the uncertainty, for the cameras whose file records a covariance.
+  options.left_covariance = left->covariance;
+  options.right_covariance = right->covariance;
   std::vector<measure::StereoFrames> frames(n_pairs);
   for (size_t i = 0; i < n_pairs; ++i) {
     measure::StereoFrames& f = frames[i];

@@ -1,5 +1,6 @@
 # station::measure: laser stripe to diameter (stripe centres, pairing, triangulation, fits).
 add_library(station_measure
+  calibration_share.cpp
   cylinder_section.cpp
   fit.cpp
   fit_circle_axis.cpp

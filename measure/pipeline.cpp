@@ -20,6 +20,7 @@
 
 #include <Eigen/Geometry>
 
+#include "measure/calibration_share.h"
 #include "measure/error.h"
 #include "measure/plane.h"
 #include "measure/stripe_extractor.h"
@@ -773,6 +774,20 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only
   if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, frames);
+  CalibrationShare calibration;
+  if (fit_.valid && (options_.left_covariance || options_.right_covariance)) {
+    std::vector<ShareProfile> share(n);
+    for (int i = 0; i < n; ++i) {
+      if (stats_[i].cameras_used == 2) share[i].pairs = pairs_[i];
+      share[i].fixed_points = points_[i];
+      if (options_.travel_direction) {
+        share[i].shift_mm = -frames[i].travel_mm * options_.travel_direction->normalized();
+      }
+    }
+    calibration =
+        calibration_share(left, right, options_.left_covariance, options_.right_covariance, share,
+                          options_.model, options_.fit, options_.triangulation);
+  }
   timings_.fit_ms = ms_since(t);
 
   std::string doubt = fit_.valid ? judge(n, fit_.diameter_mm) : fit_.reason;
@@ -787,7 +802,24 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   }
   Result r;
   r.diameter_mm = fit_.diameter_mm;
-  r.uncertainty_mm = std::hypot(fit_.uncertainty_mm, plane_share_mm);
+  std::vector<UncertaintyComponent> budget = {{kStripeNoiseComponent, fit_.uncertainty_mm}};
+  std::string missing;
+  for (const auto& [name, cov, mm] :
+       {std::tuple{kLeftCameraComponent, &options_.left_covariance, calibration.left_mm},
+        std::tuple{kRightCameraComponent, &options_.right_covariance, calibration.right_mm}}) {
+    if (cov->has_value()) {
+      budget.push_back({name, mm});
+    } else {
+      missing += missing.empty() ? name : std::string(" and ") + name;
+    }
+  }
+  if (cameras_used == 1) budget.push_back({kLaserPlaneComponent, plane_share_mm});
+  set_uncertainty(r, std::move(budget));
+  if (!missing.empty()) {
+    r.uncertainty_note = missing +
+                         ": not in the calibration file (no covariance); recalibrate with "
+                         "`stationctl calibrate` to include the calibration's share";
+  }
   r.cameras_used = cameras_used;
   r.major_axis_mm = fit_.major_axis_mm;
   r.n_points = fit_.n_points;

@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "calib/camera.h"
+#include "calib/camera_covariance.h"
 #include "calib/dlt.h"
 #include "calib/laser_plane.h"
 #include "measure/fit.h"
@@ -95,6 +96,11 @@ struct PipelineOptions {
   // with the plane. The result says so (Result::cameras_used 1) and its uncertainty holds the
   // plane's share. Unset: such a profile is invalid, as before.
   std::optional<calib::LaserPlane> laser_plane;
+  // Each camera's calibration covariance (calib::CameraRecord::covariance). With one, a valid
+  // result's budget holds that camera's share (measure/calibration_share.h); without, the share is
+  // left out and Result::uncertainty_note says so.
+  std::optional<calib::CameraCovariance> left_covariance;
+  std::optional<calib::CameraCovariance> right_covariance;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the

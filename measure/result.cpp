@@ -1,10 +1,13 @@
 // Measurement decision and the result's JSON form.
 #include "measure/result.h"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <iterator>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 
@@ -57,6 +60,14 @@ Decision decide(double diameter_mm, const Tolerance& t) {
   if (!t.configured()) return Decision::kPass;
   if (std::abs(diameter_mm - t.nominal_mm) <= t.tolerance_mm) return Decision::kPass;
   return diameter_mm < t.nominal_mm ? Decision::kFailLow : Decision::kFailHigh;
+}
+
+void set_uncertainty(Result& r, std::vector<UncertaintyComponent> budget) {
+  double sum = 0.0;
+  for (const UncertaintyComponent& c : budget) sum += c.mm * c.mm;
+  r.uncertainty_budget = std::move(budget);
+  r.uncertainty_mm = std::sqrt(sum);
+  r.expanded_uncertainty_mm = r.coverage_factor * r.uncertainty_mm;
 }
 
 Result invalid_result(std::string reason) {
@@ -141,6 +152,14 @@ std::string get_string(const nlohmann::json& j, const char* key) {
   return v.get<std::string>();
 }
 
+// Where a component's name stands in the budget: the documented ones in their order, others after.
+int budget_rank(const std::string& name) {
+  const char* known[] = {kStripeNoiseComponent, kLeftCameraComponent, kRightCameraComponent,
+                         kLaserPlaneComponent};
+  const auto it = std::find(std::begin(known), std::end(known), name);
+  return static_cast<int>(it - std::begin(known));
+}
+
 }  // namespace
 
 void to_json(nlohmann::json& j, const Result& r) {
@@ -152,6 +171,10 @@ void to_json(nlohmann::json& j, const Result& r) {
       {"n_points", r.n_points},
       {"n_profiles", r.n_profiles},
       {"cameras_used", r.cameras_used},
+      {"uncertainty_budget", nlohmann::json::object()},
+      {"uncertainty_note", r.uncertainty_note},
+      {"coverage_factor", number(r.coverage_factor)},
+      {"expanded_uncertainty_mm", number(r.expanded_uncertainty_mm)},
       {"rms_fit_mm", number(r.rms_fit_mm)},
       {"arc_deg", number(r.arc_deg)},
       {"decision", std::string(to_string(r.decision))},
@@ -172,6 +195,9 @@ void to_json(nlohmann::json& j, const Result& r) {
         {"fit", r.timings.fit_ms},
         {"total", r.timings.total_ms}}},
   };
+  for (const UncertaintyComponent& c : r.uncertainty_budget) {
+    j["uncertainty_budget"][c.name] = number(c.mm);
+  }
 }
 
 void from_json(const nlohmann::json& j, Result& r) {
@@ -201,6 +227,32 @@ void from_json(const nlohmann::json& j, Result& r) {
     }
     r.cameras_used = c.get<int>();
   }
+  // Optional: results written before the budget had none.
+  r.uncertainty_budget.clear();
+  if (j.contains("uncertainty_budget")) {
+    const auto& b = j.at("uncertainty_budget");
+    if (!b.is_object()) {
+      throw MeasureError(
+          "measurement result: 'uncertainty_budget' must be an object (component name -> mm)");
+    }
+    for (const auto& [name, value] : b.items()) {
+      if (!value.is_null() && !value.is_number()) {
+        throw MeasureError("measurement result: uncertainty_budget '" + name +
+                           "' must be a number (mm) or null");
+      }
+      r.uncertainty_budget.push_back({name, value.is_null() ? Result::kNaN : value.get<double>()});
+    }
+    std::stable_sort(r.uncertainty_budget.begin(), r.uncertainty_budget.end(),
+                     [](const UncertaintyComponent& a, const UncertaintyComponent& b) {
+                       return budget_rank(a.name) < budget_rank(b.name);
+                     });
+  }
+  r.uncertainty_note = j.contains("uncertainty_note") ? get_string(j, "uncertainty_note") : "";
+  r.coverage_factor =
+      j.contains("coverage_factor") ? get_number(j, "coverage_factor") : kCoverageFactor;
+  r.expanded_uncertainty_mm = j.contains("expanded_uncertainty_mm")
+                                  ? get_number(j, "expanded_uncertainty_mm")
+                                  : Result::kNaN;
   r.rms_fit_mm = get_number(j, "rms_fit_mm");
   r.arc_deg = get_number(j, "arc_deg");
   const std::string decision = get_string(j, "decision");

@@ -7,6 +7,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <nlohmann/json_fwd.hpp>
 
@@ -44,14 +45,41 @@ struct StageTimings {
   double stripe_ms = 0.0;
 };
 
+// One component of the uncertainty budget: a source and the diameter's standard uncertainty from
+// it alone, mm. The names (docs/measurement.md, "Uncertainty budget"):
+//   "stripe noise"  the fit's own uncertainty from the scatter of the points (the stripe centres'
+//                   noise through triangulation)
+//   "left camera"   the left camera's calibration covariance, propagated
+//   (measure/calibration_share.h) "right camera"  the right camera's "laser plane"   the calibrated
+//   laser plane's offset and tilt, in one-camera profiles only
+struct UncertaintyComponent {
+  std::string name;
+  double mm = std::numeric_limits<double>::quiet_NaN();
+  bool operator==(const UncertaintyComponent&) const = default;
+};
+inline constexpr const char* kStripeNoiseComponent = "stripe noise";
+inline constexpr const char* kLeftCameraComponent = "left camera";
+inline constexpr const char* kRightCameraComponent = "right camera";
+inline constexpr const char* kLaserPlaneComponent = "laser plane";
+// The coverage factor of the expanded uncertainty: k = 2, about 95% for a normal distribution
+// (GUM, JCGM 100:2008, 6.3.3).
+inline constexpr double kCoverageFactor = 2.0;
+
 struct Result {
   static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   double diameter_mm = kNaN;
-  double uncertainty_mm = kNaN;  // standard uncertainty (1 sigma) of the diameter
-  double major_axis_mm = kNaN;   // of the section ellipse in the laser plane
-  std::string model;             // "ellipse", "circle-axis" or "cylinder"
-  int n_points = 0;              // 3D points in the fit
-  int n_profiles = 0;            // profiles (stereo pairs of frames) fitted together
+  // Standard uncertainty (1 sigma) of the diameter: the quadrature sum of uncertainty_budget.
+  double uncertainty_mm = kNaN;
+  // Its components, in the order above; a source without figures is left out and named in
+  // uncertainty_note (e.g. cameras whose calibration file has no covariance).
+  std::vector<UncertaintyComponent> uncertainty_budget;
+  std::string uncertainty_note;
+  double coverage_factor = kCoverageFactor;
+  double expanded_uncertainty_mm = kNaN;  // coverage_factor x uncertainty_mm
+  double major_axis_mm = kNaN;            // of the section ellipse in the laser plane
+  std::string model;                      // "ellipse", "circle-axis" or "cylinder"
+  int n_points = 0;                       // 3D points in the fit
+  int n_profiles = 0;                     // profiles (stereo pairs of frames) fitted together
   // 2: every profile seen by both cameras; 1 (degraded): a profile seen by one camera only,
   // measured from its rays through the calibrated laser plane (PipelineOptions::laser_plane).
   int cameras_used = 2;
@@ -71,11 +99,17 @@ struct Result {
   bool valid() const { return decision != Decision::kInvalid; }
 };
 
+// Sets uncertainty_budget, uncertainty_mm (their quadrature sum) and expanded_uncertainty_mm
+// (coverage_factor times it).
+void set_uncertainty(Result& result, std::vector<UncertaintyComponent> budget);
+
 // An invalid result: the reason set, every measured number NaN (never one that looks valid).
 Result invalid_result(std::string reason);
 
 // JSON with the keys diameter_mm, uncertainty_mm, major_axis_mm, model, n_points, n_profiles,
-// cameras_used (optional on reading: 2),
+// cameras_used (optional on reading: 2), uncertainty_budget (an object, component name -> mm),
+// uncertainty_note, coverage_factor and expanded_uncertainty_mm (all four optional on reading:
+// results written before them had none),
 // rms_fit_mm, arc_deg, decision, reason, measurement_id, part_id, captured_at, completed_at (ISO
 // 8601 UTC with microseconds), cycle_time_ms, nominal_mm, tolerance_mm and timings_ms. NaN is null.
 // nlohmann's ADL hooks: `nlohmann::json j = result;`, `j.get<Result>()`.

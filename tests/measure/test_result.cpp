@@ -140,6 +140,60 @@ TEST(Json, MalformedInputNamesTheKey) {
   EXPECT_THROW(nlohmann::json::array().get<Result>(), MeasureError);
 }
 
+TEST(Json, UncertaintyBudgetRoundTripsAndIsOptional) {
+  Result r = sample();
+  // A one-camera profile's budget: every component, in the documented order.
+  set_uncertainty(r, {{kStripeNoiseComponent, 0.0030},
+                      {kLeftCameraComponent, 0.0040},
+                      {kRightCameraComponent, 0.0012},
+                      {kLaserPlaneComponent, 0.0090}});
+  const double sum =
+      std::sqrt(0.0030 * 0.0030 + 0.0040 * 0.0040 + 0.0012 * 0.0012 + 0.0090 * 0.0090);
+  EXPECT_NEAR(r.uncertainty_mm, sum, 1e-15);
+  EXPECT_EQ(r.coverage_factor, 2.0);
+  EXPECT_NEAR(r.expanded_uncertainty_mm, 2.0 * sum, 1e-15);
+  r.uncertainty_note = "no covariance in the calibration file";
+  const nlohmann::json j = r;
+  ASSERT_TRUE(j.at("uncertainty_budget").is_object());
+  EXPECT_EQ(j.at("uncertainty_budget").at("left camera"), 0.0040);
+  EXPECT_EQ(j.at("uncertainty_budget").at("laser plane"), 0.0090);
+  EXPECT_EQ(j.at("coverage_factor"), 2.0);
+  EXPECT_EQ(j.at("expanded_uncertainty_mm"), r.expanded_uncertainty_mm);
+  const Result back = nlohmann::json::parse(j.dump()).get<Result>();
+  // JSON objects have no order: the reader puts the components back in the documented one.
+  EXPECT_EQ(back.uncertainty_budget, r.uncertainty_budget);
+  EXPECT_EQ(back.expanded_uncertainty_mm, r.expanded_uncertainty_mm);
+  EXPECT_EQ(back.coverage_factor, r.coverage_factor);
+  EXPECT_EQ(back.uncertainty_note, r.uncertainty_note);
+  // Results written before the budget load without one.
+  nlohmann::json old = j;
+  for (const char* key :
+       {"uncertainty_budget", "uncertainty_note", "coverage_factor", "expanded_uncertainty_mm"}) {
+    old.erase(key);
+  }
+  const Result before = old.get<Result>();
+  EXPECT_TRUE(before.uncertainty_budget.empty());
+  EXPECT_TRUE(std::isnan(before.expanded_uncertainty_mm));
+  EXPECT_EQ(before.uncertainty_mm, r.uncertainty_mm);
+  // A budget that is not an object, or a component that is not a number, is named.
+  nlohmann::json bad = j;
+  bad["uncertainty_budget"] = nlohmann::json::array();
+  EXPECT_THROW(bad.get<Result>(), MeasureError);
+  bad = j;
+  bad["uncertainty_budget"]["left camera"] = "small";
+  try {
+    bad.get<Result>();
+    ADD_FAILURE() << "a string component accepted";
+  } catch (const MeasureError& e) {
+    EXPECT_NE(std::string(e.what()).find("uncertainty_budget 'left camera'"), std::string::npos)
+        << e.what();
+  }
+  // An invalid result has no budget and a null expanded uncertainty.
+  const nlohmann::json invalid = invalid_result("no stripe");
+  EXPECT_TRUE(invalid.at("uncertainty_budget").empty());
+  EXPECT_TRUE(invalid.at("expanded_uncertainty_mm").is_null());
+}
+
 TEST(Timestamps, FormatAndParse) {
   using namespace std::chrono;
   const auto t = system_clock::time_point(microseconds(1714564800000001));
