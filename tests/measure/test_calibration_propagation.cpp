@@ -1,0 +1,132 @@
+// measure::calibration_share on exact synthetic pairs: against the scatter of the diameter over
+// cameras drawn from the covariance, linear in the covariance's scale, zero for a zero
+// covariance, NaN without one.
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <Eigen/Eigenvalues>
+
+#include "calib/paper_rig.h"
+#include "calib/refine.h"
+#include "calib/target.h"
+#include "calib/triangulate.h"
+#include "measure/calibration_share.h"
+#include "measure/cylinder_section.h"
+
+namespace station::measure {
+namespace {
+
+// The paper rig looking at a 101.417 mm cylinder along world Y (the scene of
+// tests/measure/test_pipeline.cpp, sheet not tilted), 140 degrees of lit arc, 300 exact pairs.
+// Each camera's covariance: a calibration on the paper target's 120 points with 0.1 px RMS of
+// noise. Limits: the share within 8% of the RMS diameter error over kDraws cameras drawn from the
+// covariance (the RMS of 1000 normal draws has a relative standard error of 2.2%), and within
+// 2% of twice itself for four times the covariance (steps twice as long: the diameter's
+// curvature in the parameters only). A gradient by small steps in each parameter in turn is no
+// reference here: fx and t_z (and the principal point and the rotation) are correlated to 0.99,
+// so g^T C g is a small difference of large terms that the fit's convergence tolerance upsets.
+constexpr int kDraws = 1000;
+constexpr double kSampledAgreement = 0.08;
+constexpr double kAgreement = 0.02;
+
+struct SyntheticRig {
+  calib::StereoRig rig = calib::paper_rig();
+  std::vector<StripePair> pairs;
+  calib::CameraCovariance cov[2];
+  FitOptions fit;
+
+  SyntheticRig() {
+    const Cylinder cylinder{{60.0, 0.0, 55.0}, Eigen::Vector3d::UnitY(), 0.5 * 101.417};
+    Plane sheet;
+    sheet.point = {60.0, 140.0, 55.0};
+    sheet.normal = Eigen::Vector3d::UnitY();
+    const SectionEllipse section = *cylinder_plane_section(cylinder, sheet);
+    const Eigen::Vector3d cameras = 0.5 * (rig.left.pose.center() + rig.right.pose.center());
+    const double tc = section.parameter_facing(cameras - section.centre);
+    const double half = 70.0 * std::numbers::pi / 180.0;
+    for (int i = 0; i < 300; ++i) {
+      const Eigen::Vector3d X = section.point(tc - half + 2.0 * half * i / 299.0);
+      pairs.push_back({*rig.left.project(X), *rig.right.project(X)});
+    }
+    fit.axis_direction = Eigen::Vector3d::UnitY();
+    std::mt19937_64 rng(9);
+    std::normal_distribution<double> noise(0.0, 0.1 / std::sqrt(2.0));
+    const calib::Point3List world = calib::paper_target().points();
+    for (int k = 0; k < 2; ++k) {
+      const calib::Camera& cam = k == 0 ? rig.left : rig.right;
+      calib::Point2List px;
+      for (const auto& X : world)
+        px.push_back(*cam.project(X) + Eigen::Vector2d(noise(rng), noise(rng)));
+      calib::RefineOptions o;
+      o.model = cam.model;
+      o.terms = calib::default_terms(cam.model);
+      const calib::CameraCalibration c = calib::refine_camera(cam, world, px, o);
+      EXPECT_TRUE(c.covariance_ok);
+      cov[k] = c.covariance;
+    }
+  }
+
+  CalibrationShare share(const std::optional<calib::CameraCovariance>& l,
+                         const std::optional<calib::CameraCovariance>& r) const {
+    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), {}};
+    return calibration_share(rig.left, rig.right, l, r, std::span(&profile, 1),
+                             FitModel::kCircleAxis, fit, TriangulationOptions{});
+  }
+
+  // The standard deviation of the diameter over draws of camera k's parameters from N(0, C)
+  // (C's own eigen-decomposition, unscaled), on the same subsample as calibration_share takes
+  // (every pair here triangulates, so the subsample is pairs[i * 300 / 64]).
+  double sampled(int k, int draws, std::mt19937_64& rng) const {
+    std::vector<StripePair> sub;
+    for (int i = 0; i < kCalibrationSharePairs; ++i) {
+      sub.push_back(pairs[i * pairs.size() / kCalibrationSharePairs]);
+    }
+    const auto diameter = [&](const calib::Camera& l, const calib::Camera& r) {
+      calib::Point3List pts;
+      for (const StripePair& p : sub) {
+        pts.push_back(calib::triangulate(l, r, p.left_px, p.right_px).point);
+      }
+      const calib::Point3List* one = &pts;
+      return fit_profiles(FitModel::kCircleAxis, std::span(one, 1), fit).diameter_mm;
+    };
+    const Eigen::SelfAdjointEigenSolver<calib::CameraCovariance> eigen(cov[k]);
+    const calib::CameraCovariance factor =
+        eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal();
+    const calib::Camera& base = k == 0 ? rig.left : rig.right;
+    const double nominal = diameter(rig.left, rig.right);
+    std::normal_distribution<double> n01;
+    double sum = 0.0;
+    for (int d = 0; d < draws; ++d) {
+      calib::CameraStep z;
+      for (int i = 0; i < calib::kCameraParameterCount; ++i) z[i] = n01(rng);
+      const calib::Camera moved = calib::perturbed(base, factor * z);
+      const double e = (k == 0 ? diameter(moved, rig.right) : diameter(rig.left, moved)) - nominal;
+      sum += e * e;
+    }
+    return std::sqrt(sum / draws);
+  }
+};
+
+TEST(CalibrationShare, MatchesTheScatterOverDrawnCamerasAndScalesWithTheCovariance) {
+  const SyntheticRig s;
+  const CalibrationShare share = s.share(s.cov[0], s.cov[1]);
+  std::mt19937_64 rng(17);
+  const double sampled[2] = {s.sampled(0, kDraws, rng), s.sampled(1, kDraws, rng)};
+  std::printf("left camera %.5f mm (RMS over %d drawn cameras %.5f), right camera %.5f mm (%.5f)\n",
+              share.left_mm, kDraws, sampled[0], share.right_mm, sampled[1]);
+  EXPECT_GT(share.left_mm, 0.0);
+  EXPECT_GT(share.right_mm, 0.0);
+  EXPECT_NEAR(share.left_mm / sampled[0], 1.0, kSampledAgreement);
+  EXPECT_NEAR(share.right_mm / sampled[1], 1.0, kSampledAgreement);
+  const CalibrationShare four = s.share(4.0 * s.cov[0], std::nullopt);
+  EXPECT_NEAR(four.left_mm / (2.0 * share.left_mm), 1.0, kAgreement);
+  EXPECT_TRUE(std::isnan(four.right_mm));  // no covariance: no share
+  const CalibrationShare zero = s.share(calib::CameraCovariance::Zero(), std::nullopt);
+  EXPECT_EQ(zero.left_mm, 0.0);
+}
+
+}  // namespace
+}  // namespace station::measure
