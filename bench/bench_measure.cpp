@@ -17,6 +17,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "calib/paper_rig.h"
+#include "calib/refine.h"
+#include "calib/target.h"
 #include "measure/cylinder_section.h"
 #include "measure/fit.h"
 #include "measure/pairing.h"
@@ -168,6 +170,64 @@ BENCHMARK(BM_MeasurePair)
     ->Args({1, 1, 1})
     ->Unit(benchmark::kMillisecond)
     ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
+// BM_MeasurePair with both cameras' calibration covariances, so that the budget holds their
+// shares (measure/calibration_share.h: up to 2 x 2 x 16 extra fits of kCalibrationSharePairs
+// pairs). The covariances are those of a calibration on the paper target's 120 points with 0.1 px
+// RMS of noise; fit_ms holds the extra time, calib_ms the shares' part of it (total minus the same
+// pipeline's total without covariances, measured alongside).
+void BM_MeasurePairWithCovariance(benchmark::State& state) {
+  const Scene& s = scene();
+  PipelineOptions o = options(0, state.range(0), 1);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.1 / std::sqrt(2.0));
+  for (const calib::Camera* cam : {&s.rig.left, &s.rig.right}) {
+    const calib::Point3List world = calib::paper_target().points();
+    calib::Point2List px;
+    for (const auto& X : world)
+      px.push_back(*cam->project(X) + Eigen::Vector2d(noise(rng), noise(rng)));
+    calib::RefineOptions refine;
+    refine.model = cam->model;
+    refine.terms = calib::default_terms(cam->model);
+    const calib::CameraCalibration c = calib::refine_camera(*cam, world, px, refine);
+    (cam == &s.rig.left ? o.left_covariance : o.right_covariance) = c.covariance;
+  }
+  Pipeline pipeline(o);
+  Pipeline plain(options(0, state.range(0), 1));
+  double total = 0.0, fit = 0.0, plain_total = 0.0;
+  Result r;
+  for (auto _ : state) {
+    r = pipeline.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off);
+    benchmark::DoNotOptimize(r);
+    total += r.timings.total_ms;
+    fit += r.timings.fit_ms;
+    state.PauseTiming();
+    plain_total +=
+        plain.measure_pair(s.rig.left, s.rig.right, s.left, s.right, s.left_off, s.right_off)
+            .timings.total_ms;
+    state.ResumeTiming();
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["fit_ms"] = fit / n;
+  state.counters["total_ms"] = total / n;
+  state.counters["calib_ms"] = (total - plain_total) / n;
+  double left = 0.0, right = 0.0;
+  for (const auto& c : r.uncertainty_budget) {
+    if (c.name == kLeftCameraComponent) left = c.mm;
+    if (c.name == kRightCameraComponent) right = c.mm;
+  }
+  state.counters["left_um"] = 1000.0 * left;
+  state.counters["right_um"] = 1000.0 * right;
+  state.SetLabel(r.model + (r.valid() ? "" : " INVALID: " + r.reason));
+}
+BENCHMARK(BM_MeasurePairWithCovariance)
+    ->ArgNames({"model"})
+    ->Arg(0)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->Repetitions(3)
     ->ReportAggregatesOnly(true);
 
 // The stripe stage alone: both images, laser-off frames subtracted.

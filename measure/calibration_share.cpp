@@ -4,11 +4,53 @@
 #include <algorithm>
 #include <cmath>
 
+#include <optional>
+#include <utility>
+
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 namespace station::measure {
 
 namespace {
+
+// The point of two normalised rays (x, y, 1) by linear least squares on [R | t], as
+// calib::triangulate_linear solves it (paper sec. 3), through the 3x3 normal equations: the
+// perturbed fits triangulate some 2000 points a measurement, and a step moves one camera only,
+// so the other camera's undistortion is kept (it is most of triangulate_linear's time). The share
+// is a difference of diameters, in which the linear and the optimal method's points move alike.
+// nullopt for rays that are (nearly) parallel.
+std::optional<Eigen::Vector3d> intersect(const calib::Camera& left, const Eigen::Vector2d& xl,
+                                         const calib::Camera& right, const Eigen::Vector2d& xr) {
+  Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+  for (const auto& [cam, x] : {std::pair{&left, &xl}, std::pair{&right, &xr}}) {
+    const Eigen::Matrix3d& R = cam->pose.R;
+    const Eigen::Vector3d& t = cam->pose.t;
+    for (int k = 0; k < 2; ++k) {
+      const Eigen::Vector3d a = R.row(k).transpose() - (*x)(k)*R.row(2).transpose();
+      N += a * a.transpose();
+      rhs += a * ((*x)(k)*t(2) - t(k));
+    }
+  }
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(N);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-12 * N.trace())) {
+    return std::nullopt;
+  }
+  return ldlt.solve(rhs);
+}
+
+// Each pair's normalised rays through one camera; false if one does not undistort.
+bool undistort_all(const calib::Camera& cam, const std::vector<StripePair>& pairs, bool left,
+                   std::vector<Eigen::Vector2d>* out) {
+  out->resize(pairs.size());
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    const auto x = cam.undistort(left ? pairs[i].left_px : pairs[i].right_px);
+    if (!x) return false;
+    (*out)[i] = *x;
+  }
+  return true;
+}
 
 // Below this fraction of the largest eigenvalue of the correlation matrix a direction is a fixed
 // parameter (or fy tied to fx), not an uncertainty.
@@ -72,8 +114,27 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
     pairs.push_back(subsample(left, right, p.pairs, triangulation));
   }
   std::vector<calib::Point3List> points(profiles.size());
-  // The diameter with the cameras given; NaN when a point or the fit fails.
-  const auto diameter = [&](const calib::Camera& l, const calib::Camera& r) {
+  // The subsample may hold fewer points than fit.min_points asks of a whole measurement.
+  FitOptions share_fit = fit;
+  int total = 0;
+  for (size_t i = 0; i < profiles.size(); ++i) {
+    total += static_cast<int>(pairs[i].empty() ? profiles[i].fixed_points.size() : pairs[i].size());
+  }
+  share_fit.min_points = std::min(fit.min_points, total);
+  // The nominal cameras' rays of the subsample, per profile.
+  std::vector<std::vector<Eigen::Vector2d>> rays[2];
+  for (int c = 0; c < 2; ++c) {
+    rays[c].resize(profiles.size());
+    for (size_t i = 0; i < profiles.size(); ++i) {
+      if (!undistort_all(c == 0 ? left : right, pairs[i], c == 0, &rays[c][i])) return share;
+    }
+  }
+  std::vector<Eigen::Vector2d> moved_rays;
+  // The diameter with camera `which` (0 left, 1 right) replaced by `moved`; NaN when a point or
+  // the fit fails.
+  const auto diameter = [&](int which, const calib::Camera& moved) {
+    const calib::Camera& l = which == 0 ? moved : left;
+    const calib::Camera& r = which == 1 ? moved : right;
     for (size_t i = 0; i < profiles.size(); ++i) {
       calib::Point3List& out = points[i];
       out.clear();
@@ -81,14 +142,16 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
         out.assign(profiles[i].fixed_points.begin(), profiles[i].fixed_points.end());
         continue;
       }
-      for (const StripePair& p : pairs[i]) {
-        const calib::Triangulated t =
-            calib::triangulate(l, r, p.left_px, p.right_px, triangulation.method);
-        if (!t.valid) return std::nan("");
-        out.push_back(t.point + profiles[i].shift_mm);
+      if (!undistort_all(moved, pairs[i], which == 0, &moved_rays)) return std::nan("");
+      const auto& xl = which == 0 ? moved_rays : rays[0][i];
+      const auto& xr = which == 1 ? moved_rays : rays[1][i];
+      for (size_t k = 0; k < pairs[i].size(); ++k) {
+        const auto X = intersect(l, xl[k], r, xr[k]);
+        if (!X) return std::nan("");
+        out.push_back(*X + profiles[i].shift_mm);
       }
     }
-    const FitResult f = fit_profiles(model, points, fit);
+    const FitResult f = fit_profiles(model, points, share_fit);
     return f.valid ? f.diameter_mm : std::nan("");
   };
   const auto propagate = [&](const calib::CameraCovariance& C, bool is_left) {
@@ -97,10 +160,8 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
     for (int k = 0; k < steps.cols(); ++k) {
       const calib::CameraStep s = steps.col(k);
       const calib::Camera& base = is_left ? left : right;
-      const calib::Camera plus = calib::perturbed(base, s);
-      const calib::Camera minus = calib::perturbed(base, -s);
-      const double d_plus = is_left ? diameter(plus, right) : diameter(left, plus);
-      const double d_minus = is_left ? diameter(minus, right) : diameter(left, minus);
+      const double d_plus = diameter(is_left ? 0 : 1, calib::perturbed(base, s));
+      const double d_minus = diameter(is_left ? 0 : 1, calib::perturbed(base, -s));
       const double d = 0.5 * (d_plus - d_minus);
       sum += d * d;  // NaN stays NaN: a failed fit leaves the share unknown
     }

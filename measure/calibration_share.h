@@ -19,9 +19,10 @@ namespace station::measure {
 
 // Pairs per profile re-triangulated for the share: an evenly spaced subsample of the profile's
 // stereo pairs. The share is a difference of diameters, which the subsample carries as the whole
-// profile would (the points' errors from a camera's parameters are smooth along the stripe); 64
-// keeps the extra fits near 0.1 ms a pair (bench/bench_measure.cpp, BM_MeasurePairWithCovariance).
-constexpr int kCalibrationSharePairs = 64;
+// profile would (the points' errors from a camera's parameters are smooth along the stripe). The
+// extra time a pair is some 60 fits of this many points (bench/bench_measure.cpp,
+// BM_MeasurePairWithCovariance).
+constexpr int kCalibrationSharePairs = 32;
 
 // The diameter's standard uncertainty from each camera's calibration, mm (NaN where a camera has
 // no covariance, or where a perturbed fit failed).
@@ -46,7 +47,8 @@ struct ShareProfile {
 // (C = sum of the steps' outer products), so the variance of the diameter is the sum over k of
 // ((D(+step_k) - D(-step_k)) / 2)^2 (GUM, JCGM 100:2008, 5.1.2 with the sensitivities by finite
 // differences). Each D re-triangulates the subsample's pairs (those that triangulated within
-// triangulation.max_reprojection_px with the nominal cameras) with the stepped camera and refits.
+// triangulation.max_reprojection_px with the nominal cameras) with the stepped camera (linear
+// triangulation) and refits (fit.min_points lowered to the subsample's size).
 // Eigenvalues under 1e-12 of the largest (fixed parameters) are skipped.
 CalibrationShare calibration_share(const calib::Camera& left, const calib::Camera& right,
                                    const std::optional<calib::CameraCovariance>& left_covariance,

@@ -78,7 +78,7 @@ struct SyntheticRig {
 
   // The standard deviation of the diameter over draws of camera k's parameters from N(0, C)
   // (C's own eigen-decomposition, unscaled), on the same subsample as calibration_share takes
-  // (every pair here triangulates, so the subsample is pairs[i * 300 / 64]).
+  // (every pair here triangulates, so the subsample is pairs[i * 300 / kCalibrationSharePairs]).
   double sampled(int k, int draws, std::mt19937_64& rng) const {
     std::vector<StripePair> sub;
     for (int i = 0; i < kCalibrationSharePairs; ++i) {
