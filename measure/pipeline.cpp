@@ -775,7 +775,11 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only
   if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, frames);
   CalibrationShare calibration;
-  if (fit_.valid && (options_.left_covariance || options_.right_covariance)) {
+  // The cameras' shares are propagated through stereo profiles only (measure/calibration_share.h).
+  const int stereo =
+      static_cast<int>(std::count_if(stats_.begin(), stats_.begin() + n,
+                                     [](const PipelineStats& s) { return s.cameras_used == 2; }));
+  if (fit_.valid && stereo > 0 && (options_.left_covariance || options_.right_covariance)) {
     std::vector<ShareProfile> share(n);
     for (int i = 0; i < n; ++i) {
       if (stats_[i].cameras_used == 2) share[i].pairs = pairs_[i];
@@ -803,22 +807,38 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   Result r;
   r.diameter_mm = fit_.diameter_mm;
   std::vector<UncertaintyComponent> budget = {{kStripeNoiseComponent, fit_.uncertainty_mm}};
-  std::string missing;
+  std::string missing, not_propagated;
+  const auto add = [](std::string* list, const char* name) {
+    *list += list->empty() ? name : std::string(" and ") + name;
+  };
   for (const auto& [name, cov, mm] :
        {std::tuple{kLeftCameraComponent, &options_.left_covariance, calibration.left_mm},
         std::tuple{kRightCameraComponent, &options_.right_covariance, calibration.right_mm}}) {
-    if (cov->has_value()) {
-      budget.push_back({name, mm});
+    if (!cov->has_value()) {
+      add(&missing, name);
+    } else if (stereo == 0) {
+      add(&not_propagated, name);
     } else {
-      missing += missing.empty() ? name : std::string(" and ") + name;
+      budget.push_back({name, mm});
     }
   }
   if (cameras_used == 1) budget.push_back({kLaserPlaneComponent, plane_share_mm});
   set_uncertainty(r, std::move(budget));
+  std::vector<std::string> notes;
   if (!missing.empty()) {
-    r.uncertainty_note = missing +
-                         ": not in the calibration file (no covariance); recalibrate with "
-                         "`stationctl calibrate` to include the calibration's share";
+    notes.push_back(missing +
+                    ": not in the calibration file (no covariance); recalibrate with `stationctl "
+                    "calibrate` to include the calibration's share");
+  }
+  if (!not_propagated.empty()) {
+    notes.push_back(not_propagated +
+                    ": not propagated through the laser plane (every profile "
+                    "measured by one camera)");
+  } else if (cameras_used == 1 && stereo > 0 && missing.empty()) {
+    notes.push_back("the cameras' shares are those of the stereo profiles only");
+  }
+  for (const std::string& note : notes) {
+    r.uncertainty_note += (r.uncertainty_note.empty() ? "" : "; ") + note;
   }
   r.cameras_used = cameras_used;
   r.major_axis_mm = fit_.major_axis_mm;

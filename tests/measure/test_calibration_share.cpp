@@ -22,6 +22,7 @@
 
 #include <gtest/gtest.h>
 
+#include "calib/laser_plane.h"
 #include "calib/target.h"
 #include "calib/target_detect.h"
 #include "measure/calibration_share.h"
@@ -163,6 +164,35 @@ TEST_F(CalibrationShareSim, BudgetComponentsArePresentAndSumInQuadrature) {
       r.diameter_mm, component(r, kStripeNoiseComponent), component(r, kLeftCameraComponent),
       component(r, kRightCameraComponent), r.uncertainty_mm, r.expanded_uncertainty_mm,
       r.timings.total_ms, w.timings.total_ms);
+}
+
+TEST_F(CalibrationShareSim, OneCameraProfilesHaveTheLaserPlaneAndNoCameraShare) {
+  // The right camera's view blocked (a black frame), the left camera through the scene's sheet
+  // (the plane y = 120 mm, sim::default_cylinder_scene) with sigmas of 0.005 mm and 0.002 deg.
+  const calib::StereoImageCalibration s = calibrate(0);
+  PipelineOptions o = options(&s.stereo);
+  calib::LaserPlane sheet;
+  sheet.point = {0.0, 120.0, 0.0};
+  sheet.normal = Eigen::Vector3d::UnitY();
+  sheet.sigma_offset_mm = 0.005;
+  sheet.sigma_tilt_deg = {0.002, 0.002};
+  o.laser_plane = sheet;
+  Pipeline p(o);
+  const cv::Mat black = cv::Mat::zeros(part_noisy_on_[1].size(), part_noisy_on_[1].type());
+  const Result r = p.measure_pair(s.stereo.left.camera, s.stereo.right.camera, part_noisy_on_[0],
+                                  black, part_noisy_off_[0], black);
+  ASSERT_TRUE(r.valid()) << r.reason;
+  ASSERT_EQ(r.cameras_used, 1);
+  ASSERT_EQ(r.uncertainty_budget.size(), 2u);
+  EXPECT_EQ(r.uncertainty_budget[0].name, kStripeNoiseComponent);
+  EXPECT_EQ(r.uncertainty_budget[1].name, kLaserPlaneComponent);
+  EXPECT_GT(r.uncertainty_budget[1].mm, 0.0);
+  EXPECT_NEAR(r.uncertainty_mm, std::hypot(r.uncertainty_budget[0].mm, r.uncertainty_budget[1].mm),
+              1e-12);
+  EXPECT_NE(r.uncertainty_note.find("not propagated through the laser plane"), std::string::npos)
+      << r.uncertainty_note;
+  std::printf("[ budget   ] one camera: stripe noise %.4f, laser plane %.4f -> u %.4f mm\n",
+              r.uncertainty_budget[0].mm, r.uncertainty_budget[1].mm, r.uncertainty_mm);
 }
 
 TEST_F(CalibrationShareSim,
