@@ -153,6 +153,15 @@ void validate(const PipelineOptions& o) {
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
+  for (const auto& [name, cov] : {std::pair{"left_covariance", &o.left_covariance},
+                                  std::pair{"right_covariance", &o.right_covariance}}) {
+    if (*cov && !((*cov)->allFinite() && (*cov)->diagonal().minCoeff() >= 0.0)) {
+      throw MeasureError(
+          std::string("pipeline option ") + name +
+          " must be finite with a non-negative diagonal (a camera's calibration "
+          "covariance, calib::CameraRecord::covariance); leave it unset without one");
+    }
+  }
   if (o.travel_direction &&
       !(o.travel_direction->allFinite() && o.travel_direction->norm() > 0.0)) {
     throw MeasureError(

@@ -15,6 +15,8 @@
 #include "calib/triangulate.h"
 #include "measure/calibration_share.h"
 #include "measure/cylinder_section.h"
+#include "measure/error.h"
+#include "measure/pipeline.h"
 
 namespace station::measure {
 namespace {
@@ -126,6 +128,22 @@ TEST(CalibrationShare, MatchesTheScatterOverDrawnCamerasAndScalesWithTheCovarian
   EXPECT_TRUE(std::isnan(four.right_mm));  // no covariance: no share
   const CalibrationShare zero = s.share(calib::CameraCovariance::Zero(), std::nullopt);
   EXPECT_EQ(zero.left_mm, 0.0);
+}
+
+TEST(CalibrationShare, PipelineRefusesACovarianceThatIsNotOne) {
+  PipelineOptions o;
+  o.left_covariance = calib::CameraCovariance::Identity();
+  EXPECT_NO_THROW(validate(o));
+  (*o.left_covariance)(3, 3) = std::nan("");
+  try {
+    validate(o);
+    ADD_FAILURE() << "a NaN covariance accepted";
+  } catch (const MeasureError& e) {
+    EXPECT_NE(std::string(e.what()).find("left_covariance"), std::string::npos) << e.what();
+  }
+  o.left_covariance.reset();
+  o.right_covariance = -calib::CameraCovariance::Identity();
+  EXPECT_THROW(validate(o), MeasureError);
 }
 
 }  // namespace
