@@ -20,6 +20,7 @@
 
 #include <Eigen/Geometry>
 
+#include "measure/calibration_share.h"
 #include "measure/error.h"
 #include "measure/plane.h"
 #include "measure/stripe_extractor.h"
@@ -153,6 +154,15 @@ void validate(const PipelineOptions& o) {
   validate(o.tilt_bias);
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
+  }
+  for (const auto& [name, cov] : {std::pair{"left_covariance", &o.left_covariance},
+                                  std::pair{"right_covariance", &o.right_covariance}}) {
+    if (*cov && !((*cov)->allFinite() && (*cov)->diagonal().minCoeff() >= 0.0)) {
+      throw MeasureError(
+          std::string("pipeline option ") + name +
+          " must be finite with a non-negative diagonal (a camera's calibration "
+          "covariance, calib::CameraRecord::covariance); leave it unset without one");
+    }
   }
   if (o.travel_direction &&
       !(o.travel_direction->allFinite() && o.travel_direction->norm() > 0.0)) {
@@ -841,6 +851,24 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);
   double plane_share_mm = 0.0;  // the laser plane's share of the uncertainty, one camera only
   if (cameras_used == 1 && fit_.valid) plane_share_mm = laser_plane_share(left, right, frames);
+  CalibrationShare calibration;
+  // The cameras' shares are propagated through stereo profiles only (measure/calibration_share.h).
+  const int stereo =
+      static_cast<int>(std::count_if(stats_.begin(), stats_.begin() + n,
+                                     [](const PipelineStats& s) { return s.cameras_used == 2; }));
+  if (fit_.valid && stereo > 0 && (options_.left_covariance || options_.right_covariance)) {
+    std::vector<ShareProfile> share(n);
+    for (int i = 0; i < n; ++i) {
+      if (stats_[i].cameras_used == 2) share[i].pairs = pairs_[i];
+      share[i].fixed_points = points_[i];
+      if (options_.travel_direction) {
+        share[i].shift_mm = -frames[i].travel_mm * options_.travel_direction->normalized();
+      }
+    }
+    calibration =
+        calibration_share(left, right, options_.left_covariance, options_.right_covariance, share,
+                          options_.model, options_.fit, options_.triangulation);
+  }
   timings_.fit_ms = ms_since(t);
 
   std::string doubt = fit_.valid ? judge(n, fit_.diameter_mm) : fit_.reason;
@@ -855,7 +883,40 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   }
   Result r;
   r.diameter_mm = fit_.diameter_mm;
-  r.uncertainty_mm = std::hypot(fit_.uncertainty_mm, plane_share_mm);
+  std::vector<UncertaintyComponent> budget = {{kStripeNoiseComponent, fit_.uncertainty_mm}};
+  std::string missing, not_propagated;
+  const auto add = [](std::string* list, const char* name) {
+    *list += list->empty() ? name : std::string(" and ") + name;
+  };
+  for (const auto& [name, cov, mm] :
+       {std::tuple{kLeftCameraComponent, &options_.left_covariance, calibration.left_mm},
+        std::tuple{kRightCameraComponent, &options_.right_covariance, calibration.right_mm}}) {
+    if (!cov->has_value()) {
+      add(&missing, name);
+    } else if (stereo == 0) {
+      add(&not_propagated, name);
+    } else {
+      budget.push_back({name, mm});
+    }
+  }
+  if (cameras_used == 1) budget.push_back({kLaserPlaneComponent, plane_share_mm});
+  set_uncertainty(r, std::move(budget));
+  std::vector<std::string> notes;
+  if (!missing.empty()) {
+    notes.push_back(missing +
+                    ": not in the calibration file (no covariance); recalibrate with `stationctl "
+                    "calibrate` to include the calibration's share");
+  }
+  if (!not_propagated.empty()) {
+    notes.push_back(not_propagated +
+                    ": not propagated through the laser plane (every profile "
+                    "measured by one camera)");
+  } else if (cameras_used == 1 && stereo > 0 && missing.empty()) {
+    notes.push_back("the cameras' shares are those of the stereo profiles only");
+  }
+  for (const std::string& note : notes) {
+    r.uncertainty_note += (r.uncertainty_note.empty() ? "" : "; ") + note;
+  }
   r.cameras_used = cameras_used;
   r.major_axis_mm = fit_.major_axis_mm;
   r.n_points = fit_.n_points;

@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "calib/camera.h"
+#include "calib/camera_covariance.h"
 #include "calib/dlt.h"
 #include "calib/laser_plane.h"
 #include "measure/fit.h"
@@ -106,6 +107,11 @@ struct PipelineOptions {
   // stereo point from a first fit's surface and taken off before the fit is made again; off
   // without laser_plane, and for one-camera profiles (their points are on the plane already).
   TiltBiasOptions tilt_bias;
+  // Each camera's calibration covariance (calib::CameraRecord::covariance). With one, a valid
+  // result's budget holds that camera's share (measure/calibration_share.h); without, the share is
+  // left out and Result::uncertainty_note says so.
+  std::optional<calib::CameraCovariance> left_covariance;
+  std::optional<calib::CameraCovariance> right_covariance;
 };
 
 // Throws MeasureError naming the field for an option out of range, and for a model without the
