@@ -20,7 +20,9 @@ namespace station::daemon {
 
 namespace {
 
-// Schema 2 adds cameras_used (2: stereo; 1: one camera through the laser plane, degraded).
+// Schema 2 adds cameras_used (2: stereo; 1: one camera through the laser plane, degraded) and
+// uncertainty_json (the uncertainty budget, its note and the coverage factor; see
+// uncertainty_json() below).
 constexpr int kSchemaVersion = 2;
 constexpr int kBusyTimeoutMs = 5000;  // a reader's snapshot never makes the writer fail
 // Bounds the -wal file that checkpoints leave behind; the data is in the main file by then.
@@ -31,7 +33,8 @@ constexpr const char* kChanged =
     "; the file was changed by another program, move it away or set results.database to another "
     "file";
 
-// The columns of schema 1, in the order the SELECTs below read them; schema 2 adds cameras_used.
+// The columns of schema 1, in the order the SELECTs below read them; schema 2 adds cameras_used
+// and uncertainty_json.
 constexpr const char* kColumnsOfSchema1 =
     "measurement_id, part_id, captured_at, captured_at_us, completed_at, diameter_mm, "
     "uncertainty_mm, major_axis_mm, model, n_points, n_profiles, rms_fit_mm, arc_deg, decision, "
@@ -39,12 +42,15 @@ constexpr const char* kColumnsOfSchema1 =
 
 // The columns to read from a file of this schema: those it lacks read as their default.
 std::string columns(int version) {
-  return std::string(kColumnsOfSchema1) + (version >= 2 ? ", cameras_used" : ", 2 AS cameras_used");
+  return std::string(kColumnsOfSchema1) + (version >= 2
+                                               ? ", cameras_used, uncertainty_json"
+                                               : ", 2 AS cameras_used, '{}' AS uncertainty_json");
 }
 
 // From schema 1 to 2, in one transaction with the version.
 constexpr const char* kMigrate1To2Sql =
     "ALTER TABLE results ADD COLUMN cameras_used INTEGER NOT NULL DEFAULT 2;"
+    "ALTER TABLE results ADD COLUMN uncertainty_json TEXT NOT NULL DEFAULT '{}';"
     "PRAGMA user_version = 2;";
 
 constexpr const char* kSchemaSql =
@@ -69,7 +75,8 @@ constexpr const char* kSchemaSql =
     " tolerance_mm REAL,"
     " timings_json TEXT NOT NULL,"
     " calibration_created TEXT NOT NULL,"
-    " cameras_used INTEGER NOT NULL DEFAULT 2);"
+    " cameras_used INTEGER NOT NULL DEFAULT 2,"
+    " uncertainty_json TEXT NOT NULL DEFAULT '{}');"
     "CREATE INDEX results_captured_at_us ON results (captured_at_us);"
     "CREATE INDEX results_part_id ON results (part_id);"
     "PRAGMA user_version = 2;";
@@ -178,6 +185,20 @@ std::chrono::microseconds floor_us(std::chrono::system_clock::time_point t) {
 
 nlohmann::json number_or_null(double v) {
   return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v);
+}
+
+// The uncertainty's budget in its order, its note and the coverage factor:
+// {"budget": [["stripe noise", 0.0276], ["left camera", 0.0022], ...], "note": "",
+//  "coverage_factor": 2}. The expanded uncertainty is coverage_factor x uncertainty_mm.
+std::string uncertainty_json(const measure::Result& r) {
+  nlohmann::json budget = nlohmann::json::array();
+  for (const measure::UncertaintyComponent& c : r.uncertainty_budget) {
+    budget.push_back({c.name, number_or_null(c.mm)});
+  }
+  const nlohmann::json j = {{"budget", budget},
+                            {"note", r.uncertainty_note},
+                            {"coverage_factor", number_or_null(r.coverage_factor)}};
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
 std::string timings_json(const measure::StageTimings& t) {
@@ -453,7 +474,7 @@ void ResultStore::append(const measure::Result& r, const std::string& calibratio
                          ":completed_at, :diameter_mm, :uncertainty_mm, :major_axis_mm, :model, "
                          ":n_points, :n_profiles, :rms_fit_mm, :arc_deg, :decision, :reason, "
                          ":cycle_time_ms, :nominal_mm, :tolerance_mm, :timings_json, "
-                         ":calibration_created, :cameras_used)",
+                         ":calibration_created, :cameras_used, :uncertainty_json)",
                      path_);
     sqlite3_stmt* s = insert.get();
     bind_int(s, ":measurement_id", static_cast<long long>(r.measurement_id));
@@ -477,6 +498,7 @@ void ResultStore::append(const measure::Result& r, const std::string& calibratio
     bind_text(s, ":timings_json", timings_json(r.timings));
     bind_text(s, ":calibration_created", calibration_created);
     bind_int(s, ":cameras_used", r.cameras_used);
+    bind_text(s, ":uncertainty_json", uncertainty_json(r));
     rc = sqlite3_step(s);
     if (rc != SQLITE_DONE) throw StoreError(what + error_text(db_) + "; " + hint(rc));
 
@@ -584,6 +606,37 @@ StoredResult read_row(sqlite3_stmt* s, const std::string& path) {
     throw StoreError(row + "cameras_used " + std::to_string(cameras) + " is not 1 or 2" + kChanged);
   }
   r.cameras_used = static_cast<int>(cameras);
+
+  // Schema 1's rows read '{}': no budget, the coverage factor's default.
+  const nlohmann::json u = nlohmann::json::parse(column_text(s, 21), nullptr, false);
+  if (!u.is_object()) throw StoreError(row + "uncertainty_json is not a JSON object" + kChanged);
+  auto number = [&](const nlohmann::json& v, const std::string& what) {
+    if (v.is_null()) return std::numeric_limits<double>::quiet_NaN();
+    if (!v.is_number())
+      throw StoreError(row + "uncertainty_json " + what + " is not a number" + kChanged);
+    return v.get<double>();
+  };
+  r.uncertainty_budget.clear();
+  if (const auto b = u.find("budget"); b != u.end()) {
+    if (!b->is_array())
+      throw StoreError(row + "uncertainty_json budget is not an array" + kChanged);
+    for (const nlohmann::json& c : *b) {
+      if (!c.is_array() || c.size() != 2 || !c[0].is_string()) {
+        throw StoreError(row + "uncertainty_json budget holds an item that is not [name, mm]" +
+                         kChanged);
+      }
+      r.uncertainty_budget.push_back(
+          {c[0].get<std::string>(), number(c[1], c[0].get<std::string>())});
+    }
+  }
+  if (const auto n = u.find("note"); n != u.end()) {
+    if (!n->is_string()) throw StoreError(row + "uncertainty_json note is not a string" + kChanged);
+    r.uncertainty_note = n->get<std::string>();
+  }
+  if (const auto k = u.find("coverage_factor"); k != u.end()) {
+    r.coverage_factor = number(*k, "coverage_factor");
+  }
+  r.expanded_uncertainty_mm = r.coverage_factor * r.uncertainty_mm;
   return stored;
 }
 

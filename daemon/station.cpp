@@ -154,9 +154,11 @@ int Station::run() {
                              ", control socket " + config_.control.socket + ", results " +
                              store_.path() + " (last id " + std::to_string(last_id_) + ")");
   if (store_.migrated_from() > 0) {
-    log(Priority::kNotice, "results " + store_.path() + " migrated from schema " +
-                               std::to_string(store_.migrated_from()) +
-                               " to 2 (column cameras_used added; every earlier result stereo)");
+    log(Priority::kNotice,
+        "results " + store_.path() + " migrated from schema " +
+            std::to_string(store_.migrated_from()) +
+            " to 2 (columns cameras_used and uncertainty_json added; every earlier "
+            "result stereo, without a budget)");
   }
   if (config_.measure.free_run_interval_ms > 0) {
     next_free_run_ = Clock::now() + std::chrono::microseconds(static_cast<std::int64_t>(

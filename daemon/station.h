@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "calib/camera.h"
+#include "calib/camera_covariance.h"
 #include "calib/laser_plane.h"
 #include "calib/world_frame.h"
 #include "daemon/config.h"
@@ -40,6 +41,8 @@ struct MeasureCalibration {
   calib::WorldFrame frame;
   // The laser sheet's plane, when the file has one (stationctl calibrate --laser).
   std::optional<calib::LaserPlane> laser_plane;
+  // The cameras' covariances, when the file has them: their shares of the uncertainty budget.
+  std::optional<calib::CameraCovariance> left_covariance, right_covariance;
 };
 
 std::string_view to_string(StationState state);  // "starting", "not-calibrated", ...

@@ -168,10 +168,22 @@ void Station::load_calibration_file() {
         right = r->camera;
         extra.frame = data.world_frame;
         extra.laser_plane = data.laser_plane;
+        extra.left_covariance = l->covariance;
+        extra.right_covariance = r->covariance;
         created = data.created;
       }
     } catch (const std::exception& e) {
       problem = e.what();  // The loader's message says what to do.
+    }
+  }
+  if (problem.empty()) {
+    try {
+      detail::pipeline_options(config_.measure, config_.cameras, extra);  // what it refuses
+    } catch (const std::exception& e) {
+      problem = path + ": " + e.what() + "; recalibrate with stationctl calibrate";
+      left.reset();
+      right.reset();
+      extra = {};
     }
   }
   {
@@ -181,19 +193,16 @@ void Station::load_calibration_file() {
     calibration_created_ = created;
     calibration_problem_ = problem;
   }
-  // The configured axis is in the user's frame; a mirrored calibration needs it mirrored too.
-  // With measure.one_camera the pipeline holds the calibration's laser plane, whatever it is now.
-  const calib::WorldFrame& frame = extra.frame;
-  const MeasureCalibration& was = measure_calibration_;
-  const bool frame_changed =
-      frame.handedness != was.frame.handedness || frame.mirrored_axis != was.frame.mirrored_axis;
+  // The pipeline holds what it takes from the file (the frame the configured axis is mirrored
+  // into, the laser plane, the covariances): made again for each file loaded.
   measure_calibration_ = extra;
-  if ((frame_changed && config_.measure.axis) || config_.measure.one_camera) {
-    apply_measure_config();
-  }
+  apply_measure_config();
   if (problem.empty()) {
-    log(Priority::kInfo, "calibration " + path + " (created " + created + ")" +
-                             (extra.laser_plane ? ", with the laser plane" : ""));
+    log(Priority::kInfo,
+        "calibration " + path + " (created " + created + ")" +
+            (extra.laser_plane ? ", with the laser plane" : "") +
+            (extra.left_covariance && extra.right_covariance ? ", with the cameras' covariances"
+                                                             : ""));
     if (config_.measure.one_camera && !extra.laser_plane) {
       log(Priority::kWarning,
           "measure.one_camera is on but " + path +

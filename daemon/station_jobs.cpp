@@ -59,6 +59,9 @@ measure::PipelineOptions pipeline_options(const MeasureConfig& m, const CamerasC
   // measure.one_camera allows.
   o.laser_plane = calibration.laser_plane;
   o.one_camera = m.one_camera;
+  // The cameras' shares of the uncertainty budget, when the file has their covariances.
+  o.left_covariance = calibration.left_covariance;
+  o.right_covariance = calibration.right_covariance;
   measure::validate(o);
   return o;
 }

@@ -65,6 +65,11 @@ Result sample(std::uint64_t id, const std::string& part = "") {
   r.tolerance_mm = 0.05;
   r.timings = {10.0 + k, 11.0 + k, 12.0 + k, 13.0 + k, 14.0 + k, 60.0 + k, 21.0 + k};
   r.cameras_used = id % 5 == 0 ? 1 : 2;
+  measure::set_uncertainty(r,
+                           {{measure::kStripeNoiseComponent, 0.002 + 1e-6 * k},
+                            {measure::kLeftCameraComponent, 0.0003 + 1e-7 * k},
+                            {measure::kRightCameraComponent, id % 7 == 0 ? Result::kNaN : 0.0004}});
+  r.uncertainty_note = id % 2 ? "" : "note " + std::to_string(id);
   return r;
 }
 
@@ -104,6 +109,14 @@ void expect_same(const Result& want, const Result& got) {
   expect_same_number(want.timings.fit_ms, got.timings.fit_ms, "fit_ms");
   expect_same_number(want.timings.total_ms, got.timings.total_ms, "total_ms");
   EXPECT_EQ(want.cameras_used, got.cameras_used);
+  ASSERT_EQ(want.uncertainty_budget.size(), got.uncertainty_budget.size());
+  for (size_t i = 0; i < want.uncertainty_budget.size(); ++i) {
+    EXPECT_EQ(want.uncertainty_budget[i].name, got.uncertainty_budget[i].name);
+    expect_same_number(want.uncertainty_budget[i].mm, got.uncertainty_budget[i].mm, "budget");
+  }
+  EXPECT_EQ(want.uncertainty_note, got.uncertainty_note);
+  EXPECT_EQ(want.coverage_factor, got.coverage_factor);
+  expect_same_number(want.expanded_uncertainty_mm, got.expanded_uncertainty_mm, "expanded");
 }
 
 std::vector<std::uint64_t> ids(const std::vector<StoredResult>& results) {
@@ -431,6 +444,9 @@ TEST_F(ResultStoreTest, ASchemaOneFileIsReadAsItIsAndMigratedByTheWriter) {
     EXPECT_EQ(rows[0].result.measurement_id, 7u);
     EXPECT_EQ(rows[0].result.diameter_mm, 20.007);
     EXPECT_EQ(rows[0].result.cameras_used, 2);
+    EXPECT_TRUE(rows[0].result.uncertainty_budget.empty());
+    EXPECT_EQ(rows[0].result.coverage_factor, 2.0);
+    EXPECT_EQ(rows[0].result.expanded_uncertainty_mm, 2.0 * 0.002007);
     EXPECT_EQ(rows[0].result.timings.total_ms, 28.0);
     EXPECT_EQ(rows[0].calibration_created, "2026-12-01T08:00:00Z");
     EXPECT_EQ(reader.migrated_from(), 0);
@@ -474,8 +490,8 @@ TEST_F(ResultStoreTest, AReaderOpenedBeforeTheMigrationReadsTheNewColumn) {
   EXPECT_EQ(rows[1].result.cameras_used, 1);
 }
 
-// A cameras_used that another program wrote is named, not taken.
-TEST_F(ResultStoreTest, ACamerasUsedOtherThanOneOrTwoIsNamed) {
+// A cameras_used or an uncertainty_json that another program wrote is named, not taken.
+TEST_F(ResultStoreTest, ACamerasUsedOrUncertaintyJsonOfAnotherProgramIsNamed) {
   const std::string path = db();
   {
     ResultStore store(path);
@@ -488,6 +504,23 @@ TEST_F(ResultStoreTest, ACamerasUsedOtherThanOneOrTwoIsNamed) {
     FAIL() << "cameras_used 3 was read";
   } catch (const StoreError& e) {
     EXPECT_THAT(e.what(), HasSubstr("result 1: cameras_used 3 is not 1 or 2"));
+  }
+  // So is an uncertainty_json that is not the store's.
+  const std::pair<const char*, const char*> bad[] = {
+      {"'[1]'", "uncertainty_json is not a JSON object"},
+      {"'{\"budget\": 3}'", "uncertainty_json budget is not an array"},
+      {"'{\"budget\": [[\"a\"]]}'", "budget holds an item that is not [name, mm]"},
+      {"'{\"budget\": [[\"a\", \"x\"]]}'", "uncertainty_json a is not a number"},
+      {"'{\"note\": 1}'", "uncertainty_json note is not a string"}};
+  for (const auto& [json_text, message] : bad) {
+    RawDb(path).exec(std::string("UPDATE results SET cameras_used = 2, uncertainty_json = ") +
+                     json_text);
+    try {
+      store.query({});
+      ADD_FAILURE() << json_text << " was read";
+    } catch (const StoreError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(message)) << json_text;
+    }
   }
 }
 

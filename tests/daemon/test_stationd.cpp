@@ -1,6 +1,7 @@
 // stationd end to end on the sim backend, driven by independent clients: the PLC handshake in
 // Python (pymodbus), mbpoll over Modbus TCP and RTU, stationctl's history, snapshot and status.
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <map>
 #include <set>
@@ -131,6 +132,31 @@ TEST(Stationd, MbpollReadsTheResultBlockAndWritesOnlyTheControlBlock) {
   ASSERT_EQ(m.status, 0) << describe(m);
   const json result = json::parse(m.out);
   ASSERT_EQ(result["measurement_id"], 1) << m.out;
+  // The online calibration keeps both cameras' covariances in the file, so the result's budget
+  // holds their shares beside the stripe noise, and the store keeps the budget.
+  const json& budget = result["uncertainty_budget"];
+  ASSERT_TRUE(budget.is_object()) << m.out;
+  double sum2 = 0.0;
+  for (const char* component : {"stripe noise", "left camera", "right camera"}) {
+    ASSERT_TRUE(budget.contains(component) && budget[component].is_number())
+        << component << ": " << m.out;
+    const double mm = budget[component].get<double>();
+    EXPECT_GT(mm, 0.0) << component;
+    sum2 += mm * mm;
+  }
+  const double u = result["uncertainty_mm"].get<double>();
+  EXPECT_NEAR(std::sqrt(sum2), u, 1e-9);
+  EXPECT_EQ(result["coverage_factor"], 2.0);
+  EXPECT_NEAR(result["expanded_uncertainty_mm"].get<double>(), 2.0 * u, 1e-12);
+  std::printf(
+      "[ figures  ] budget on the sim station: stripe noise %.4f, left camera %.4f, right "
+      "camera %.4f mm; u %.4f, U (k = 2) %.4f mm\n",
+      budget["stripe noise"].get<double>(), budget["left camera"].get<double>(),
+      budget["right camera"].get<double>(), u, result["expanded_uncertainty_mm"].get<double>());
+  const json stored = s.history_json();
+  ASSERT_EQ(stored.size(), 1u);
+  EXPECT_EQ(stored[0]["uncertainty_budget"], budget);
+  EXPECT_EQ(stored[0]["expanded_uncertainty_mm"], result["expanded_uncertainty_mm"]);
 
   const std::string tcp = "mbpoll -m tcp -p " + std::to_string(s.port()) + " -a 1 -1 -o 5 ";
   // Holding registers, 1-based references 101..118 (protocol addresses 100..117).
