@@ -47,11 +47,11 @@ struct StageTimings {
 
 // One component of the uncertainty budget: a source and the diameter's standard uncertainty from
 // it alone, mm. The names (docs/measurement.md, "Uncertainty budget"):
-//   "stripe noise"  the fit's own uncertainty from the scatter of the points (the stripe centres'
-//                   noise through triangulation)
-//   "left camera"   the left camera's calibration covariance, propagated
-//   (measure/calibration_share.h) "right camera"  the right camera's "laser plane"   the calibrated
-//   laser plane's offset and tilt, in one-camera profiles only
+// - "stripe noise": the fit's own uncertainty from the scatter of the points (the stripe
+//   centres' noise through triangulation);
+// - "left camera", "right camera": that camera's calibration covariance, propagated
+//   (measure/calibration_share.h);
+// - "laser plane": the calibrated laser plane's offset and tilt, in one-camera profiles only.
 struct UncertaintyComponent {
   std::string name;
   double mm = std::numeric_limits<double>::quiet_NaN();
