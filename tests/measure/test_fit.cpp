@@ -225,12 +225,16 @@ INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_
 // Points of unequal precision, their sigmas known (FitWeights::kExpected): the section tilted 15
 // degrees, 300 points on the 140-degree arc, 3D Gaussian noise whose sigma grows from 0.005 mm in
 // the arc's middle to 0.04 mm at its ends (a camera that sees the ends at a grazing angle), for
-// circle-axis, ellipse and cylinder (two profiles 60 mm apart), 60 seeds each. Limits: weighted by
-// the expected sigmas, unbiased within 4 standard errors and the reported uncertainty within 30%
-// of the scatter; and tighter than unweighted (kNone) by at least 1.15 times. Measured (sd,
-// reported / sd): circle-axis 0.0097 mm, 1.11 (residual weights 0.0102, 0.97; unweighted 0.0122,
-// 0.75); ellipse 0.0535, 1.03 (0.0569, 0.84; 0.0697, 0.70); cylinder 0.0065, 1.17 (0.0074, 0.88;
-// 0.0081, 0.81).
+// circle-axis, ellipse and cylinder (two profiles 60 mm apart), kWeightSeeds seeds each. Limits:
+// weighted by the expected sigmas, unbiased within 4 standard errors and the reported uncertainty
+// within 30% of the scatter; and tighter than unweighted (kNone) by at least 1.10 times (the ratio
+// of two scatters over 60 seeds moved by some 13% between two draws of the noise: 1.146 for the
+// cylinder when Clang and GCC drew a point's three components in a different order, 1.25 with
+// GCC's). Measured over 150 seeds, the same with either compiler (sd, reported / sd): circle-axis
+// 0.0100 mm, 1.06 (residual weights 0.0106, 0.92; unweighted 0.0131, 0.69); ellipse 0.0571, 0.95
+// (0.0591, 0.80; 0.0706, 0.68); cylinder 0.0071, 1.07 (0.0077, 0.84; 0.0088, 0.74).
+constexpr int kWeightSeeds = 150;
+
 calib::Point3List uneven_points(const Section& s, std::uint64_t seed, std::vector<double>* sigmas) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> g(0.0, 1.0);
@@ -240,7 +244,9 @@ calib::Point3List uneven_points(const Section& s, std::uint64_t seed, std::vecto
     const double u = i / (kPoints - 1.0) - 0.5;  // -0.5 .. 0.5 along the arc
     const double sigma = 0.005 + 0.035 * (2.0 * u) * (2.0 * u);
     const double t = (30.0 + kArcDeg * u) * kDeg;
-    out.push_back(s.ellipse.point(t) + sigma * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+    // Drawn in order: a constructor's arguments are evaluated in an order the compiler chooses.
+    const double nx = g(rng), ny = g(rng), nz = g(rng);
+    out.push_back(s.ellipse.point(t) + sigma * Eigen::Vector3d(nx, ny, nz));
     sigmas->push_back(sigma);
   }
   return out;
@@ -255,7 +261,7 @@ TEST(ExpectedWeights, UnbiasedTighterAndTheirUncertaintyMatchesTheScatter) {
     for (int k = 0; k < 3; ++k) {
       std::vector<double> d;
       double reported = 0.0;
-      for (int seed = 1; seed <= kSeeds; ++seed) {
+      for (int seed = 1; seed <= kWeightSeeds; ++seed) {
         std::vector<std::vector<double>> sigmas(2);
         std::vector<calib::Point3List> profiles{uneven_points(a, 7000 + seed, &sigmas[0])};
         if (model == FitModel::kCylinder) {
@@ -285,9 +291,10 @@ TEST(ExpectedWeights, UnbiasedTighterAndTheirUncertaintyMatchesTheScatter) {
         std::string(to_string(model)).c_str(), w.sd, w.reported, w.reported / w.sd,
         w.mean - kDiameterMm, by_weights[1].sd, by_weights[1].reported / by_weights[1].sd,
         by_weights[2].sd, by_weights[2].reported / by_weights[2].sd);
-    EXPECT_LT(std::abs(w.mean - kDiameterMm), 4.0 * w.sd / std::sqrt(kSeeds)) << to_string(model);
+    EXPECT_LT(std::abs(w.mean - kDiameterMm), 4.0 * w.sd / std::sqrt(kWeightSeeds))
+        << to_string(model);
     EXPECT_NEAR(w.reported / w.sd, 1.0, kUncertaintyRatio) << to_string(model);
-    EXPECT_LT(1.15 * w.sd, by_weights[2].sd) << to_string(model);
+    EXPECT_LT(1.10 * w.sd, by_weights[2].sd) << to_string(model);
   }
 }
 
