@@ -147,8 +147,8 @@ ParameterStd MakeStd(double scale) {
 CalibrationData PaperRigData() {
   const StereoRig rig = paper_rig();
   CalibrationData d;
-  CameraRecord left{rig.left, MakeStd(1.0), 0.1234567890123, 120};
-  CameraRecord right{rig.right, MakeStd(1.7), 0.2345678901234, 118};
+  CameraRecord left{rig.left, MakeStd(1.0), 0.1234567890123, 120, std::nullopt};
+  CameraRecord right{rig.right, MakeStd(1.7), 0.2345678901234, 118, std::nullopt};
   right.std.cy = kNaN;  // a standard deviation that could not be computed
   d.cameras = {left, right};
   d.rig = rig_geometry(rig.left, rig.right);
@@ -175,7 +175,7 @@ CalibrationData BrownSingleData(double skew = 1.25) {
   CalibrationData d;
   ParameterStd s = MakeStd(0.5);
   s.dist = {1e-3, 2e-3, 3e-5, 4e-5, 5e-3};
-  d.cameras = {CameraRecord{BrownCamera(skew), s, 0.3141592653589793, 96}};
+  d.cameras = {CameraRecord{BrownCamera(skew), s, 0.3141592653589793, 96, std::nullopt}};
   d.target_id = "bench-corners";
   return d;
 }
