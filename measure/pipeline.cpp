@@ -678,10 +678,7 @@ void Pipeline::take_off_tilt_bias(const calib::Camera& left, const calib::Camera
     stats_[i].tilt_bias = TiltBiasStats{};
     if (stats_[i].cameras_used != 2) continue;
     // The points and the part where the cameras saw them, when run() moved them along the travel.
-    const Eigen::Vector3d to_world =
-        options_.travel_direction
-            ? Eigen::Vector3d(frames[i].travel_mm * options_.travel_direction->normalized())
-            : Eigen::Vector3d::Zero();
+    const Eigen::Vector3d to_world = -travel_shift(frames[i].travel_mm);
     PartCylinder seen = *part;
     seen.axis_point += to_world;
     stats_[i].tilt_bias = correct_tilt_bias(*options_.laser_plane, options_.tilt_bias, seen, left,
@@ -691,8 +688,13 @@ void Pipeline::take_off_tilt_bias(const calib::Camera& left, const calib::Camera
                       fit_options(n));
 }
 
+Eigen::Vector3d Pipeline::travel_shift(double travel_mm) const {
+  if (!options_.travel_direction) return Eigen::Vector3d::Zero();
+  return -travel_mm * options_.travel_direction->normalized();
+}
+
 void Pipeline::move_along_travel(int i, double travel_mm) {
-  const Eigen::Vector3d shift = -travel_mm * options_.travel_direction->normalized();
+  const Eigen::Vector3d shift = travel_shift(travel_mm);
   for (Eigen::Vector3d& p : points_[i]) p += shift;
 }
 
@@ -861,9 +863,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
     for (int i = 0; i < n; ++i) {
       if (stats_[i].cameras_used == 2) share[i].pairs = pairs_[i];
       share[i].fixed_points = points_[i];
-      if (options_.travel_direction) {
-        share[i].shift_mm = -frames[i].travel_mm * options_.travel_direction->normalized();
-      }
+      share[i].shift_mm = travel_shift(frames[i].travel_mm);
     }
     calibration =
         calibration_share(left, right, options_.left_covariance, options_.right_covariance, share,

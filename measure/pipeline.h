@@ -267,6 +267,9 @@ class Pipeline {
   // The tilt-bias correction of the stereo profiles' points from the first fit, and the fit again.
   void take_off_tilt_bias(const calib::Camera& left, const calib::Camera& right,
                           std::span<const StereoFrames> frames);
+  // What moves a profile taken travel_mm along the travel back into the part's frame: minus
+  // travel_mm along PipelineOptions::travel_direction (zero without one).
+  Eigen::Vector3d travel_shift(double travel_mm) const;
   // Moves profile i's points back along PipelineOptions::travel_direction by travel_mm.
   void move_along_travel(int i, double travel_mm);
   std::string one_camera(const calib::Camera& camera, const Polylines& lines, int i,
