@@ -3,8 +3,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <new>
 #include <numbers>
+#include <type_traits>
+#include <utility>
 
 #include <sys/mman.h>
 
@@ -21,22 +24,27 @@ constexpr int kTableSteps = 1024;
 enum Derivative { kR = 0, kRx, kRy, kRxx, kRxy, kRyy };
 
 // Steger's discrete scale space uses the Gaussian integrated over each pixel and its
-// derivatives, so that the kernels stay exact for small sigma. `order` 0, 1, 2. Returned as
-// correlation kernels (what cv::sepFilter2D applies): k_corr(m) = k_conv(-m).
-cv::Mat integrated_gaussian_kernel(double sigma, int radius, int order) {
+// derivatives, so that the kernels stay exact for small sigma: the convolution kernel of `order`
+// 0, 1, 2 at offset u (px, any real) is the Gaussian's integral over [u - 1/2, u + 1/2] and its
+// first and second derivatives in u.
+double integrated_gaussian(double sigma, double u, int order) {
   auto phi = [sigma](double x) {
     return std::exp(-0.5 * x * x / (sigma * sigma)) / (std::sqrt(2.0 * std::numbers::pi) * sigma);
   };
   auto Phi = [sigma](double x) { return 0.5 * std::erfc(-x / (sigma * std::numbers::sqrt2)); };
   auto dphi = [&](double x) { return -x / (sigma * sigma) * phi(x); };
+  if (order == 0) return Phi(u + 0.5) - Phi(u - 0.5);
+  if (order == 1) return phi(u + 0.5) - phi(u - 0.5);
+  return dphi(u + 0.5) - dphi(u - 0.5);
+}
+
+// The kernels at the pixel offsets -radius .. radius, as correlation kernels (what
+// cv::sepFilter2D applies): k_corr(m) = k_conv(-m).
+cv::Mat integrated_gaussian_kernel(double sigma, int radius, int order) {
   cv::Mat k(2 * radius + 1, 1, CV_32F);
   double sum = 0.0;
   for (int m = -radius; m <= radius; ++m) {
-    const double n = -m;  // correlation index m reads the convolution kernel at -m
-    double v = 0.0;
-    if (order == 0) v = Phi(n + 0.5) - Phi(n - 0.5);
-    if (order == 1) v = phi(n + 0.5) - phi(n - 0.5);
-    if (order == 2) v = dphi(n + 0.5) - dphi(n - 0.5);
+    const double v = integrated_gaussian(sigma, -m, order);
     k.at<float>(m + radius) = static_cast<float>(v);
     sum += v;
   }
@@ -190,6 +198,30 @@ StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(option
     kernels[order] = integrated_gaussian_kernel(sigma_, radius_, order);
   }
   filter_.set_kernels(kernels);
+  // exact_derivatives' taps: the pixels q = floor(x) - r .. floor(x) + r + 1, at offsets
+  // u = x - q = t + r - j for the sub-pixel part t of x, r = ceil(3 sigma) (8 taps, one register,
+  // at sigma 1; beyond 3 sigma the kernels weigh the stripe's tails, under 1e-5 px of the
+  // centre); the order-0 row normalised as the filter's kernel is.
+  exact_radius_ = static_cast<int>(std::ceil(3.0 * sigma_));
+  kernel_taps_ = 2 * exact_radius_ + 2;
+  kernel_stride_ = (kernel_taps_ + kLanes - 1) / kLanes * kLanes;  // zeros past the taps
+  kernel_table_.assign(static_cast<size_t>(3 * kernel_stride_) * (kTableSteps + 1), 0.0f);
+  kernel_scratch_.assign(static_cast<size_t>(6 * kernel_stride_), 0.0f);
+  for (int i = 0; i <= kTableSteps; ++i) {
+    const double t = static_cast<double>(i) / kTableSteps;
+    float* entry = kernel_table_.data() + static_cast<size_t>(3 * kernel_stride_) * i;
+    for (int order = 0; order < 3; ++order) {
+      double sum = 0.0;
+      for (int j = 0; j < kernel_taps_; ++j) {
+        const double v = integrated_gaussian(sigma_, t + exact_radius_ - j, order);
+        entry[order * kernel_stride_ + j] = static_cast<float>(v);
+        sum += v;
+      }
+      if (order == 0) {
+        for (int j = 0; j < kernel_taps_; ++j) entry[j] = static_cast<float>(entry[j] / sum);
+      }
+    }
+  }
   lanczos_table_.assign(kTableStride * (kTableSteps + 1), 0.0f);
   for (int i = 0; i <= kTableSteps; ++i) {
     double w[6];
@@ -217,6 +249,16 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
   low_threshold_ = options_.min_contrast_dn * dn_scale_ * contrast_to_curvature_;
   high_threshold_ = options_.start_contrast_dn * dn_scale_ * contrast_to_curvature_;
   const cv::Mat off = background.empty() ? cv::Mat() : background(roi);
+  // The frames for exact_derivatives, during this call only (also when it throws).
+  on_ = image(roi);
+  off_ = off;
+  struct Release {
+    StegerExtractor* extractor;
+    ~Release() {
+      extractor->on_ = cv::Mat();
+      extractor->off_ = cv::Mat();
+    }
+  } release{this};
   ensure_buffers(roi.size());
   compute_tiles(image(roi), off);
 
@@ -412,6 +454,215 @@ bool StegerExtractor::refine(int px, int py, Candidate* c) const {
 
 namespace {
 
+// Up to this many 8-lane chunks of kernel taps (32 taps: sigma up to 4.3 px) in registers;
+// wider kernels take the scalar loop.
+constexpr int kMaxTapChunks = 4;
+
+// The laser-off-subtracted pixel, saturating at zero as the filter's subtraction
+// (subtract_background_exact).
+template <typename T>
+STATION_INLINE float subtracted(T on, T off) {
+  if constexpr (std::is_floating_point_v<T>) {
+    return std::max(static_cast<float>(on - off), 0.0f);
+  } else {
+    return static_cast<float>(on - std::min(on, off));
+  }
+}
+
+// Row `y` of the frames at the n pixels from x0 (clamped into the frame), subtracted, as floats
+// into out[0 .. n); out[n ..] is left as it is.
+template <typename T>
+STATION_INLINE void subtracted_row(const cv::Mat& on, const cv::Mat& off, int x0, int y, int n,
+                                   float* out) {
+  y = std::clamp(y, 0, on.rows - 1);
+  const T* a = on.ptr<T>(y);
+  const T* b = off.empty() ? nullptr : off.ptr<T>(y);
+  if (x0 >= 0 && x0 + n <= on.cols) {
+    a += x0;
+    if (b == nullptr) {
+      for (int i = 0; i < n; ++i) out[i] = static_cast<float>(a[i]);
+    } else {
+      b += x0;
+      for (int i = 0; i < n; ++i) out[i] = subtracted(a[i], b[i]);
+    }
+    return;
+  }
+  for (int i = 0; i < n; ++i) {
+    const int x = std::clamp(x0 + i, 0, on.cols - 1);
+    out[i] = b == nullptr ? static_cast<float>(a[x]) : subtracted(a[x], b[x]);
+  }
+}
+
+// Eight subtracted pixels from p (and q, the laser-off row, or null) as floats: integer frames
+// in vector registers, float frames (whose values past the taps might not be finite) by the
+// scalar path.
+template <typename T>
+struct Lanes8;  // eight pixels of an integer frame in one vector
+template <>
+struct Lanes8<std::uint8_t> {
+  typedef std::uint8_t type __attribute__((vector_size(8)));
+};
+template <>
+struct Lanes8<std::uint16_t> {
+  typedef std::uint16_t type __attribute__((vector_size(16)));
+};
+
+template <typename T>
+STATION_INLINE Vec8 subtracted8(const T* p, const T* q) {
+  using VT = typename Lanes8<T>::type;
+  VT a;
+  std::memcpy(&a, p, sizeof a);
+  if (q != nullptr) {
+    VT b;
+    std::memcpy(&b, q, sizeof b);
+    a = a - (a < b ? a : b);  // saturating at zero
+  }
+  return __builtin_convertvector(a, Vec8);
+}
+
+// r .. ryy from the kernels kx, ky (orders 0, 1, 2, each C x 8 taps, zero past the n real
+// ones) and the rows of the subtracted frame: each row weighted by the three y kernels into
+// three accumulators, which the x kernels then reduce. C is a template argument so that the
+// accumulators stay in registers.
+template <typename T, int C>
+STATION_VECTOR_CLONES void exact_sums(const cv::Mat& on, const cv::Mat& off, int x0, int y0, int n,
+                                      const float* kx, const float* ky, double d[6]) {
+  constexpr int stride = C * kLanes;
+  Vec8 acc0[C] = {}, acc1[C] = {}, acc2[C] = {};
+  alignas(32) float row[stride] = {};
+  // Whole registers of pixels can be read from the row (integer frames only, see subtracted8).
+  const bool vector_rows = !std::is_floating_point_v<T> && x0 >= 0 && x0 + stride <= on.cols;
+  for (int j = 0; j < n; ++j) {
+    Vec8 p[C];
+    bool loaded = false;
+    if constexpr (!std::is_floating_point_v<T>) {
+      if (vector_rows) {
+        const int y = std::clamp(y0 + j, 0, on.rows - 1);
+        const T* a = on.ptr<T>(y) + x0;
+        const T* b = off.empty() ? nullptr : off.ptr<T>(y) + x0;
+        for (int c = 0; c < C; ++c) {
+          p[c] = subtracted8(a + c * kLanes, b == nullptr ? nullptr : b + c * kLanes);
+        }
+        loaded = true;
+      }
+    }
+    if (!loaded) {
+      subtracted_row<T>(on, off, x0, y0 + j, n, row);
+      for (int c = 0; c < C; ++c) p[c] = load8(row + c * kLanes);
+    }
+    const float w0 = ky[j], w1 = ky[stride + j], w2 = ky[2 * stride + j];
+    for (int c = 0; c < C; ++c) {
+      acc0[c] += w0 * p[c];
+      acc1[c] += w1 * p[c];
+      acc2[c] += w2 * p[c];
+    }
+  }
+  Vec8 s[6] = {};
+  for (int c = 0; c < C; ++c) {
+    const Vec8 k0 = load8(kx + c * kLanes);
+    const Vec8 k1 = load8(kx + stride + c * kLanes);
+    const Vec8 k2 = load8(kx + 2 * stride + c * kLanes);
+    s[0] += k0 * acc0[c];  // r
+    s[1] += k1 * acc0[c];  // rx
+    s[2] += k0 * acc1[c];  // ry
+    s[3] += k2 * acc0[c];  // rxx
+    s[4] += k1 * acc1[c];  // rxy
+    s[5] += k0 * acc2[c];  // ryy
+  }
+  for (int k = 0; k < 6; ++k) d[k] = horizontal_sum(s[k]);
+}
+
+template <typename T>
+void exact_sums_of(int chunks, const cv::Mat& on, const cv::Mat& off, int x0, int y0, int n,
+                   const float* kx, const float* ky, double d[6]) {
+  switch (chunks) {
+    case 1:
+      exact_sums<T, 1>(on, off, x0, y0, n, kx, ky, d);
+      break;
+    case 2:
+      exact_sums<T, 2>(on, off, x0, y0, n, kx, ky, d);
+      break;
+    case 3:
+      exact_sums<T, 3>(on, off, x0, y0, n, kx, ky, d);
+      break;
+    default:
+      exact_sums<T, 4>(on, off, x0, y0, n, kx, ky, d);
+      break;
+  }
+}
+
+// The same for kernels too wide for the registers, in double.
+template <typename T>
+void exact_sums_wide(const cv::Mat& on, const cv::Mat& off, int x0, int y0, int n, const float* kx,
+                     const float* ky, int stride, double d[6]) {
+  std::vector<float> row(n);
+  for (int k = 0; k < 6; ++k) d[k] = 0.0;
+  for (int j = 0; j < n; ++j) {
+    subtracted_row<T>(on, off, x0, y0 + j, n, row.data());
+    double r0 = 0.0, r1 = 0.0, r2 = 0.0;
+    for (int i = 0; i < n; ++i) {
+      r0 += kx[i] * row[i];
+      r1 += kx[stride + i] * row[i];
+      r2 += kx[2 * stride + i] * row[i];
+    }
+    d[kR] += ky[j] * r0;
+    d[kRx] += ky[j] * r1;
+    d[kRy] += ky[stride + j] * r0;
+    d[kRxx] += ky[j] * r2;
+    d[kRxy] += ky[stride + j] * r1;
+    d[kRyy] += ky[2 * stride + j] * r0;
+  }
+}
+
+}  // namespace
+
+void StegerExtractor::exact_derivatives(double x, double y, double d[6]) const {
+  const int n = kernel_taps_;
+  const int stride = kernel_stride_;
+  const int fx = static_cast<int>(std::floor(x));
+  const int fy = static_cast<int>(std::floor(y));
+  // The kernels at the sub-pixel offsets, by linear interpolation in the table (error ~1e-7).
+  float* kx = kernel_scratch_.data();
+  float* ky = kx + 3 * stride;
+  auto kernels = [this, stride](double t, float* out) {
+    const double u = t * kTableSteps;
+    const int i = std::min(static_cast<int>(u), kTableSteps - 1);
+    const float f = static_cast<float>(u - i);
+    const float* a = kernel_table_.data() + static_cast<size_t>(3 * stride) * i;
+    const float* b = a + 3 * stride;
+    for (int k = 0; k < 3 * stride; ++k) out[k] = a[k] + f * (b[k] - a[k]);
+  };
+  kernels(x - fx, kx);
+  kernels(y - fy, ky);
+  const int x0 = fx - exact_radius_, y0 = fy - exact_radius_;
+  const int chunks = stride / kLanes;
+  const int depth = on_.depth();
+  if (chunks <= kMaxTapChunks) {
+    if (depth == CV_8U) exact_sums_of<std::uint8_t>(chunks, on_, off_, x0, y0, n, kx, ky, d);
+    if (depth == CV_16U) exact_sums_of<std::uint16_t>(chunks, on_, off_, x0, y0, n, kx, ky, d);
+    if (depth == CV_32F) exact_sums_of<float>(chunks, on_, off_, x0, y0, n, kx, ky, d);
+  } else {
+    if (depth == CV_8U) exact_sums_wide<std::uint8_t>(on_, off_, x0, y0, n, kx, ky, stride, d);
+    if (depth == CV_16U) exact_sums_wide<std::uint16_t>(on_, off_, x0, y0, n, kx, ky, stride, d);
+    if (depth == CV_32F) exact_sums_wide<float>(on_, off_, x0, y0, n, kx, ky, stride, d);
+  }
+}
+
+void StegerExtractor::exact_step(double* x, double* y) const {
+  double d[6];
+  exact_derivatives(*x, *y, d);
+  double lambda, nx, ny;
+  if (!line_normal(d[kRxx], d[kRxy], d[kRyy], &lambda, &nx, &ny)) return;
+  const double t = -(d[kRx] * nx + d[kRy] * ny) / lambda;
+  // The interpolation errs by under 0.01 px; a larger step is not that error (a line's end, a
+  // crossing): the interpolated centre stands.
+  if (!(std::abs(t) <= 0.1)) return;
+  *x += t * nx;
+  *y += t * ny;
+}
+
+namespace {
+
 // The index into follow()'s kOffsets of the direction (dx, dy) (not both 0) rounded to the
 // nearest multiple of 45 degrees, as round(atan2(dy, dx) / 45 degrees) mod 8 without the arc
 // tangent: the sector boundaries lie at 22.5 degrees from the axes, |dy| = tan(22.5) |dx|.
@@ -510,7 +761,9 @@ bool StegerExtractor::link(Polylines* out, const cv::Point& offset) {
   }
   auto emit = [&](int i) {
     const Candidate& c = candidates_[i];
-    out->push_back({c.x + offset.x, c.y + offset.y, c.amplitude / dn_scale_, c.width});
+    double x = c.x, y = c.y;
+    exact_step(&x, &y);
+    out->push_back({x + offset.x, y + offset.y, c.amplitude / dn_scale_, c.width});
   };
   for (int start : order_) {
     if (used_[start]) continue;

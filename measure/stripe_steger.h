@@ -19,8 +19,13 @@ namespace station::measure {
 // centre is where the first directional derivative across the line vanishes, found from the
 // second-order Taylor expansion of the Gaussian-smoothed image along the Hessian's principal
 // direction; line points are then linked into polylines by Steger's linking rules. The centre is
-// refined by Newton steps on Lanczos-interpolated derivatives (no pixel locking), and the
-// smoothing's pull towards the centre of curvature is corrected.
+// refined by Newton steps on Lanczos-interpolated derivatives (no pixel locking), then by one
+// Newton step on derivatives taken straight from the frames at the sub-pixel position (the
+// integrated Gaussian's kernels shifted there), and the smoothing's pull towards the centre of
+// curvature is corrected. The last step matters on a stripe that leans from the pixel grid: the
+// interpolation's error depends on the sub-pixel phase, and on an exact straight line at 30
+// degrees the centres ripple with it by 0.0071 px without the step and 0.00001 px with it
+// (tests/measure/test_stripe.cpp, LeaningStripe; docs/measurement.md, "Tilt bias").
 //
 // Derivatives are computed only in 32 x 32 px tiles that contain light above min_contrast_dn
 // (and their neighbours), so a stripe costs in proportion to its length, not to the image.
@@ -53,6 +58,13 @@ class StegerExtractor final : public StripeExtractor {
   void compute_tiles(const cv::Mat& on, const cv::Mat& off);
   void find_candidates(const cv::Rect& tile);
   bool refine(int px, int py, Candidate* c) const;
+  // r .. ryy at (x, y) (ROI coordinates) from the searched frames: the laser-off-subtracted
+  // pixels (saturating at zero, as the filter's) correlated with the integrated Gaussian's
+  // kernels centred on (x, y), the continuous form of what the filter computes at pixel centres.
+  void exact_derivatives(double x, double y, double d[6]) const;
+  // One Newton step of the centre (x, y) on exact_derivatives; (x, y) unchanged where the
+  // Hessian there is not a bright line's or the step is not a small correction.
+  void exact_step(double* x, double* y) const;
   // False if it stopped at the first polyline over options.max_linked_polylines.
   bool link(Polylines* out, const cv::Point& offset);
   int follow(int start, double dx, double dy);
@@ -72,6 +84,14 @@ class StegerExtractor final : public StripeExtractor {
   double side_px() const { return std::max(3.0, 2.5 * std::sqrt(expected_st2_)); }
   GaussianDerivatives filter_;        // the integrated Gaussian's derivatives, subtraction fused
   std::vector<float> lanczos_table_;  // interpolation weights, tabulated over the sub-pixel offset
+  // The kernels of orders 0, 1, 2 at the kernel_taps_ pixels from floor(x) - radius_, tabulated
+  // over the sub-pixel offset of x (exact_derivatives).
+  std::vector<float> kernel_table_;
+  int exact_radius_ = 3;
+  int kernel_taps_ = 8;
+  int kernel_stride_ = 8;                      // kernel_taps_ rounded up to whole registers
+  mutable std::vector<float> kernel_scratch_;  // exact_derivatives' kernels at x and at y
+  cv::Mat on_, off_;  // the searched frames (ROI) during extract(); off_ may be empty
 
   std::array<cv::Mat, 6> deriv_;  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles
   // Their memory, and index_'s: one block on huge pages where the kernel gives them (see

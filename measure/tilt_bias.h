@@ -15,9 +15,11 @@ namespace station::measure {
 
 // The tilt-bias correction (PipelineOptions::tilt_bias). Off by default; it needs the calibrated
 // laser plane (PipelineOptions::laser_plane), the sheet's width and the laser's position, none of
-// which the stereo points tell. On the simulator's renders it does not take the tilt bias off
-// (docs/measurement.md, "Tilt bias": the first-order shift it predicts is a tenth of what the
-// stripe centres err by, and it moves the diameter by +0.0014 mm at every tilt): leave it off.
+// which the stereo points tell. On the simulator's noise-free renders (12-bit, mean over 8
+// placements of the part) it takes circle-axis from -0.0020, -0.0014, -0.0027 and -0.0016 mm at
+// laser tilts of 0, 10, 20 and 30 degrees to -0.0003, +0.0001, -0.0016 and -0.0007 mm (it moves
+// the diameter by about +0.0014 mm at every tilt); what is left is at the arc's ends, where the
+// first-order shift falls short (docs/measurement.md, "Tilt bias").
 struct TiltBiasOptions {
   bool enabled = false;
   // The sheet's 1/e^2 full width at the part, mm (the laser's data sheet or a knife-edge scan at

@@ -221,6 +221,79 @@ INSTANTIATE_TEST_SUITE_P(All, PixelLocking,
                                            StripeMethod::kRows),
                          method_name);
 
+// The pixel-phase ripple of Steger's centres on a stripe that leans from the pixel columns: an
+// exact straight Gaussian line (sigma 0.9 px, 1/e^2 width 3.6 px, peak 180, no noise, float
+// pixels) at leans 0 to 45 degrees and 7 sub-pixel placements each; the centres' offsets across
+// the line are fitted with the first harmonic of the line's phase on the pixel grid in each row.
+// Without the exact last Newton step (Lanczos-interpolated derivatives only) the harmonic was
+// 0.0013 px at 0 degrees and 0.0049 to 0.0071 px from 17 to 45; with it 0.00045 px at 0 degrees
+// (what the pixel sampling of a 0.9 px line leaves, shrinking as the line leans) and 0.00015 px
+// or less from 17 degrees on. Limits: kMaxRipplePx at every lean, kMaxLeaningRipplePx from
+// kLeaningDeg.
+constexpr double kMaxRipplePx = 0.001;
+constexpr double kMaxLeaningRipplePx = 0.0003;
+constexpr double kLeaningDeg = 17.0;
+
+// The pixel integral of peak * exp(-d^2 / (2 sigma^2)), d the signed distance to the line
+// through c with unit normal (nx, ny), nx >= 0.5: exact across x (erf), 64 samples along y.
+cv::Mat exact_line_image(cv::Size size, P2 c, double nx, double ny, double sigma, double peak) {
+  cv::Mat img(size, CV_32F, cv::Scalar(0.0f));
+  const double k = 1.0 / (sigma * std::numbers::sqrt2);
+  constexpr int kRowSamples = 64;
+  for (int y = 0; y < size.height; ++y) {
+    for (int x = 0; x < size.width; ++x) {
+      const double d_centre = (x - c.x) * nx + (y - c.y) * ny;
+      if (std::abs(d_centre) > 7.0 * sigma + 1.5) continue;
+      double sum = 0.0;
+      for (int s = 0; s < kRowSamples; ++s) {
+        const double yy = y - 0.5 + (s + 0.5) / kRowSamples;
+        const double a = (x - 0.5 - c.x) * nx + (yy - c.y) * ny;  // d at the pixel's left edge
+        sum += (std::erf((a + nx) * k) - std::erf(a * k)) / (2.0 * k * nx);
+      }
+      // The integral across x of exp(-d^2 / (2 sigma^2)) is sqrt(pi) / (2 k nx) times the
+      // difference of the erfs.
+      img.at<float>(y, x) =
+          static_cast<float>(peak * std::sqrt(std::numbers::pi) * sum / kRowSamples);
+    }
+  }
+  return img;
+}
+
+TEST(LeaningStripe, StegerCentresDoNotRippleWithThePixelPhase) {
+  const double sigma = 0.9;
+  StripeOptions o = options_for(StripeMethod::kSteger);
+  o.width_px = 4.0 * sigma;
+  for (double lean : {0.0, 5.0, 10.0, 17.0, 25.0, 30.0, 35.0, 45.0}) {
+    const double a = lean * std::numbers::pi / 180.0;
+    const double nx = std::cos(a), ny = -std::sin(a);  // the line runs along (sin a, cos a)
+    double c1 = 0.0, s1 = 0.0, sum2 = 0.0;
+    int n = 0;
+    for (double phase : {0.0, 0.13, 0.29, 0.41, 0.57, 0.71, 0.88}) {
+      const P2 c{80.0 + phase, 80.0};
+      const cv::Mat img = exact_line_image(cv::Size(160, 160), c, nx, ny, sigma, kPeakDn);
+      const Polylines lines = extract(img, o);
+      for (const auto& q : lines.all_points()) {
+        if (std::abs(q.y - c.y) > 50.0) continue;  // away from the image's border
+        const double e = (q.x - c.x) * nx + (q.y - c.y) * ny;
+        const double line_x = c.x + (q.y - c.y) * std::tan(a);
+        const double w = 2.0 * std::numbers::pi * (line_x - std::floor(line_x));
+        c1 += e * std::cos(w);
+        s1 += e * std::sin(w);
+        sum2 += e * e;
+        ++n;
+      }
+    }
+    ASSERT_GT(n, 7 * 90) << lean;
+    const double ripple = 2.0 * std::hypot(c1, s1) / n;
+    std::printf("steger, line leaning %4.1f deg: pixel-phase ripple %.5f px, RMS offset %.5f px\n",
+                lean, ripple, std::sqrt(sum2 / n));
+    EXPECT_LT(ripple, kMaxRipplePx) << lean;
+    if (lean >= kLeaningDeg) {
+      EXPECT_LT(ripple, kMaxLeaningRipplePx) << lean;
+    }
+  }
+}
+
 class StraightStripe : public ::testing::TestWithParam<std::tuple<StripeMethod, double>> {};
 
 TEST_P(StraightStripe, CentreWithinLimit) {

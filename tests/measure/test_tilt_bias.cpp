@@ -4,23 +4,23 @@
 // Scenario: the paper rig (sim::default_rig), D = 101.417 mm, the laser rolled by 0, 10, 20 and
 // 30 degrees (sim::default_cylinder_scene), circle-axis about the true axis direction, the true
 // laser plane, the sheet's width and source from the scene (sim::LaserSheet::width_mm, source).
-//  - NoiseFree: speckle- and noise-free renders, circle-axis error before and after the
-//    correction. The goal is |error| <= kGoalMm at every tilt; it is NOT MET (GAP): the correction
-//    derived in measure/tilt_bias.h moves the diameter by about +0.0014 mm at every tilt (its
-//    along-the-stripe term; the across term moves points along the surface, which leaves a
-//    circle's radius alone), while the bias it is meant to take off is 0 at 0 and 10 degrees and
-//    -0.0039 / -0.0054 mm at 20 / 30. Asserted: |error after| <= kGapLimitMm, which catches a
-//    correction that goes wrong by more than its own size.
+//  - NoiseFree: speckle- and noise-free renders of kPlacements placements of the part (its axis
+//    moved by 0.05 to 0.3 mm across itself, so that the stripe falls on other sub-pixel phases),
+//    circle-axis error before and after the correction, mean and scatter over the placements,
+//    with the default 8-bit sensor and with the same sensor read at 12 bits. At 8 bits the
+//    rounding of the stripe's dim ends (down to 25 DN) is a noise of its own: the placements
+//    scatter by 0.001 to 0.0016 mm. At 12 bits they scatter by 0.0003 to 0.0005 mm and the mean
+//    is the bias. The goal is |mean after| <= kGoalMm at every tilt; it is met at 0, 10 and 30
+//    degrees at 12 bits (asserted) and NOT MET at 20 (GAP: -0.0016 mm; asserted within
+//    kGapLimitMm, as every mean after the correction at either depth).
 //  - ModelAgainstRenderer: each camera's stripe centres on the same renders against the image of
 //    the sheet's centre (sim::stripe_truth), across the stripe, for Steger's centres and for the
-//    rows method's (one peak per image row; the stripe runs down both images): the shading shift
-//    predicted (predicted_stripe_shift) is a small part of what the centres err by; asserted: its
-//    RMS is under kPredictedShareLimit of the centres' RMS offset at every tilt, so that the
-//    first-order shading is not what biases the diameter. What does: Steger's centres ripple with
-//    the stripe's phase on the pixel grid, more with the tilt; asserted: at 30 degrees their
-//    first harmonic is over kRippleRatio times the rows method's in both cameras, and the rows
-//    method's circle-axis error changes by at most kRowsTrendLimitMm between 10 and 30 degrees
-//    (docs/measurement.md, "Tilt bias").
+//    rows method's (one peak per image row; the stripe runs down both images). Asserted: Steger's
+//    centres ripple with the stripe's phase on the pixel grid by at most kMaxRipplePx at every
+//    tilt (before the exact last Newton step of measure/stripe_steger.cpp they rippled by 0.0022
+//    to 0.0057 px, more with the tilt, and that was most of the tilt bias), and the rows method's
+//    circle-axis error changes by at most kRowsTrendLimitMm between 10 and 30 degrees; printed:
+//    the shading shift predicted_stripe_shift derives (docs/measurement.md, "Tilt bias").
 //  - NoScatterAdded: kSeeds trials with the simulator's speckle and noise at 30 degrees; the
 //    correction's change of the diameter, trial by trial, scatters by at most
 //    kAddedScatterFraction of the diameter's own scatter.
@@ -51,9 +51,9 @@ namespace {
 
 constexpr double kDiameterMm = 101.417;
 constexpr double kGoalMm = 0.001;
-constexpr double kGapLimitMm = 0.005;  // GAP: goal kGoalMm
-constexpr double kPredictedShareLimit = 0.25;
-constexpr double kRippleRatio = 3.0;
+constexpr double kGapLimitMm = 0.0025;  // GAP: goal kGoalMm
+constexpr int kPlacements = 8;
+constexpr double kMaxRipplePx = 0.0025;
 constexpr double kRowsTrendLimitMm = 0.001;
 constexpr int kSeeds = 6;
 constexpr std::uint64_t kSeedBase = 7000;
@@ -63,15 +63,18 @@ struct Frames {
   cv::Mat on[2], off[2];
 };
 
+// bits 0: the camera's own sensor (8 bits).
 Frames render(const sim::SimRig& rig, const sim::CylinderScene& scene, std::uint64_t seed,
-              bool noise_free) {
+              bool noise_free, int bits = 0) {
   Frames f;
   const sim::SimCamera* cams[2] = {&rig.left, &rig.right};
   const char* names[2] = {"left", "right"};
   for (int k = 0; k < 2; ++k) {
     const sim::CameraRays rays(cams[k]->camera);
+    const sim::SensorModel sensor =
+        bits > 0 ? sim::with_bit_depth(cams[k]->sensor, bits) : cams[k]->sensor;
     const sim::RenderedScene clean = sim::render_clean(
-        rays, cams[k]->sensor, scene, sim::derive_seed(seed, std::string("speckle/") + names[k]));
+        rays, sensor, scene, sim::derive_seed(seed, std::string("speckle/") + names[k]));
     sim::ExposeOptions o;
     if (noise_free) o.noise_scale = 0.0;
     const std::string noise = std::string("noise/") + names[k];
@@ -104,25 +107,49 @@ Result measure(Pipeline& p, const sim::SimRig& rig, const Frames& f) {
   return p.measure_pair(rig.left.camera, rig.right.camera, f.on[0], f.on[1], f.off[0], f.off[1]);
 }
 
+// The part's placement k of kPlacements: its axis moved across itself (the axis runs along y)
+// by 0.05 to 0.3 mm in directions around it.
+sim::CylinderSceneParams placed(double tilt_deg, int k) {
+  sim::CylinderSceneParams p = scene_params(tilt_deg, false);
+  const double angle = 2.0 * std::numbers::pi * k / kPlacements;
+  const double distance = 0.05 + 0.25 * k / kPlacements;
+  p.part.axis_point += distance * Eigen::Vector3d(std::cos(angle), 0.0, std::sin(angle));
+  return p;
+}
+
 TEST(TiltBias, NoiseFree) {
   const sim::SimRig rig = sim::default_rig();
-  for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
-    const sim::CylinderSceneParams p = scene_params(tilt, false);
-    const Frames f = render(rig, sim::CylinderScene(p), kSeedBase, true);
-    Pipeline before(options(p, false)), after(options(p, true));
-    const Result rb = measure(before, rig, f);
-    const Result ra = measure(after, rig, f);
-    ASSERT_TRUE(rb.valid()) << rb.reason;
-    ASSERT_TRUE(ra.valid()) << ra.reason;
-    const TiltBiasStats& t = after.stats().tilt_bias;
-    std::printf(
-        "tilt %4.1f deg: circle-axis error before %+.5f mm, after %+.5f mm (goal %.3f: %s; "
-        "asserted %.3f); %d points moved, mean %.5f mm, largest %.5f mm\n",
-        tilt, rb.diameter_mm - kDiameterMm, ra.diameter_mm - kDiameterMm, kGoalMm,
-        std::abs(ra.diameter_mm - kDiameterMm) <= kGoalMm ? "met" : "NOT MET", kGapLimitMm,
-        t.corrected, t.mean_shift_mm, t.max_shift_mm);
-    EXPECT_GT(t.corrected, rb.n_points / 2) << tilt;
-    EXPECT_LE(std::abs(ra.diameter_mm - kDiameterMm), kGapLimitMm) << tilt;
+  for (int bits : {8, 12}) {
+    for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
+      std::vector<double> before_mm, after_mm;
+      int corrected = 0, points = 0;
+      for (int k = 0; k < kPlacements; ++k) {
+        const sim::CylinderSceneParams p = placed(tilt, k);
+        const Frames f = render(rig, sim::CylinderScene(p), kSeedBase, true, bits);
+        Pipeline before(options(p, false)), after(options(p, true));
+        const Result rb = measure(before, rig, f);
+        const Result ra = measure(after, rig, f);
+        ASSERT_TRUE(rb.valid()) << rb.reason;
+        ASSERT_TRUE(ra.valid()) << ra.reason;
+        before_mm.push_back(rb.diameter_mm - kDiameterMm);
+        after_mm.push_back(ra.diameter_mm - kDiameterMm);
+        corrected += after.stats().tilt_bias.corrected;
+        points += rb.n_points;
+      }
+      const trials::Stats b = trials::summarise(before_mm, before_mm);
+      const trials::Stats a = trials::summarise(after_mm, after_mm);
+      const bool met = std::abs(a.mean) <= kGoalMm;
+      std::printf(
+          "%2d bits, tilt %4.1f deg, %d placements: circle-axis error before %+.5f mm (sd "
+          "%.5f), after %+.5f mm (sd %.5f); goal %.3f: %s\n",
+          bits, tilt, kPlacements, b.mean, b.sigma, a.mean, a.sigma, kGoalMm,
+          met ? "met" : "NOT MET");
+      EXPECT_GT(corrected, points / 2) << tilt;
+      EXPECT_LE(std::abs(a.mean), kGapLimitMm) << bits << " bits, " << tilt;
+      if (bits == 12 && tilt != 20.0) {
+        EXPECT_LE(std::abs(a.mean), kGoalMm) << tilt;
+      }
+    }
   }
 }
 
@@ -130,8 +157,7 @@ TEST(TiltBias, ModelAgainstRenderer) {
   const sim::SimRig rig = sim::default_rig();
   const StripeMethod methods[2] = {StripeMethod::kSteger, StripeMethod::kRows};
   const char* method_names[2] = {"steger", "rows"};
-  double ripple_30[2][2] = {{0, 0}, {0, 0}};  // [method][camera]
-  std::vector<double> rows_error;             // at 10, 20, 30 degrees
+  std::vector<double> rows_error;  // at 10, 20, 30 degrees
   for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
     const sim::CylinderSceneParams p = scene_params(tilt, false);
     const sim::CylinderScene scene(p);
@@ -154,9 +180,6 @@ TEST(TiltBias, ModelAgainstRenderer) {
         const calib::Camera& camera = k == 0 ? rig.left.camera : rig.right.camera;
         double seen2 = 0.0, predicted2 = 0.0;
         int n = 0;
-        // The centres' ripple with the stripe's phase on the pixel grid across it (x: the stripe
-        // runs down both images): the first harmonic of the offsets in the phase of x, fitted
-        // together with a cubic in the angle around the axis (the offsets' trend along the arc).
         using Vector6d = Eigen::Matrix<double, 6, 1>;
         Eigen::Matrix<double, 6, 6> normal = Eigen::Matrix<double, 6, 6>::Zero();
         Vector6d rhs = Vector6d::Zero();
@@ -200,21 +223,18 @@ TEST(TiltBias, ModelAgainstRenderer) {
         }
         std::printf(
             "  %s camera, %d centres: across the stripe off the sheet's centre by %.5f px RMS "
-            "(pixel-phase ripple %.5f px); the predicted shading shift %.5f px RMS (%.2f of it, "
-            "limit %.2f); the stripe leans %.1f deg from the columns, its centres %.3f px from "
+            "(pixel-phase ripple %.5f px, limit %.4f for steger); the predicted shading shift "
+            "%.5f px RMS; the stripe leans %.1f deg from the columns, its centres %.3f px from "
             "pixel centres\n",
-            k == 0 ? "left" : "right", n, seen_rms, ripple, predicted_rms, predicted_rms / seen_rms,
-            kPredictedShareLimit, lean_deg / segments, off_px / segments);
-        EXPECT_LT(predicted_rms, kPredictedShareLimit * seen_rms) << tilt << " " << k;
-        if (tilt == 30.0) ripple_30[m][k] = ripple;
+            k == 0 ? "left" : "right", n, seen_rms, ripple, kMaxRipplePx, predicted_rms,
+            lean_deg / segments, off_px / segments);
+        if (m == 0) {
+          EXPECT_LT(ripple, kMaxRipplePx) << tilt << " " << k;
+        }
       }
     }
   }
-  // Steger's centres ripple with the pixel phase where the rows' do not, and the rows' diameter
-  // does not follow the tilt.
-  for (int k = 0; k < 2; ++k) {
-    EXPECT_GT(ripple_30[0][k], kRippleRatio * ripple_30[1][k]) << k;
-  }
+  // The rows' diameter does not follow the tilt.
   ASSERT_EQ(rows_error.size(), 3u);
   const auto [lo, hi] = std::minmax_element(rows_error.begin(), rows_error.end());
   std::printf("rows: circle-axis errors at 10 to 30 degrees within %.5f mm (limit %.3f)\n",
