@@ -655,7 +655,8 @@ std::string Pipeline::drop_off_sheet_points(int i) {
   const SheetOutlierOptions& o = options_.sheet_outliers;
   if (!options_.laser_plane || o.max_distance_factor == 0.0) return {};
   const double limit = sheet_outlier_limit_mm(o, options_.gates.stripe_noise_px * stats.mm_per_px);
-  stats.sheet = drop_off_sheet(*options_.laser_plane, limit, &points_[i]);
+  // The expected sigmas (FitWeights::kExpected) stay parallel to the points.
+  stats.sheet = drop_off_sheet(*options_.laser_plane, limit, &points_[i], &sigmas_[i]);
   stats.off_sheet = stats.sheet.off_sheet;
   if (std::string why = off_sheet_reason(stats.sheet, o); !why.empty()) return why;
   const int min_points = options_.fit.min_points;

@@ -40,7 +40,7 @@ double sheet_outlier_limit_mm(const SheetOutlierOptions& options, double scatter
 }
 
 SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm,
-                                 calib::Point3List* points) {
+                                 calib::Point3List* points, std::vector<double>* parallel) {
   SheetOutlierStats s;
   s.points = static_cast<int>(points->size());
   s.limit_mm = limit_mm;
@@ -51,12 +51,17 @@ SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm
   distance.reserve(points->size());
   for (const Eigen::Vector3d& p : *points) distance.push_back(std::abs(unit.signed_distance(p)));
   s.max_distance_mm = *std::max_element(distance.begin(), distance.end());
+  if (parallel != nullptr && parallel->size() != points->size()) parallel = nullptr;
   size_t kept = 0;
   for (size_t k = 0; k < points->size(); ++k) {
-    if (distance[k] <= limit_mm) (*points)[kept++] = (*points)[k];
+    if (!(distance[k] <= limit_mm)) continue;
+    (*points)[kept] = (*points)[k];
+    if (parallel != nullptr) (*parallel)[kept] = (*parallel)[k];
+    ++kept;
   }
   s.off_sheet = static_cast<int>(points->size() - kept);
   points->resize(kept);
+  if (parallel != nullptr) parallel->resize(kept);
   auto mid = distance.begin() + static_cast<std::ptrdiff_t>(distance.size() / 2);
   std::nth_element(distance.begin(), mid, distance.end());
   s.median_distance_mm = *mid;

@@ -3,6 +3,7 @@
 
 #include <limits>
 #include <string>
+#include <vector>
 
 #include "calib/dlt.h"
 #include "calib/laser_plane.h"
@@ -48,9 +49,11 @@ struct SheetOutlierStats {
 double sheet_outlier_limit_mm(const SheetOutlierOptions& options, double scatter_mm);
 
 // Removes from `points` (world mm) those further than limit_mm from `plane`, keeping the order of
-// the rest.
+// the rest, and the same entries from `parallel` (a value per point, such as the points' expected
+// sigmas) when it is given and as long as `points`.
 SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm,
-                                 calib::Point3List* points);
+                                 calib::Point3List* points,
+                                 std::vector<double>* parallel = nullptr);
 
 // The reason of an invalid result when stats.off_fraction() exceeds options.max_off_fraction
 // (empty otherwise): it names the laser plane, the distances and the fix.

@@ -122,6 +122,25 @@ TEST(SheetOutliers, ReflectionPairedByAccidentIsDropped) {
   EXPECT_GT(std::abs(ru.diameter_mm - rc.diameter_mm), kUngatedMinMm);
 }
 
+// With the expected-precision weights, the points' expected sigmas lose the same entries as the
+// points, so that the fit still weights every point by its own (FitOptions::weights kExpected
+// falls back to residual weights when the counts differ).
+TEST(SheetOutliers, ExpectedSigmasStayParallelToThePoints) {
+  const sim::SimRig rig = sim::default_rig();
+  const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
+  const Frames ghost = render(rig, scene, true);
+  PipelineOptions o = trials::rendered_options(FitModel::kCircleAxis);
+  o.laser_plane = true_plane(scene);
+  o.fit.weights = FitWeights::kExpected;
+  Pipeline p(o);
+  const Result r = measure(p, rig, ghost);
+  ASSERT_TRUE(r.valid()) << r.reason;
+  EXPECT_GT(p.stats().off_sheet, 0);
+  ASSERT_EQ(p.point_sigmas().size(), p.points().size());
+  // The sigmas kept are those of the points kept: every one finite and positive.
+  for (double sigma : p.point_sigmas()) EXPECT_TRUE(sigma > 0.0 && std::isfinite(sigma));
+}
+
 TEST(SheetOutliers, PlaneMovedMakesTheResultInvalid) {
   const sim::SimRig rig = sim::default_rig();
   const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
