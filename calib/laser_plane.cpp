@@ -19,38 +19,12 @@ namespace {
 constexpr double kDegPerRad = 180.0 / M_PI;
 // 1.4826 x the median absolute deviation estimates a Gaussian's sigma.
 constexpr double kMadToSigma = 1.4826;
-// Huber's corner for the reweighting, in robust sigmas.
-constexpr double kHuberSigmas = 2.0;
 
-// The weighted centroid of the points (columns) and the principal directions of their scatter,
-// by ascending variance: the first is the total least squares normal.
-struct Scatter {
-  Eigen::Vector3d centroid;
-  Eigen::Matrix3d axes;       // columns
-  Eigen::Vector3d variances;  // ascending, >= 0
-};
-
-Scatter weighted_scatter(const Eigen::Matrix3Xd& points, const Eigen::VectorXd& weights) {
-  Scatter s;
-  const double total = weights.sum();
-  s.centroid = points * weights / total;
-  const Eigen::Matrix3Xd centred = points.colwise() - s.centroid;
-  const Eigen::Matrix3d covariance = centred * weights.asDiagonal() * centred.transpose() / total;
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(covariance);
-  s.axes = eigen.eigenvectors();
-  s.variances = eigen.eigenvalues().cwiseMax(0.0);
-  return s;
-}
-
-// |distance| of each point from the plane of the smallest principal direction.
-Eigen::ArrayXd plane_distances(const Eigen::Matrix3Xd& points, const Scatter& s) {
-  return (s.axes.col(0).transpose() * (points.colwise() - s.centroid)).array().abs().transpose();
-}
-
-double robust_sigma(const Eigen::ArrayXd& distances) {
-  std::vector<double> v(distances.begin(), distances.end());
-  const auto middle = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), middle, v.end());
+// kMadToSigma x the median of `distances`, by a partial sort of a copy in `scratch`.
+double robust_sigma(const std::vector<double>& distances, std::vector<double>& scratch) {
+  scratch.assign(distances.begin(), distances.end());
+  const auto middle = scratch.begin() + static_cast<std::ptrdiff_t>(scratch.size() / 2);
+  std::nth_element(scratch.begin(), middle, scratch.end());
   return kMadToSigma * *middle;
 }
 
@@ -61,6 +35,47 @@ std::string mm(double v) {
 }
 
 }  // namespace
+
+PlaneScatter fit_plane_huber(std::span<const Eigen::Vector3d> points, int iterations,
+                             std::vector<double>& weights, std::vector<double>& distances,
+                             std::vector<double>& scratch) {
+  const size_t n = points.size();
+  weights.assign(n, 1.0);
+  distances.assign(n, 0.0);
+  PlaneScatter s;
+  if (n == 0) return s;
+  for (int round = 0;; ++round) {
+    double total = 0.0;
+    s.centroid.setZero();
+    for (size_t i = 0; i < n; ++i) {
+      s.centroid += weights[i] * points[i];
+      total += weights[i];
+    }
+    s.centroid /= total;
+    // The lower triangle only: the eigensolver reads no more.
+    Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+    for (size_t i = 0; i < n; ++i) {
+      const Eigen::Vector3d r = points[i] - s.centroid;
+      const Eigen::Vector3d wr = weights[i] * r;
+      for (int k = 0; k < 3; ++k) {
+        for (int j = k; j < 3; ++j) covariance(j, k) += wr(j) * r(k);
+      }
+    }
+    covariance /= total;
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(covariance);
+    s.axes = eigen.eigenvectors();
+    s.variances = eigen.eigenvalues().cwiseMax(0.0);
+    const Eigen::Vector3d normal = s.axes.col(0);
+    for (size_t i = 0; i < n; ++i) distances[i] = std::abs(normal.dot(points[i] - s.centroid));
+    if (round == iterations) break;
+    const double corner = kPlaneHuberSigmas * robust_sigma(distances, scratch);
+    if (!(corner > 0.0)) break;  // exactly planar: nothing to reweight
+    for (size_t i = 0; i < n; ++i) {
+      weights[i] = distances[i] <= corner ? 1.0 : corner / distances[i];
+    }
+  }
+  return s;
+}
 
 LaserPlaneEstimate estimate_laser_plane(std::span<const Eigen::Vector3d> points,
                                         const LaserPlaneOptions& options, const std::string& input,
@@ -75,46 +90,32 @@ LaserPlaneEstimate estimate_laser_plane(std::span<const Eigen::Vector3d> points,
         where + std::to_string(n) + " stripe points were triangulated, fewer than the " +
         std::to_string(std::max(options.min_points, 4)) + " a plane needs; " + count_fix);
   }
-  Eigen::Matrix3Xd all(3, n);
   for (int i = 0; i < n; ++i) {
     if (!points[i].allFinite()) {
       throw CalibError(where + "point " + std::to_string(i) +
                        " is not finite; the triangulation produced invalid values, recalibrate "
                        "the cameras");
     }
-    all.col(i) = points[i];
   }
 
   // Huber-reweighted total least squares, so that a few stray points do not tilt the plane.
-  Eigen::VectorXd weights = Eigen::VectorXd::Ones(n);
-  Scatter scatter;
-  Eigen::ArrayXd distances;
-  for (int round = 0;; ++round) {
-    scatter = weighted_scatter(all, weights);
-    distances = plane_distances(all, scatter);
-    if (round == options.iterations) break;
-    const double corner = kHuberSigmas * robust_sigma(distances);
-    if (!(corner > 0.0)) break;  // exactly planar: nothing to reweight
-    weights = (distances <= corner).select(1.0, corner / distances).matrix();
-  }
+  std::vector<double> weights, distances, scratch;
+  fit_plane_huber(points, options.iterations, weights, distances, scratch);
 
   // The points past the outlier limit are dropped, and the plane fitted again to the rest with
   // equal weights, so that the covariance below is that of plain total least squares.
-  const double limit = options.outlier_sigmas * robust_sigma(distances);
-  std::vector<int> kept;
+  const double limit = options.outlier_sigmas * robust_sigma(distances, scratch);
+  std::vector<Eigen::Vector3d> used;
   for (int i = 0; i < n; ++i) {
-    if (!(limit > 0.0) || distances(i) <= limit) kept.push_back(i);
+    if (!(limit > 0.0) || distances[i] <= limit) used.push_back(points[i]);
   }
-  const int m = static_cast<int>(kept.size());
+  const int m = static_cast<int>(used.size());
   if (m < std::max(options.min_points, 4)) {
     throw CalibError(where + "only " + std::to_string(m) + " of " + std::to_string(n) +
                      " stripe points lie on one plane, fewer than the " +
                      std::to_string(std::max(options.min_points, 4)) + " needed; " + count_fix);
   }
-  Eigen::Matrix3Xd used(3, m);
-  for (int k = 0; k < m; ++k) used.col(k) = all.col(kept[k]);
-  scatter = weighted_scatter(used, Eigen::VectorXd::Ones(m));
-  distances = plane_distances(used, scatter);
+  const PlaneScatter scatter = fit_plane_huber(used, 0, weights, distances, scratch);
 
   LaserPlaneEstimate e;
   e.used = m;
@@ -123,7 +124,8 @@ LaserPlaneEstimate estimate_laser_plane(std::span<const Eigen::Vector3d> points,
                                 std::sqrt(scatter.variances(0)));
   e.long_axis = scatter.axes.col(2);
   e.short_axis = scatter.axes.col(1);
-  const double ssr = distances.square().sum();
+  double ssr = 0.0;
+  for (double d : distances) ssr += d * d;
   LaserPlane& p = e.plane;
   p.point = scatter.centroid;
   p.normal = scatter.axes.col(0).normalized();

@@ -4,6 +4,7 @@
 #include <limits>
 #include <span>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -73,6 +74,23 @@ struct LaserPlaneEstimate {
 LaserPlaneEstimate estimate_laser_plane(std::span<const Eigen::Vector3d> points,
                                         const LaserPlaneOptions& options, const std::string& input,
                                         const std::string& source);
+
+// The robust total-least-squares plane through points: the smallest principal direction of their
+// weighted centred scatter, iteratively reweighted `iterations` times with Huber weights at
+// kPlaneHuberSigmas robust sigmas (1.4826 x the median distance), so that a few stray points do
+// not tilt it. The one fit behind estimate_laser_plane and the measure module's per-profile plane
+// (measure/plane.h). `weights` and `distances` (resized to the points) hold each point's last
+// weight and |distance| from the plane on return, `scratch` the median's copy: buffers a caller
+// may keep between fits so that one allocates nothing.
+inline constexpr double kPlaneHuberSigmas = 2.0;
+struct PlaneScatter {
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();   // weighted
+  Eigen::Matrix3d axes = Eigen::Matrix3d::Identity();   // principal directions, columns, ascending
+  Eigen::Vector3d variances = Eigen::Vector3d::Zero();  // along them, ascending, >= 0
+};
+PlaneScatter fit_plane_huber(std::span<const Eigen::Vector3d> points, int iterations,
+                             std::vector<double>& weights, std::vector<double>& distances,
+                             std::vector<double>& scratch);
 
 // Angle between a direction (e.g. the stereo baseline) and the plane, degrees: 0 when it lies in
 // the plane, 90 along the normal.

@@ -5,8 +5,9 @@
 #include <cmath>
 #include <vector>
 
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
+
+#include "calib/laser_plane.h"
 
 namespace station::measure {
 
@@ -25,49 +26,14 @@ PlaneFit fit_plane(std::span<const Eigen::Vector3d> points, int iterations) {
   PlaneFit fit;
   const int n = static_cast<int>(points.size());
   if (n < 3) return fit;
-  // The weights, distances and a copy for the median, kept between calls (one set per thread) so
+  // The weights, distances and the median's copy, kept between calls (one set per thread) so
   // that a fit allocates nothing once they have grown to its size.
-  thread_local std::vector<double> w, d, sorted;
-  w.assign(n, 1.0);
-  d.assign(n, 0.0);
-  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d eigenvectors = Eigen::Matrix3d::Identity();
-  Eigen::Vector3d eigenvalues = Eigen::Vector3d::Zero();
-  for (int it = 0; it <= iterations; ++it) {
-    double wsum = 0.0;
-    centroid.setZero();
-    for (int i = 0; i < n; ++i) {
-      centroid += w[i] * points[i];
-      wsum += w[i];
-    }
-    centroid /= wsum;
-    // The lower triangle only: the eigensolver reads no more.
-    Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
-    for (int i = 0; i < n; ++i) {
-      const Eigen::Vector3d r = points[i] - centroid;
-      const Eigen::Vector3d wr = w[i] * r;
-      for (int k = 0; k < 3; ++k) {
-        for (int j = k; j < 3; ++j) scatter(j, k) += wr(j) * r(k);
-      }
-    }
-    scatter /= wsum;
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
-    eigenvectors = eig.eigenvectors();  // ascending eigenvalues
-    eigenvalues = eig.eigenvalues().cwiseMax(0.0);
-    const Eigen::Vector3d normal = eigenvectors.col(0);
-    for (int i = 0; i < n; ++i) d[i] = std::abs(normal.dot(points[i] - centroid));
-    if (it == iterations) break;
-    sorted.assign(d.begin(), d.end());
-    std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.end());
-    const double sigma = 1.4826 * sorted[n / 2];
-    if (!(sigma > 0.0)) break;  // exactly planar: nothing to reweight
-    const double k = 2.0 * sigma;
-    for (int i = 0; i < n; ++i) w[i] = d[i] <= k ? 1.0 : k / d[i];
-  }
-  fit.plane.point = centroid;
-  fit.plane.normal = eigenvectors.col(0).normalized();
-  fit.spread_mm = Eigen::Vector3d(std::sqrt(eigenvalues(2)), std::sqrt(eigenvalues(1)),
-                                  std::sqrt(eigenvalues(0)));
+  thread_local std::vector<double> w, d, scratch;
+  const calib::PlaneScatter s = calib::fit_plane_huber(points, iterations, w, d, scratch);
+  fit.plane.point = s.centroid;
+  fit.plane.normal = s.axes.col(0).normalized();
+  fit.spread_mm = Eigen::Vector3d(std::sqrt(s.variances(2)), std::sqrt(s.variances(1)),
+                                  std::sqrt(s.variances(0)));
   double wsum = 0.0, ssr = 0.0;
   for (int i = 0; i < n; ++i) {
     ssr += w[i] * d[i] * d[i];

@@ -27,7 +27,7 @@ struct PlaneFit {
 
 // Total least squares plane (the smallest principal direction of the centred scatter), then
 // iteratively reweighted with Huber weights at 2 robust sigmas (1.4826 MAD of the distances), so
-// that a few stray points do not tilt it.
+// that a few stray points do not tilt it: calib::fit_plane_huber, the laser plane's fit too.
 PlaneFit fit_plane_robust(std::span<const Eigen::Vector3d> points, int iterations = 5);
 
 }  // namespace station::measure
