@@ -117,8 +117,8 @@ void column_pass(const ColumnInputs& in, const float* __restrict k0, const float
 
 // max(on - off, 0) as float, saturating as cv::subtract does for integers; `off` null: `on`.
 template <typename T>
-STATION_VECTOR_CLONES void subtract_span(const T* __restrict on, const T* __restrict off, int n,
-                                         float* __restrict out) {
+STATION_VECTOR_CLONES void subtract_span_typed(const T* __restrict on, const T* __restrict off,
+                                               int n, float* __restrict out) {
   if (off == nullptr) {
     for (int x = 0; x < n; ++x) out[x] = static_cast<float>(on[x]);
     return;
@@ -135,11 +135,21 @@ STATION_VECTOR_CLONES void subtract_span(const T* __restrict on, const T* __rest
 template <typename T>
 float subtract_one(const T* on, const T* off, int x) {
   float v = 0.0f;
-  subtract_span(on + x, off ? off + x : nullptr, 1, &v);
+  subtract_span_typed(on + x, off ? off + x : nullptr, 1, &v);
   return v;
 }
 
 }  // namespace
+
+void subtract_span(const std::uint8_t* on, const std::uint8_t* off, int n, float* out) {
+  subtract_span_typed(on, off, n, out);
+}
+void subtract_span(const std::uint16_t* on, const std::uint16_t* off, int n, float* out) {
+  subtract_span_typed(on, off, n, out);
+}
+void subtract_span(const float* on, const float* off, int n, float* out) {
+  subtract_span_typed(on, off, n, out);
+}
 
 void GaussianDerivatives::set_kernels(const cv::Mat kernels[3]) {
   radius_ = kernels[0].rows / 2;
@@ -220,8 +230,8 @@ void GaussianDerivatives::compute_typed(const cv::Mat& on, const cv::Mat& off, c
     const int sy = std::clamp(yy, 0, height - 1);
     const T* on_row = on.ptr<T>(sy);
     const T* off_row = off.empty() ? nullptr : off.ptr<T>(sy);
-    subtract_span(on_row + inner_begin, off_row ? off_row + inner_begin : nullptr,
-                  inner_end - inner_begin, line + (inner_begin - x_first));
+    subtract_span_typed(on_row + inner_begin, off_row ? off_row + inner_begin : nullptr,
+                        inner_end - inner_begin, line + (inner_begin - x_first));
     if (inner_begin > x_first) {
       std::fill(line, line + (inner_begin - x_first), subtract_one(on_row, off_row, 0));
     }

@@ -3,11 +3,19 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 namespace station::measure {
+
+// out[0 .. n) = max(on - off, 0) as floats, saturating at zero as cv::subtract does for integers
+// (subtract_background_exact); `off` null: `on`. The filter's subtraction, and the one Steger's
+// exact last step reads its pixels with (measure/stripe_steger.cpp).
+void subtract_span(const std::uint8_t* on, const std::uint8_t* off, int n, float* out);
+void subtract_span(const std::uint16_t* on, const std::uint16_t* off, int n, float* out);
+void subtract_span(const float* on, const float* off, int n, float* out);
 
 // r, rx, ry, rxx, rxy, ryy: the laser-off-subtracted frame correlated with the products of three
 // 1-D kernels (orders 0, 1 and 2 of an integrated Gaussian) along x and y, as cv::sepFilter2D

@@ -206,7 +206,8 @@ StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(option
   kernel_taps_ = 2 * exact_radius_ + 2;
   kernel_stride_ = (kernel_taps_ + kLanes - 1) / kLanes * kLanes;  // zeros past the taps
   kernel_table_.assign(static_cast<size_t>(3 * kernel_stride_) * (kTableSteps + 1), 0.0f);
-  kernel_scratch_.assign(static_cast<size_t>(6 * kernel_stride_), 0.0f);
+  // The kernels at x and at y, and a row of pixels for kernels too wide for the registers.
+  kernel_scratch_.assign(static_cast<size_t>(7 * kernel_stride_), 0.0f);
   for (int i = 0; i <= kTableSteps; ++i) {
     const double t = static_cast<double>(i) / kTableSteps;
     float* entry = kernel_table_.data() + static_cast<size_t>(3 * kernel_stride_) * i;
@@ -458,19 +459,8 @@ namespace {
 // wider kernels take the scalar loop.
 constexpr int kMaxTapChunks = 4;
 
-// The laser-off-subtracted pixel, saturating at zero as the filter's subtraction
-// (subtract_background_exact).
-template <typename T>
-STATION_INLINE float subtracted(T on, T off) {
-  if constexpr (std::is_floating_point_v<T>) {
-    return std::max(static_cast<float>(on - off), 0.0f);
-  } else {
-    return static_cast<float>(on - std::min(on, off));
-  }
-}
-
-// Row `y` of the frames at the n pixels from x0 (clamped into the frame), subtracted, as floats
-// into out[0 .. n); out[n ..] is left as it is.
+// Row `y` of the frames at the n pixels from x0 (clamped into the frame), subtracted as the
+// filter subtracts (subtract_span), as floats into out[0 .. n); out[n ..] is left as it is.
 template <typename T>
 STATION_INLINE void subtracted_row(const cv::Mat& on, const cv::Mat& off, int x0, int y, int n,
                                    float* out) {
@@ -478,18 +468,12 @@ STATION_INLINE void subtracted_row(const cv::Mat& on, const cv::Mat& off, int x0
   const T* a = on.ptr<T>(y);
   const T* b = off.empty() ? nullptr : off.ptr<T>(y);
   if (x0 >= 0 && x0 + n <= on.cols) {
-    a += x0;
-    if (b == nullptr) {
-      for (int i = 0; i < n; ++i) out[i] = static_cast<float>(a[i]);
-    } else {
-      b += x0;
-      for (int i = 0; i < n; ++i) out[i] = subtracted(a[i], b[i]);
-    }
+    subtract_span(a + x0, b == nullptr ? nullptr : b + x0, n, out);
     return;
   }
   for (int i = 0; i < n; ++i) {
     const int x = std::clamp(x0 + i, 0, on.cols - 1);
-    out[i] = b == nullptr ? static_cast<float>(a[x]) : subtracted(a[x], b[x]);
+    subtract_span(a + x, b == nullptr ? nullptr : b + x, 1, out + i);
   }
 }
 
@@ -592,13 +576,13 @@ void exact_sums_of(int chunks, const cv::Mat& on, const cv::Mat& off, int x0, in
 }
 
 // The same for kernels too wide for the registers, in double.
+// `row` holds n floats.
 template <typename T>
 void exact_sums_wide(const cv::Mat& on, const cv::Mat& off, int x0, int y0, int n, const float* kx,
-                     const float* ky, int stride, double d[6]) {
-  std::vector<float> row(n);
+                     const float* ky, int stride, float* row, double d[6]) {
   for (int k = 0; k < 6; ++k) d[k] = 0.0;
   for (int j = 0; j < n; ++j) {
-    subtracted_row<T>(on, off, x0, y0 + j, n, row.data());
+    subtracted_row<T>(on, off, x0, y0 + j, n, row);
     double r0 = 0.0, r1 = 0.0, r2 = 0.0;
     for (int i = 0; i < n; ++i) {
       r0 += kx[i] * row[i];
@@ -642,9 +626,12 @@ void StegerExtractor::exact_derivatives(double x, double y, double d[6]) const {
     if (depth == CV_16U) exact_sums_of<std::uint16_t>(chunks, on_, off_, x0, y0, n, kx, ky, d);
     if (depth == CV_32F) exact_sums_of<float>(chunks, on_, off_, x0, y0, n, kx, ky, d);
   } else {
-    if (depth == CV_8U) exact_sums_wide<std::uint8_t>(on_, off_, x0, y0, n, kx, ky, stride, d);
-    if (depth == CV_16U) exact_sums_wide<std::uint16_t>(on_, off_, x0, y0, n, kx, ky, stride, d);
-    if (depth == CV_32F) exact_sums_wide<float>(on_, off_, x0, y0, n, kx, ky, stride, d);
+    float* row = ky + 3 * stride;  // kernel_scratch_'s last stride floats
+    if (depth == CV_8U) exact_sums_wide<std::uint8_t>(on_, off_, x0, y0, n, kx, ky, stride, row, d);
+    if (depth == CV_16U) {
+      exact_sums_wide<std::uint16_t>(on_, off_, x0, y0, n, kx, ky, stride, row, d);
+    }
+    if (depth == CV_32F) exact_sums_wide<float>(on_, off_, x0, y0, n, kx, ky, stride, row, d);
   }
 }
 

@@ -90,7 +90,7 @@ class StegerExtractor final : public StripeExtractor {
   int exact_radius_ = 3;
   int kernel_taps_ = 8;
   int kernel_stride_ = 8;                      // kernel_taps_ rounded up to whole registers
-  mutable std::vector<float> kernel_scratch_;  // exact_derivatives' kernels at x and at y
+  mutable std::vector<float> kernel_scratch_;  // exact_derivatives' kernels and a row
   cv::Mat on_, off_;  // the searched frames (ROI) during extract(); off_ may be empty
 
   std::array<cv::Mat, 6> deriv_;  // r, rx, ry, rxx, rxy, ryy over the ROI, valid in computed tiles

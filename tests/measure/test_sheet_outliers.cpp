@@ -85,6 +85,13 @@ calib::LaserPlane true_plane(const sim::CylinderScene& scene) {
   return plane;
 }
 
+// The rendered circle-axis options with the scene's true laser plane: the gate on.
+PipelineOptions gated_options(const sim::CylinderScene& scene) {
+  PipelineOptions o = trials::rendered_options(FitModel::kCircleAxis);
+  o.laser_plane = true_plane(scene);
+  return o;
+}
+
 TEST(SheetOutliers, ReflectionPairedByAccidentIsDropped) {
   const sim::SimRig rig = sim::default_rig();
   const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
@@ -92,8 +99,7 @@ TEST(SheetOutliers, ReflectionPairedByAccidentIsDropped) {
   const Frames ghost = render(rig, scene, true);
 
   PipelineOptions plain = trials::rendered_options(FitModel::kCircleAxis);
-  PipelineOptions gated = plain;
-  gated.laser_plane = true_plane(scene);
+  const PipelineOptions gated = gated_options(scene);
   PipelineOptions ungated = plain;  // no plane, and the gates that would refuse it off
   ungated.gates.max_plane_rms_factor = 0.0;
   ungated.gates.max_rms_factor = 0.0;
@@ -129,8 +135,7 @@ TEST(SheetOutliers, ExpectedSigmasStayParallelToThePoints) {
   const sim::SimRig rig = sim::default_rig();
   const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
   const Frames ghost = render(rig, scene, true);
-  PipelineOptions o = trials::rendered_options(FitModel::kCircleAxis);
-  o.laser_plane = true_plane(scene);
+  PipelineOptions o = gated_options(scene);
   o.fit.weights = FitWeights::kExpected;
   Pipeline p(o);
   const Result r = measure(p, rig, ghost);
@@ -145,8 +150,7 @@ TEST(SheetOutliers, PlaneMovedMakesTheResultInvalid) {
   const sim::SimRig rig = sim::default_rig();
   const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
   const Frames clean = render(rig, scene, false);
-  PipelineOptions o = trials::rendered_options(FitModel::kCircleAxis);
-  o.laser_plane = true_plane(scene);
+  PipelineOptions o = gated_options(scene);
   o.laser_plane->point += kMovedMm * o.laser_plane->normal;
   Pipeline p(o);
   const Result r = measure(p, rig, clean);
