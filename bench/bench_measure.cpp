@@ -278,7 +278,8 @@ void BM_PairAndTriangulate(benchmark::State& state) {
 }
 BENCHMARK(BM_PairAndTriangulate)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
-// The fit stage alone, on the points of the Steger pipeline.
+// The fit stage alone, on the points of the Steger pipeline; 3: the ellipse with its noise-bias
+// correction (FitOptions::ellipse_noise_bias_correction).
 void BM_Fit(benchmark::State& state) {
   const Scene& s = scene();
   Pipeline pipeline(options(0, 1));
@@ -286,7 +287,9 @@ void BM_Fit(benchmark::State& state) {
   const std::vector<calib::Point3List> profiles = {pipeline.points()};
   FitOptions o;
   o.axis_direction = s.cylinder.direction;
-  const FitModel model = model_of(state.range(0));
+  const bool corrected = state.range(0) == 3;
+  o.ellipse_noise_bias_correction = corrected;
+  const FitModel model = corrected ? FitModel::kEllipse : model_of(state.range(0));
   FitResult r;
   for (auto _ : state) {
     r = fit_profiles(model, profiles, o);
@@ -294,9 +297,9 @@ void BM_Fit(benchmark::State& state) {
   }
   state.counters["points"] = r.n_points;
   state.counters["iterations"] = r.iterations;
-  state.SetLabel(std::string(to_string(model)));
+  state.SetLabel(std::string(to_string(model)) + (corrected ? " noise-bias corrected" : ""));
 }
-BENCHMARK(BM_Fit)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Fit)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // Several profiles of one part fitted together (circle-axis), as stationd measures with
 // measure.profiles = N, the stripe stage on `threads` threads: the time per part and, in the

@@ -32,10 +32,11 @@ struct CalibrationShare {
   double right_mm = kNaN;
 };
 
-// One profile's stereo pairs and where they go in the fit's frame: the points are moved by
-// `shift_mm` after triangulation (PipelineOptions::travel_direction). A profile without pairs
-// (measured by one camera through the laser plane) keeps `fixed_points` in every fit: its share of
-// the cameras is not propagated.
+// One profile's stereo pairs (those of the points fitted: Pipeline::point_pairs; a pair whose
+// point a gate dropped would be re-triangulated into the share) and where they go in the fit's
+// frame: the points are moved by `shift_mm` after triangulation (PipelineOptions::
+// travel_direction). A profile without pairs (measured by one camera through the laser plane)
+// keeps `fixed_points` in every fit: its share of the cameras is not propagated.
 struct ShareProfile {
   std::span<const StripePair> pairs;
   Eigen::Vector3d shift_mm = Eigen::Vector3d::Zero();

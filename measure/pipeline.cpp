@@ -332,12 +332,14 @@ void Pipeline::ensure_profiles(int n) {
   right_lines_.resize(n);
   pairs_.resize(n);
   points_.resize(n);
+  kept_.resize(n);
   sigmas_.resize(n);
   stats_.resize(n);
   for (size_t i = old; i < static_cast<size_t>(n); ++i) {
     for (auto* lines : {&left_lines_[i], &right_lines_[i]}) lines->reserve(8192, 64);
     pairs_[i].reserve(8192);
     points_[i].reserve(8192);
+    kept_[i].reserve(8192);
     sigmas_[i].reserve(8192);
   }
 }
@@ -378,6 +380,7 @@ Result Pipeline::measure_profiles(const calib::Camera& left, const calib::Camera
     right_lines_[i].clear();
     pairs_[i].clear();
     points_[i].clear();
+    kept_[i].clear();
     sigmas_[i].clear();
     stats_[i] = PipelineStats{};
   }
@@ -556,13 +559,8 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
     triangulated_.resize(pairs.size());
     triangulate_each(left, right, pairs, method, triangulated_);
   }
-  keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation);
-  // Only for the fits that use them: 0.027 ms a profile of 330 points (bench_measure).
-  if (options_.fit.weights == FitWeights::kExpected) {
-    expected_sigmas(left, right, pairs, triangulated_, points,
-                    options_.triangulation.max_reprojection_px, options_.triangulation.precision,
-                    &sigmas_[i]);
-  }
+  keep_triangulated(triangulated_, options_.triangulation, &points, &stats.triangulation,
+                    &kept_[i]);
   timings_.triangulation_ms += ms_since(t);
   const TriangulationStats& tri = stats.triangulation;
   const int lost = tri.invalid + tri.rejected;
@@ -590,6 +588,13 @@ std::string Pipeline::profile(const calib::Camera& left, const calib::Camera& ri
   }
   stats.mm_per_px = mean_mm_per_px(left, right, points);
   if (std::string why = drop_off_sheet_points(i); !why.empty()) return why;
+  // Only for the fits that use them: 0.027 ms a profile of 330 points (bench_measure).
+  if (options_.fit.weights == FitWeights::kExpected) {
+    t = Clock::now();
+    expected_sigmas(left, right, pairs, kept_[i], points, options_.triangulation.precision,
+                    &sigmas_[i]);
+    timings_.triangulation_ms += ms_since(t);
+  }
   // The laser sheet is a plane: its points off their own plane are what the sheet gate judges.
   const PlaneFit plane = fit_plane_robust(points);
   if (plane.valid) stats.plane_rms_mm = plane.rms_mm;
@@ -614,6 +619,7 @@ std::string Pipeline::one_camera(const calib::Camera& camera, const Polylines& l
   calib::Point3List& points = points_[i];
   points.clear();
   sigmas_[i].clear();
+  kept_[i].clear();
   double sheet_mm_per_px = 0.0;
   int grazing = 0;
   for (const StripePoint& p : lines.all_points()) {
@@ -655,8 +661,9 @@ std::string Pipeline::drop_off_sheet_points(int i) {
   const SheetOutlierOptions& o = options_.sheet_outliers;
   if (!options_.laser_plane || o.max_distance_factor == 0.0) return {};
   const double limit = sheet_outlier_limit_mm(o, options_.gates.stripe_noise_px * stats.mm_per_px);
-  // The expected sigmas (FitWeights::kExpected) stay parallel to the points.
-  stats.sheet = drop_off_sheet(*options_.laser_plane, limit, &points_[i], &sigmas_[i]);
+  // The pairs' indices stay parallel to the points (for the expected sigmas and the calibration's
+  // share).
+  stats.sheet = drop_off_sheet(*options_.laser_plane, limit, &points_[i], &kept_[i]);
   stats.off_sheet = stats.sheet.off_sheet;
   if (std::string why = off_sheet_reason(stats.sheet, o); !why.empty()) return why;
   const int min_points = options_.fit.min_points;
@@ -861,8 +868,15 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
                                      [](const PipelineStats& s) { return s.cameras_used == 2; }));
   if (fit_.valid && stereo > 0 && (options_.left_covariance || options_.right_covariance)) {
     std::vector<ShareProfile> share(n);
+    // The pairs of the points fitted: without those the gates dropped (a reflection off the sheet
+    // would be re-triangulated into the share's fits).
+    std::vector<std::vector<StripePair>> fitted_pairs(n);
     for (int i = 0; i < n; ++i) {
-      if (stats_[i].cameras_used == 2) share[i].pairs = pairs_[i];
+      if (stats_[i].cameras_used == 2) {
+        fitted_pairs[i].reserve(kept_[i].size());
+        for (const int k : kept_[i]) fitted_pairs[i].push_back(pairs_[i][k]);
+        share[i].pairs = fitted_pairs[i];
+      }
       share[i].fixed_points = points_[i];
       share[i].shift_mm = travel_shift(frames[i].travel_mm);
     }

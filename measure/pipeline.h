@@ -213,6 +213,10 @@ class Pipeline {
   // points(profile), with options.fit.weights kExpected; empty otherwise and for a profile from one
   // camera.
   const std::vector<double>& point_sigmas(int profile = 0) const { return sigmas_.at(profile); }
+  // Parallel to points(profile): the index in pairs(profile) of each point's stereo pair, after
+  // the gates that dropped points (triangulation, the laser sheet); empty for a profile measured
+  // by one camera.
+  const std::vector<int>& point_pairs(int profile = 0) const { return kept_.at(profile); }
   const PipelineStats& stats(int profile = 0) const { return stats_.at(profile); }
   const FitResult& fit() const { return fit_; }
   const GateFigures& gates() const { return gates_; }
@@ -247,7 +251,9 @@ class Pipeline {
   std::vector<Polylines> right_lines_;
   std::vector<std::vector<StripePair>> pairs_;
   std::vector<calib::Point3List> points_;
-  std::vector<std::vector<double>> sigmas_;  // parallel to points_
+  // Parallel to points_: the index of each point's pair in pairs_, and its expected sigma.
+  std::vector<std::vector<int>> kept_;
+  std::vector<std::vector<double>> sigmas_;
   std::vector<PipelineStats> stats_;
   int profile_count_ = 0;
   // options_.fit with the n profiles' expected sigmas, when every one has them.

@@ -56,13 +56,12 @@ double stripe_point_sigma_mm(const calib::Camera& left, const calib::Camera& rig
 }
 
 void expected_sigmas(const calib::Camera& left, const calib::Camera& right,
-                     std::span<const StripePair> pairs,
-                     std::span<const calib::Triangulated> triangulated,
-                     std::span<const Eigen::Vector3d> points, double max_reprojection_px,
-                     const PrecisionOptions& options, std::vector<double>* sigmas_mm) {
+                     std::span<const StripePair> pairs, std::span<const int> kept,
+                     std::span<const Eigen::Vector3d> points, const PrecisionOptions& options,
+                     std::vector<double>* sigmas_mm) {
   sigmas_mm->clear();
   const int n = static_cast<int>(points.size());
-  if (n < 3) return;
+  if (n < 3 || kept.size() != points.size()) return;
   // The profile's plane: the normal is the scatter's least eigenvector.
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const auto& p : points) centroid += p;
@@ -72,14 +71,12 @@ void expected_sigmas(const calib::Camera& left, const calib::Camera& right,
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
   if (!(eig.eigenvalues()(1) > 0.0)) return;
   const Eigen::Vector3d normal = eig.eigenvectors().col(0);
-  int k = 0;  // the kept point of pair i
-  for (size_t i = 0; i < triangulated.size() && k < n; ++i) {
-    const calib::Triangulated& t = triangulated[i];
-    if (!t.valid || t.error_left_px > max_reprojection_px ||
-        t.error_right_px > max_reprojection_px) {
-      continue;
+  for (int k = 0; k < n; ++k) {
+    if (kept[k] < 0 || static_cast<size_t>(kept[k]) >= pairs.size()) {
+      sigmas_mm->clear();  // the points are not those kept from these pairs
+      return;
     }
-    const StripePair& pair = pairs[i];
+    const StripePair& pair = pairs[kept[k]];
     const Eigen::Vector3d chord =
         points[std::min(k + kTangentHalfSpan, n - 1)] - points[std::max(k - kTangentHalfSpan, 0)];
     const Eigen::Vector3d across = normal.cross(chord);
@@ -92,11 +89,6 @@ void expected_sigmas(const calib::Camera& left, const calib::Camera& right,
                   stripe_centre_sigma_px(pair.right_strength_dn, pair.right_width_px, options))
             : std::numeric_limits<double>::infinity();
     sigmas_mm->push_back(sigma);
-    ++k;
-  }
-  if (k != n) {
-    sigmas_mm->clear();  // the points are not those kept from these pairs
-    return;
   }
   // Unbounded sigmas (parallel surfaces, no chord) get the profile's largest finite one.
   double largest = 0.0;

@@ -50,14 +50,13 @@ double stripe_point_sigma_mm(const calib::Camera& left, const calib::Camera& rig
 
 // Each kept point's expected error (mm) along the section's normal at it, the direction of the
 // fits' residuals: the normal in the profile's own plane (its points' least-squares plane) across
-// the stripe's local direction (the chord over a few points either side). `pairs` and
-// `triangulated` are those given to keep_triangulated, and `points` the points it kept (valid,
-// within max_reprojection_px), in order; `sigmas_mm` gets one value per point (cleared first;
-// empty when the points do not span a plane).
+// the stripe's local direction (the chord over a few points either side). `points` are the
+// profile's points in order and `kept` (parallel to them) the index of each one's pair in `pairs`
+// (keep_triangulated's, after any gate that dropped points from both); `sigmas_mm` gets one value
+// per point (cleared first; empty when the points do not span a plane or an index is not a pair).
 void expected_sigmas(const calib::Camera& left, const calib::Camera& right,
-                     std::span<const StripePair> pairs,
-                     std::span<const calib::Triangulated> triangulated,
-                     std::span<const Eigen::Vector3d> points, double max_reprojection_px,
-                     const PrecisionOptions& options, std::vector<double>* sigmas_mm);
+                     std::span<const StripePair> pairs, std::span<const int> kept,
+                     std::span<const Eigen::Vector3d> points, const PrecisionOptions& options,
+                     std::vector<double>* sigmas_mm);
 
 }  // namespace station::measure

@@ -40,7 +40,7 @@ double sheet_outlier_limit_mm(const SheetOutlierOptions& options, double scatter
 }
 
 SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm,
-                                 calib::Point3List* points, std::vector<double>* parallel) {
+                                 calib::Point3List* points, std::vector<int>* parallel) {
   SheetOutlierStats s;
   s.points = static_cast<int>(points->size());
   s.limit_mm = limit_mm;

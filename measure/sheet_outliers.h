@@ -49,11 +49,10 @@ struct SheetOutlierStats {
 double sheet_outlier_limit_mm(const SheetOutlierOptions& options, double scatter_mm);
 
 // Removes from `points` (world mm) those further than limit_mm from `plane`, keeping the order of
-// the rest, and the same entries from `parallel` (a value per point, such as the points' expected
-// sigmas) when it is given and as long as `points`.
+// the rest, and the same entries from `parallel` (a value per point, such as the index of each
+// point's stereo pair, keep_triangulated's `kept`) when it is given and as long as `points`.
 SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm,
-                                 calib::Point3List* points,
-                                 std::vector<double>* parallel = nullptr);
+                                 calib::Point3List* points, std::vector<int>* parallel = nullptr);
 
 // The reason of an invalid result when stats.off_fraction() exceeds options.max_off_fraction
 // (empty otherwise): it names the laser plane, the distances and the fix.

@@ -15,12 +15,14 @@ void triangulate_each(const calib::Camera& left, const calib::Camera& right,
 
 void keep_triangulated(std::span<const calib::Triangulated> triangulated,
                        const TriangulationOptions& options, std::vector<Eigen::Vector3d>* points,
-                       TriangulationStats* stats) {
+                       TriangulationStats* stats, std::vector<int>* kept) {
   points->clear();
+  if (kept) kept->clear();
   TriangulationStats s;
   s.pairs = static_cast<int>(triangulated.size());
   double sum = 0.0;
-  for (const calib::Triangulated& t : triangulated) {
+  for (size_t i = 0; i < triangulated.size(); ++i) {
+    const calib::Triangulated& t = triangulated[i];
     if (!t.valid) {
       ++s.invalid;
       continue;
@@ -31,6 +33,7 @@ void keep_triangulated(std::span<const calib::Triangulated> triangulated,
       continue;
     }
     points->push_back(t.point);
+    if (kept) kept->push_back(static_cast<int>(i));
     sum += t.error_left_px * t.error_left_px + t.error_right_px * t.error_right_px;
   }
   s.points = static_cast<int>(points->size());

@@ -38,12 +38,13 @@ void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
 
 // The same in two steps, so that parts of the pairs can be triangulated on several threads:
 // out[i] = calib::triangulate of pairs[i] (out as long as pairs), then the points kept and the
-// statistics from all of them in order, which are those of triangulate_pairs.
+// statistics from all of them in order, which are those of triangulate_pairs; `kept`, when given,
+// gets the index into `triangulated` of each point kept (parallel to the points).
 void triangulate_each(const calib::Camera& left, const calib::Camera& right,
                       std::span<const StripePair> pairs, calib::TriangulationMethod method,
                       std::span<calib::Triangulated> out);
 void keep_triangulated(std::span<const calib::Triangulated> triangulated,
                        const TriangulationOptions& options, std::vector<Eigen::Vector3d>* points,
-                       TriangulationStats* stats = nullptr);
+                       TriangulationStats* stats = nullptr, std::vector<int>* kept = nullptr);
 
 }  // namespace station::measure

@@ -43,6 +43,8 @@ inline PipelineOptions rendered_options(FitModel model) {
   PipelineOptions o;
   o.model = model;
   o.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
+  // STATION_TEST_ELLIPSE_CORRECTION (diagnosis): FitOptions::ellipse_noise_bias_correction on.
+  if (std::getenv("STATION_TEST_ELLIPSE_CORRECTION")) o.fit.ellipse_noise_bias_correction = true;
   if (const char* w = std::getenv("STATION_TEST_WEIGHTS")) {
     const std::string_view v(w);
     if (v == "expected") o.fit.weights = FitWeights::kExpected;

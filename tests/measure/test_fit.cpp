@@ -1,5 +1,6 @@
 // Section fits on synthetic 3D arcs: exactness, uncertainty against scatter, degenerate inputs.
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <random>
 #include <string>
@@ -221,6 +222,42 @@ TEST_P(Noisy, UncertaintyMatchesTheScatterAndCircleAxisIsTighter) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Tilts, Noisy, ::testing::Values(5.0, 15.0, 30.0), tilt_name);
+
+// The free ellipse's noise-bias correction on one noisy section (its bias over many draws is
+// tests/measure/test_fit_ellipse_bias.cpp's, most of which runs in the main tree only): at a
+// circle it raises the minor axis and lowers the major one (the noise folds into the
+// eccentricity, whose length the correction shortens), by 0.024 mm on these points, at least 0.01
+// asserted (its mean over draws at this noise is 0.08 mm); the same points give the same
+// diameter; the uncertainty stays the fit's; a clear ellipse (30 degrees) is left within 0.02 mm
+// (measured 0.0004 mm).
+TEST(EllipseNoiseBias, RaisesTheMinorAxisAtACircleRepeatsAndLeavesAClearEllipse) {
+  FitOptions corrected;
+  corrected.ellipse_noise_bias_correction = true;
+  const FitOptions paper;
+  const Section circle = make_section(0.0);
+  const calib::Point3List pts = arc_points(circle, 0.05, 11);
+  const FitResult p = fit_ellipse(pts, paper);
+  const FitResult c = fit_ellipse(pts, corrected);
+  ASSERT_TRUE(p.valid) << p.reason;
+  ASSERT_TRUE(c.valid) << c.reason;
+  EXPECT_GT(c.diameter_mm, p.diameter_mm + 0.01);
+  EXPECT_LT(c.diameter_mm, p.diameter_mm + 0.3);
+  EXPECT_LT(c.major_axis_mm, p.major_axis_mm);
+  EXPECT_EQ(fit_ellipse(pts, corrected).diameter_mm, c.diameter_mm);
+  EXPECT_EQ(c.uncertainty_mm, p.uncertainty_mm);  // the fit's, of 2b
+  const Section tilted = make_section(30.0);
+  const calib::Point3List tilted_pts = arc_points(tilted, 0.05, 12);
+  const FitResult pt = fit_ellipse(tilted_pts, paper);
+  const FitResult ct = fit_ellipse(tilted_pts, corrected);
+  ASSERT_TRUE(ct.valid) << ct.reason;
+  std::printf(
+      "[ figures  ] circle: 2b %+.4f, corrected %+.4f mm; 30 degrees: 2b %+.4f, corrected %+.4f "
+      "mm (errors)\n",
+      p.diameter_mm - kDiameterMm, c.diameter_mm - kDiameterMm, pt.diameter_mm - kDiameterMm,
+      ct.diameter_mm - kDiameterMm);
+  EXPECT_NEAR(ct.diameter_mm, pt.diameter_mm, 0.02);
+  EXPECT_NEAR(ct.major_axis_mm, pt.major_axis_mm, 0.02);
+}
 
 // Points of unequal precision, their sigmas known (FitWeights::kExpected): the section tilted 15
 // degrees, 300 points on the 140-degree arc, 3D Gaussian noise whose sigma grows from 0.005 mm in

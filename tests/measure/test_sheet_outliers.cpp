@@ -20,7 +20,11 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include "calib/camera_covariance.h"
+#include "calib/triangulate.h"
+#include "measure/calibration_share.h"
 #include "measure/pipeline.h"
+#include "measure/result.h"
 #include "sim/camera_rays.h"
 #include "sim/render.h"
 #include "sim/rig_file.h"
@@ -144,6 +148,61 @@ TEST(SheetOutliers, ExpectedSigmasStayParallelToThePoints) {
   ASSERT_EQ(p.point_sigmas().size(), p.points().size());
   // The sigmas kept are those of the points kept: every one finite and positive.
   for (double sigma : p.point_sigmas()) EXPECT_TRUE(sigma > 0.0 && std::isfinite(sigma));
+}
+
+// The points fitted keep their stereo pairs: each point is its pair's triangulation, the pairs of
+// the dropped points are left out, and the calibration's share in the budget (measure/
+// calibration_share.h) re-triangulates those pairs only, not the reflection's.
+TEST(SheetOutliers, TheFittedPointsKeepTheirPairsAndTheCalibrationShareUsesThem) {
+  const sim::SimRig rig = sim::default_rig();
+  const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
+  const Frames ghost = render(rig, scene, true);
+  PipelineOptions o = gated_options(scene);
+  // A covariance of the intrinsics and the pose (0.5 px on fx, fy, cx, cy; 1e-4 rad and 0.01 mm
+  // on the pose), the same for both cameras: for a share to compare, not a calibration's.
+  calib::CameraCovariance c = calib::CameraCovariance::Zero();
+  for (int i : {0, 1, 3, 4}) c(i, i) = 0.25;
+  for (int i = 10; i < 13; ++i) c(i, i) = 1e-8;
+  for (int i = 13; i < 16; ++i) c(i, i) = 1e-4;
+  o.left_covariance = c;
+  o.right_covariance = c;
+  Pipeline p(o);
+  const Result r = measure(p, rig, ghost);
+  ASSERT_TRUE(r.valid()) << r.reason;
+  ASSERT_GT(p.stats().off_sheet, 0);
+  const std::vector<int>& kept = p.point_pairs();
+  ASSERT_EQ(kept.size(), p.points().size());
+  std::vector<StripePair> fitted;
+  for (size_t k = 0; k < kept.size(); ++k) {
+    ASSERT_TRUE(kept[k] >= 0 && static_cast<size_t>(kept[k]) < p.pairs().size());
+    if (k > 0) ASSERT_GT(kept[k], kept[k - 1]);
+    const StripePair& pair = p.pairs()[kept[k]];
+    const calib::Triangulated t = calib::triangulate(
+        rig.left.camera, rig.right.camera, pair.left_px, pair.right_px, o.triangulation.method);
+    ASSERT_TRUE(t.valid);
+    EXPECT_LT((t.point - p.points()[k]).norm(), 1e-9) << "point " << k;
+    fitted.push_back(pair);
+  }
+  EXPECT_LT(fitted.size() + p.stats().off_sheet, p.pairs().size() + 1);
+  const auto share = [&](std::span<const StripePair> pairs) {
+    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), p.points()};
+    return calibration_share(rig.left.camera, rig.right.camera, c, c, std::span(&profile, 1),
+                             o.model, o.fit, o.triangulation);
+  };
+  const CalibrationShare mine = share(fitted);
+  const CalibrationShare all = share(p.pairs());
+  double left = std::nan(""), right = std::nan("");
+  for (const UncertaintyComponent& u : r.uncertainty_budget) {
+    if (u.name == kLeftCameraComponent) left = u.mm;
+    if (u.name == kRightCameraComponent) right = u.mm;
+  }
+  std::printf(
+      "%zu pairs, %zu points fitted (%d off the sheet); left / right camera share %.5f / %.5f mm "
+      "in the budget, %.5f / %.5f over the fitted pairs, %.5f / %.5f over all the pairs\n",
+      p.pairs().size(), kept.size(), p.stats().off_sheet, left, right, mine.left_mm, mine.right_mm,
+      all.left_mm, all.right_mm);
+  EXPECT_DOUBLE_EQ(left, mine.left_mm);
+  EXPECT_DOUBLE_EQ(right, mine.right_mm);
 }
 
 TEST(SheetOutliers, PlaneMovedMakesTheResultInvalid) {
