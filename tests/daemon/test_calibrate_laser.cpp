@@ -21,6 +21,10 @@
 #include <string>
 #include <vector>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <Eigen/Geometry>
@@ -164,6 +168,51 @@ class CalibrateLaser : public ::testing::Test {
   static void SetUpTestSuite() {
     scratch_ = std::make_unique<test_support::TempDir>("calibrate_laser");
     dir_ = scratch_->path().string();
+    // The inputs are the same in every test of the suite, and CTest runs each test in its own
+    // process: they are made once per build of station-sim and of this test, in the build tree
+    // (rendering them took 14 s of each test's 40 s in the sanitizer tree), under a lock that
+    // the suite's other processes wait on, and copied into each test's scratch directory, where
+    // the test writes its own files.
+    const std::filesystem::path cache = inputs_cache();
+    const int lock = ::open((cache.string() + ".lock").c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+    ASSERT_GE(lock, 0) << "cannot open the lock of " << cache;
+    ASSERT_EQ(::flock(lock, LOCK_EX), 0);
+    if (!std::filesystem::exists(cache / "complete")) {
+      std::filesystem::remove_all(cache);
+      std::filesystem::create_directories(cache);
+      make_inputs(cache.string());
+      if (!HasFatalFailure()) test_support::write_text((cache / "complete").string(), "");
+    }
+    ::close(lock);  // releases it
+    if (HasFatalFailure()) return;
+    std::filesystem::copy(cache, dir_, std::filesystem::copy_options::recursive);
+    const json truth = json::parse(test_support::read_text(dir_ + "/cylinder/truth.json"));
+    sheet_ = {vec(truth["laser_plane"]["point"]), vec(truth["laser_plane"]["normal"])};
+  }
+
+  // The cache of the inputs in the build tree, named after station-sim's and this program's
+  // modification times (a rebuild of either makes new inputs); older caches are removed.
+  static std::filesystem::path inputs_cache() {
+    namespace fs = std::filesystem;
+    const auto stamp = [](const fs::path& file) {
+      return static_cast<unsigned long long>(fs::last_write_time(file).time_since_epoch().count());
+    };
+    const std::string key = std::to_string(stamp(kSim) ^ (stamp("/proc/self/exe") * 31));
+    const fs::path root = fs::path(STATION_BINARY_DIR) / "tests" / "cache";
+    fs::create_directories(root);
+    const std::string name = "calibrate_laser_" + key;
+    std::error_code ignored;
+    for (const auto& entry : fs::directory_iterator(root, ignored)) {
+      const std::string other = entry.path().filename().string();
+      if (other.rfind("calibrate_laser_", 0) == 0 && other.rfind(name, 0) != 0) {
+        fs::remove_all(entry.path(), ignored);
+      }
+    }
+    return root / name;
+  }
+
+  // The renders and the laser images made from them, into `dir`.
+  static void make_inputs(const std::string& dir) {
     const std::vector<std::pair<std::string, std::string>> renders = {
         {"clean", "--scene target --noise-scale 0"},
         {"noisy", "--scene target --seed 3"},
@@ -171,26 +220,26 @@ class CalibrateLaser : public ::testing::Test {
         {"cylinder", "--scene cylinder --seed 5 --laser-tilt-deg " + std::to_string(kTiltDeg)}};
     for (const auto& [name, options] : renders) {
       const CommandResult r =
-          run_command(kSim + " render " + options + " --out " + dir_ + "/" + name + " >/dev/null");
+          run_command(kSim + " render " + options + " --out " + dir + "/" + name + " >/dev/null");
       ASSERT_EQ(r.status, 0) << r.err;
     }
-    const json truth = json::parse(test_support::read_text(dir_ + "/cylinder/truth.json"));
-    sheet_ = {vec(truth["laser_plane"]["point"]), vec(truth["laser_plane"]["normal"])};
-    const calib::CalibrationData rig = calib::load_calibration(dir_ + "/clean/calib.yaml");
-    const calib::Target target = calib::load_target(dir_ + "/clean/target.yaml");
+    const json truth = json::parse(test_support::read_text(dir + "/cylinder/truth.json"));
+    const Sheet sheet = {vec(truth["laser_plane"]["point"]), vec(truth["laser_plane"]["normal"])};
+    const calib::CalibrationData rig = calib::load_calibration(dir + "/clean/calib.yaml");
+    const calib::Target target = calib::load_target(dir + "/clean/target.yaml");
     for (const char* side : {"left", "right"}) {
       const calib::Camera& camera = rig.find(side)->camera;
-      const cv::Mat both = sheet_distance(camera, target, sheet_, {0, 1});
-      const cv::Mat floor = sheet_distance(camera, target, sheet_, {0});
-      const cv::Mat clean = read(dir_ + "/clean/" + side + ".png");
+      const cv::Mat both = sheet_distance(camera, target, sheet, {0, 1});
+      const cv::Mat floor = sheet_distance(camera, target, sheet, {0});
+      const cv::Mat clean = read(dir + "/clean/" + side + ".png");
       const std::string s = side;
-      cv::imwrite(dir_ + "/clean_" + s + "_on.png", laser_image(clean, clean, both, nullptr));
-      cv::imwrite(dir_ + "/clean_" + s + "_off.png", scaled(clean));
-      cv::imwrite(dir_ + "/floor_" + s + "_on.png", laser_image(clean, clean, floor, nullptr));
+      cv::imwrite(dir + "/clean_" + s + "_on.png", laser_image(clean, clean, both, nullptr));
+      cv::imwrite(dir + "/clean_" + s + "_off.png", scaled(clean));
+      cv::imwrite(dir + "/floor_" + s + "_on.png", laser_image(clean, clean, floor, nullptr));
       std::mt19937_64 rng(s == "left" ? 101 : 202);
-      cv::imwrite(dir_ + "/noisy_" + s + "_on.png",
-                  laser_image(read(dir_ + "/noisy_on/" + s + ".png"), clean, both, &rng));
-      cv::imwrite(dir_ + "/noisy_" + s + "_off.png", scaled(read(dir_ + "/noisy/" + s + ".png")));
+      cv::imwrite(dir + "/noisy_" + s + "_on.png",
+                  laser_image(read(dir + "/noisy_on/" + s + ".png"), clean, both, &rng));
+      cv::imwrite(dir + "/noisy_" + s + "_off.png", scaled(read(dir + "/noisy/" + s + ".png")));
     }
   }
   static void TearDownTestSuite() { scratch_.reset(); }
