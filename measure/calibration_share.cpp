@@ -68,10 +68,7 @@ std::vector<StripePair> subsample(const calib::Camera& left, const calib::Camera
     const StripePair& p = pairs[k * n / want];
     const calib::Triangulated t =
         calib::triangulate(left, right, p.left_px, p.right_px, options.method);
-    if (t.valid && t.error_left_px <= options.max_reprojection_px &&
-        t.error_right_px <= options.max_reprojection_px) {
-      out.push_back(p);
-    }
+    if (t.valid && reprojects_within(t, options)) out.push_back(p);
   }
   return out;
 }

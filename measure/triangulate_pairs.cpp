@@ -27,8 +27,7 @@ void keep_triangulated(std::span<const calib::Triangulated> triangulated,
       ++s.invalid;
       continue;
     }
-    if (t.error_left_px > options.max_reprojection_px ||
-        t.error_right_px > options.max_reprojection_px) {
+    if (!reprojects_within(t, options)) {
       ++s.rejected;
       continue;
     }

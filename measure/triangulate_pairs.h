@@ -31,6 +31,13 @@ struct TriangulationStats {
   double rms_reprojection_px = 0.0;  // over the points kept, both images
 };
 
+// Whether a triangulated pair reprojects within options.max_reprojection_px in both images: the
+// triangulation gate's test for a valid pair (keep_triangulated's, and the calibration share's).
+inline bool reprojects_within(const calib::Triangulated& t, const TriangulationOptions& options) {
+  return t.error_left_px <= options.max_reprojection_px &&
+         t.error_right_px <= options.max_reprojection_px;
+}
+
 // World points (mm) of the pairs, in order; `points` is cleared first.
 void triangulate_pairs(const calib::Camera& left, const calib::Camera& right,
                        std::span<const StripePair> pairs, const TriangulationOptions& options,
