@@ -7,6 +7,7 @@ add_library(station_measure
   fit_cylinder.cpp
   fit_ellipse.cpp
   fit_models.cpp
+  grazing_gate.cpp
   pairing.cpp
   pipeline.cpp
   plane.cpp

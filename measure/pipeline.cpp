@@ -152,6 +152,7 @@ void validate(const PipelineOptions& o) {
   validate(o.gates);
   validate(o.sheet_outliers);
   validate(o.tilt_bias);
+  validate(o.grazing);
   if (!(o.triangulation.max_reprojection_px > 0.0)) {
     throw MeasureError("triangulation option max_reprojection_px must be positive");
   }
@@ -677,23 +678,47 @@ std::string Pipeline::drop_off_sheet_points(int i) {
   return {};
 }
 
-void Pipeline::take_off_tilt_bias(const calib::Camera& left, const calib::Camera& right,
-                                  std::span<const StereoFrames> frames) {
+std::string Pipeline::refine_from_first_fit(const calib::Camera& left, const calib::Camera& right,
+                                            std::span<const StereoFrames> frames) {
   const auto part = part_cylinder(fit_);
-  if (!part) return;
+  if (!part) return {};
+  const bool tilt = options_.tilt_bias.enabled && options_.laser_plane;
   const int n = static_cast<int>(frames.size());
+  bool changed = false;
   for (int i = 0; i < n; ++i) {
-    stats_[i].tilt_bias = TiltBiasStats{};
     if (stats_[i].cameras_used != 2) continue;
     // The points and the part where the cameras saw them, when run() moved them along the travel.
     const Eigen::Vector3d to_world = -travel_shift(frames[i].travel_mm);
     PartCylinder seen = *part;
     seen.axis_point += to_world;
-    stats_[i].tilt_bias = correct_tilt_bias(*options_.laser_plane, options_.tilt_bias, seen, left,
-                                            right, to_world, &points_[i]);
+    if (options_.grazing.enabled()) {
+      stats_[i].grazing = drop_grazing(options_.grazing, seen, left, right, to_world, &points_[i],
+                                       &kept_[i], &sigmas_[i]);
+      changed = changed || stats_[i].grazing.dropped > 0;
+      const int min_points = options_.fit.min_points;
+      if (static_cast<int>(points_[i].size()) < min_points) {
+        const std::string prefix =
+            n > 1 ? "profile " + std::to_string(i + 1) + " of " + std::to_string(n) + ": " : "";
+        return prefix +
+               "too few points after the grazing gate: " + std::to_string(points_[i].size()) +
+               " < " + std::to_string(min_points) + " (" +
+               std::to_string(stats_[i].grazing.dropped) +
+               " dropped where a camera sees the surface more than grazing.max_view_angle_deg " +
+               fixed(options_.grazing.max_view_angle_deg, 1) +
+               " degrees from its normal); raise the limit, or aim the cameras at the lit side";
+      }
+    }
+    if (tilt) {
+      stats_[i].tilt_bias = correct_tilt_bias(*options_.laser_plane, options_.tilt_bias, seen, left,
+                                              right, to_world, &points_[i]);
+      changed = changed || stats_[i].tilt_bias.corrected > 0;
+    }
   }
-  fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
-                      fit_options(n));
+  if (changed) {
+    fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
+                        fit_options(n));
+  }
+  return {};
 }
 
 Eigen::Vector3d Pipeline::travel_shift(double travel_mm) const {
@@ -854,8 +879,11 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
                       fit_options(n));
-  if (options_.tilt_bias.enabled && options_.laser_plane && fit_.valid) {
-    take_off_tilt_bias(left, right, frames);
+  if (fit_.valid &&
+      (options_.grazing.enabled() || (options_.tilt_bias.enabled && options_.laser_plane))) {
+    if (std::string why = refine_from_first_fit(left, right, frames); !why.empty()) {
+      return invalid_result(std::move(why));
+    }
   }
   int cameras_used = 2;
   for (int i = 0; i < n; ++i) cameras_used = std::min(cameras_used, stats_[i].cameras_used);

@@ -15,6 +15,7 @@
 #include "calib/dlt.h"
 #include "calib/laser_plane.h"
 #include "measure/fit.h"
+#include "measure/grazing_gate.h"
 #include "measure/pairing.h"
 #include "measure/result.h"
 #include "measure/sheet_outliers.h"
@@ -107,6 +108,9 @@ struct PipelineOptions {
   // stereo point from a first fit's surface and taken off before the fit is made again; off
   // without laser_plane, and for one-camera profiles (their points are on the plane already).
   TiltBiasOptions tilt_bias;
+  // The stereo points a camera sees nearly edge-on, dropped after a first fit
+  // (measure/grazing_gate.h); stereo profiles only. Off by default.
+  GrazingGateOptions grazing;
   // Each camera's calibration covariance (calib::CameraRecord::covariance). With one, a valid
   // result's budget holds that camera's share (measure/calibration_share.h); without, the share is
   // left out and Result::uncertainty_note says so.
@@ -140,7 +144,8 @@ struct PipelineStats {
   // the gate's figures; off_sheet 0 and the figures NaN without the plane.
   int off_sheet = 0;
   SheetOutlierStats sheet;
-  TiltBiasStats tilt_bias;  // what PipelineOptions::tilt_bias moved
+  TiltBiasStats tilt_bias;   // what PipelineOptions::tilt_bias moved
+  GrazingGateStats grazing;  // what PipelineOptions::grazing dropped
 };
 
 // What the gates compared in the last measurement (NaN where a gate was not reached), for
@@ -270,9 +275,11 @@ class Pipeline {
   // The outlier gate against the calibrated laser plane on profile i's stereo points: "" or why
   // the profile is invalid.
   std::string drop_off_sheet_points(int i);
-  // The tilt-bias correction of the stereo profiles' points from the first fit, and the fit again.
-  void take_off_tilt_bias(const calib::Camera& left, const calib::Camera& right,
-                          std::span<const StereoFrames> frames);
+  // From the first fit's surface: the stereo profiles' grazing points dropped and the tilt-bias
+  // correction of the others, and the fit again. A reason when a profile is left with too few
+  // points, else empty.
+  std::string refine_from_first_fit(const calib::Camera& left, const calib::Camera& right,
+                                    std::span<const StereoFrames> frames);
   // What moves a profile taken travel_mm along the travel back into the part's frame: minus
   // travel_mm along PipelineOptions::travel_direction (zero without one).
   Eigen::Vector3d travel_shift(double travel_mm) const;

@@ -12,23 +12,6 @@ namespace station::measure {
 
 namespace {
 
-// A point of the cylinder's surface and its outward normal.
-struct SurfacePoint {
-  Eigen::Vector3d x;
-  Eigen::Vector3d n;
-};
-
-// The surface point radially nearest q; nullopt on the axis.
-std::optional<SurfacePoint> on_surface(const PartCylinder& c, const Eigen::Vector3d& q) {
-  const Eigen::Vector3d r = q - c.axis_point;
-  const double along = r.dot(c.axis_direction);
-  const Eigen::Vector3d radial = r - along * c.axis_direction;
-  const double norm = radial.norm();
-  if (!(norm > 0.0)) return std::nullopt;
-  const Eigen::Vector3d n = radial / norm;
-  return SurfacePoint{c.axis_point + along * c.axis_direction + c.radius_mm * n, n};
-}
-
 // ln of the irradiance (n . l) / |source - x| (sim/scene_cylinder.h's LaserSheet, up to its
 // constant factor) at the surface point nearest q; nullopt where the source does not light it.
 std::optional<double> log_irradiance(const PartCylinder& c, const Eigen::Vector3d& source,
@@ -59,6 +42,16 @@ std::optional<Eigen::Matrix<double, 2, 3>> projection_jacobian(const calib::Came
 }
 
 }  // namespace
+
+std::optional<SurfacePoint> on_surface(const PartCylinder& c, const Eigen::Vector3d& q) {
+  const Eigen::Vector3d r = q - c.axis_point;
+  const double along = r.dot(c.axis_direction);
+  const Eigen::Vector3d radial = r - along * c.axis_direction;
+  const double norm = radial.norm();
+  if (!(norm > 0.0)) return std::nullopt;
+  const Eigen::Vector3d n = radial / norm;
+  return SurfacePoint{c.axis_point + along * c.axis_direction + c.radius_mm * n, n};
+}
 
 void validate(const TiltBiasOptions& o) {
   if (!o.enabled) return;

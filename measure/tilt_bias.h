@@ -42,6 +42,14 @@ struct PartCylinder {
   double radius_mm = 0.0;
 };
 
+// The point of the part's surface radially nearest q (world mm) and the outward unit normal there;
+// nullopt on the axis.
+struct SurfacePoint {
+  Eigen::Vector3d x;
+  Eigen::Vector3d n;
+};
+std::optional<SurfacePoint> on_surface(const PartCylinder& part, const Eigen::Vector3d& q);
+
 // The cylinder of a valid fit with an axis (FitResult::centre, axis_direction, diameter), or
 // nullopt.
 std::optional<PartCylinder> part_cylinder(const FitResult& fit);

@@ -45,6 +45,10 @@ inline PipelineOptions rendered_options(FitModel model) {
   o.fit.axis_direction = Eigen::Vector3d(0, 1, 0);
   // STATION_TEST_ELLIPSE_CORRECTION (diagnosis): FitOptions::ellipse_noise_bias_correction on.
   if (std::getenv("STATION_TEST_ELLIPSE_CORRECTION")) o.fit.ellipse_noise_bias_correction = true;
+  // STATION_TEST_MAX_VIEW_DEG=deg (diagnosis): PipelineOptions::grazing.max_view_angle_deg.
+  if (const char* g = std::getenv("STATION_TEST_MAX_VIEW_DEG")) {
+    o.grazing.max_view_angle_deg = std::atof(g);
+  }
   if (const char* w = std::getenv("STATION_TEST_WEIGHTS")) {
     const std::string_view v(w);
     if (v == "expected") o.fit.weights = FitWeights::kExpected;

@@ -35,7 +35,10 @@
 // With 12 seeds a sigma is known to about +-20% and a mean to about 0.3 sigma.
 //
 // Diagnosis (environment): STATION_TEST_SEEDS=N trials per scenario, STATION_TEST_NOSPECKLE,
-// STATION_TEST_NONOISE, STATION_TEST_TARGET_SEED=N for the chain's target images.
+// STATION_TEST_NONOISE, STATION_TEST_TARGET_SEED=N for the chain's target images,
+// STATION_TEST_TILT=deg for one tilt of LaserTilt, STATION_TEST_FIRST_SEED=N to start at trial N,
+// STATION_TEST_DUMP=dir for each trial's figures and points (dump_trial); rendered_trials.h has the
+// pipeline's.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -315,6 +318,28 @@ class RenderedScenarios : public ::testing::Test {
     return f;
   }
 
+  // STATION_TEST_DUMP=dir (diagnosis): each trial's figures and the ellipse's points, one file a
+  // trial (dir/trial<N>.txt), for analyses over many trials (docs/measurement.md, "Fits").
+  static void dump_trial(const char* dir, int trial, const Pipeline& ellipse, const Result& rc,
+                         const Result& re, const Result& rp) {
+    char path[512];
+    std::snprintf(path, sizeof path, "%s/trial%05d.txt", dir, trial);
+    FILE* fp = std::fopen(path, "w");
+    if (fp == nullptr) return;
+    const SectionEllipse es = ellipse.fit().section.value_or(SectionEllipse{});
+    std::fprintf(fp,
+                 "# circle-axis diameter, ellipse 2b and 2a, corrected 2b and 2a, ellipse centre "
+                 "x y z and major direction x y z (mm, world); then the ellipse's points\n");
+    std::fprintf(fp, "%.9f %.9f %.9f %.9f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", rc.diameter_mm,
+                 re.diameter_mm, re.major_axis_mm, rp.diameter_mm, rp.major_axis_mm, es.centre.x(),
+                 es.centre.y(), es.centre.z(), es.major_direction.x(), es.major_direction.y(),
+                 es.major_direction.z());
+    for (const Eigen::Vector3d& p : ellipse.points()) {
+      std::fprintf(fp, "%.9f %.9f %.9f\n", p.x(), p.y(), p.z());
+    }
+    std::fclose(fp);
+  }
+
   // Measures `scene` over `seeds` trials with every camera pair, on the same frames.
   static ScenarioResult run(const sim::CylinderScene& scene, int seeds,
                             const std::vector<CameraPair>& pairs, ViewCheck* view = nullptr) {
@@ -329,8 +354,12 @@ class RenderedScenarios : public ::testing::Test {
     PipelineOptions corrected_options = rendered_options(FitModel::kEllipse);
     corrected_options.fit.ellipse_noise_bias_correction = true;
     Pipeline corrected(corrected_options);
+    // STATION_TEST_FIRST_SEED=N (diagnosis): trials N to N + seeds - 1, so that long runs can be
+    // split between processes.
+    const char* first_env = std::getenv("STATION_TEST_FIRST_SEED");
+    const int first = first_env ? std::atoi(first_env) : 0;
     for (int seed = 0; seed < seeds; ++seed) {
-      const Frames f = frames(scene, kTrialSeedBase + seed);
+      const Frames f = frames(scene, kTrialSeedBase + first + seed);
       if (seed == 0 && view)
         view->lit_pixels[0] = f.lit_pixels[0], view->lit_pixels[1] = f.lit_pixels[1];
       for (size_t c = 0; c < pairs.size(); ++c) {
@@ -340,6 +369,9 @@ class RenderedScenarios : public ::testing::Test {
                                                f.off[0], f.off[1]);
         const Result rp = corrected.measure_pair(*pairs[c].left, *pairs[c].right, f.on[0], f.on[1],
                                                  f.off[0], f.off[1]);
+        if (const char* dir = std::getenv("STATION_TEST_DUMP"); dir && c == 0) {
+          dump_trial(dir, first + seed, ellipse, rc, re, rp);
+        }
         out.circle[c].add(rc, D, major);
         out.ellipse[c].add(re, D, major);
         out.corrected[c].add(rp, D, major);
@@ -465,6 +497,10 @@ TEST_F(RenderedScenarios, LaserTilt) {
   constexpr double kDiameterMm = 101.417;
   const int seeds = seeds_or(kSeedsSecondary);
   for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
+    // STATION_TEST_TILT=deg (diagnosis): that tilt only.
+    if (const char* only = std::getenv("STATION_TEST_TILT"); only && std::atof(only) != tilt) {
+      continue;
+    }
     const auto t0 = std::chrono::steady_clock::now();
     char name[32];
     std::snprintf(name, sizeof name, "tilt %g deg", tilt);
