@@ -25,6 +25,7 @@
 #include "measure/plane.h"
 #include "measure/stripe_extractor.h"
 #include "measure/stripe_methods.h"
+#include "measure/stripe_options.h"
 
 namespace station::measure {
 
@@ -319,6 +320,9 @@ class Pipeline::Worker {
 
 Pipeline::Pipeline(const PipelineOptions& options) : options_(options) {
   validate(options_);
+  if (options_.tilt_bias.blur_variance_px2 == 0.0) {
+    options_.tilt_bias.blur_variance_px2 = ridge_blur_variance_px2(options_.stripe);
+  }
   extractor_ = make_stripe_extractor(options_.stripe);
   if (options_.stripe_threads == 2) worker_ = std::make_unique<Worker>(options_.stripe);
   ensure_profiles(1);

@@ -46,6 +46,15 @@ void validate(const StripeOptions& o) {
   require(o.max_join_candidates >= 0, "max_join_candidates", "must not be negative");
 }
 
+double steger_sigma_px(const StripeOptions& o) {
+  return o.sigma_px > 0.0 ? o.sigma_px : std::max(o.width_px / (2.0 * std::sqrt(3.0)), 1.0);
+}
+
+double ridge_blur_variance_px2(const StripeOptions& o) {
+  const double sigma = steger_sigma_px(o);
+  return sigma * sigma + o.psf_sigma_px * o.psf_sigma_px + 1.0 / 6.0;
+}
+
 void check_candidates(const StripeOptions& options, int candidates, double searched_fraction) {
   if (candidates <= options.max_candidates) return;
   std::ostringstream os;

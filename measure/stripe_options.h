@@ -75,6 +75,13 @@ struct StripeOptions {
 // Throws MeasureError naming the field if an option is out of range.
 void validate(const StripeOptions& options);
 
+// Steger's smoothing scale: sigma_px, or max(width_px / (2 sqrt 3), 1) when it is 0.
+double steger_sigma_px(const StripeOptions& options);
+// The variance (px^2) of all the blur between the sheet's light and Steger's centre: the
+// detector's smoothing, the lens's PSF and the boxes of the pixel and of the integrated kernel
+// (1/12 each). It sets the curvature correction's pull and the tilt-bias profile model's smoothing.
+double ridge_blur_variance_px2(const StripeOptions& options);
+
 struct StripeStats {
   int candidates = 0;         // line points found before linking
   int linked_polylines = 0;   // polylines formed by linking, before cleaning

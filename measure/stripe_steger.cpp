@@ -190,8 +190,7 @@ bool line_normal(double rxx, double rxy, double ryy, double* lambda, double* nx,
 StegerExtractor::StegerExtractor(const StripeOptions& options) : options_(options) {
   validate(options_);
   sigma_stripe_ = options_.width_px / 4.0;
-  sigma_ = options_.sigma_px > 0.0 ? options_.sigma_px
-                                   : std::max(options_.width_px / (2.0 * std::sqrt(3.0)), 1.0);
+  sigma_ = steger_sigma_px(options_);
   radius_ = static_cast<int>(std::ceil(3.5 * sigma_));
   cv::Mat kernels[3];
   for (int order = 0; order < 3; ++order) {
@@ -288,8 +287,7 @@ void StegerExtractor::extract(const cv::Mat& image, const cv::Mat& background, P
     check_linked_polylines(options_, stats_.linked_polylines, true);
   }
   cleaner_.clean(options_, out, &stats_);
-  const double v = sigma_ * sigma_ + options_.psf_sigma_px * options_.psf_sigma_px + 1.0 / 6.0;
-  curvature_.correct(v, options_.smooth_half_window, out);
+  curvature_.correct(ridge_blur_variance_px2(options_), options_.smooth_half_window, out);
 }
 
 void StegerExtractor::ensure_buffers(cv::Size roi_size) {

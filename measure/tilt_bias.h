@@ -15,13 +15,29 @@ namespace station::measure {
 
 // The tilt-bias correction (PipelineOptions::tilt_bias). Off by default; it needs the calibrated
 // laser plane (PipelineOptions::laser_plane), the sheet's width and the laser's position, none of
-// which the stereo points tell. On the simulator's noise-free renders (12-bit, mean over 8
-// placements of the part) it takes circle-axis from -0.0020, -0.0014, -0.0027 and -0.0016 mm at
-// laser tilts of 0, 10, 20 and 30 degrees to -0.0003, +0.0001, -0.0016 and -0.0007 mm (it moves
-// the diameter by about +0.0014 mm at every tilt); what is left is at the arc's ends, where the
-// first-order shift falls short (docs/measurement.md, "Tilt bias").
+// which the stereo points tell. docs/measurement.md ("Tilt bias") has its figures on the
+// simulator's noise-free renders, for both models.
+// How the stripe centre's shift is predicted at each point.
+enum class TiltBiasModel {
+  // The closed form of predicted_sheet_offset's derivation: first order in the shading's slopes
+  // over a linear map of the tangent plane into the image.
+  kFirstOrder,
+  // The stripe's cross-section traced through the camera: rays along the ridge's image normal
+  // meet the fitted cylinder, each hit lit by the Gaussian sheet and shaded as below, and the
+  // profile smoothed by blur_variance_px2 as Steger's detector does; the shift is where that
+  // smoothed profile peaks. It keeps what the first order drops: the map's curvature where a
+  // camera sees the surface at a grazing angle, the part's outline next to the stripe, the
+  // shading's curvature where the laser grazes. It reduces to kFirstOrder where those vanish.
+  kProfile,
+};
+
 struct TiltBiasOptions {
   bool enabled = false;
+  TiltBiasModel model = TiltBiasModel::kFirstOrder;
+  // kProfile: the variance (px^2) of the blur between the sheet's light and the detected centre
+  // (ridge_blur_variance_px2 of the stripe options: Steger's smoothing, the lens, the pixel
+  // boxes). 0: the Pipeline takes it from its StripeOptions.
+  double blur_variance_px2 = 0.0;
   // The sheet's 1/e^2 full width at the part, mm (the laser's data sheet or a knife-edge scan at
   // the working distance; the simulator's sim::LaserSheet::width_mm, 0.3 mm). The Gaussian
   // profile's sigma is a quarter of it.
@@ -32,7 +48,7 @@ struct TiltBiasOptions {
 };
 
 // Throws MeasureError naming the field (tilt_bias.<name>) when enabled with an option missing or
-// out of range.
+// out of range (blur_variance_px2 must be finite and not negative).
 void validate(const TiltBiasOptions& options);
 
 // The part's surface as the first fit found it: a cylinder.
@@ -77,8 +93,10 @@ std::optional<PartCylinder> part_cylinder(const FitResult& fit);
 // stripe (b) and the camera sees the surface sheared (M_xy). Each camera's stripe centre is thus
 // moved by x_k / sqrt(M_xx) px along the ridge's image normal; the stereo point is moved by the
 // delta (in the plane of n and e_x) whose projections into both cameras move by those amounts
-// across their stripes. sim/scene_cylinder.h states the renderer's model (the same irradiance,
-// the same Gaussian sheet), which the tests check this against.
+// across their stripes. With TiltBiasModel::kProfile each camera's shift across its ridge comes
+// from the traced cross-section instead of x_k (the ridge's direction and the move of the stereo
+// point are the same). sim/scene_cylinder.h states the renderer's model (the same irradiance, the
+// same Gaussian sheet), which the tests check this against.
 std::optional<Eigen::Vector3d> predicted_sheet_offset(
     const calib::LaserPlane& plane, const TiltBiasOptions& options, const PartCylinder& part,
     const calib::Camera& left, const calib::Camera& right, const Eigen::Vector3d& point);

@@ -20,7 +20,10 @@ inline constexpr int kEdgeGenerator = 34;
 inline constexpr int kLaserGrid = 16;
 inline constexpr double kLaserNearWidths = 3.5;  // "near": within 3.5 half-widths, exp(-24.5)
 // The part of the lens blur (sigma, px) that the scene applies to the laser analytically; the
-// rest is a convolution of the laser layer (see render_clean).
+// rest is a convolution of the laser layer (see render_clean). The analytic widening is exact only
+// where the sheet's image width is constant over it: 0.25 px moves the noise-free diameter by up
+// to 0.0009 mm against 0.05 px, which agrees with 0.02 px on 32 x 32 samples to 0.0001 mm
+// (docs/simulator.md, "How an image is rendered", says why it is kept for now).
 inline constexpr double kLaserSceneBlurPx = 0.25;
 // Speckle grain: white noise blurred by this Gaussian, so its autocorrelation is a Gaussian of
 // sigma kSpeckleGrainSigmaPx * sqrt(2), about one pixel (the grain of a lens of about f/8 at

@@ -21,6 +21,11 @@
 //    to 0.0057 px, more with the tilt, and that was most of the tilt bias), and the rows method's
 //    circle-axis error changes by at most kRowsTrendLimitMm between 10 and 30 degrees; printed:
 //    the shading shift predicted_stripe_shift derives (docs/measurement.md, "Tilt bias").
+//  - ProfileModelReducesToTheClosedForm: TiltBiasModel::kProfile agrees with the closed form
+//    where it must (a narrow blur, the arc's middle) and moves further where it should not.
+//  Diagnosis switches: STATION_TEST_TILT_MODEL=profile corrects with TiltBiasModel::kProfile;
+//  STATION_TEST_ARC_BINS=deg prints the points' mean radial error (NoiseFree) and each camera's
+//  seen and predicted shifts (ModelAgainstRenderer) in bins of that many degrees around the axis.
 //  - NoScatterAdded: kSeeds trials with the simulator's speckle and noise at 30 degrees; the
 //    correction's change of the diameter, trial by trial, scatters by at most
 //    kAddedScatterFraction of the diameter's own scatter.
@@ -35,8 +40,10 @@
 #include <gtest/gtest.h>
 #include <Eigen/Geometry>
 
+#include "measure/error.h"
 #include "measure/pipeline.h"
 #include "measure/stripe_methods.h"
+#include "measure/stripe_options.h"
 #include "measure/tilt_bias.h"
 #include "sim/camera_rays.h"
 #include "sim/render.h"
@@ -100,6 +107,11 @@ PipelineOptions options(const sim::CylinderSceneParams& p, bool correct) {
   o.tilt_bias.enabled = correct;
   o.tilt_bias.sheet_width_mm = p.laser.width_mm;
   o.tilt_bias.laser_source = p.laser.source;
+  // STATION_TEST_TILT_MODEL=profile (diagnosis): TiltBiasModel::kProfile instead of the default.
+  const char* model = std::getenv("STATION_TEST_TILT_MODEL");
+  if (model != nullptr && std::string(model) == "profile") {
+    o.tilt_bias.model = TiltBiasModel::kProfile;
+  }
   return o;
 }
 
@@ -117,12 +129,60 @@ sim::CylinderSceneParams placed(double tilt_deg, int k) {
   return p;
 }
 
+// STATION_TEST_ARC_BINS=deg (diagnosis): the points' mean radial error against the true
+// cylinder in bins of that many degrees around the axis (counted from the direction of the laser
+// source, as sim::stripe_truth), before and after the correction, over the placements.
+struct ArcBins {
+  std::vector<double> sum, n;
+  void add(int bin, double value) {
+    if (bin >= static_cast<int>(sum.size())) {
+      sum.resize(bin + 1, 0.0);
+      n.resize(bin + 1, 0.0);
+    }
+    sum[bin] += value;
+    n[bin] += 1.0;
+  }
+};
+constexpr double kArcOriginDeg = -180.0;
+
+void accumulate_arc_bins(const sim::CylinderSceneParams& p, const Pipeline& before,
+                         const Pipeline& after, double bin_deg, ArcBins* b, ArcBins* a) {
+  const Eigen::Vector3d axis = p.part.axis_direction.normalized();
+  Eigen::Vector3d e1 = p.laser.source - p.part.axis_point;
+  e1 -= e1.dot(axis) * axis;
+  e1.normalize();
+  const Eigen::Vector3d e2 = axis.cross(e1);
+  const double radius = 0.5 * p.part.diameter_mm;
+  const auto add = [&](const Pipeline& pipeline, ArcBins* bins) {
+    for (const Eigen::Vector3d& q : pipeline.points()) {
+      Eigen::Vector3d r = q - p.part.axis_point;
+      r -= r.dot(axis) * axis;
+      const double deg = std::atan2(r.dot(e2), r.dot(e1)) * 180.0 / std::numbers::pi;
+      bins->add(static_cast<int>(std::floor((deg - kArcOriginDeg) / bin_deg)), r.norm() - radius);
+    }
+  };
+  add(before, b);
+  add(after, a);
+}
+
+void print_arc_bins(double bin_deg, const ArcBins& b, const ArcBins& a) {
+  for (size_t k = 0; k < a.sum.size(); ++k) {
+    if (a.n[k] == 0.0) continue;
+    std::printf("    arc %+6.1f deg: %4.0f points, radial error before %+.5f mm, after %+.5f mm\n",
+                kArcOriginDeg + (k + 0.5) * bin_deg, a.n[k],
+                k < b.sum.size() && b.n[k] > 0 ? b.sum[k] / b.n[k] : 0.0, a.sum[k] / a.n[k]);
+  }
+}
+
 TEST(TiltBias, NoiseFree) {
   const sim::SimRig rig = sim::default_rig();
+  const char* bins_env = std::getenv("STATION_TEST_ARC_BINS");
+  const double bins_deg = bins_env != nullptr ? std::atof(bins_env) : 0.0;
   for (int bits : {8, 12}) {
     for (double tilt : {0.0, 10.0, 20.0, 30.0}) {
       std::vector<double> before_mm, after_mm;
       int corrected = 0, points = 0;
+      ArcBins arc_before, arc_after;
       for (int k = 0; k < kPlacements; ++k) {
         const sim::CylinderSceneParams p = placed(tilt, k);
         const Frames f = render(rig, sim::CylinderScene(p), kSeedBase, true, bits);
@@ -131,6 +191,8 @@ TEST(TiltBias, NoiseFree) {
         const Result ra = measure(after, rig, f);
         ASSERT_TRUE(rb.valid()) << rb.reason;
         ASSERT_TRUE(ra.valid()) << ra.reason;
+        if (bins_deg > 0.0)
+          accumulate_arc_bins(p, before, after, bins_deg, &arc_before, &arc_after);
         before_mm.push_back(rb.diameter_mm - kDiameterMm);
         after_mm.push_back(ra.diameter_mm - kDiameterMm);
         corrected += after.stats().tilt_bias.corrected;
@@ -144,6 +206,7 @@ TEST(TiltBias, NoiseFree) {
           "%.5f), after %+.5f mm (sd %.5f); goal %.3f: %s\n",
           bits, tilt, kPlacements, b.mean, b.sigma, a.mean, a.sigma, kGoalMm,
           met ? "met" : "NOT MET");
+      if (bins_deg > 0.0) print_arc_bins(bins_deg, arc_before, arc_after);
       EXPECT_GT(corrected, points / 2) << tilt;
       EXPECT_LE(std::abs(a.mean), kGapLimitMm) << bits << " bits, " << tilt;
       if (bits == 12 && tilt != 20.0) {
@@ -155,6 +218,8 @@ TEST(TiltBias, NoiseFree) {
 
 TEST(TiltBias, ModelAgainstRenderer) {
   const sim::SimRig rig = sim::default_rig();
+  const char* bins_env = std::getenv("STATION_TEST_ARC_BINS");
+  const double bins_deg = bins_env != nullptr ? std::atof(bins_env) : 0.0;
   const StripeMethod methods[2] = {StripeMethod::kSteger, StripeMethod::kRows};
   const char* method_names[2] = {"steger", "rows"};
   std::vector<double> rows_error;  // at 10, 20, 30 degrees
@@ -174,6 +239,7 @@ TEST(TiltBias, ModelAgainstRenderer) {
       const PartCylinder truth{p.part.axis_point, p.part.axis_direction.normalized(),
                                0.5 * p.part.diameter_mm};
       const sim::StripeTruth t = sim::stripe_truth(rig, scene, 0.02);
+      ArcBins seen_bins[2], profile_bins[2], first_bins[2];
       for (int k = 0; k < 2; ++k) {
         const Polylines& lines = k == 0 ? pipeline.left_stripes() : pipeline.right_stripes();
         const std::vector<Eigen::Vector2d>& centre_px = k == 0 ? t.left : t.right;
@@ -189,10 +255,21 @@ TEST(TiltBias, ModelAgainstRenderer) {
           for (size_t j = 1; j < centre_px.size(); ++j) {
             if ((centre_px[j] - x).squaredNorm() < (centre_px[best] - x).squaredNorm()) best = j;
           }
-          const auto shift =
-              predicted_stripe_shift(*o.laser_plane, o.tilt_bias, truth, camera, t.points[best]);
+          const auto shift = predicted_stripe_shift(*o.laser_plane, pipeline.options().tilt_bias,
+                                                    truth, camera, t.points[best]);
           if (!shift) continue;
           const double seen = (x - centre_px[best]).dot(shift->across_px);
+          if (bins_deg > 0.0 && m == 0) {
+            TiltBiasOptions first = pipeline.options().tilt_bias;
+            first.model = TiltBiasModel::kFirstOrder;
+            const auto f1 =
+                predicted_stripe_shift(*o.laser_plane, first, truth, camera, t.points[best]);
+            const int bin =
+                static_cast<int>(std::floor((t.angle_deg[best] - kArcOriginDeg) / bins_deg));
+            seen_bins[k].add(bin, seen);
+            profile_bins[k].add(bin, shift->shift_px);
+            first_bins[k].add(bin, f1 ? f1->shift_px : 0.0);
+          }
           const double phase =
               2.0 * std::numbers::pi * (centre_px[best].x() - std::floor(centre_px[best].x()));
           const double u = t.angle_deg[best] / 90.0;
@@ -228,6 +305,15 @@ TEST(TiltBias, ModelAgainstRenderer) {
             "pixel centres\n",
             k == 0 ? "left" : "right", n, seen_rms, ripple, kMaxRipplePx, predicted_rms,
             lean_deg / segments, off_px / segments);
+        for (size_t b = 0; b < seen_bins[k].n.size(); ++b) {
+          if (seen_bins[k].n[b] == 0.0) continue;
+          const double nb = seen_bins[k].n[b];
+          std::printf(
+              "    arc %+6.1f deg: %3.0f centres, seen %+.5f px, profile model %+.5f px, "
+              "first order %+.5f px\n",
+              kArcOriginDeg + (b + 0.5) * bins_deg, nb, seen_bins[k].sum[b] / nb,
+              profile_bins[k].sum[b] / nb, first_bins[k].sum[b] / nb);
+        }
         if (m == 0) {
           EXPECT_LT(ripple, kMaxRipplePx) << tilt << " " << k;
         }
@@ -240,6 +326,61 @@ TEST(TiltBias, ModelAgainstRenderer) {
   std::printf("rows: circle-axis errors at 10 to 30 degrees within %.5f mm (limit %.3f)\n",
               *hi - *lo, kRowsTrendLimitMm);
   EXPECT_LE(*hi - *lo, kRowsTrendLimitMm);
+}
+
+// TiltBiasModel::kProfile against the closed form on the true cylinder of the default scene at
+// 30 degrees of tilt: with a blur far narrower than the stripe's image the traced cross-section
+// peaks where the closed form puts it (in the arc's middle third, where the map of the surface
+// into the image is nearly linear); with the detector's blur it moves further the nearer the end
+// that the cameras see edge-on. A negative or non-finite blur is refused, naming the option.
+TEST(TiltBias, ProfileModelReducesToTheClosedForm) {
+  const sim::SimRig rig = sim::default_rig();
+  const sim::CylinderSceneParams p = scene_params(30.0, false);
+  const sim::StripeTruth t = sim::stripe_truth(rig, sim::CylinderScene(p), 5.0);
+  const PipelineOptions o = options(p, true);
+  const PartCylinder truth{p.part.axis_point, p.part.axis_direction.normalized(),
+                           0.5 * p.part.diameter_mm};
+  TiltBiasOptions first = o.tilt_bias, narrow = o.tilt_bias, wide = o.tilt_bias;
+  first.model = TiltBiasModel::kFirstOrder;
+  narrow.model = wide.model = TiltBiasModel::kProfile;
+  narrow.blur_variance_px2 = 0.01;
+  wide.blur_variance_px2 = ridge_blur_variance_px2(o.stripe);
+  ASSERT_GT(t.points.size(), 20u);
+  const double lo = t.angle_deg.front(), span = t.angle_deg.back() - lo;
+  int middle = 0;
+  for (size_t j = 0; j < t.points.size(); ++j) {
+    const auto f =
+        predicted_stripe_shift(*o.laser_plane, first, truth, rig.left.camera, t.points[j]);
+    const auto n =
+        predicted_stripe_shift(*o.laser_plane, narrow, truth, rig.left.camera, t.points[j]);
+    const auto w =
+        predicted_stripe_shift(*o.laser_plane, wide, truth, rig.left.camera, t.points[j]);
+    ASSERT_TRUE(f && n && w) << t.angle_deg[j];
+    EXPECT_NEAR((f->across_px - n->across_px).norm(), 0.0, 1e-12);
+    const double u = (t.angle_deg[j] - lo) / span;
+    if (u > 1.0 / 3.0 && u < 2.0 / 3.0) {
+      EXPECT_NEAR(n->shift_px, f->shift_px, 2e-5) << t.angle_deg[j];
+      ++middle;
+    }
+  }
+  EXPECT_GE(middle, 5);
+  // At the edge-on end (the lowest angles) the wide blur moves the centre further, the same way.
+  const auto f0 =
+      predicted_stripe_shift(*o.laser_plane, first, truth, rig.left.camera, t.points[0]);
+  const auto w0 = predicted_stripe_shift(*o.laser_plane, wide, truth, rig.left.camera, t.points[0]);
+  ASSERT_TRUE(f0 && w0);
+  EXPECT_GT(w0->shift_px * f0->shift_px, 0.0);
+  EXPECT_GT(std::abs(w0->shift_px), 2.0 * std::abs(f0->shift_px));
+  for (double bad : {-1.0, std::nan("")}) {
+    TiltBiasOptions b = wide;
+    b.blur_variance_px2 = bad;
+    try {
+      validate(b);
+      ADD_FAILURE() << bad;
+    } catch (const MeasureError& e) {
+      EXPECT_NE(std::string(e.what()).find("blur_variance_px2"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(TiltBias, NoScatterAdded) {
