@@ -15,14 +15,14 @@ namespace station::measure {
 // Where a camera sees the part's surface nearly edge-on (towards the outline of the part in its
 // image) the stripe's image is pressed against the outline and foreshortened along the stripe,
 // and its centres err by up to 0.02 px on the simulator's renders (docs/measurement.md, "Tilt
-// bias"). Those points sit at the end of the arc, where the free fits lean on them most: on the
-// paper rig's default scene their mean error, +0.004 mm outward over the last 6 degrees of arc,
-// moves the free ellipse's a + b by +0.034 mm and its centre by 0.025 mm (docs/measurement.md,
-// "Fits"). With max_view_angle_deg below 90 the pipeline drops each stereo point where the surface
-// of the part as a first fit found it turns further than that from either camera (the angle
-// between the surface normal and the direction to the camera's centre), and fits again. Off (90)
-// by default: on the paper rig the points it drops are also those that pin the ellipse's
-// eccentricity best (docs/measurement.md, "Grazing views").
+// bias"). Those points sit at the end of the arc, where the free fits lean on them most: an error
+// of +0.004 mm outward over the last 6 degrees of arc (which the simulator's renderer made itself
+// before 2026-12-25) moves the free ellipse's a + b by +0.034 mm and its centre by 0.025 mm
+// (docs/measurement.md, "Fits"). With max_view_angle_deg below 90 the pipeline drops each stereo
+// point where the surface of the part as a first fit found it turns further than that from either
+// camera (the angle between the surface normal and the direction to the camera's centre), and fits
+// again. Off (90) by default: on the paper rig the points it drops are also those that pin the
+// ellipse's eccentricity best (docs/measurement.md, "Grazing views").
 struct GrazingGateOptions {
   double max_view_angle_deg = 90.0;
   bool enabled() const { return max_view_angle_deg < 90.0; }

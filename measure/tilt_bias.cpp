@@ -154,73 +154,148 @@ std::optional<SurfacePoint> hit_cylinder(const PartCylinder& c, const Eigen::Vec
   return SurfacePoint{origin + s * direction, r / r.norm()};
 }
 
-// TiltBiasModel::kProfile: where Steger's centre of the stripe's cross-section along `across`
-// (unit, px) lies from the image of the sheet's centre near the footprint, px along `across`.
-// The light of the surface point seen through each pixel u0 + t across is the renderer's
-// (sim/scene_cylinder.h, LaserSheet): exp(-d^2 / (2 s^2)) (n . l) / |source - X|, 0 where the ray
-// misses the part or the source does not light it. Smoothed by a Gaussian of variance v, the
-// profile's derivative at t0 is proportional to G(t0) = sum f(t) (t - t0) exp(-(t - t0)^2 / 2v),
-// and the centre is its zero next to 0 (Newton's method; G' < 0 at a peak).
+// Gauss-Hermite quadrature for the weight exp(-x^2 / 2) (probabilists'), the weights summing to 1
+// (Golub & Welsch, Math. Comp. 23, 1969: the nodes are the eigenvalues of the Jacobi matrix of the
+// recurrence He_{k+1} = x He_k - k He_{k-1}, the weights the squared first components of its
+// eigenvectors). One node is the point 0.
+struct Quadrature {
+  std::vector<double> x, w;
+};
+
+Quadrature gauss_hermite(int n) {
+  Eigen::MatrixXd jacobi = Eigen::MatrixXd::Zero(n, n);
+  for (int k = 1; k < n; ++k) jacobi(k, k - 1) = jacobi(k - 1, k) = std::sqrt(double(k));
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(jacobi);
+  Quadrature q;
+  for (int k = 0; k < n; ++k) {
+    q.x.push_back(eigen.eigenvalues()(k));
+    q.w.push_back(eigen.eigenvectors()(0, k) * eigen.eigenvectors()(0, k));
+  }
+  return q;
+}
+
+// The sheet's centre on the surface next to x: the point of the cylinder where d = 0, reached
+// along the surface's direction across the stripe.
+std::optional<Eigen::Vector3d> sheet_centre(const calib::LaserPlane& plane,
+                                            const PartCylinder& part, const Footprint& f,
+                                            Eigen::Vector3d x) {
+  const Eigen::Vector3d N = plane.normal.normalized();
+  for (int k = 0; k < 3; ++k) {
+    const auto s = on_surface(part, x - (N.dot(x - plane.point) / f.g) * f.ex);
+    if (!s) return std::nullopt;
+    x = s->x;
+  }
+  return x;
+}
+
+// TiltBiasModel::kProfile: where Steger's centre of the stripe lies from the image of the sheet's
+// centre near the footprint, px along `across` (unit, the ridge's image normal).
+//
+// The light of the surface point seen through pixel u is the renderer's (sim/scene_cylinder.h,
+// LaserSheet): f(u) = exp(-d^2 / (2 s^2)) (n . l) / |source - X|, 0 where the ray misses the part
+// or the source does not light it. Smoothed by a Gaussian of variance v (the detector's filter,
+// the lens, the pixel), the derivative across the ridge at u0 + t0 across is proportional to
+//   G(t0) = sum over w, t of f(t, w) (t - t0) exp(-((t - t0)^2 + w^2) / 2v),
+// t across the ridge and w along it (Gauss-Hermite nodes in w, o.profile_nodes of them; one node
+// is the one-dimensional section through u0). The centre is G's zero next to 0 (Newton's
+// method; G' < 0 at a peak). With more than one node the two-dimensional blur also pulls the
+// centre towards the stripe's centre of curvature by v kappa / 2, which the detector takes off
+// again (measure/stripe_curvature.h) with the curvature it sees; so is it here, with the
+// curvature of the image of the sheet's centre line.
 std::optional<double> profile_shift_px(const calib::LaserPlane& plane, const TiltBiasOptions& o,
                                        const PartCylinder& part, const Footprint& f,
                                        const calib::Camera& camera, const Eigen::Vector2d& across,
                                        double mm_per_px) {
   const Eigen::Vector3d N = plane.normal.normalized();
-  const auto distance = [&](const Eigen::Vector3d& x) { return N.dot(x - plane.point); };
-  // The sheet's centre on the surface next to the footprint.
-  Eigen::Vector3d centre = f.x0.x;
-  for (int k = 0; k < 3; ++k) {
-    const auto s = on_surface(part, centre - (distance(centre) / f.g) * f.ex);
-    if (!s) return std::nullopt;
-    centre = s->x;
-  }
-  const auto u0 = camera.project(centre);
+  const auto centre = sheet_centre(plane, part, f, f.x0.x);
+  if (!centre) return std::nullopt;
+  const auto u0 = camera.project(*centre);
   if (!u0) return std::nullopt;
   const double v = o.blur_variance_px2;
+  const double sigma = std::sqrt(v);
   const double s = 0.25 * o.sheet_width_mm;              // the sheet's sigma, mm
   const double width_px = std::sqrt(f.sx2) / mm_per_px;  // its image's sigma across the ridge
-  const double half = std::min(4.0 * std::sqrt(v) + 4.0 * width_px + 1.0, 40.0);
+  const double half = std::min(4.0 * sigma + 4.0 * width_px + 2.0, 40.0);
   const double step = std::clamp(0.25 * width_px, 0.005, 0.05);
   const int n = static_cast<int>(std::ceil(half / step));
-  // The rays along the line, quadratic in t through three undistorted ones (the distortion
-  // changes over tens of pixels, the line is a few pixels long).
-  const auto r_minus = ray_direction(camera, *u0 - half * across);
-  const auto r_zero = ray_direction(camera, *u0);
-  const auto r_plus = ray_direction(camera, *u0 + half * across);
-  if (!r_minus || !r_zero || !r_plus) return std::nullopt;
-  const Eigen::Vector3d c1 = (*r_plus - *r_minus) / (2.0 * half);
-  const Eigen::Vector3d c2 = (*r_plus - 2.0 * *r_zero + *r_minus) / (2.0 * half * half);
+  const Eigen::Vector2d along(-across.y(), across.x());
+  const int nodes = std::max(o.profile_nodes, 1);
+  static thread_local Quadrature quadrature;
+  if (static_cast<int>(quadrature.x.size()) != nodes) quadrature = gauss_hermite(nodes);
+  double reach = 0.0;  // px along the ridge
+  for (double x : quadrature.x) reach = std::max(reach, sigma * std::abs(x));
+  // The rays over the patch, quadratic in (t, w) through nine undistorted ones (the distortion
+  // changes over tens of pixels, the patch is a few pixels wide).
+  const double W = std::max(reach, 1.0);
+  Eigen::Vector3d r[3][3];
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      const auto d = ray_direction(camera, *u0 + (i - 1) * half * across + (j - 1) * W * along);
+      if (!d) return std::nullopt;
+      r[i][j] = *d;
+    }
+  }
+  const Eigen::Vector3d ct = (r[2][1] - r[0][1]) / (2.0 * half);
+  const Eigen::Vector3d ctt = (r[2][1] - 2.0 * r[1][1] + r[0][1]) / (2.0 * half * half);
+  const Eigen::Vector3d cw = (r[1][2] - r[1][0]) / (2.0 * W);
+  const Eigen::Vector3d cww = (r[1][2] - 2.0 * r[1][1] + r[1][0]) / (2.0 * W * W);
+  const Eigen::Vector3d ctw = (r[2][2] - r[2][0] - r[0][2] + r[0][0]) / (4.0 * half * W);
   const Eigen::Vector3d origin = camera.pose.center();
   const Eigen::Vector3d& source = *o.laser_source;
-  std::vector<double> t(2 * n + 1), light(2 * n + 1, 0.0);
-  for (int i = -n; i <= n; ++i) {
-    const double ti = i * step;
-    t[i + n] = ti;
-    const auto hit = hit_cylinder(part, origin, *r_zero + ti * c1 + ti * ti * c2);
-    if (!hit) continue;
-    const Eigen::Vector3d to_source = source - hit->x;
-    const double dist = to_source.norm();
-    const double cos_incidence = hit->n.dot(to_source) / dist;
-    if (!(cos_incidence > 0.0)) continue;
-    const double d = distance(hit->x);
-    light[i + n] = std::exp(-0.5 * d * d / (s * s)) * cos_incidence / dist;
+  const int m = 2 * n + 1;
+  std::vector<double> t(m), light(static_cast<size_t>(nodes) * m, 0.0);
+  for (int i = 0; i < m; ++i) t[i] = (i - n) * step;
+  for (int k = 0; k < nodes; ++k) {
+    const double w = sigma * quadrature.x[k];
+    for (int i = 0; i < m; ++i) {
+      const double ti = t[i];
+      const Eigen::Vector3d ray =
+          r[1][1] + ti * ct + ti * ti * ctt + w * cw + w * w * cww + ti * w * ctw;
+      const auto hit = hit_cylinder(part, origin, ray);
+      if (!hit) continue;
+      const Eigen::Vector3d to_source = source - hit->x;
+      const double dist = to_source.norm();
+      const double cos_incidence = hit->n.dot(to_source) / dist;
+      if (!(cos_incidence > 0.0)) continue;
+      const double d = N.dot(hit->x - plane.point);
+      light[static_cast<size_t>(k) * m + i] =
+          quadrature.w[k] * std::exp(-0.5 * d * d / (s * s)) * cos_incidence / dist;
+    }
   }
   double t0 = 0.0;
-  for (int iteration = 0; iteration < 30; ++iteration) {
+  bool converged = false;
+  for (int iteration = 0; iteration < 30 && !converged; ++iteration) {
     double G = 0.0, dG = 0.0;
-    for (size_t i = 0; i < t.size(); ++i) {
+    for (int i = 0; i < m; ++i) {
       const double x = t[i] - t0;
-      const double w = light[i] * std::exp(-0.5 * x * x / v);
-      G += w * x;
-      dG += w * (x * x / v - 1.0);
+      const double g = std::exp(-0.5 * x * x / v);
+      for (int k = 0; k < nodes; ++k) {
+        const double wl = light[static_cast<size_t>(k) * m + i] * g;
+        G += wl * x;
+        dG += wl * (x * x / v - 1.0);
+      }
     }
     if (!(dG < 0.0)) return std::nullopt;  // no peak
     const double move = -G / dG;
     t0 += std::clamp(move, -0.5, 0.5);
-    if (!(std::abs(t0) < half - 3.0 * std::sqrt(v))) return std::nullopt;
-    if (std::abs(move) < 1e-7) return t0;
+    if (!(std::abs(t0) < half - 3.0 * sigma)) return std::nullopt;
+    converged = std::abs(move) < 1e-7;
   }
-  return std::nullopt;
+  if (!converged) return std::nullopt;
+  if (nodes == 1) return t0;
+  // The detector's curvature correction: the image of the sheet's centre line through u0, by
+  // second differences of its points +-h along the stripe on the surface.
+  const double h = 2.0 * mm_per_px;  // about 2 px of the stripe's image where it is not pressed
+  const auto c_minus = sheet_centre(plane, part, f, *centre - h * f.ey);
+  const auto c_plus = sheet_centre(plane, part, f, *centre + h * f.ey);
+  if (!c_minus || !c_plus) return std::nullopt;
+  const auto p_minus = camera.project(*c_minus);
+  const auto p_plus = camera.project(*c_plus);
+  if (!p_minus || !p_plus) return std::nullopt;
+  const double chord2 = 0.25 * (*p_plus - *p_minus).squaredNorm();
+  if (!(chord2 > 0.0)) return std::nullopt;
+  const double kappa_across = (*p_plus + *p_minus - 2.0 * *u0).dot(across) / chord2;
+  return t0 - 0.5 * v * kappa_across;
 }
 
 std::optional<CameraShift> camera_shift(const calib::LaserPlane& plane,

@@ -38,6 +38,9 @@ struct TiltBiasOptions {
   // (ridge_blur_variance_px2 of the stripe options: Steger's smoothing, the lens, the pixel
   // boxes). 0: the Pipeline takes it from its StripeOptions.
   double blur_variance_px2 = 0.0;
+  // kProfile: the points along the stripe (Gauss-Hermite nodes of the blur) at which its
+  // cross-section is traced; 1 traces the section through the point alone.
+  int profile_nodes = 1;
   // The sheet's 1/e^2 full width at the part, mm (the laser's data sheet or a knife-edge scan at
   // the working distance; the simulator's sim::LaserSheet::width_mm, 0.3 mm). The Gaussian
   // profile's sigma is a quarter of it.

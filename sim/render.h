@@ -21,10 +21,11 @@ inline constexpr int kLaserGrid = 16;
 inline constexpr double kLaserNearWidths = 3.5;  // "near": within 3.5 half-widths, exp(-24.5)
 // The part of the lens blur (sigma, px) that the scene applies to the laser analytically; the
 // rest is a convolution of the laser layer (see render_clean). The analytic widening is exact only
-// where the sheet's image width is constant over it: 0.25 px moves the noise-free diameter by up
-// to 0.0009 mm against 0.05 px, which agrees with 0.02 px on 32 x 32 samples to 0.0001 mm
-// (docs/simulator.md, "How an image is rendered", says why it is kept for now).
-inline constexpr double kLaserSceneBlurPx = 0.25;
+// where the sheet's image width is constant over it, which it is not where a camera sees the part
+// at a grazing angle: 0.25 px (before 2026-12-25) moved the points there by +0.004 mm; 0.05 px
+// agrees with 0.02 px on 32 x 32 samples to 0.0001 mm of diameter (docs/simulator.md, "How an
+// image is rendered").
+inline constexpr double kLaserSceneBlurPx = 0.05;
 // Speckle grain: white noise blurred by this Gaussian, so its autocorrelation is a Gaussian of
 // sigma kSpeckleGrainSigmaPx * sqrt(2), about one pixel (the grain of a lens of about f/8 at
 // these pixel sizes).
@@ -56,8 +57,8 @@ struct RenderedScene {
 // of sensor.psf_sigma_px (cv::GaussianBlur, replicated border) and averaged 2 x 2 into pixels:
 // lens blur, then integration over the pixel, as in a camera, since blurring after full-pixel
 // integration locks edges to pixel centres. The laser sheet is narrower than a pixel, so the
-// scene first widens it analytically by kLaserSceneBlurPx, enough for half-pixel samples to hold
-// it without aliasing (CylinderScene::laser_at), and the rest of the PSF, sqrt(psf^2 - 0.25^2),
+// scene first widens it analytically by kLaserSceneBlurPx, enough for the laser's samples to hold
+// it (CylinderScene::laser_at), and the rest of the PSF, sqrt(psf^2 - kLaserSceneBlurPx^2),
 // is a convolution: a lens blurs in two dimensions, which pulls a curved stripe's ridge towards
 // its centre of curvature by (blur variance) x curvature / 2. The laser layer is then multiplied
 // by the speckle pattern, seeded by speckle_seed: speckle belongs to the scene, not to the

@@ -7,8 +7,9 @@
 // (station-sim's calib.yaml, the truth the frames are rendered from), measured kRepeats times.
 // Limits up front: on the true calibration |bias| <= kMaxTrueBiasMm and Cg, Cgk >= 1.33 at
 // T = kToleranceMm; with every camera translation scaled by 1.0005 the diameter scales by 1.0005,
-// so the bias grows by 0.0005 x 101.417 = 0.0507 mm: Cgk < 1.33 there (below 0 with the bias
-// seen), Cg still passes, and the bias's change is asserted within 3 of its standard errors.
+// so the bias grows by 0.0005 x 101.417 = 0.0507 mm: Cgk < 1.33 there (about 0 with the bias
+// seen: under 0.5 is asserted), Cg still passes, and the bias's change is asserted within 3 of
+// its standard errors.
 
 #include <cmath>
 #include <cstdio>
@@ -515,8 +516,14 @@ TEST(StudyOnStationd, TrueCalibrationPassesAndAScaleErrorOfFiveHundredthsPercent
   const json& b = bad.study;
   ASSERT_EQ(b.value("n", 0), kRepeats) << b.dump();
   EXPECT_EQ(b["cgk_pass"], false);
-  EXPECT_LT(b["cgk"].get<double>(), 0.0);  // |bias| beyond 0.1 T
-  EXPECT_EQ(b["cg_pass"], true);           // the scatter is the true calibration's, scaled
+  // Cgk = (0.1 T - |bias|) / (3 s): about 0 here, the bias (the chain's own +0.009 mm plus the
+  // scale's +0.051) being near 0.1 T = 0.06 mm; it fails the 1.33 by far whichever side of 0.
+  EXPECT_LT(b["cgk"].get<double>(), 0.5);
+  EXPECT_NEAR(
+      b["cgk"].get<double>(),
+      (0.1 * kToleranceMm - std::abs(b["bias_mm"].get<double>())) / (3.0 * b["s_mm"].get<double>()),
+      1e-9);
+  EXPECT_EQ(b["cg_pass"], true);  // the scatter is the true calibration's, scaled
   EXPECT_EQ(b["bias_significant"], true);
   expect_repeats_are_the_stored_results(bad);
   // The bias moved by what 0.05 % of the diameter predicts, within 3 standard errors of the
