@@ -2,11 +2,12 @@
 // aravis_connection.cpp).
 #include "drivers/aravis/aravis_camera.h"
 
-#include <atomic>
-#include <chrono>
-#include <thread>
 #include <arv.h>
 #include <time.h>
+#include <atomic>
+#include <chrono>
+#include <functional>
+#include <thread>
 
 #include <algorithm>
 #include <cstring>
@@ -209,6 +210,21 @@ void AravisCamera::open_device() {
   start_watchdog();
 }
 
+namespace {
+
+// Drops a reference from a thread of its own, 200 ms from now: long after a control-lost emission
+// in progress has ended (its handlers set two flags and call the disconnect callback). `after`
+// runs once it is dropped.
+void unref_later(ArvCamera* camera, std::function<void()> after = {}) {
+  std::thread([camera, after = std::move(after)] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    g_object_unref(camera);
+    if (after) after();
+  }).detach();
+}
+
+}  // namespace
+
 void AravisCamera::close_device() {
   stop_watchdog();
   if (camera_ == nullptr) return;
@@ -231,13 +247,19 @@ void AravisCamera::close_device() {
                      G_CALLBACK(+[](void* /*device*/, void* data) {
                        auto* p = static_cast<Pending*>(data);
                        if (p->released.exchange(true)) return;
-                       std::thread([p] {
-                         std::this_thread::sleep_for(std::chrono::milliseconds(200));
-                         g_object_unref(p->camera);
-                         delete p;
-                       }).detach();
+                       unref_later(p->camera, [p] { delete p; });
                      }),
                      pending);
+    camera_ = nullptr;
+    return;
+  }
+  if (control_lost_seen_.load()) {
+    // Aravis's heartbeat thread emitted control-lost, and the emission may not be over: GLib holds
+    // a reference to the device for it (the signal's instance value) until after the handlers
+    // (ours sets control_lost_seen_ first, then runs the disconnect callback). Were ours the
+    // last but that one, the device would be finalised on the heartbeat thread, which then joins
+    // itself, as above. So ours is dropped from a thread of its own once that is over.
+    unref_later(camera_);
     camera_ = nullptr;
     return;
   }
