@@ -14,17 +14,28 @@ namespace station::measure {
 
 namespace {
 
-// ln of the irradiance (n . l) / |source - x| (sim/scene_cylinder.h's LaserSheet, up to its
-// constant factor) at the surface point nearest q; nullopt where the source does not light it.
+// The two factors of the irradiance (n . l) / |source - x| (sim/scene_cylinder.h's LaserSheet, up
+// to its constant factor) at the surface point s: the cosine of incidence and the distance;
+// nullopt where the source does not light it.
+struct Incidence {
+  double cos_incidence, distance;
+};
+std::optional<Incidence> incidence(const Eigen::Vector3d& source, const SurfacePoint& s) {
+  const Eigen::Vector3d to_source = source - s.x;
+  const double dist = to_source.norm();
+  const double cos_incidence = s.n.dot(to_source) / dist;
+  if (!(cos_incidence > 0.0)) return std::nullopt;
+  return Incidence{cos_incidence, dist};
+}
+
+// ln of that irradiance at the surface point nearest q.
 std::optional<double> log_irradiance(const PartCylinder& c, const Eigen::Vector3d& source,
                                      const Eigen::Vector3d& q) {
   const auto s = on_surface(c, q);
   if (!s) return std::nullopt;
-  const Eigen::Vector3d to_source = source - s->x;
-  const double dist = to_source.norm();
-  const double cos_incidence = s->n.dot(to_source) / dist;
-  if (!(cos_incidence > 0.0)) return std::nullopt;
-  return std::log(cos_incidence) - std::log(dist);
+  const auto i = incidence(source, *s);
+  if (!i) return std::nullopt;
+  return std::log(i->cos_incidence) - std::log(i->distance);
 }
 
 // The 2 x 3 Jacobian of the camera's projection (distortion included) at x, by central
@@ -253,13 +264,11 @@ std::optional<double> profile_shift_px(const calib::LaserPlane& plane, const Til
           r[1][1] + ti * ct + ti * ti * ctt + w * cw + w * w * cww + ti * w * ctw;
       const auto hit = hit_cylinder(part, origin, ray);
       if (!hit) continue;
-      const Eigen::Vector3d to_source = source - hit->x;
-      const double dist = to_source.norm();
-      const double cos_incidence = hit->n.dot(to_source) / dist;
-      if (!(cos_incidence > 0.0)) continue;
+      const auto lit = incidence(source, *hit);
+      if (!lit) continue;
       const double d = N.dot(hit->x - plane.point);
       light[static_cast<size_t>(k) * m + i] =
-          quadrature.w[k] * std::exp(-0.5 * d * d / (s * s)) * cos_incidence / dist;
+          quadrature.w[k] * std::exp(-0.5 * d * d / (s * s)) * lit->cos_incidence / lit->distance;
     }
   }
   double t0 = 0.0;
