@@ -56,21 +56,26 @@ bool undistort_all(const calib::Camera& cam, const std::vector<StripePair>& pair
 // parameter (or fy tied to fx), not an uncertainty.
 constexpr double kMinEigenvalueFraction = 1e-12;
 
-// The evenly spaced subsample of one profile's pairs that triangulate with the nominal cameras.
-std::vector<StripePair> subsample(const calib::Camera& left, const calib::Camera& right,
-                                  std::span<const StripePair> pairs,
-                                  const TriangulationOptions& options) {
-  std::vector<StripePair> out;
-  const size_t n = pairs.size();
-  if (n == 0) return out;
+// The evenly spaced subsample of one profile's pairs that triangulate with the nominal cameras,
+// and their expected sigmas when the profile has them (one per pair).
+void subsample(const calib::Camera& left, const calib::Camera& right, const ShareProfile& profile,
+               const TriangulationOptions& options, std::vector<StripePair>* pairs,
+               std::vector<double>* sigmas) {
+  pairs->clear();
+  sigmas->clear();
+  const size_t n = profile.pairs.size();
+  if (n == 0) return;
+  const bool with_sigmas = profile.sigmas_mm.size() == n;
   const size_t want = std::min<size_t>(n, kCalibrationSharePairs);
   for (size_t k = 0; k < want; ++k) {
-    const StripePair& p = pairs[k * n / want];
+    const size_t j = k * n / want;
+    const StripePair& p = profile.pairs[j];
     const calib::Triangulated t =
         calib::triangulate(left, right, p.left_px, p.right_px, options.method);
-    if (t.valid && reprojects_within(t, options)) out.push_back(p);
+    if (!t.valid || !reprojects_within(t, options)) continue;
+    pairs->push_back(p);
+    if (with_sigmas) sigmas->push_back(profile.sigmas_mm[j]);
   }
-  return out;
 }
 
 // The steps that span the covariance (see the header), one per column.
@@ -106,23 +111,30 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
                                    const FitOptions& fit,
                                    const TriangulationOptions& triangulation) {
   CalibrationShare share;
-  std::vector<std::vector<StripePair>> pairs;
-  for (const ShareProfile& p : profiles) {
-    pairs.push_back(subsample(left, right, p.pairs, triangulation));
+  const size_t n = profiles.size();
+  std::vector<std::vector<StripePair>> pairs(n);
+  std::vector<std::vector<double>> sigmas(n);
+  for (size_t i = 0; i < n; ++i) {
+    subsample(left, right, profiles[i], triangulation, &pairs[i], &sigmas[i]);
   }
-  std::vector<calib::Point3List> points(profiles.size());
+  std::vector<calib::Point3List> points(n);
   // The subsample may hold fewer points than fit.min_points asks of a whole measurement.
   FitOptions share_fit = fit;
   int total = 0;
-  for (size_t i = 0; i < profiles.size(); ++i) {
-    total += static_cast<int>(pairs[i].empty() ? profiles[i].fixed_points.size() : pairs[i].size());
+  bool all_sigmas = true;  // as Pipeline::fit_options: every profile's points have theirs
+  for (size_t i = 0; i < n; ++i) {
+    const size_t m = pairs[i].empty() ? profiles[i].fixed_points.size() : pairs[i].size();
+    total += static_cast<int>(m);
+    all_sigmas = all_sigmas && sigmas[i].size() == m;
   }
   share_fit.min_points = std::min(fit.min_points, total);
+  share_fit.point_sigmas_mm = {};
+  if (all_sigmas) share_fit.point_sigmas_mm = sigmas;
   // The nominal cameras' rays of the subsample, per profile.
   std::vector<std::vector<Eigen::Vector2d>> rays[2];
   for (int c = 0; c < 2; ++c) {
-    rays[c].resize(profiles.size());
-    for (size_t i = 0; i < profiles.size(); ++i) {
+    rays[c].resize(n);
+    for (size_t i = 0; i < n; ++i) {
       if (!undistort_all(c == 0 ? left : right, pairs[i], c == 0, &rays[c][i])) return share;
     }
   }
@@ -132,7 +144,7 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
   const auto diameter = [&](int which, const calib::Camera& moved) {
     const calib::Camera& l = which == 0 ? moved : left;
     const calib::Camera& r = which == 1 ? moved : right;
-    for (size_t i = 0; i < profiles.size(); ++i) {
+    for (size_t i = 0; i < n; ++i) {
       calib::Point3List& out = points[i];
       out.clear();
       if (pairs[i].empty()) {

@@ -36,11 +36,15 @@ struct CalibrationShare {
 // point a gate dropped would be re-triangulated into the share) and where they go in the fit's
 // frame: the points are moved by `shift_mm` after triangulation (PipelineOptions::
 // travel_direction). A profile without pairs (measured by one camera through the laser plane)
-// keeps `fixed_points` in every fit: its share of the cameras is not propagated.
+// keeps `fixed_points` in every fit: its share of the cameras is not propagated. `sigmas_mm`, when
+// parallel to `pairs`, are the points' expected sigmas (Pipeline::point_sigmas): with
+// FitWeights::kExpected the share's fits weight the subsample by them, as the measurement's fit
+// weighted the points, so that the share is the sensitivity of the diameter that was reported.
 struct ShareProfile {
   std::span<const StripePair> pairs;
   Eigen::Vector3d shift_mm = Eigen::Vector3d::Zero();
   std::span<const Eigen::Vector3d> fixed_points;
+  std::span<const double> sigmas_mm;
 };
 
 // First-order propagation by central differences: with C = S R S (S the standard deviations, R

@@ -69,10 +69,11 @@ struct FitOptions {
   //     instead); these residuals share each point's own speckle, so the weights favour the
   //     points that happen to lie close (docs/measurement.md, "Fits"). h = 0 fits unweighted.
   //   kNone: unweighted.
-  // The default is kResiduals, the best on the rendered tests (docs/measurement.md, "Fits": the
-  // speckle leaves every centre about 0.03 px whatever its strength, so the expected sigmas vary
-  // only 1.6 times over the arc, and on one profile the residual weights scatter 10% less).
-  FitWeights weights = FitWeights::kResiduals;
+  // The default is kExpected: weights that do not share the points' own speckle leave the fit's
+  // covariance, and so the uncertainty and the free ellipse's noise-bias correction, right
+  // (docs/measurement.md, "Fits": on one profile the residual weights scatter about 10% less, but
+  // their covariance is some 20% low, and the ellipse's correction falls short by as much).
+  FitWeights weights = FitWeights::kExpected;
   int weight_half_window = 15;
   // Expected sigma (mm) of each point along the section's normal, one vector per profile given to
   // the fit, parallel to its points (Pipeline fills it); a view, valid for the call. Empty: none.

@@ -3,9 +3,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include "measure/error.h"
+#include "measure/keep_points.h"
 
 namespace station::measure {
 
@@ -17,16 +19,27 @@ void validate(const GrazingGateOptions& o) {
   }
 }
 
-double view_angle_deg(const PartCylinder& part, const calib::Camera& left,
-                      const calib::Camera& right, const Eigen::Vector3d& point) {
+namespace {
+
+// view_angle_deg, the cameras' centres given.
+double view_angle(const PartCylinder& part, const Eigen::Vector3d (&centres)[2],
+                  const Eigen::Vector3d& point) {
   const auto s = on_surface(part, point);
   if (!s) return std::numeric_limits<double>::quiet_NaN();
   double worst = 0.0;
-  for (const calib::Camera* camera : {&left, &right}) {
-    const Eigen::Vector3d to_camera = (camera->pose.center() - s->x).normalized();
+  for (const Eigen::Vector3d& centre : centres) {
+    const Eigen::Vector3d to_camera = (centre - s->x).normalized();
     worst = std::max(worst, std::acos(std::clamp(to_camera.dot(s->n), -1.0, 1.0)));
   }
   return worst * 180.0 / std::numbers::pi;
+}
+
+}  // namespace
+
+double view_angle_deg(const PartCylinder& part, const calib::Camera& left,
+                      const calib::Camera& right, const Eigen::Vector3d& point) {
+  const Eigen::Vector3d centres[2] = {left.pose.center(), right.pose.center()};
+  return view_angle(part, centres, point);
 }
 
 GrazingGateStats drop_grazing(const GrazingGateOptions& options, const PartCylinder& part,
@@ -34,23 +47,14 @@ GrazingGateStats drop_grazing(const GrazingGateOptions& options, const PartCylin
                               const Eigen::Vector3d& to_world, calib::Point3List* points,
                               std::vector<int>* parallel_ints, std::vector<double>* parallel) {
   GrazingGateStats s;
-  if (parallel_ints != nullptr && parallel_ints->size() != points->size()) parallel_ints = nullptr;
-  if (parallel != nullptr && parallel->size() != points->size()) parallel = nullptr;
-  size_t kept = 0;
-  for (size_t k = 0; k < points->size(); ++k) {
-    const double angle = view_angle_deg(part, left, right, (*points)[k] + to_world);
+  const Eigen::Vector3d centres[2] = {left.pose.center(), right.pose.center()};
+  const auto keep = [&](size_t k) {
+    const double angle = view_angle(part, centres, (*points)[k] + to_world);
     if (std::isfinite(angle) && !(s.max_view_angle_deg >= angle)) s.max_view_angle_deg = angle;
     // A point on the axis (NaN) is no surface point either way: the fit judges it.
-    if (angle > options.max_view_angle_deg) continue;
-    (*points)[kept] = (*points)[k];
-    if (parallel_ints != nullptr) (*parallel_ints)[kept] = (*parallel_ints)[k];
-    if (parallel != nullptr) (*parallel)[kept] = (*parallel)[k];
-    ++kept;
-  }
-  s.dropped = static_cast<int>(points->size() - kept);
-  points->resize(kept);
-  if (parallel_ints != nullptr) parallel_ints->resize(kept);
-  if (parallel != nullptr) parallel->resize(kept);
+    return !(angle > options.max_view_angle_deg);
+  };
+  s.dropped = static_cast<int>(keep_points(points, keep, parallel_ints, parallel));
   return s;
 }
 

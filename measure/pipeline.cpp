@@ -686,7 +686,7 @@ std::string Pipeline::refine_from_first_fit(const calib::Camera& left, const cal
                                             std::span<const StereoFrames> frames) {
   const auto part = part_cylinder(fit_);
   if (!part) return {};
-  const bool tilt = options_.tilt_bias.enabled && options_.laser_plane;
+  const bool tilt = corrects_tilt_bias();
   const int n = static_cast<int>(frames.size());
   bool changed = false;
   for (int i = 0; i < n; ++i) {
@@ -883,8 +883,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
   const auto t = Clock::now();
   fit_ = fit_profiles(options_.model, std::span<const calib::Point3List>(points_.data(), n),
                       fit_options(n));
-  if (fit_.valid &&
-      (options_.grazing.enabled() || (options_.tilt_bias.enabled && options_.laser_plane))) {
+  if (fit_.valid && (options_.grazing.enabled() || corrects_tilt_bias())) {
     if (std::string why = refine_from_first_fit(left, right, frames); !why.empty()) {
       return invalid_result(std::move(why));
     }
@@ -908,6 +907,7 @@ Result Pipeline::run(const calib::Camera& left, const calib::Camera& right,
         fitted_pairs[i].reserve(kept_[i].size());
         for (const int k : kept_[i]) fitted_pairs[i].push_back(pairs_[i][k]);
         share[i].pairs = fitted_pairs[i];
+        share[i].sigmas_mm = sigmas_[i];
       }
       share[i].fixed_points = points_[i];
       share[i].shift_mm = travel_shift(frames[i].travel_mm);

@@ -275,9 +275,13 @@ class Pipeline {
   // The outlier gate against the calibrated laser plane on profile i's stereo points: "" or why
   // the profile is invalid.
   std::string drop_off_sheet_points(int i);
+  // Whether the tilt-bias correction runs: on, and a laser plane to predict the shift from.
+  bool corrects_tilt_bias() const {
+    return options_.tilt_bias.enabled && options_.laser_plane.has_value();
+  }
   // From the first fit's surface: the stereo profiles' grazing points dropped and the tilt-bias
-  // correction of the others, and the fit again. A reason when a profile is left with too few
-  // points, else empty.
+  // correction of the others, and the fit again (run() calls it when the grazing gate or
+  // corrects_tilt_bias() is on). A reason when a profile is left with too few points, else empty.
   std::string refine_from_first_fit(const calib::Camera& left, const calib::Camera& right,
                                     std::span<const StereoFrames> frames);
   // What moves a profile taken travel_mm along the travel back into the part's frame: minus

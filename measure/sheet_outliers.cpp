@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "measure/error.h"
+#include "measure/keep_points.h"
 
 namespace station::measure {
 
@@ -51,17 +52,8 @@ SheetOutlierStats drop_off_sheet(const calib::LaserPlane& plane, double limit_mm
   distance.reserve(points->size());
   for (const Eigen::Vector3d& p : *points) distance.push_back(std::abs(unit.signed_distance(p)));
   s.max_distance_mm = *std::max_element(distance.begin(), distance.end());
-  if (parallel != nullptr && parallel->size() != points->size()) parallel = nullptr;
-  size_t kept = 0;
-  for (size_t k = 0; k < points->size(); ++k) {
-    if (!(distance[k] <= limit_mm)) continue;
-    (*points)[kept] = (*points)[k];
-    if (parallel != nullptr) (*parallel)[kept] = (*parallel)[k];
-    ++kept;
-  }
-  s.off_sheet = static_cast<int>(points->size() - kept);
-  points->resize(kept);
-  if (parallel != nullptr) parallel->resize(kept);
+  s.off_sheet = static_cast<int>(keep_points(
+      points, [&](size_t k) { return distance[k] <= limit_mm; }, parallel));
   auto mid = distance.begin() + static_cast<std::ptrdiff_t>(distance.size() / 2);
   std::nth_element(distance.begin(), mid, distance.end());
   s.median_distance_mm = *mid;

@@ -174,16 +174,23 @@ class CalibrateLaser : public ::testing::Test {
     // the suite's other processes wait on, and copied into each test's scratch directory, where
     // the test writes its own files.
     const std::filesystem::path cache = inputs_cache();
-    const int lock = ::open((cache.string() + ".lock").c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
-    ASSERT_GE(lock, 0) << "cannot open the lock of " << cache;
-    ASSERT_EQ(::flock(lock, LOCK_EX), 0);
-    if (!std::filesystem::exists(cache / "complete")) {
-      std::filesystem::remove_all(cache);
-      std::filesystem::create_directories(cache);
-      make_inputs(cache.string());
-      if (!HasFatalFailure()) test_support::write_text((cache / "complete").string(), "");
+    {
+      // Closed, and so released, however the block is left (a failed assertion returns).
+      struct Lock {
+        int fd;
+        ~Lock() {
+          if (fd >= 0) ::close(fd);
+        }
+      } lock{::open((cache.string() + ".lock").c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644)};
+      ASSERT_GE(lock.fd, 0) << "cannot open the lock of " << cache;
+      ASSERT_EQ(::flock(lock.fd, LOCK_EX), 0) << "cannot lock " << cache << ".lock";
+      if (!std::filesystem::exists(cache / "complete")) {
+        std::filesystem::remove_all(cache);
+        std::filesystem::create_directories(cache);
+        make_inputs(cache.string());
+        if (!HasFatalFailure()) test_support::write_text((cache / "complete").string(), "");
+      }
     }
-    ::close(lock);  // releases it
     if (HasFatalFailure()) return;
     std::filesystem::copy(cache, dir_, std::filesystem::copy_options::recursive);
     const json truth = json::parse(test_support::read_text(dir_ + "/cylinder/truth.json"));

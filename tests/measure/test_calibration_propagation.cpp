@@ -1,6 +1,6 @@
 // measure::calibration_share on exact synthetic pairs: against the scatter of the diameter over
 // cameras drawn from the covariance, linear in the covariance's scale, zero for a zero
-// covariance, NaN without one.
+// covariance, NaN without one; its fits weighted by the points' expected sigmas.
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -71,28 +71,38 @@ struct SyntheticRig {
     }
   }
 
+  // `sigmas`: the points' expected sigmas, parallel to the pairs (ShareProfile::sigmas_mm).
   CalibrationShare share(const std::optional<calib::CameraCovariance>& l,
-                         const std::optional<calib::CameraCovariance>& r) const {
-    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), {}};
+                         const std::optional<calib::CameraCovariance>& r,
+                         std::span<const double> sigmas = {}) const {
+    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), {}, sigmas};
     return calibration_share(rig.left, rig.right, l, r, std::span(&profile, 1),
                              FitModel::kCircleAxis, fit, TriangulationOptions{});
   }
 
   // The standard deviation of the diameter over draws of camera k's parameters from N(0, C)
   // (C's own eigen-decomposition, unscaled), on the same subsample as calibration_share takes
-  // (every pair here triangulates, so the subsample is pairs[i * 300 / kCalibrationSharePairs]).
-  double sampled(int k, int draws, std::mt19937_64& rng) const {
+  // (every pair here triangulates, so the subsample is pairs[i * 300 / kCalibrationSharePairs]),
+  // its points weighted by the same entries of `sigmas` when they are given (FitWeights::
+  // kExpected, the default).
+  double sampled(int k, int draws, std::mt19937_64& rng,
+                 std::span<const double> sigmas = {}) const {
     std::vector<StripePair> sub;
+    std::vector<double> sub_sigmas;
     for (int i = 0; i < kCalibrationSharePairs; ++i) {
-      sub.push_back(pairs[i * pairs.size() / kCalibrationSharePairs]);
+      const size_t j = i * pairs.size() / kCalibrationSharePairs;
+      sub.push_back(pairs[j]);
+      if (!sigmas.empty()) sub_sigmas.push_back(sigmas[j]);
     }
+    FitOptions weighted = fit;
+    if (!sigmas.empty()) weighted.point_sigmas_mm = std::span(&sub_sigmas, 1);
     const auto diameter = [&](const calib::Camera& l, const calib::Camera& r) {
       calib::Point3List pts;
       for (const StripePair& p : sub) {
         pts.push_back(calib::triangulate(l, r, p.left_px, p.right_px).point);
       }
       const calib::Point3List* one = &pts;
-      return fit_profiles(FitModel::kCircleAxis, std::span(one, 1), fit).diameter_mm;
+      return fit_profiles(FitModel::kCircleAxis, std::span(one, 1), weighted).diameter_mm;
     };
     const Eigen::SelfAdjointEigenSolver<calib::CameraCovariance> eigen(cov[k]);
     const calib::CameraCovariance factor =
@@ -128,6 +138,42 @@ TEST(CalibrationShare, MatchesTheScatterOverDrawnCamerasAndScalesWithTheCovarian
   EXPECT_TRUE(std::isnan(four.right_mm));  // no covariance: no share
   const CalibrationShare zero = s.share(calib::CameraCovariance::Zero(), std::nullopt);
   EXPECT_EQ(zero.left_mm, 0.0);
+}
+
+// With the expected weights the share's fits weight the subsample by the points' own sigmas
+// (ShareProfile::sigmas_mm), as the measurement's fit weights its points. Sigmas of 0.001 mm on the
+// arc's first sixth and 0.1 mm elsewhere make the fit lean on that end, whose diameter answers the
+// left camera's errors a little less (0.90 times the uniform fit's RMS over the same 1000 drawn
+// cameras). Limits: the share within 8% of the RMS of the fit weighted alike
+// (kSampledAgreement); the share's ratio to the uniform fit's share within 0.04 of the ratio of
+// their RMS errors over the same draws (the share is first-order: 0.924 against 0.898), and that
+// ratio more than 0.08 from 1, so that a share which ignored the sigmas would fail; sigmas not
+// parallel to the pairs are ignored (the share of the fit without them).
+constexpr double kRatioAgreement = 0.04;
+
+TEST(CalibrationShare, WeightsTheSubsampleByThePointsExpectedSigmas) {
+  const SyntheticRig s;
+  ASSERT_EQ(s.fit.weights, FitWeights::kExpected);
+  std::vector<double> sigmas(s.pairs.size(), 0.1);
+  for (size_t i = 0; i < sigmas.size() / 6; ++i) sigmas[i] = 0.001;
+  const CalibrationShare weighted = s.share(s.cov[0], std::nullopt, sigmas);
+  const CalibrationShare plain = s.share(s.cov[0], std::nullopt);
+  // The same draws for both fits, so that their ratio is known far better than either RMS.
+  std::mt19937_64 rng(23), same_rng(23);
+  const double sampled_weighted = s.sampled(0, kDraws, rng, sigmas);
+  const double sampled_plain = s.sampled(0, kDraws, same_rng);
+  const double share_ratio = weighted.left_mm / plain.left_mm;
+  const double sampled_ratio = sampled_weighted / sampled_plain;
+  std::printf(
+      "left camera, the arc's first sixth 100 times as precise: share %.5f mm (RMS over %d drawn "
+      "cameras %.5f); the same without the sigmas %.5f mm (%.5f); ratios %.3f and %.3f\n",
+      weighted.left_mm, kDraws, sampled_weighted, plain.left_mm, sampled_plain, share_ratio,
+      sampled_ratio);
+  EXPECT_NEAR(weighted.left_mm / sampled_weighted, 1.0, kSampledAgreement);
+  EXPECT_NEAR(share_ratio, sampled_ratio, kRatioAgreement);
+  EXPECT_GT(std::abs(sampled_ratio - 1.0), 2.0 * kRatioAgreement);
+  const std::vector<double> short_sigmas(s.pairs.size() - 1, 0.005);
+  EXPECT_EQ(s.share(s.cov[0], std::nullopt, short_sigmas).left_mm, plain.left_mm);
 }
 
 TEST(CalibrationShare, PipelineRefusesACovarianceThatIsNotOne) {

@@ -13,10 +13,10 @@
 // <= 0.010 mm; ellipse |mean error| <= 0.03 mm; for both, the mean reported uncertainty within 30%
 // of the sigma seen; stripe centres within 0.05 px RMS of truth.json.
 //
-// Met: circle-axis |mean| (+0.0017 mm, standard error 0.0047) and ellipse |mean| (+0.029 mm,
-// standard error 0.034, so met in the mean but not shown to 0.03 by 30 trials); both uncertainty
-// ratios; the stripe limit. With 12 profiles of a moving part (SeveralProfilesOfAMovingPart) the
-// circle-axis sigma limit is met too.
+// Met (the default expected weights, FitWeights::kExpected): circle-axis |mean| (+0.0028 mm,
+// standard error 0.0053); both uncertainty ratios; the stripe limit. The ellipse's |mean|
+// (-0.032 mm, standard error 0.041) is not shown to 0.03 by 30 trials either way. With 12 profiles
+// of a moving part (SeveralProfilesOfAMovingPart) the circle-axis sigma limit is met too.
 //
 // GAP: circle-axis sigma is NOT met: 0.026 mm (0.0112 without speckle). CentreBoundUnderSpeckle
 // shows why: the speckle multiplies the Cramer-Rao bound of each stripe centre by 2.3, and the
@@ -65,27 +65,32 @@ constexpr double kCircleSigmaLimitMm = 0.010;
 constexpr double kFiveMicronMeanLimitMm = 0.003;
 constexpr double kFiveMicronSigmaLimitMm = 0.005;
 constexpr int kFiveMicronProfiles = 36;
+constexpr int kFiveMicronParts = 24;
+constexpr int kFiveMicronSeedBase = 9500;
 constexpr double kFiveMicronPitchMm = 2.0;  // the cylinder's profiles along the travel
 constexpr double kEllipseMeanLimitMm = 0.03;
 constexpr double kUncertaintyRatioTolerance = 0.30;
-// The 5 um station's reported-to-seen ratio: 1.31 for circle-axis on its 24 parts since the
-// renderer was mended (sim/render.h; 1.26 before), over the goal's 1.3, and a ratio of 24 parts is
-// known to about +-0.2 (docs/measurement.md, "Several profiles").
+// The 5 um station's reported-to-seen ratio on its 24 parts: 1.35 for both fits (expected
+// weights; 1.31 and 1.26 under the residual weights), over the goal's 1.3. Those 24 parts happen
+// to scatter little: 96 other parts (STATION_TEST_PARTS=96 STATION_TEST_SEED_BASE=20000) give
+// sigma 0.0046 mm, reported 0.0049, ratio 1.06 for both fits, and a ratio of 24 parts is known
+// to about +-0.2 (docs/measurement.md, "Several profiles").
 constexpr double kFiveMicronRatioTolerance = 0.40;  // GAP: goal kUncertaintyRatioTolerance
 constexpr double kStripeRmsLimitPx = 0.05;
 
 // The circle-axis scatter measured by ThirtySeeds and SensorNoiseOnly, which
 // CentreBoundUnderSpeckle compares with the stripe's information.
-constexpr double kSeenCircleSigmaMm = 0.026;
-constexpr double kSeenNoiseCircleSigmaMm = 0.0112;
+constexpr double kSeenCircleSigmaMm = 0.0288;
+constexpr double kSeenNoiseCircleSigmaMm = 0.0122;
 
 // GAP: met today, with their measured values (build/tests/measure_test_rendered_accuracy).
-// Speckle and noise: circle-axis mean +0.0017, sigma 0.026, reported 0.027; ellipse mean +0.029,
-// sigma 0.19, reported 0.20.
+// Speckle and noise: circle-axis mean +0.0028, sigma 0.0288, reported 0.0292; ellipse mean
+// -0.032, sigma 0.22, reported 0.24 (under the residual weights, STATION_TEST_WEIGHTS=residuals:
+// circle-axis -0.0010 / 0.0258 / 0.0273, ellipse -0.011 / 0.21 / 0.22).
 constexpr double kMetCircleSigmaMm = 0.035;  // goal 0.010
 constexpr double kMetEllipseMeanMm = 0.12;   // goal 0.03; 3.5 standard errors
-// Speckle off: circle-axis mean +0.0035, sigma 0.0113, reported 0.0109; ellipse mean +0.007,
-// sigma 0.088, reported 0.081.
+// Speckle off: circle-axis mean +0.0012, sigma 0.0122, reported 0.0098; ellipse mean -0.033,
+// sigma 0.11, reported 0.085.
 constexpr double kMetNoiseCircleSigmaMm = 0.015;  // goal 0.010
 constexpr double kMetNoiseEllipseMeanMm = 0.05;   // 3 standard errors
 
@@ -240,18 +245,32 @@ class RenderedAccuracy : public ::testing::Test {
   }
 
   // One fit of the 5 um station: its trials, printed and checked against the limits.
+  // Diagnosis (environment; the limits are then not checked): STATION_TEST_PROFILES=N profiles a
+  // part, STATION_TEST_PARTS=N parts, STATION_TEST_SEED_BASE=N their seeds (a new set of parts:
+  // the long runs of docs/measurement.md, "Several profiles").
   static void check_five_micrometre_station(FitModel model, double pitch_mm) {
     const std::string name(to_string(model));
-    const Stats st = moving_part_trials(model, kFiveMicronProfiles, 24, 9500, pitch_mm);
+    const auto env_int = [](const char* var, int fallback) {
+      const char* v = std::getenv(var);
+      return v ? std::atoi(v) : fallback;
+    };
+    const int profiles = env_int("STATION_TEST_PROFILES", kFiveMicronProfiles);
+    const int parts = env_int("STATION_TEST_PARTS", kFiveMicronParts);
+    const int seed_base = env_int("STATION_TEST_SEED_BASE", kFiveMicronSeedBase);
+    const Stats st = moving_part_trials(model, profiles, parts, seed_base, pitch_mm);
     std::printf(
         "5 um station, %s, %d profiles of a moving part %.0f mm apart, %d parts: mean error "
         "%+.4f mm (standard error %.4f), sigma %.4f mm, reported %.4f mm (ratio %.2f, goal "
         "within %.0f%%: %s); limits |mean| <= %.3f, sigma <= %.3f\n",
-        name.c_str(), kFiveMicronProfiles, pitch_mm, st.n, st.mean, st.sigma / std::sqrt(st.n),
-        st.sigma, st.reported, st.ratio(), 100 * kUncertaintyRatioTolerance,
+        name.c_str(), profiles, pitch_mm, st.n, st.mean, st.sigma / std::sqrt(st.n), st.sigma,
+        st.reported, st.ratio(), 100 * kUncertaintyRatioTolerance,
         std::abs(st.ratio() - 1.0) <= kUncertaintyRatioTolerance ? "met" : "NOT MET",
         kFiveMicronMeanLimitMm, kFiveMicronSigmaLimitMm);
-    EXPECT_EQ(st.n, 24);
+    if (profiles != kFiveMicronProfiles || parts != kFiveMicronParts ||
+        seed_base != kFiveMicronSeedBase) {
+      GTEST_SKIP() << "diagnosis run (STATION_TEST_PROFILES, _PARTS or _SEED_BASE): not checked";
+    }
+    EXPECT_EQ(st.n, kFiveMicronParts);
     EXPECT_LE(std::abs(st.mean), kFiveMicronMeanLimitMm);
     EXPECT_LE(st.sigma, kFiveMicronSigmaLimitMm);
     EXPECT_NEAR(st.ratio(), 1.0, kFiveMicronRatioTolerance);  // GAP: see the constant
@@ -631,8 +650,9 @@ TEST_F(RenderedAccuracy, AFiveMicrometreStationCylinder) {
 //   sigma_c^-2 = sum over the pixels across the stripe of (dI/dx)^2 / var.
 // Measured: 0.0177 px (sensor) and 0.0414 px (speckle 0.1 as well) on the left, 0.0180 and
 // 0.0418 on the right: the speckle multiplies the bound by 2.3, and the diameter's scatter goes
-// from 0.0112 mm (SensorNoiseOnly) to 0.026 mm (ThirtySeeds), 2.3 times as well. The scatter
-// follows the stripe's information: 0.010 mm would take centres of 0.016 px under speckle,
+// from 0.0122 mm (SensorNoiseOnly) to 0.0288 mm (ThirtySeeds), 2.4 times (0.0109 to 0.0258,
+// 2.4, under the residual weights). The scatter follows the stripe's information: 0.010 mm
+// would take centres of 0.014 px under speckle,
 // better than the sensor's bound without it (Steger's centres are at that bound:
 // StripeCentresAgainstTruth without speckle, 0.006 to 0.009 px a point in the middle, points
 // 1 px apart whose smoothing averages about 3.5 slices). Limits: the bounds within 25% of these

@@ -152,7 +152,8 @@ TEST(SheetOutliers, ExpectedSigmasStayParallelToThePoints) {
 
 // The points fitted keep their stereo pairs: each point is its pair's triangulation, the pairs of
 // the dropped points are left out, and the calibration's share in the budget (measure/
-// calibration_share.h) re-triangulates those pairs only, not the reflection's.
+// calibration_share.h) re-triangulates those pairs only, not the reflection's, and weights them
+// by the points' expected sigmas.
 TEST(SheetOutliers, TheFittedPointsKeepTheirPairsAndTheCalibrationShareUsesThem) {
   const sim::SimRig rig = sim::default_rig();
   const sim::CylinderScene scene(sim::default_cylinder_scene(kDiameterMm, 0.0));
@@ -175,7 +176,9 @@ TEST(SheetOutliers, TheFittedPointsKeepTheirPairsAndTheCalibrationShareUsesThem)
   std::vector<StripePair> fitted;
   for (size_t k = 0; k < kept.size(); ++k) {
     ASSERT_TRUE(kept[k] >= 0 && static_cast<size_t>(kept[k]) < p.pairs().size());
-    if (k > 0) ASSERT_GT(kept[k], kept[k - 1]);
+    if (k > 0) {
+      ASSERT_GT(kept[k], kept[k - 1]);
+    }
     const StripePair& pair = p.pairs()[kept[k]];
     const calib::Triangulated t = calib::triangulate(
         rig.left.camera, rig.right.camera, pair.left_px, pair.right_px, o.triangulation.method);
@@ -184,13 +187,16 @@ TEST(SheetOutliers, TheFittedPointsKeepTheirPairsAndTheCalibrationShareUsesThem)
     fitted.push_back(pair);
   }
   EXPECT_LT(fitted.size() + p.stats().off_sheet, p.pairs().size() + 1);
-  const auto share = [&](std::span<const StripePair> pairs) {
-    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), p.points()};
+  // With the fitted points' expected sigmas, as the pipeline weights the share's fits (the
+  // default FitWeights::kExpected); all the pairs have none.
+  ASSERT_EQ(p.point_sigmas().size(), fitted.size());
+  const auto share = [&](std::span<const StripePair> pairs, std::span<const double> sigmas) {
+    const ShareProfile profile{pairs, Eigen::Vector3d::Zero(), p.points(), sigmas};
     return calibration_share(rig.left.camera, rig.right.camera, c, c, std::span(&profile, 1),
                              o.model, o.fit, o.triangulation);
   };
-  const CalibrationShare mine = share(fitted);
-  const CalibrationShare all = share(p.pairs());
+  const CalibrationShare mine = share(fitted, p.point_sigmas());
+  const CalibrationShare all = share(p.pairs(), {});
   double left = std::nan(""), right = std::nan("");
   for (const UncertaintyComponent& u : r.uncertainty_budget) {
     if (u.name == kLeftCameraComponent) left = u.mm;
