@@ -36,6 +36,12 @@ inline Stats summarise(const std::vector<double>& err, const std::vector<double>
   return s;
 }
 
+// The integer in environment variable `var` (a diagnosis switch), or `fallback` when it is unset.
+inline int env_int(const char* var, int fallback) {
+  const char* v = std::getenv(var);
+  return v ? std::atoi(v) : fallback;
+}
+
 // The default pipeline with `model`, the part's axis known along world Y (the default scene's).
 // STATION_TEST_WEIGHTS=expected|residuals|none sets FitOptions::weights (diagnosis: the figures
 // of docs/measurement.md's weights table).

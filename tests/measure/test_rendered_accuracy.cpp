@@ -18,7 +18,7 @@
 // (-0.032 mm, standard error 0.041) is not shown to 0.03 by 30 trials either way. With 12 profiles
 // of a moving part (SeveralProfilesOfAMovingPart) the circle-axis sigma limit is met too.
 //
-// GAP: circle-axis sigma is NOT met: 0.026 mm (0.0112 without speckle). CentreBoundUnderSpeckle
+// GAP: circle-axis sigma is NOT met: 0.0288 mm (0.0122 without speckle). CentreBoundUnderSpeckle
 // shows why: the speckle multiplies the Cramer-Rao bound of each stripe centre by 2.3, and the
 // scatter by as much; 0.010 mm would need centres better than the sensor's bound alone. A single
 // profile at speckle contrast 0.1 cannot reach 0.010 mm on this geometry. The test asserts the
@@ -250,10 +250,7 @@ class RenderedAccuracy : public ::testing::Test {
   // the long runs of docs/measurement.md, "Several profiles").
   static void check_five_micrometre_station(FitModel model, double pitch_mm) {
     const std::string name(to_string(model));
-    const auto env_int = [](const char* var, int fallback) {
-      const char* v = std::getenv(var);
-      return v ? std::atoi(v) : fallback;
-    };
+    using trials::env_int;
     const int profiles = env_int("STATION_TEST_PROFILES", kFiveMicronProfiles);
     const int parts = env_int("STATION_TEST_PARTS", kFiveMicronParts);
     const int seed_base = env_int("STATION_TEST_SEED_BASE", kFiveMicronSeedBase);

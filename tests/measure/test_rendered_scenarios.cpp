@@ -74,10 +74,7 @@ namespace {
 constexpr int kSeedsChain = 30;
 constexpr int kSeedsSecondary = 12;
 // Diagnosis: STATION_TEST_SEEDS=N overrides both.
-int seeds_or(int n) {
-  const char* e = std::getenv("STATION_TEST_SEEDS");
-  return e ? std::atoi(e) : n;
-}
+int seeds_or(int n) { return trials::env_int("STATION_TEST_SEEDS", n); }
 
 // The goal's limits.
 constexpr double kCircleMeanLimitMm = 0.005;
@@ -356,8 +353,7 @@ class RenderedScenarios : public ::testing::Test {
     Pipeline corrected(corrected_options);
     // STATION_TEST_FIRST_SEED=N (diagnosis): trials N to N + seeds - 1, so that long runs can be
     // split between processes.
-    const char* first_env = std::getenv("STATION_TEST_FIRST_SEED");
-    const int first = first_env ? std::atoi(first_env) : 0;
+    const int first = trials::env_int("STATION_TEST_FIRST_SEED", 0);
     for (int seed = 0; seed < seeds; ++seed) {
       const Frames f = frames(scene, kTrialSeedBase + first + seed);
       if (seed == 0 && view)
