@@ -121,15 +121,13 @@ CalibrationShare calibration_share(const calib::Camera& left, const calib::Camer
   // The subsample may hold fewer points than fit.min_points asks of a whole measurement.
   FitOptions share_fit = fit;
   int total = 0;
-  bool all_sigmas = true;  // as Pipeline::fit_options: every profile's points have theirs
   for (size_t i = 0; i < n; ++i) {
-    const size_t m = pairs[i].empty() ? profiles[i].fixed_points.size() : pairs[i].size();
-    total += static_cast<int>(m);
-    all_sigmas = all_sigmas && sigmas[i].size() == m;
+    total += static_cast<int>(pairs[i].empty() ? profiles[i].fixed_points.size() : pairs[i].size());
   }
   share_fit.min_points = std::min(fit.min_points, total);
-  share_fit.point_sigmas_mm = {};
-  if (all_sigmas) share_fit.point_sigmas_mm = sigmas;
+  // The subsample's sigmas in place of the measurement's own (the fits use them where each
+  // profile has one per point, detail::expected_weights).
+  share_fit.point_sigmas_mm = sigmas;
   // The nominal cameras' rays of the subsample, per profile.
   std::vector<std::vector<Eigen::Vector2d>> rays[2];
   for (int c = 0; c < 2; ++c) {

@@ -225,12 +225,19 @@ bool local_weights(std::span<const double> residuals, int half_window, double ou
   return true;
 }
 
-bool expected_weights(const FitOptions& options, size_t n, std::vector<double>* weights) {
+bool expected_weights(const FitOptions& options, std::span<const int> profile_sizes,
+                      std::vector<double>* weights) {
   weights->clear();
-  if (options.weights != FitWeights::kExpected || n == 0) return false;
-  size_t total = 0;
-  for (const auto& profile : options.point_sigmas_mm) total += profile.size();
-  if (total != n) return false;
+  if (options.weights != FitWeights::kExpected) return false;
+  // One vector of sigmas per profile, each as long as its profile: a count that matches only in
+  // total would pair one profile's points with another's sigmas.
+  if (options.point_sigmas_mm.size() != profile_sizes.size()) return false;
+  size_t n = 0;
+  for (size_t k = 0; k < profile_sizes.size(); ++k) {
+    if (options.point_sigmas_mm[k].size() != static_cast<size_t>(profile_sizes[k])) return false;
+    n += options.point_sigmas_mm[k].size();
+  }
+  if (n == 0) return false;
   for (const auto& profile : options.point_sigmas_mm) {
     for (double sigma : profile) {
       if (!(sigma > 0.0 && std::isfinite(sigma))) {

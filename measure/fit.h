@@ -61,8 +61,8 @@ struct FitOptions {
   // correlation time still apply):
   //   kExpected: 1 / the point's expected sigma along the section's normal, point_sigmas_mm (the
   //     pipeline's, from each stripe centre's strength and width and the two rays' geometry:
-  //     measure/point_precision.h); without them (or with a count that is not the points') as
-  //     kResiduals.
+  //     measure/point_precision.h); without them (or unless every profile's vector is as long
+  //     as its points) as kResiduals.
   //   kResiduals: 1 / the local RMS over the 2h + 1 neighbours in point order of the first robust
   //     fit's residuals (feasible weighted least squares), h = weight_half_window, and a second
   //     fit (with several profiles, circle-axis and cylinder pool sectors around the axis
@@ -77,6 +77,7 @@ struct FitOptions {
   int weight_half_window = 15;
   // Expected sigma (mm) of each point along the section's normal, one vector per profile given to
   // the fit, parallel to its points (Pipeline fills it); a view, valid for the call. Empty: none.
+  // A vector count or length that is not the profiles' is not used (kExpected falls back).
   std::span<const std::vector<double>> point_sigmas_mm;
   // ellipse: the minor axis of a fitted ellipse is biased low under noise (and the major axis
   // high), by about 2.5 standard deviations of the fitted eccentricity at a circle. On: the

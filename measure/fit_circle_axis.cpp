@@ -164,7 +164,14 @@ FitResult fit_circle_axis(std::span<const Eigen::Vector3d> points,
   std::vector<double>& weights = ws.weights;
   std::vector<double>& plain = ws.plain;
   // Expected weights (FitOptions::weights) from the start; residual weights after the first fit.
-  const bool expected = detail::expected_weights(options, pts.size(), &weights);
+  // The profiles' sizes for the expected weights: one profile of all the points unless the sizes
+  // given add up to them.
+  const int whole[] = {n};
+  int given = 0;
+  for (int size : profile_sizes) given += size;
+  const std::span<const int> sizes =
+      given == n && !profile_sizes.empty() ? profile_sizes : std::span<const int>(whole);
+  const bool expected = detail::expected_weights(options, sizes, &weights);
   if (expected) residual_model.set_weights(weights);
   circle_residuals(pts, c, weights, &residuals);
   double scale = detail::loss_scale(options, detail::robust_sigma(residuals));

@@ -284,7 +284,9 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
 
   // Expected weights (FitOptions::weights), or residual weights in each start's fit.
   std::vector<double> weights;
-  detail::expected_weights(options, all.size(), &weights);
+  std::vector<int> sizes;
+  for (const auto& p : profiles) sizes.push_back(static_cast<int>(p.size()));
+  detail::expected_weights(options, sizes, &weights);
   Solution best;
   std::string last_message;
   for (const auto& d : starts) {

@@ -54,11 +54,14 @@ double correlation_time(std::span<const double> series);
 bool local_weights(std::span<const double> residuals, int half_window, double outlier_sigmas,
                    std::vector<double>* weights);
 
-// Weights from options.point_sigmas_mm (FitWeights::kExpected) for the n points of the fit (all
-// profiles' in order): 1 / sigma, each sigma floored at a quarter of the median (weights at most 4
-// times the typical one, as local_weights), normalised to a mean of 1. False (weights emptied)
-// when options.weights is not kExpected, the sigmas are not n finite positive values, or n is 0.
-bool expected_weights(const FitOptions& options, size_t n, std::vector<double>* weights);
+// Weights from options.point_sigmas_mm (FitWeights::kExpected) for the points of the fit (all
+// profiles' in order; profile_sizes: how many points each profile holds): 1 / sigma, each sigma
+// floored at a quarter of the median (weights at most 4 times the typical one, as local_weights),
+// normalised to a mean of 1. False (weights emptied) when options.weights is not kExpected, the
+// fit has no points, or the sigmas are not one vector per profile of as many finite positive
+// values as that profile's points.
+bool expected_weights(const FitOptions& options, std::span<const int> profile_sizes,
+                      std::vector<double>* weights);
 
 // Whether a fit weights its points from its first robust fit's residuals (kResiduals, or kExpected
 // without expected weights), given what expected_weights returned.

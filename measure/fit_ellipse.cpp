@@ -434,7 +434,8 @@ FitResult fit_ellipse(std::span<const Eigen::Vector3d> points, const FitOptions&
   std::vector<double>& residuals = ws.residuals;
   // Expected weights (FitOptions::weights) from the start; residual weights after the first fit.
   std::vector<double>& weights = ws.weights;
-  const bool expected = detail::expected_weights(options, pts.size(), &weights);
+  const int sizes[] = {n};
+  const bool expected = detail::expected_weights(options, sizes, &weights);
   if (expected) residual_model.set_weights(weights);
   residuals.resize(pts.size());
   residual_model.evaluate(e, residuals.data(), nullptr);

@@ -783,9 +783,7 @@ double Pipeline::laser_plane_share(const calib::Camera& left, const calib::Camer
 
 FitOptions Pipeline::fit_options(int n) const {
   FitOptions options = options_.fit;
-  for (int i = 0; i < n; ++i) {
-    if (sigmas_[i].size() != points_[i].size()) return options;
-  }
+  // The fits check the sigmas against each profile's points (detail::expected_weights).
   options.point_sigmas_mm = std::span<const std::vector<double>>(sigmas_.data(), n);
   return options;
 }

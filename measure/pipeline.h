@@ -261,7 +261,8 @@ class Pipeline {
   std::vector<std::vector<double>> sigmas_;
   std::vector<PipelineStats> stats_;
   int profile_count_ = 0;
-  // options_.fit with the n profiles' expected sigmas, when every one has them.
+  // options_.fit with the n profiles' expected sigmas (the fits use them where every profile
+  // has one per point).
   FitOptions fit_options(int n) const;
   // The plausibility gates after a valid fit: the reason of the first that fails, or empty.
   std::string judge(int n, double diameter_mm);

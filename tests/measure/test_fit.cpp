@@ -335,6 +335,42 @@ TEST(ExpectedWeights, UnbiasedTighterAndTheirUncertaintyMatchesTheScatter) {
   }
 }
 
+// Sigmas that match the points only in total (two profiles' vectors swapped) are not the points'
+// own: the fit must not pair one profile's points with the other's sigmas, and weights them as
+// it does without sigmas (from its residuals), while the right vectors change the fit.
+TEST(ExpectedWeights, SigmasThatMatchOnlyInTotalAreNotUsed) {
+  const Section a = make_section(15.0, -30.0);
+  const Section b = make_section(15.0, 30.0);
+  std::vector<std::vector<double>> sigmas(2);
+  std::vector<calib::Point3List> profiles{uneven_points(a, 7101, &sigmas[0]),
+                                          uneven_points(b, 8101, &sigmas[1])};
+  // Unequal profiles: the first loses its last third.
+  const size_t keep = 2 * profiles[0].size() / 3;
+  profiles[0].resize(keep);
+  sigmas[0].resize(keep);
+  const std::vector<std::vector<double>> swapped = {sigmas[1], sigmas[0]};
+  ASSERT_EQ(swapped[0].size() + swapped[1].size(), profiles[0].size() + profiles[1].size());
+  ASSERT_NE(swapped[0].size(), profiles[0].size());
+  for (const FitModel model : {FitModel::kCircleAxis, FitModel::kCylinder}) {
+    FitOptions o;
+    if (model == FitModel::kCircleAxis) o.axis_direction = a.cylinder.direction;
+    o.weights = FitWeights::kResiduals;
+    const FitResult residual = fit_profiles(model, profiles, o);
+    o.weights = FitWeights::kExpected;
+    o.point_sigmas_mm = swapped;
+    const FitResult mismatched = fit_profiles(model, profiles, o);
+    o.point_sigmas_mm = sigmas;
+    const FitResult own = fit_profiles(model, profiles, o);
+    ASSERT_TRUE(residual.valid && mismatched.valid && own.valid) << to_string(model);
+    std::printf("%-11s residual weights %.6f mm, swapped sigmas %.6f, own sigmas %.6f\n",
+                std::string(to_string(model)).c_str(), residual.diameter_mm, mismatched.diameter_mm,
+                own.diameter_mm);
+    EXPECT_EQ(mismatched.diameter_mm, residual.diameter_mm) << to_string(model);
+    EXPECT_EQ(mismatched.uncertainty_mm, residual.uncertainty_mm) << to_string(model);
+    EXPECT_NE(own.diameter_mm, residual.diameter_mm) << to_string(model);
+  }
+}
+
 TEST(Cylinder, RecoversAxisAndRadiusFromTwoProfiles) {
   // Two laser planes 60 mm apart along the part, both tilted 20 degrees.
   const Section a = make_section(20.0, -30.0);
