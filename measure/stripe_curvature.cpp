@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <span>
 
 #include <Eigen/Dense>
@@ -86,6 +87,89 @@ bool fit_slope_and_curvature(std::span<const StripePoint> line, int i, int half,
 
 }  // namespace
 
+void refine_on_circle(std::span<const StripePoint> line, int i, int half, LocalQuadratic* q) {
+  constexpr double kMinCurvature = 0.01;  // 1/px: below it the cubic errs by < 1e-5 px
+  constexpr int kIterations = 4;
+  const int n = static_cast<int>(line.size());
+  const int lo = std::max(0, i - half);
+  const int hi = std::min(n - 1, i + half);
+  const int count = hi - lo + 1;
+  // One-sided windows keep the cubic: its slope term follows a curvature that changes along them.
+  if (count < 6 || count < 2 * half + 1) return;
+  const auto curvature = [](double c1, double c2) {
+    const double slope2 = 1.0 + c1 * c1;
+    return 2.0 * c2 / (slope2 * std::sqrt(slope2));
+  };
+  double kappa = curvature(q->c1, q->c2);
+  if (!(std::abs(kappa) > kMinCurvature)) return;
+  double s[2 * 64 + 1], a[2 * 64 + 1];
+  if (count > static_cast<int>(std::size(s))) return;
+  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d r0 = Eigen::Vector4d::Zero();
+  for (int j = lo; j <= hi; ++j) {
+    const double dx = line[j].x - line[i].x;
+    const double dy = line[j].y - line[i].y;
+    s[j - lo] = dx * q->ux + dy * q->uy;
+    a[j - lo] = -dx * q->uy + dy * q->ux;
+    const Eigen::Vector4d f(1.0, s[j - lo], s[j - lo] * s[j - lo],
+                            s[j - lo] * s[j - lo] * s[j - lo]);
+    m.noalias() += f * f.transpose();
+    r0 += f * a[j - lo];
+  }
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(m);
+  if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return;
+  // The first circle: the algebraic (Kasa) fit s^2 + a^2 + D s + E a + F = 0 to the window, exact
+  // on a circle, where the cubic's own curvature may be too tight for the window to lie on it.
+  Eigen::Matrix3d kasa = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d kasa_r = Eigen::Vector3d::Zero();
+  double mean_a = 0.0;
+  for (int j = 0; j < count; ++j) {
+    const Eigen::Vector3d f(s[j], a[j], 1.0);
+    kasa.noalias() += f * f.transpose();
+    kasa_r -= f * (s[j] * s[j] + a[j] * a[j]);
+    mean_a += a[j] / count;
+  }
+  const Eigen::Vector3d def = kasa.ldlt().solve(kasa_r);
+  if (!def.allFinite()) return;
+  const double kcx = -0.5 * def(0), kcy = -0.5 * def(1);
+  const double kr2 = kcx * kcx + kcy * kcy - def(2);
+  if (!(kr2 > kcx * kcx)) return;
+  const double side = kcy > mean_a ? 1.0 : -1.0;  // the centre above the curve: kappa > 0
+  const double h0 = std::sqrt(kr2 - kcx * kcx);
+  double c0 = kcy - side * h0, c1 = -side * kcx / h0;
+  kappa = side / std::sqrt(kr2);
+  if (!(std::abs(kappa) > kMinCurvature)) return;
+  for (int it = 0; it < kIterations; ++it) {
+    // The osculating circle at s = 0: its centre and its graph a(s) less its cubic Taylor part.
+    const double theta = std::atan(c1);
+    const double rho = 1.0 / std::abs(kappa);
+    const double cx = -std::sin(theta) / kappa, cy = c0 + std::cos(theta) / kappa;
+    const double slope2 = 1.0 + c1 * c1;
+    const double d2 = kappa * slope2 * std::sqrt(slope2);
+    const double d3 = 3.0 * kappa * kappa * c1 * slope2 * slope2;
+    Eigen::Vector4d r = r0;
+    for (int k = 0; k < count; ++k) {
+      const double u = s[k] - cx;
+      const double root2 = rho * rho - u * u;
+      if (!(root2 > 0.0)) return;  // the window reaches past the circle: keep the fit as it is
+      const double circle = cy - std::copysign(std::sqrt(root2), kappa);
+      const double taylor = c0 + s[k] * (c1 + s[k] * (0.5 * d2 + s[k] * d3 / 6.0));
+      const double g = circle - taylor;
+      r -= Eigen::Vector4d(1.0, s[k], s[k] * s[k], s[k] * s[k] * s[k]) * g;
+    }
+    const Eigen::Vector4d c = ldlt.solve(r);
+    if (!c.allFinite()) return;
+    const double next = curvature(c(1), c(2));
+    if (!(std::abs(next) > kMinCurvature)) return;
+    c0 = c(0);
+    c1 = c(1);
+    kappa = next;
+    q->c0 = c(0);
+    q->c1 = c(1);
+    q->c2 = c(2);
+  }
+}
+
 void CurvatureCorrection::correct(double v, int half_window, Polylines* lines) {
   for (int l = 0; l < lines->size(); ++l) {
     auto line = (*lines)[l];
@@ -93,6 +177,7 @@ void CurvatureCorrection::correct(double v, int half_window, Polylines* lines) {
     for (int i = 0; i < static_cast<int>(line.size()); ++i) {
       LocalQuadratic q;
       if (!fit_slope_and_curvature(line, i, half_window, &q)) continue;
+      refine_on_circle(line, i, half_window, &q);
       const double slope2 = 1.0 + q.c1 * q.c1;
       const double kappa = 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
       // Unit normal of the fitted curve at s = 0, in the frame (u, v) and then in the image.

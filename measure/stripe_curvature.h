@@ -1,9 +1,11 @@
 // Steger's correction of a ridge detector's pull towards the centre of curvature.
 #pragma once
 
+#include <span>
 #include <utility>
 #include <vector>
 
+#include "measure/stripe_local_fit.h"
 #include "measure/stripe_polylines.h"
 
 namespace station::measure {
@@ -26,5 +28,20 @@ class CurvatureCorrection {
  private:
   std::vector<std::pair<double, double>> shifts_;
 };
+
+// A cubic in the chord frame cannot follow a tight circle: the circle's s^4 / (8 R^3) and higher
+// terms leak into the fitted c2, which overstates the curvature by 2% at R = 20 px and 28% at
+// R = 6 px (6 points either side; the correction then errs by 0.0009 and 0.039 px at v = 1.66
+// px^2). So where the curvature is tight (|kappa| above 0.01 / px) the fit is redone on the points
+// less the non-cubic part of a circle through them: first the algebraic (Kasa) circle of the
+// window, then the circle that the last fit osculates (same point, slope and curvature), a few
+// times over. A circle is then followed exactly, a curvature that changes linearly along the
+// window still goes to the cubic's own term, and the noise passes as through the cubic. Only
+// full, symmetric windows are refined: in a polyline's one-sided end windows, where a stripe that
+// curls towards the part's limb bends ever faster, the circle's term is not the one that matters
+// (on an ellipse's vertex the refinement there errs more than the cubic).
+// `q` is the cubic's fit of point i (fit_slope_and_curvature's, as CurvatureCorrection makes it);
+// its c0, c1 and c2 are replaced where the refinement is made, and left alone where it is not.
+void refine_on_circle(std::span<const StripePoint> line, int i, int half, LocalQuadratic* q);
 
 }  // namespace station::measure

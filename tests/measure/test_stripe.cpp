@@ -703,8 +703,63 @@ TEST(StripeCurvature, ArcPointsMoveOutByHalfTheVarianceOverTheRadius) {
   }
 }
 
+// Tight rings (R = 6 to 20 px, 1 px apart), where a cubic in the chord frame overstates the
+// curvature (the circle's s^4 / (8 R^3) leaks into it: the shift errs by 0.039 px at R = 6 and
+// 0.0009 px at R = 20, v = 1.66): every point with a full window moves out by v / (2 R). On an
+// ellipse (semi-axes 80 and 30 px, R from 11 to 213 px), whose curvature changes along the
+// window, every full window's shift is closer to v kappa / 2 than the cubic's where kappa > 0.01,
+// and equal to it below (the refinement is not made there).
+TEST(StripeCurvature, TightRingsAreFollowedExactly) {
+  const double v = 1.66;
+  const int half = 6;
+  CurvatureCorrection correction;
+  for (double radius : {6.0, 8.0, 10.0, 15.0, 20.0}) {
+    Polylines lines = noisy_arc(25, radius, 1.0, 0.0, 0, 1);
+    correction.correct(v, half, &lines);
+    const auto line = lines[0];
+    for (int i = half; i + half < static_cast<int>(line.size()); ++i) {
+      EXPECT_NEAR(std::hypot(line[i].x - 300.0, line[i].y - 200.0 - radius),
+                  radius + v / (2.0 * radius), 1e-6)
+          << radius << " point " << i;
+    }
+  }
+  const double a = 80.0, b = 30.0;
+  Polylines ellipse;
+  ellipse.begin_polyline();
+  std::vector<double> kappa;
+  for (double t = 0.0; t < 1.5;) {
+    ellipse.push_back({300.0 + a * std::cos(t), 200.0 + b * std::sin(t), 100.0, 3.0});
+    const double speed = std::hypot(a * std::sin(t), b * std::cos(t));
+    kappa.push_back(a * b / (speed * speed * speed));
+    t += 1.0 / speed;  // about 1 px apart
+  }
+  Polylines corrected;
+  corrected.assign(ellipse);
+  correction.correct(v, half, &corrected);
+  const auto in = ellipse[0];
+  int tight = 0, wide = 0;
+  for (int i = half; i + half < static_cast<int>(in.size()); ++i) {
+    const double shift = std::hypot(corrected[0][i].x - in[i].x, corrected[0][i].y - in[i].y);
+    const double want = 0.5 * v * kappa[i];
+    LocalQuadratic q;
+    ASSERT_TRUE(eigen_slope_and_curvature(in, i, half, &q));
+    const double slope2 = 1.0 + q.c1 * q.c1;
+    const double cubic = 0.5 * v * 2.0 * std::abs(q.c2) / (slope2 * std::sqrt(slope2));
+    if (kappa[i] > 0.0105) {
+      EXPECT_LT(std::abs(shift - want), std::abs(cubic - want)) << i << " kappa " << kappa[i];
+      ++tight;
+    } else if (kappa[i] < 0.0095) {
+      EXPECT_NEAR(shift, cubic, 1e-9) << i << " kappa " << kappa[i];
+      ++wide;
+    }
+  }
+  EXPECT_GE(tight, 20);
+  EXPECT_GE(wide, 20);
+}
+
 // The shifts equal those of the Eigen fits to rounding, on noisy stripes, windows of every size
-// and polylines whose windows are degenerate (repeated points), which take Eigen's fits.
+// and polylines whose windows are degenerate (repeated points), which take Eigen's fits, with
+// refine_on_circle after them as the correction makes it.
 TEST(StripeCurvature, ShiftsAreThoseOfTheEigenFits) {
   std::vector<Polylines> cases;
   for (int seed = 0; seed < 4; ++seed)
@@ -726,6 +781,7 @@ TEST(StripeCurvature, ShiftsAreThoseOfTheEigenFits) {
         double ex = line[i].x, ey = line[i].y;
         LocalQuadratic q;
         if (eigen_slope_and_curvature(line, i, half, &q)) {
+          refine_on_circle(line, i, half, &q);
           const double slope2 = 1.0 + q.c1 * q.c1;
           const double shift = -0.5 * v * 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
           const double nu = -q.c1 / std::sqrt(slope2), nv = 1.0 / std::sqrt(slope2);

@@ -4,19 +4,18 @@
 // Scenario: the paper rig (sim::default_rig), D = 101.417 mm, the laser rolled by 0, 10, 20 and
 // 30 degrees (sim::default_cylinder_scene), circle-axis about the true axis direction, the true
 // laser plane, the sheet's width and source from the scene (sim::LaserSheet::width_mm, source).
-//  - NoiseFree: speckle- and noise-free renders of kPlacements placements of the part (its axis
-//    moved by 0.05 to 0.3 mm across itself, so that the stripe falls on other sub-pixel phases),
-//    circle-axis error before and after the correction, mean and scatter over the placements,
-//    with the default 8-bit sensor and with the same sensor read at 12 bits. At 8 bits the
-//    rounding of the stripe's dim ends (down to 25 DN) is a noise of its own: the placements
-//    scatter by 0.0013 to 0.0015 mm. At 12 bits they scatter by 0.0001 to 0.0005 mm and the mean
-//    is the bias. The goal is |mean after| <= kGoalMm at every tilt. With the default expected
-//    weights (FitWeights::kExpected) it is met at 30 degrees at 12 bits (-0.0007 mm, asserted)
-//    and NOT MET at 0, 10 and 20 (GAP: +0.0010, +0.0011 and -0.0012 mm; asserted within
-//    kGapLimitMm, as every mean after the correction at either depth). Under the residual
-//    weights (STATION_TEST_WEIGHTS=residuals) it was met at 0, 10 and 30 (+0.0008, +0.0005,
-//    -0.0007) and not at 20 (-0.0012): the weights move the bias before the correction (-0.0005
-//    against -0.0010 mm at 0 degrees), the correction itself hardly.
+//  - NoiseFree: speckle- and noise-free renders of placements of the part (its axis moved by
+//    0.05 to 0.3 mm across itself and the laser sheet by up to 1 mm along it, so that the stripe
+//    falls on other sub-pixel phases in both cameras), circle-axis error before and after the
+//    correction, mean and scatter over the placements, with the default 8-bit sensor (8
+//    placements) and with the same sensor read at 12 bits (32). At 8 bits the rounding of the
+//    stripe's dim ends (down to 25 DN) is a noise of its own: the placements scatter by 0.0013 to
+//    0.0018 mm. At 12 bits they scatter by 0.0005 to 0.0009 mm, the mean is the bias to about
+//    0.00015 mm, and the goal is |mean after| <= kGoalMm at every tilt. With the default expected
+//    weights it is met at 0, 10 and 30 degrees (+0.0008, +0.0005, -0.0008 mm, asserted) and NOT
+//    MET at 20 (GAP: -0.0014 mm; asserted within kGapLimitMm, as every mean after the correction
+//    at either depth). Before the sheet moved too, the left camera's stripe fell on nearly the
+//    same pixel phase in every placement, and 10 degrees read +0.0011 mm.
 //  - ModelAgainstRenderer: each camera's stripe centres on the same renders against the image of
 //    the sheet's centre (sim::stripe_truth), across the stripe, for Steger's centres and for the
 //    rows method's (one peak per image row; the stripe runs down both images), on 12-bit renders
@@ -66,7 +65,9 @@ namespace {
 constexpr double kDiameterMm = 101.417;
 constexpr double kGoalMm = 0.001;
 constexpr double kGapLimitMm = 0.0025;  // GAP: goal kGoalMm
-constexpr int kPlacements = 8;
+// Placements at 8 bits (whose own rounding scatters the means by 0.0005 mm anyway) and at 12.
+constexpr int kPlacements8 = 8, kPlacements12 = 32;
+constexpr double kSheetSpanMm = 1.0;
 constexpr double kMaxRipplePx = 0.0025;
 constexpr double kRowsTrendLimitMm = 0.002;
 constexpr int kSeeds = 6;
@@ -129,13 +130,18 @@ Result measure(Pipeline& p, const sim::SimRig& rig, const Frames& f) {
   return p.measure_pair(rig.left.camera, rig.right.camera, f.on[0], f.on[1], f.off[0], f.off[1]);
 }
 
-// The part's placement k of kPlacements: its axis moved across itself (the axis runs along y)
-// by 0.05 to 0.3 mm in directions around it.
-sim::CylinderSceneParams placed(double tilt_deg, int k) {
+// The part's placement k of n: its axis moved across itself (the axis runs along y) by 0.05 to
+// 0.3 mm in directions around it, and the laser sheet moved along the axis by up to kSheetSpanMm
+// (the profile's place along the part). Moving the axis alone moved the stripe across the left
+// camera's image by at most 0.03 px (it sees the sheet edge-on), so its pixel phase, and the
+// ripple of its centres with it (0.002 px at 0 degrees, ModelAgainstRenderer), was nearly the
+// same in every placement; moving the sheet moves both cameras' stripes across pixels.
+sim::CylinderSceneParams placed(double tilt_deg, int k, int n) {
   sim::CylinderSceneParams p = scene_params(tilt_deg, false);
-  const double angle = 2.0 * std::numbers::pi * k / kPlacements;
-  const double distance = 0.05 + 0.25 * k / kPlacements;
+  const double angle = 2.0 * std::numbers::pi * k / n;
+  const double distance = 0.05 + 0.25 * k / n;
   p.part.axis_point += distance * Eigen::Vector3d(std::cos(angle), 0.0, std::sin(angle));
+  p.laser.source += kSheetSpanMm * k / n * p.part.axis_direction.normalized();
   return p;
 }
 
@@ -193,8 +199,9 @@ TEST(TiltBias, NoiseFree) {
       std::vector<double> before_mm, after_mm;
       int corrected = 0, points = 0;
       ArcBins arc_before, arc_after;
-      for (int k = 0; k < kPlacements; ++k) {
-        const sim::CylinderSceneParams p = placed(tilt, k);
+      const int placements = bits == 8 ? kPlacements8 : kPlacements12;
+      for (int k = 0; k < placements; ++k) {
+        const sim::CylinderSceneParams p = placed(tilt, k, placements);
         const Frames f = render(rig, sim::CylinderScene(p), kSeedBase, true, bits);
         Pipeline before(options(p, false)), after(options(p, true));
         const Result rb = measure(before, rig, f);
@@ -214,12 +221,12 @@ TEST(TiltBias, NoiseFree) {
       std::printf(
           "%2d bits, tilt %4.1f deg, %d placements: circle-axis error before %+.5f mm (sd "
           "%.5f), after %+.5f mm (sd %.5f); goal %.3f: %s\n",
-          bits, tilt, kPlacements, b.mean, b.sigma, a.mean, a.sigma, kGoalMm,
+          bits, tilt, placements, b.mean, b.sigma, a.mean, a.sigma, kGoalMm,
           met ? "met" : "NOT MET");
       if (bins_deg > 0.0) print_arc_bins(bins_deg, arc_before, arc_after);
       EXPECT_GT(corrected, points / 2) << tilt;
       EXPECT_LE(std::abs(a.mean), kGapLimitMm) << bits << " bits, " << tilt;
-      if (bits == 12 && tilt == 30.0) {
+      if (bits == 12 && tilt != 20.0) {
         EXPECT_LE(std::abs(a.mean), kGoalMm) << tilt;
       }
     }
