@@ -228,9 +228,11 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
   validate(options);
   const FitModel model = FitModel::kCylinder;
   calib::Point3List all;
+  std::vector<int> sizes;  // each profile's points, for the expected weights
   int largest = -1;
   for (size_t k = 0; k < profiles.size(); ++k) {
     all.insert(all.end(), profiles[k].begin(), profiles[k].end());
+    sizes.push_back(static_cast<int>(profiles[k].size()));
     if (largest < 0 || profiles[k].size() > profiles[largest].size()) largest = static_cast<int>(k);
   }
   const int n = static_cast<int>(all.size());
@@ -284,8 +286,6 @@ FitResult fit_cylinder(std::span<const calib::Point3List> profiles, const FitOpt
 
   // Expected weights (FitOptions::weights), or residual weights in each start's fit.
   std::vector<double> weights;
-  std::vector<int> sizes;
-  for (const auto& p : profiles) sizes.push_back(static_cast<int>(p.size()));
   detail::expected_weights(options, sizes, &weights);
   Solution best;
   std::string last_message;
