@@ -9,11 +9,12 @@
 //    falls on other sub-pixel phases in both cameras), circle-axis error before and after the
 //    correction, mean and scatter over the placements, with the default 8-bit sensor (8
 //    placements) and with the same sensor read at 12 bits (32). At 8 bits the rounding of the
-//    stripe's dim ends (down to 25 DN) is a noise of its own: the placements scatter by 0.0013 to
-//    0.0018 mm. At 12 bits they scatter by 0.0005 to 0.0009 mm, the mean is the bias to about
-//    0.00015 mm, and the goal is |mean after| <= kGoalMm at every tilt. With the default expected
-//    weights it is met at 0, 10 and 30 degrees (+0.0008, +0.0005, -0.0008 mm, asserted) and NOT
-//    MET at 20 (GAP: -0.0014 mm; asserted within kGapLimitMm, as every mean after the correction
+//    stripe's dim ends (down to 25 DN) is a noise of its own: the placements scatter by 0.0010 to
+//    0.0020 mm. At 12 bits they scatter by 0.0005 to 0.0009 mm, the mean is the bias to about
+//    0.0002 mm (other sets of 32 placements read up to 0.0003 mm apart), and the goal is
+//    |mean after| <= kGoalMm at every tilt. With the default expected weights it is met at 0, 10
+//    and 30 degrees (+0.0008, +0.0005, -0.0008 mm, asserted; 0 degrees by about the placements'
+//    own uncertainty) and NOT MET at 20 (GAP: -0.0014 mm; asserted within kGapLimitMm, as every mean after the correction
 //    at either depth). Before the sheet moved too, the left camera's stripe fell on nearly the
 //    same pixel phase in every placement, and 10 degrees read +0.0011 mm.
 //  - ModelAgainstRenderer: each camera's stripe centres on the same renders against the image of
