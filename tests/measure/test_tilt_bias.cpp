@@ -14,9 +14,9 @@
 //    0.0002 mm (other sets of 32 placements read up to 0.0003 mm apart), and the goal is
 //    |mean after| <= kGoalMm at every tilt. With the default expected weights it is met at 0, 10
 //    and 30 degrees (+0.0008, +0.0005, -0.0008 mm, asserted; 0 degrees by about the placements'
-//    own uncertainty) and NOT MET at 20 (GAP: -0.0014 mm; asserted within kGapLimitMm, as every mean after the correction
-//    at either depth). Before the sheet moved too, the left camera's stripe fell on nearly the
-//    same pixel phase in every placement, and 10 degrees read +0.0011 mm.
+//    own uncertainty) and NOT MET at 20 (GAP: -0.0014 mm; asserted within kGapLimitMm, as every
+//    mean after the correction at either depth). Before the sheet moved too, the left camera's
+//    stripe fell on nearly the same pixel phase in every placement, and 10 degrees read +0.0011 mm.
 //  - ModelAgainstRenderer: each camera's stripe centres on the same renders against the image of
 //    the sheet's centre (sim::stripe_truth), across the stripe, for Steger's centres and for the
 //    rows method's (one peak per image row; the stripe runs down both images), on 12-bit renders
