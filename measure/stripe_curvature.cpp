@@ -5,6 +5,7 @@
 #include <cmath>
 #include <iterator>
 #include <span>
+#include <utility>
 
 #include <Eigen/Dense>
 
@@ -13,6 +14,34 @@
 namespace station::measure {
 
 namespace {
+
+Eigen::Vector4d cubic_basis(double s) { return {1.0, s, s * s, s * s * s}; }
+
+// The curvature of the graph a(s) whose slope and half second derivative are c1 and c2.
+double graph_curvature(double c1, double c2) {
+  const double slope2 = 1.0 + c1 * c1;
+  return 2.0 * c2 / (slope2 * std::sqrt(slope2));
+}
+
+// The normal equations m c = r of the cubic a = c0 + c1 s + c2 s^2 + c3 s^3 through points lo to
+// hi in the chord frame of point i (q's direction): s along it, a across. Each point's (s, a) goes
+// to `sa` when given (hi - lo + 1 of them).
+void cubic_normal_equations(std::span<const StripePoint> line, int i, int lo, int hi,
+                            const LocalQuadratic& q, Eigen::Matrix4d* m, Eigen::Vector4d* r,
+                            std::pair<double, double>* sa = nullptr) {
+  m->setZero();
+  r->setZero();
+  for (int j = lo; j <= hi; ++j) {
+    const double dx = line[j].x - line[i].x;
+    const double dy = line[j].y - line[i].y;
+    const double s = dx * q.ux + dy * q.uy;
+    const double a = -dx * q.uy + dy * q.ux;
+    const Eigen::Vector4d f = cubic_basis(s);
+    m->noalias() += f * f.transpose();
+    *r += f * a;
+    if (sa != nullptr) sa[j - lo] = {s, a};
+  }
+}
 
 // The slope and curvature terms (c1, c2) of a cubic through the same points in the quadratic's
 // frame. At a polyline's end the window is one-sided and the curvature changes along it (a stripe
@@ -23,17 +52,9 @@ void refine_to_cubic(std::span<const StripePoint> line, int i, int half, LocalQu
   const int lo = std::max(0, i - half);
   const int hi = std::min(n - 1, i + half);
   if (hi - lo + 1 < 6) return;
-  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d r = Eigen::Vector4d::Zero();
-  for (int j = lo; j <= hi; ++j) {
-    const double dx = line[j].x - line[i].x;
-    const double dy = line[j].y - line[i].y;
-    const double s = dx * q->ux + dy * q->uy;
-    const double a = -dx * q->uy + dy * q->ux;
-    const Eigen::Vector4d f(1.0, s, s * s, s * s * s);
-    m.noalias() += f * f.transpose();
-    r += f * a;
-  }
+  Eigen::Matrix4d m;
+  Eigen::Vector4d r;
+  cubic_normal_equations(line, i, lo, hi, *q, &m, &r);
   const Eigen::LDLT<Eigen::Matrix4d> ldlt(m);
   if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return;
   const Eigen::Vector4d c = ldlt.solve(r);
@@ -96,26 +117,13 @@ void refine_on_circle(std::span<const StripePoint> line, int i, int half, LocalQ
   const int count = hi - lo + 1;
   // One-sided windows keep the cubic: its slope term follows a curvature that changes along them.
   if (count < 6 || count < 2 * half + 1) return;
-  const auto curvature = [](double c1, double c2) {
-    const double slope2 = 1.0 + c1 * c1;
-    return 2.0 * c2 / (slope2 * std::sqrt(slope2));
-  };
-  double kappa = curvature(q->c1, q->c2);
+  double kappa = graph_curvature(q->c1, q->c2);
   if (!(std::abs(kappa) > kMinCurvature)) return;
-  double s[2 * 64 + 1], a[2 * 64 + 1];
-  if (count > static_cast<int>(std::size(s))) return;
-  Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d r0 = Eigen::Vector4d::Zero();
-  for (int j = lo; j <= hi; ++j) {
-    const double dx = line[j].x - line[i].x;
-    const double dy = line[j].y - line[i].y;
-    s[j - lo] = dx * q->ux + dy * q->uy;
-    a[j - lo] = -dx * q->uy + dy * q->ux;
-    const Eigen::Vector4d f(1.0, s[j - lo], s[j - lo] * s[j - lo],
-                            s[j - lo] * s[j - lo] * s[j - lo]);
-    m.noalias() += f * f.transpose();
-    r0 += f * a[j - lo];
-  }
+  std::pair<double, double> sa[2 * 64 + 1];
+  if (count > static_cast<int>(std::size(sa))) return;
+  Eigen::Matrix4d m;
+  Eigen::Vector4d r0;
+  cubic_normal_equations(line, i, lo, hi, *q, &m, &r0, sa);
   const Eigen::LDLT<Eigen::Matrix4d> ldlt(m);
   if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return;
   // The first circle: the algebraic (Kasa) fit s^2 + a^2 + D s + E a + F = 0 to the window, exact
@@ -124,10 +132,11 @@ void refine_on_circle(std::span<const StripePoint> line, int i, int half, LocalQ
   Eigen::Vector3d kasa_r = Eigen::Vector3d::Zero();
   double mean_a = 0.0;
   for (int j = 0; j < count; ++j) {
-    const Eigen::Vector3d f(s[j], a[j], 1.0);
+    const auto [s, a] = sa[j];
+    const Eigen::Vector3d f(s, a, 1.0);
     kasa.noalias() += f * f.transpose();
-    kasa_r -= f * (s[j] * s[j] + a[j] * a[j]);
-    mean_a += a[j] / count;
+    kasa_r -= f * (s * s + a * a);
+    mean_a += a / count;
   }
   const Eigen::Vector3d def = kasa.ldlt().solve(kasa_r);
   if (!def.allFinite()) return;
@@ -140,26 +149,25 @@ void refine_on_circle(std::span<const StripePoint> line, int i, int half, LocalQ
   kappa = side / std::sqrt(kr2);
   if (!(std::abs(kappa) > kMinCurvature)) return;
   for (int it = 0; it < kIterations; ++it) {
-    // The osculating circle at s = 0: its centre and its graph a(s) less its cubic Taylor part.
+    // The osculating circle at s = 0: its centre, and its graph a(s) less the quadratic of its
+    // value, slope and curvature there (a cubic term left in goes to c3 alone, which is not used).
     const double theta = std::atan(c1);
     const double rho = 1.0 / std::abs(kappa);
     const double cx = -std::sin(theta) / kappa, cy = c0 + std::cos(theta) / kappa;
     const double slope2 = 1.0 + c1 * c1;
-    const double d2 = kappa * slope2 * std::sqrt(slope2);
-    const double d3 = 3.0 * kappa * kappa * c1 * slope2 * slope2;
+    const double half_d2 = 0.5 * kappa * slope2 * std::sqrt(slope2);
     Eigen::Vector4d r = r0;
     for (int k = 0; k < count; ++k) {
-      const double u = s[k] - cx;
+      const double s = sa[k].first;
+      const double u = s - cx;
       const double root2 = rho * rho - u * u;
       if (!(root2 > 0.0)) return;  // the window reaches past the circle: keep the fit as it is
       const double circle = cy - std::copysign(std::sqrt(root2), kappa);
-      const double taylor = c0 + s[k] * (c1 + s[k] * (0.5 * d2 + s[k] * d3 / 6.0));
-      const double g = circle - taylor;
-      r -= Eigen::Vector4d(1.0, s[k], s[k] * s[k], s[k] * s[k] * s[k]) * g;
+      r -= cubic_basis(s) * (circle - (c0 + s * (c1 + s * half_d2)));
     }
     const Eigen::Vector4d c = ldlt.solve(r);
     if (!c.allFinite()) return;
-    const double next = curvature(c(1), c(2));
+    const double next = graph_curvature(c(1), c(2));
     if (!(std::abs(next) > kMinCurvature)) return;
     c0 = c(0);
     c1 = c(1);
@@ -179,7 +187,7 @@ void CurvatureCorrection::correct(double v, int half_window, Polylines* lines) {
       if (!fit_slope_and_curvature(line, i, half_window, &q)) continue;
       refine_on_circle(line, i, half_window, &q);
       const double slope2 = 1.0 + q.c1 * q.c1;
-      const double kappa = 2.0 * q.c2 / (slope2 * std::sqrt(slope2));
+      const double kappa = graph_curvature(q.c1, q.c2);
       // Unit normal of the fitted curve at s = 0, in the frame (u, v) and then in the image.
       const double nu = -q.c1 / std::sqrt(slope2);
       const double nv = 1.0 / std::sqrt(slope2);

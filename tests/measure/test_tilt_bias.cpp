@@ -66,7 +66,7 @@ namespace {
 constexpr double kDiameterMm = 101.417;
 constexpr double kGoalMm = 0.001;
 constexpr double kGapLimitMm = 0.0025;  // GAP: goal kGoalMm
-// Placements at 8 bits (whose own rounding scatters the means by 0.0005 mm anyway) and at 12.
+// Placements at 8 bits (whose own rounding scatters the means by about 0.0006 mm anyway) and at 12.
 constexpr int kPlacements8 = 8, kPlacements12 = 32;
 constexpr double kSheetSpanMm = 1.0;
 constexpr double kMaxRipplePx = 0.0025;
